@@ -1,0 +1,269 @@
+"""Read and write FACT-processed CSV files (see docs/DATA.md and FACT_FORMAT).
+
+Parsing and formatting run in Arrow's C++ code: a one-hour session is 36,000
+rows x 148 columns (~5 million numbers, ~100 MB), far too slow to do cell by
+cell in Python. The slow, precise Python path runs only to explain a bad file.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections import defaultdict
+from concurrent.futures import ThreadPoolExecutor
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.csv as pacsv
+
+from policy.fact_schema import (
+    CATEGORICAL_COLUMNS,
+    CLEAN_HEADER_LINE,
+    COLUMNS,
+    FIRST_NUMERIC,
+    MERGED_HEADER_PAIRS,
+    MISSING_TEXT,
+    NUM_COLUMNS,
+    QUIRKY_HEADER_LINE,
+    canonical_name,
+)
+from policy.fact_session import FactSession
+from policy.float_text import format_floats, format_ints
+
+_THREADS = 4
+_MERGED_FIELDS = {f"{a}, {b}": (a, b) for a, b in MERGED_HEADER_PAIRS}
+
+
+class FactFormatError(ValueError):
+    """A file is not FACT: names the file, the 1-based line and the column."""
+
+    def __init__(self, path: str, problem: str, line: int | None = None, column: str | None = None):
+        self.path, self.problem, self.line, self.column = path, problem, line, column
+        where = [path]
+        if line is not None:
+            where.append(f"line {line}")
+        if column is not None:
+            where.append(f"column {column!r}")
+        super().__init__(f"{': '.join([', '.join(where)])}: {problem}")
+
+
+class HeaderStyle(str, Enum):
+    QUIRKY = "quirky"  # as in the published files (byte-compatible with their tools)
+    CLEAN = "clean"  # 148 plain names
+    SOURCE = "source"  # whatever header line the session was read with
+
+
+# ---------------------------------------------------------------- reading
+
+
+def read_fact_csv(path: str | Path) -> FactSession:
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise FactFormatError(str(path), f"cannot read file ({exc.strerror})") from exc
+    return read_fact_bytes(data, name=path.stem, source=str(path))
+
+
+def read_fact_bytes(data: bytes, name: str, source: str | None = None) -> FactSession:
+    source = source or name
+    header_end = data.find(b"\n")
+    if header_end < 0:
+        raise FactFormatError(source, "no header line (file is empty or has no line break)", line=1)
+    raw_header = data[:header_end]
+    terminator = "\r\n" if raw_header.endswith(b"\r") else "\n"
+    try:
+        header_line = raw_header.rstrip(b"\r").decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FactFormatError(source, "header is not UTF-8 text", line=1) from exc
+    _check_header(header_line, source)
+    table = _parse_body(data, source)
+    n = table.num_rows
+    columns = table.columns
+    with ThreadPoolExecutor(_THREADS) as pool:
+        numeric_jobs = [
+            pool.submit(_parse_numeric, columns[j], j, source) for j in [1, *range(FIRST_NUMERIC, NUM_COLUMNS)]
+        ]
+        episode, episode_verbatim = _parse_episode(columns[0], source)
+        categories = np.empty((n, len(CATEGORICAL_COLUMNS)), np.int8)
+        for k, (col_name, enum) in enumerate(CATEGORICAL_COLUMNS):
+            categories[:, k] = _parse_categorical(columns[2 + k], col_name, enum, source)
+        parsed = [job.result() for job in numeric_jobs]
+    verbatim: dict[tuple[int, int], str] = dict(episode_verbatim)
+    for _, cells in parsed:
+        verbatim.update(cells)
+    numeric = np.empty((n, NUM_COLUMNS - FIRST_NUMERIC), np.float64)
+    for k, (values, _) in enumerate(parsed[1:]):
+        numeric[:, k] = values
+    return FactSession(
+        name=name,
+        episode=episode,
+        time=parsed[0][0],
+        categories=categories,
+        numeric=numeric,
+        verbatim=verbatim,
+        header_line=header_line,
+        line_terminator=terminator,
+    )
+
+
+def _check_header(header_line: str, source: str) -> None:
+    fields = next(csv.reader([header_line], delimiter=",", quotechar="|"), [])
+    names: list[str] = []
+    for field in fields:
+        names.extend(_MERGED_FIELDS.get(field.strip(), (field,)))
+    names = [canonical_name(n) for n in names]
+    for i, (got, want) in enumerate(zip(names, COLUMNS)):
+        if got != want:
+            raise FactFormatError(source, f"header field {i + 1} is {got!r}, expected {want!r}", line=1, column=got)
+    if len(names) != NUM_COLUMNS:
+        raise FactFormatError(source, f"header has {len(names)} column names, expected {NUM_COLUMNS}", line=1)
+
+
+def _parse_body(data: bytes, source: str) -> pa.Table:
+    names = [f"c{i}" for i in range(NUM_COLUMNS)]
+    try:
+        return pacsv.read_csv(
+            io.BytesIO(data),
+            read_options=pacsv.ReadOptions(skip_rows=1, column_names=names, use_threads=True),
+            parse_options=pacsv.ParseOptions(delimiter=",", quote_char="|", newlines_in_values=False),
+            convert_options=pacsv.ConvertOptions(
+                column_types={n: pa.string() for n in names},
+                strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except (pa.ArrowInvalid, UnicodeDecodeError) as exc:
+        _explain_bad_rows(data, source)
+        raise FactFormatError(source, f"not a valid CSV body ({exc})") from exc
+
+
+def _explain_bad_rows(data: bytes, source: str) -> None:
+    """Slow path: find the first row the fast parser choked on and say what is wrong with it."""
+    text = data.decode("utf-8", errors="replace")
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=",", quotechar="|")
+    next(reader, None)
+    for row in reader:
+        if row and len(row) != NUM_COLUMNS:
+            raise FactFormatError(
+                source, f"expected {NUM_COLUMNS} fields, found {len(row)}", line=reader.line_num
+            )
+
+
+def _line_of(row: int) -> int:
+    return row + 2  # 1-based, after the header
+
+
+def _parse_episode(column: pa.ChunkedArray, source: str) -> tuple[np.ndarray, dict[tuple[int, int], str]]:
+    try:
+        values = pc.cast(column, pa.int64())
+    except pa.ArrowInvalid:
+        for row, text in enumerate(column.to_pylist()):
+            if not text.strip().lstrip("-").isdigit():
+                raise FactFormatError(source, f"episode {text!r} is not an integer", _line_of(row), COLUMNS[0])
+        raise
+    episode = values.to_numpy()
+    return episode, _verbatim_cells(column, format_ints(episode), 0)
+
+
+def _parse_categorical(column: pa.ChunkedArray, col_name: str, enum: type, source: str) -> np.ndarray:
+    texts = enum.texts()
+    codes = pc.index_in(column, value_set=pa.array(texts + [MISSING_TEXT]))
+    unknown = pc.is_null(codes)
+    if pc.any(unknown).as_py():
+        row = pc.indices_nonzero(unknown)[0].as_py()
+        bad = column[row].as_py()
+        raise FactFormatError(
+            source, f"unknown {col_name} value {bad!r} (expected one of {', '.join(texts + [MISSING_TEXT])})",
+            _line_of(row), col_name,
+        )
+    out = codes.to_numpy().astype(np.int8)
+    out[out == len(texts)] = -1
+    return out
+
+
+def _parse_numeric(column: pa.ChunkedArray, j: int, source: str) -> tuple[np.ndarray, dict[tuple[int, int], str]]:
+    missing = pc.or_(pc.equal(column, MISSING_TEXT), pc.equal(column, ""))
+    cleaned = pc.if_else(missing, pa.scalar(None, pa.string()), column)
+    try:
+        floats = pc.cast(cleaned, pa.float64())
+    except pa.ArrowInvalid:
+        for row, text in enumerate(cleaned.to_pylist()):
+            if text is not None:
+                try:
+                    float(text)
+                except ValueError:
+                    raise FactFormatError(
+                        source, f"{text!r} is not a number", _line_of(row), COLUMNS[j]
+                    ) from None
+        raise
+    values = floats.to_numpy(zero_copy_only=False)
+    if values.dtype != np.float64 or floats.null_count:
+        values = pc.fill_null(floats, np.nan).to_numpy(zero_copy_only=False)
+    return values, _verbatim_cells(column, format_floats(values), j)
+
+
+def _verbatim_cells(original: pa.ChunkedArray, canonical: pa.Array, j: int) -> dict[tuple[int, int], str]:
+    differs = pc.not_equal(original, canonical)
+    if not pc.any(differs).as_py():
+        return {}
+    rows = pc.indices_nonzero(differs).to_pylist()
+    texts = pc.take(original, pa.array(rows)).to_pylist()
+    return {(row, j): text for row, text in zip(rows, texts)}
+
+
+# ---------------------------------------------------------------- writing
+
+
+def write_fact_csv(session: FactSession, path: str | Path, header: HeaderStyle | str = HeaderStyle.QUIRKY) -> None:
+    Path(path).write_bytes(fact_csv_bytes(session, header))
+
+
+def fact_csv_bytes(session: FactSession, header: HeaderStyle | str = HeaderStyle.QUIRKY) -> bytes:
+    style = HeaderStyle(header)
+    header_line = {
+        HeaderStyle.QUIRKY: QUIRKY_HEADER_LINE,
+        HeaderStyle.CLEAN: CLEAN_HEADER_LINE,
+        HeaderStyle.SOURCE: session.header_line,
+    }[style]
+    columns = _text_columns(session)
+    term = session.line_terminator
+    if len(session) == 0:
+        return (header_line + term).encode()
+    rows = pc.binary_join_element_wise(*columns, ",").to_pylist()
+    return (header_line + term + term.join(rows) + term).encode()
+
+
+def _text_columns(session: FactSession) -> list[pa.Array]:
+    with ThreadPoolExecutor(_THREADS) as pool:
+        numeric = list(pool.map(format_floats, [session.time, *session.numeric.T]))
+    columns: list[pa.Array] = [format_ints(session.episode), numeric[0]]
+    for k, (_, enum) in enumerate(CATEGORICAL_COLUMNS):
+        lookup = pa.array(enum.texts() + [MISSING_TEXT])
+        codes = session.categories[:, k].astype(np.int64)
+        codes[codes < 0] = len(lookup) - 1
+        columns.append(lookup.take(pa.array(codes)))
+    columns.extend(numeric[1:])
+    return _apply_verbatim(columns, session.verbatim)
+
+
+def _apply_verbatim(columns: list[pa.Array], verbatim: dict[tuple[int, int], str]) -> list[pa.Array]:
+    by_column: dict[int, dict[int, str]] = defaultdict(dict)
+    for (row, j), text in verbatim.items():
+        by_column[j][row] = text
+    for j, cells in by_column.items():
+        mask = np.zeros(len(columns[j]), bool)
+        rows = sorted(cells)
+        mask[rows] = True
+        columns[j] = pc.replace_with_mask(columns[j], pa.array(mask), pa.array([_quoted(cells[r]) for r in rows]))
+    return columns
+
+
+def _quoted(text: str) -> str:
+    """csv.QUOTE_MINIMAL with quotechar '|', as the published files were written."""
+    if any(ch in text for ch in ",|\r\n"):
+        return "|" + text.replace("|", "||") + "|"
+    return text
