@@ -1,0 +1,21 @@
+"""Schema migrations for the study record (sqlite-utils `Migrations`).
+
+Released migrations are never edited: add a new numbered module and import it
+below. `MIGRATIONS.apply(db)` runs the pending ones, each in a transaction with
+its record in `_sqlite_migrations`, so applying twice is a no-op.
+"""
+
+from __future__ import annotations
+
+from sqlite_utils.migrations import Migrations
+
+MIGRATIONS = Migrations("handover-console")
+
+# Importing registers each migration, in order.
+from migrations import m001_study_record  # noqa: E402,F401
+
+SCHEMA_VERSION = len(MIGRATIONS._migrations)
+
+
+def migration_names() -> list[str]:
+    return [m.name for m in MIGRATIONS._migrations]

@@ -1,0 +1,143 @@
+"""FACT sessions in and out of the study record.
+
+Import: one transaction per file, so a bad file imports nothing. Values go in
+as float64 (REAL columns and float64 blobs) with the rare non-canonical cell
+texts kept verbatim, so export reproduces the file's rows exactly.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from migrations.m001_study_record import ROBOT_STATE_COLUMNS
+from policy.episodes import summarise_episodes
+from policy.fact_csv import HeaderStyle, read_fact_csv, write_fact_csv
+from policy.fact_schema import CATEGORICAL_COLUMNS, MISSING_CODE, NUMERIC_INDEX, Quality
+from policy.fact_session import POSE_SLICE, FactSession
+from server.store import Store, StoreError
+
+N_ROBOT = len(ROBOT_STATE_COLUMNS)  # numeric columns 8-27
+EMOTION_SLICE = slice(N_ROBOT, NUMERIC_INDEX["nose (x)"])  # columns 28-47
+CATEGORY_SQL = ("status", "handover_quality", "handover_type", "arm_status", "base_status", "handover_status")
+FRAME_COLUMNS = ("session_id", "step", "time_s", "episode", *CATEGORY_SQL, *ROBOT_STATE_COLUMNS, "emotion", "pose", "verbatim")
+
+
+def participant_code_from_name(name: str) -> str:
+    """`p1_2022-07-25` -> `p1`: the published files start with the participant's code."""
+    return name.split("_", 1)[0] or name
+
+
+def ensure_participant(store: Store, code: str) -> int:
+    found = store.db.execute("SELECT id FROM participants WHERE code = ?", [code]).fetchone()
+    if found:
+        return found[0]
+    cur = store.db.execute("INSERT INTO participants (code, created_at) VALUES (?, ?)", [code, time.time()])
+    return cur.lastrowid
+
+
+def import_fact_file(store: Store, path: str | Path, participant_code: str | None = None) -> int:
+    """Import one FACT CSV as a session; returns the new session id. Raises FactFormatError for a bad file."""
+    session = read_fact_csv(path)  # parse everything before touching the database
+    code = participant_code or participant_code_from_name(session.name)
+    with store.conn:  # one transaction: all or nothing
+        participant_id = ensure_participant(store, code)
+        session_id = store.db.execute(
+            "INSERT INTO sessions (participant_id, condition, source, source_name, fact_header,"
+            " fact_line_terminator, started_at, ended_at) VALUES (?, 'imported', 'import', ?, ?, ?, ?, ?)",
+            [participant_id, session.name, session.header_line, session.line_terminator, time.time(), time.time()],
+        ).lastrowid
+        insert_frames(store, session_id, session)
+        insert_episode_summaries(store, session_id, session)
+    return session_id
+
+
+def insert_frames(store: Store, session_id: int, session: FactSession, first_step: int = 0) -> None:
+    n = len(session)
+    lookups = [[m.value for m in enum] + [None] for _, enum in CATEGORICAL_COLUMNS]
+    categories = [
+        [lookup[c] for c in session.categories[:, k].tolist()] for k, lookup in enumerate(lookups)
+    ]  # -1 indexes the trailing None (N/A)
+    robot = [session.numeric[:, k].tolist() for k in range(N_ROBOT)]
+    emotion = np.ascontiguousarray(session.numeric[:, EMOTION_SLICE])
+    pose = np.ascontiguousarray(session.pose)
+    verbatim: list[str | None] = [None] * n
+    by_row: dict[int, dict[str, str]] = {}
+    for (row, col), text in session.verbatim.items():
+        by_row.setdefault(row, {})[str(col)] = text
+    for row, cells in by_row.items():
+        verbatim[row] = json.dumps(cells, sort_keys=True)
+    rows = zip(
+        [session_id] * n,
+        range(first_step, first_step + n),
+        session.time.tolist(),
+        session.episode.tolist(),
+        *categories,
+        *robot,
+        [r.tobytes() for r in emotion],
+        [r.tobytes() for r in pose],
+        verbatim,
+    )
+    placeholders = ", ".join("?" * len(FRAME_COLUMNS))
+    store.conn.executemany(f"INSERT INTO frames ({', '.join(FRAME_COLUMNS)}) VALUES ({placeholders})", rows)
+
+
+def insert_episode_summaries(store: Store, session_id: int, session: FactSession) -> None:
+    for ep in summarise_episodes(session):
+        store.db.execute(
+            "INSERT INTO episodes (session_id, number, start_time_s, end_time_s, handover_type, otp, length_s,"
+            " pause_work_s, pause_storage_s) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [session_id, ep.number, ep.start_time_s, ep.end_time_s, ep.handover_type, ep.otp, ep.length_s,
+             ep.pause_work_s, ep.pause_storage_s],
+        )  # fmt: skip
+        if ep.quality in (Quality.GOOD.value, Quality.BAD.value) or ep.handover_type:
+            store.db.execute(
+                "INSERT INTO annotations (session_id, episode, revision, quality, handover_type, author, created_at)"
+                " VALUES (?, ?, 1, ?, ?, 'fact-import', ?)",
+                [session_id, ep.number, ep.quality, ep.handover_type, time.time()],
+            )
+
+
+def load_fact_session(store: Store, session_id: int) -> FactSession:
+    """Rebuild a session's FACT rows from `frames`."""
+    meta = store.session(session_id)
+    cur = store.db.execute(
+        f"SELECT {', '.join(FRAME_COLUMNS[2:])} FROM frames WHERE session_id = ? ORDER BY step", [session_id]
+    )
+    rows = cur.fetchall()
+    name = meta["source_name"] or f"session{session_id}"
+    if not rows:
+        raise StoreError(f"session {session_id} has no frames to export")
+    cols = list(zip(*rows))
+    session = FactSession.empty(name, len(rows))
+    session.time = np.array(cols[0], np.float64)
+    session.episode = np.array(cols[1], np.int64)
+    for k, (_, enum) in enumerate(CATEGORICAL_COLUMNS):
+        code_of = {m.value: m.code for m in enum}
+        session.categories[:, k] = [code_of[t] if t is not None else MISSING_CODE for t in cols[2 + k]]
+    base = 2 + len(CATEGORICAL_COLUMNS)
+    session.numeric[:, :N_ROBOT] = np.array(cols[base : base + N_ROBOT], np.float64).T
+    blob = base + N_ROBOT
+    session.numeric[:, EMOTION_SLICE] = np.frombuffer(b"".join(cols[blob]), np.float64).reshape(len(rows), -1)
+    session.numeric[:, POSE_SLICE] = np.frombuffer(b"".join(cols[blob + 1]), np.float64).reshape(len(rows), -1)
+    for row, cells in enumerate(cols[blob + 2]):
+        if cells:
+            for col, text in json.loads(cells).items():
+                session.verbatim[(row, int(col))] = text
+    if meta["fact_header"]:
+        session.header_line = meta["fact_header"]
+    session.line_terminator = meta["fact_line_terminator"]
+    return session
+
+
+def export_fact_file(
+    store: Store, session_id: int, out: str | Path, header: HeaderStyle | str = HeaderStyle.QUIRKY
+) -> Path:
+    session = load_fact_session(store, session_id)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_fact_csv(session, out, header=header)
+    return out

@@ -1,0 +1,88 @@
+"""The study record: one SQLite file, schema from migrations/, WAL mode.
+
+`open_store(path)` applies pending migrations and returns a `Store`. Each
+thread that writes opens its own `Store` (sqlite3 connections are not shared
+across threads). Telemetry connections use `synchronous=NORMAL`; decisions,
+commands and e-stops go through a `durable=True` store (`synchronous=FULL`),
+so they are on disk before they are acted on.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass
+from pathlib import Path
+
+from sqlite_utils import Database
+
+from migrations import MIGRATIONS, SCHEMA_VERSION, migration_names
+
+STUDY_TABLES = (
+    "participants", "sessions", "stages", "episodes", "frames", "pose_frames", "predictions",
+    "proposals", "decisions", "commands", "acks", "events", "annotations", "models",
+)  # fmt: skip
+
+
+class StoreError(Exception):
+    """A request the store cannot satisfy (unknown id, conflicting code); the message says which."""
+
+
+@dataclass
+class Store:
+    db: Database
+    path: str
+
+    @property
+    def conn(self) -> sqlite3.Connection:
+        return self.db.conn
+
+    def schema_version(self) -> int:
+        applied = {m.name for m in MIGRATIONS.applied(self.db)}
+        return sum(1 for name in migration_names() if name in applied)
+
+    def counts(self) -> dict[str, int]:
+        return {t: self.db.execute(f"SELECT count(*) FROM [{t}]").fetchone()[0] for t in STUDY_TABLES}
+
+    def integrity_ok(self) -> bool:
+        return self.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+    def close(self) -> None:
+        self.db.close()
+
+    # ------------------------------------------------------------ small helpers used everywhere
+
+    def row(self, table: str, pk_column: str, pk: object) -> dict:
+        found = self.db.execute(f"SELECT * FROM [{table}] WHERE [{pk_column}] = ?", [pk])
+        columns = [d[0] for d in found.description]
+        values = found.fetchone()
+        if values is None:
+            raise StoreError(f"no {table[:-1] if table.endswith('s') else table} with {pk_column} {pk!r}")
+        return dict(zip(columns, values))
+
+    def session(self, session_id: int) -> dict:
+        return self.row("sessions", "id", session_id)
+
+
+def open_store(path: str | Path, *, durable: bool = False, migrate: bool = True) -> Store:
+    """Open (creating if needed) the study database at `path` and bring its schema up to date."""
+    path = str(path)
+    if path != ":memory:":
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+    conn = sqlite3.connect(path, check_same_thread=False, timeout=30.0)
+    db = Database(conn)
+    if path != ":memory:":
+        db.execute("PRAGMA journal_mode=WAL")
+    db.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
+    db.execute("PRAGMA foreign_keys=ON")
+    db.execute("PRAGMA busy_timeout=30000")
+    if migrate:
+        MIGRATIONS.apply(db)
+    return Store(db=db, path=path)
+
+
+def as_json(value: object) -> str:
+    return json.dumps(value, separators=(",", ":"), sort_keys=True)
+
+
+__all__ = ["Store", "StoreError", "open_store", "as_json", "SCHEMA_VERSION", "STUDY_TABLES"]
