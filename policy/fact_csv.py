@@ -33,7 +33,7 @@ from policy.fact_schema import (
 from policy.fact_session import FactSession
 from policy.float_text import format_floats, format_ints
 
-_THREADS = 4
+_THREADS = 2  # the lab machines have 2 cores; Arrow compute releases the GIL
 _MERGED_FIELDS = {f"{a}, {b}": (a, b) for a, b in MERGED_HEADER_PAIRS}
 
 
@@ -186,10 +186,21 @@ def _parse_categorical(column: pa.ChunkedArray, col_name: str, enum: type, sourc
 
 
 def _parse_numeric(column: pa.ChunkedArray, j: int, source: str) -> tuple[np.ndarray, dict[tuple[int, int], str]]:
+    try:
+        floats = pc.cast(column, pa.float64())  # fast path: no missing values
+    except pa.ArrowInvalid:
+        floats = _parse_numeric_with_missing(column, j, source)
+    values = floats.to_numpy(zero_copy_only=False)
+    if values.dtype != np.float64 or floats.null_count:
+        values = pc.fill_null(floats, np.nan).to_numpy(zero_copy_only=False)
+    return values, _verbatim_cells(column, format_floats(values), j)
+
+
+def _parse_numeric_with_missing(column: pa.ChunkedArray, j: int, source: str) -> pa.ChunkedArray:
     missing = pc.or_(pc.equal(column, MISSING_TEXT), pc.equal(column, ""))
     cleaned = pc.if_else(missing, pa.scalar(None, pa.string()), column)
     try:
-        floats = pc.cast(cleaned, pa.float64())
+        return pc.cast(cleaned, pa.float64())
     except pa.ArrowInvalid:
         for row, text in enumerate(cleaned.to_pylist()):
             if text is not None:
@@ -200,10 +211,6 @@ def _parse_numeric(column: pa.ChunkedArray, j: int, source: str) -> tuple[np.nda
                         source, f"{text!r} is not a number", _line_of(row), COLUMNS[j]
                     ) from None
         raise
-    values = floats.to_numpy(zero_copy_only=False)
-    if values.dtype != np.float64 or floats.null_count:
-        values = pc.fill_null(floats, np.nan).to_numpy(zero_copy_only=False)
-    return values, _verbatim_cells(column, format_floats(values), j)
 
 
 def _verbatim_cells(original: pa.ChunkedArray, canonical: pa.Array, j: int) -> dict[tuple[int, int], str]:

@@ -43,7 +43,7 @@ def import_fact_file(store: Store, path: str | Path, participant_code: str | Non
     """Import one FACT CSV as a session; returns the new session id. Raises FactFormatError for a bad file."""
     session = read_fact_csv(path)  # parse everything before touching the database
     code = participant_code or participant_code_from_name(session.name)
-    with store.conn:  # one transaction: all or nothing
+    with store.db.atomic():  # one transaction: all or nothing
         participant_id = ensure_participant(store, code)
         session_id = store.db.execute(
             "INSERT INTO sessions (participant_id, condition, source, source_name, fact_header,"

@@ -69,7 +69,8 @@ def open_store(path: str | Path, *, durable: bool = False, migrate: bool = True)
     path = str(path)
     if path != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-    conn = sqlite3.connect(path, check_same_thread=False, timeout=30.0)
+    # Autocommit mode: transactions are explicit (`with store.db.atomic():`), never implicit.
+    conn = sqlite3.connect(path, check_same_thread=False, timeout=30.0, isolation_level=None)
     db = Database(conn)
     if path != ":memory:":
         db.execute("PRAGMA journal_mode=WAL")
@@ -78,6 +79,7 @@ def open_store(path: str | Path, *, durable: bool = False, migrate: bool = True)
     db.execute("PRAGMA busy_timeout=30000")
     if migrate:
         MIGRATIONS.apply(db)
+    conn.isolation_level = None
     return Store(db=db, path=path)
 
 

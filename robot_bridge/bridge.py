@@ -1,0 +1,218 @@
+"""The robot-side process: a `RobotBackend` on the Zenoh link.
+
+Publishes pose frames and robot state at `rate_hz`, answers commands with acks,
+reports progress events, declares the robot's liveliness token, serves the
+robot-info queryable and watches the controllers' liveliness tokens. All rules
+(command gating, e-stop latch, safety holds) are in `RobotRuntime`; this module
+only wires it to Zenoh and runs the loop.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from robot_bridge.backend import RobotBackend
+from robot_bridge.link import LinkConfig, open_session
+from robot_bridge.protocol import (
+    ControlCommand,
+    Heartbeat,
+    PrimitiveCommand,
+    ProtocolError,
+    ack_key,
+    command_key,
+    controllers_key,
+    event_key,
+    heartbeat_key,
+    info_key,
+    parse_server_message,
+    pose_key,
+    robot_alive_key,
+    state_key,
+)
+from robot_bridge.runtime import RobotRuntime
+
+log = logging.getLogger(__name__)
+
+SAFETY_TICK_HZ = 50.0  # the watchdog runs at least this often, whatever the pose rate
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    robot_id: str
+    link: LinkConfig = field(default_factory=LinkConfig)
+    rate_hz: float = 30.0  # pose frames and robot state
+    pose_dtype: Literal["float32", "float64"] = "float64"
+    speed: float = 1.0  # backend time per wall-clock second (replay faster than real time)
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.rate_hz <= 200.0:
+            raise ValueError(f"pose rate {self.rate_hz} Hz: expected 1-200 Hz")
+        if not 0.01 <= self.speed <= 1000.0:
+            raise ValueError(f"speed {self.speed}: expected 0.01-1000")
+
+
+class Bridge:
+    """Run with `start()`, then `run(stop)` until `stop` is set; `close()` releases everything."""
+
+    def __init__(self, config: BridgeConfig, backend: RobotBackend):
+        self.config = config
+        self.backend = backend
+        self.runtime = RobotRuntime(backend, config.robot_id, emit_event=self._publish_event)
+        self._session = None
+        self._entities: list = []
+        self._event_pub = None
+
+    # ------------------------------------------------------------ setup
+
+    def start(self) -> None:
+        import zenoh
+
+        rid = self.config.robot_id
+        self._session = session = open_session(self.config.link)
+        reliable = dict(congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.INTERACTIVE_HIGH)
+        self._pose_pub = session.declare_publisher(
+            pose_key(rid), express=True, congestion_control=zenoh.CongestionControl.DROP,
+            priority=zenoh.Priority.DATA_HIGH,
+        )
+        self._state_pub = session.declare_publisher(state_key(rid), **reliable)
+        self._ack_pub = session.declare_publisher(ack_key(rid), express=True, **reliable)
+        self._event_pub = session.declare_publisher(event_key(rid), **reliable)
+        liveliness = session.liveliness()
+        self._entities += [
+            self._pose_pub, self._state_pub, self._ack_pub, self._event_pub,
+            session.declare_subscriber(command_key(rid), self._on_command),
+            session.declare_subscriber(heartbeat_key(rid), self._on_heartbeat),
+            session.declare_queryable(info_key(rid), self._on_info_query),
+            liveliness.declare_subscriber(controllers_key(rid), self._on_controller, history=True),
+            liveliness.declare_token(robot_alive_key(rid)),  # last: announce only when ready
+        ]
+        log.info("bridge for robot %s (%s backend) is up", rid, self.backend.name)
+
+    def close(self) -> None:
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self._entities.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+        self.backend.close()
+
+    # ------------------------------------------------------------ loop
+
+    def run(self, stop: threading.Event, max_seconds: float | None = None) -> None:
+        """Tick the backend, publish at `rate_hz`; returns when `stop` is set."""
+        tick = 1.0 / max(self.config.rate_hz, SAFETY_TICK_HZ)
+        publish_every = 1.0 / self.config.rate_hz
+        start = last = time.monotonic()
+        next_publish = start
+        while not stop.is_set():
+            now = time.monotonic()
+            if max_seconds is not None and now - start >= max_seconds:
+                return
+            try:
+                self.runtime.tick((now - last) * self.config.speed)
+                if now >= next_publish:
+                    self._publish_frame_and_state()
+                    next_publish += publish_every
+                    if next_publish < now:  # fell behind (machine busy): skip, do not burst
+                        next_publish = now + publish_every
+            except Exception:  # a backend bug must not silently stop the safety loop
+                log.exception("bridge loop step failed")
+            last = now
+            stop.wait(max(0.0, min(next_publish, now + tick) - time.monotonic()))
+
+    def _publish_frame_and_state(self) -> None:
+        self._pose_pub.put(self.runtime.pose_frame().to_bytes(self.config.pose_dtype))
+        self._state_pub.put(self.runtime.robot_state().to_bytes())
+
+    # ------------------------------------------------------------ Zenoh callbacks (Zenoh threads)
+
+    def _decode(self, sample, where: str):
+        try:
+            return parse_server_message(sample.payload.to_bytes())
+        except ProtocolError as exc:
+            self.runtime.note_malformed(where, str(exc))
+        except Exception as exc:  # e.g. bytes that are not UTF-8 JSON at all
+            self.runtime.note_malformed(where, f"{type(exc).__name__}: {exc}")
+        return None
+
+    def _on_command(self, sample) -> None:
+        message = self._decode(sample, "cmd")
+        try:
+            if isinstance(message, (PrimitiveCommand, ControlCommand)):
+                ack = self.runtime.handle_command(message)
+                self._ack_pub.put(ack.to_bytes())
+            elif isinstance(message, Heartbeat):
+                self.runtime.handle_heartbeat(message)
+        except Exception:
+            log.exception("handling a command failed")
+
+    def _on_heartbeat(self, sample) -> None:
+        message = self._decode(sample, "heartbeat")
+        if message is None:
+            return
+        if not isinstance(message, Heartbeat):
+            self.runtime.note_malformed("heartbeat", f"a {message.type!r} message on the heartbeat key")
+            return
+        self.runtime.handle_heartbeat(message)
+
+    def _on_controller(self, sample) -> None:
+        import zenoh
+
+        key = str(sample.key_expr)
+        if sample.kind == zenoh.SampleKind.PUT:
+            self.runtime.controller_appeared(key)
+        else:
+            self.runtime.controller_lost(key)
+
+    def _on_info_query(self, query) -> None:
+        try:
+            info = self.runtime.info(self.config.rate_hz, self.config.pose_dtype)
+            query.reply(info_key(self.config.robot_id), info.to_bytes())
+        except Exception:
+            log.exception("answering the info query failed")
+
+    def _publish_event(self, event) -> None:
+        if self._event_pub is not None:
+            self._event_pub.put(event.to_bytes())
+
+
+def build_backend(
+    kind: str, *, seed: int = 0, participant: int = 0, file: Path | None = None
+) -> RobotBackend:
+    """The backend named on the command line; heavy imports happen only here."""
+    if kind == "sim":
+        from robot_bridge.sim_backend import SimBackend
+
+        return SimBackend.create(seed=seed, participant=participant)
+    if kind == "replay":
+        if file is None:
+            raise ValueError("the replay backend needs --file FACT.csv")
+        from robot_bridge.replay_backend import ReplayBackend
+
+        return ReplayBackend.from_file(file)
+    raise ValueError(f"unknown backend {kind!r}: expected sim or replay")
+
+
+def run_bridge(config: BridgeConfig, backend: RobotBackend, stop: threading.Event | None = None) -> None:
+    """Start a bridge and run it until `stop` is set (or SIGINT / SIGTERM in the main thread)."""
+    stop = stop or threading.Event()
+    if threading.current_thread() is threading.main_thread():
+        import signal
+
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, lambda *_: stop.set())
+    bridge = Bridge(config, backend)
+    try:
+        bridge.start()
+        bridge.run(stop)
+    finally:
+        bridge.close()

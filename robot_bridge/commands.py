@@ -1,0 +1,50 @@
+"""`handover-console bridge`: run the robot-side process (a thin layer over `robot_bridge.bridge`)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "bridge",
+        help="run the robot side: a simulated or replayed Fetch on the Zenoh link",
+        description="Publish pose frames and robot state for one robot and execute the server's commands.",
+    )
+    p.add_argument("--backend", choices=("sim", "replay"), default="sim")
+    p.add_argument("--robot", required=True, metavar="ID", help="robot id, e.g. fetch1 (a key chunk: no '/')")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7448")
+    p.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="pose frame and state rate (default 30)")
+    p.add_argument("--file", type=Path, metavar="CSV", help="FACT CSV to play (replay backend)")
+    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time scale (replay 10 = 10x real time)")
+    p.add_argument("--seed", type=int, default=0, help="simulator seed")
+    p.add_argument("--participant", type=int, default=0, metavar="N", help="simulated participant index")
+    p.add_argument("--pose-dtype", choices=("float64", "float32"), default="float64")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config (TLS, usrpwd, ACL)")
+    p.add_argument("--log-level", default="INFO")
+    p.set_defaults(func=run_bridge_command)
+
+
+def run_bridge_command(args: argparse.Namespace) -> int:
+    import logging
+
+    from robot_bridge.bridge import BridgeConfig, build_backend, run_bridge
+    from robot_bridge.link import LinkConfig, LinkConfigError
+
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not args.connect and not args.listen:
+        raise SystemExit("handover-console bridge: error: give --connect ENDPOINT and/or --listen ENDPOINT")
+    try:
+        link = LinkConfig(connect=tuple(args.connect), listen=tuple(args.listen), config_file=args.zenoh_config)
+        config = BridgeConfig(robot_id=args.robot, link=link, rate_hz=args.rate, pose_dtype=args.pose_dtype,
+                              speed=args.speed)
+        from robot_bridge.protocol import robot_prefix
+
+        robot_prefix(args.robot)  # validates the id
+        backend = build_backend(args.backend, seed=args.seed, participant=args.participant, file=args.file)
+        run_bridge(config, backend)
+    except (LinkConfigError, ValueError, OSError) as exc:
+        raise SystemExit(f"handover-console bridge: error: {exc}") from None
+    return 0

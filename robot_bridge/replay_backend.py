@@ -1,0 +1,110 @@
+"""`ReplayBackend`: a recorded FACT session played back as a live robot and participant.
+
+Time advances with `step` (the bridge scales it by `--speed`); the current row
+is the last one whose `time (s)` is not after the playback time, so every
+published state and pose is exactly a recorded row. A recording cannot execute
+primitives: those commands are refused as unsupported. HOLD pauses playback,
+RESUME continues it, ESTOP pauses until RESET and a RESUME.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from policy.fact_csv import read_fact_csv
+from policy.fact_schema import Otp
+from policy.fact_session import FactSession
+from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
+from robot_bridge.primitives import Control, Primitive
+
+_ROBOT_COLUMNS = (
+    "base (linear)", "base (angular)", "arm (linear)", "base (x)", "base (y)", "base (theta)",
+)
+_GRIPPER = tuple(f"gripper ({a})" for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))
+_GOAL = tuple(f"handover_goal ({a})" for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))
+
+
+class ReplayBackend(RobotBackend):
+    name = "replay"
+    primitives: tuple[Primitive, ...] = ()
+    controls = (Control.HOLD, Control.RESUME, Control.ESTOP, Control.RESET)
+
+    def __init__(self, session: FactSession):
+        if len(session) == 0:
+            raise ValueError(f"FACT session {session.name!r} has no rows to replay")
+        self.session = session
+        self._t = float(session.time[0])
+        self._row = 0
+        self._paused = False
+        self._cols = {
+            name: session.values(name) for name in (*_ROBOT_COLUMNS, *_GRIPPER, *_GOAL)
+        }
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "ReplayBackend":
+        return cls(read_fact_csv(path))
+
+    @property
+    def row(self) -> int:
+        return self._row
+
+    @property
+    def finished(self) -> bool:
+        return self._row == len(self.session) - 1
+
+    def execute(self, primitive: Primitive, otp: Otp | None) -> None:
+        raise BackendRefusal("replay plays a recorded session; it cannot execute primitives", unsupported=True)
+
+    def hold(self) -> None:
+        self._paused = True
+
+    def resume(self) -> None:
+        self._paused = False
+
+    def reverse(self) -> None:
+        raise BackendRefusal("replay cannot reverse a recorded session", unsupported=True)
+
+    def stop(self) -> None:
+        self._paused = True
+
+    def reset(self) -> None:
+        pass  # stays paused: nothing resumes by itself
+
+    def step(self, dt: float) -> None:
+        if self._paused or self.finished:
+            return
+        self._t += dt
+        row = int(np.searchsorted(self.session.time, self._t, side="right")) - 1
+        self._row = min(max(row, 0), len(self.session) - 1)
+
+    def state(self) -> BackendState:
+        s, r = self.session, self._row
+        col = self._cols
+        return replace(
+            _EMPTY,
+            t=float(s.time[r]),
+            episode=int(s.episode[r]),
+            status=s.category("status", r),
+            arm_status=s.category("arm status", r),
+            base_status=s.category("base status", r),
+            otp=s.category("handover status", r),
+            base_linear=float(col["base (linear)"][r]),
+            base_angular=float(col["base (angular)"][r]),
+            arm_linear=float(col["arm (linear)"][r]),
+            base_x=float(col["base (x)"][r]),
+            base_y=float(col["base (y)"][r]),
+            base_theta=float(col["base (theta)"][r]),
+            gripper=tuple(float(col[c][r]) for c in _GRIPPER),
+            handover_goal=tuple(float(col[c][r]) for c in _GOAL),
+            held=self._paused,
+        )
+
+    def pose(self) -> np.ndarray | None:
+        keypoints = self.session.pose[self._row].reshape(25, 4).copy()
+        return None if not keypoints.any() else keypoints  # all zeros: no pose message yet
+
+
+_EMPTY = BackendState()

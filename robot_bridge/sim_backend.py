@@ -1,0 +1,80 @@
+"""`SimBackend`: the simulated Fetch, participant and experimenter (`robot_bridge.sim`) as a backend.
+
+A thin adapter: the world does the kinematics and the people; this class maps
+its refusals to `BackendRefusal` and its snapshot to `BackendState`. The e-stop
+latch lives in the bridge's runtime, which refuses every command until RESET.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from policy.fact_schema import Otp
+from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
+from robot_bridge.primitives import Primitive
+
+MAX_SUBSTEP_S = 0.05  # large steps (fast-forward) are split so the kinematics stay smooth
+
+
+class SimBackend(RobotBackend):
+    name = "sim"
+
+    def __init__(self, world):
+        from robot_bridge.sim.world import SimRefusal
+
+        self.world = world
+        self._refusal = SimRefusal
+
+    @classmethod
+    def create(cls, seed: int = 0, participant: int = 0) -> "SimBackend":
+        from robot_bridge.sim.participant import ParticipantProfile
+        from robot_bridge.sim.world import SimWorld
+
+        profile = ParticipantProfile.sample(np.random.default_rng(seed), participant)
+        return cls(SimWorld(profile, seed))
+
+    def _call(self, action: Callable[[], object]) -> None:
+        try:
+            action()
+        except self._refusal as exc:
+            raise BackendRefusal(str(getattr(exc, "reason", exc))) from None
+
+    def execute(self, primitive: Primitive, otp: Otp | None) -> None:
+        self._call(lambda: self.world.start_primitive(primitive, otp))
+
+    def hold(self) -> None:
+        self._call(self.world.hold)
+
+    def resume(self) -> None:
+        self._call(self.world.resume)
+
+    def reverse(self) -> None:
+        self._call(self.world.reverse)
+
+    def stop(self) -> None:
+        self.world.stop()
+
+    def reset(self) -> None:
+        pass  # the world stays stopped where it is; the next primitive starts from there
+
+    def step(self, dt: float) -> None:
+        while dt > 1e-9:
+            chunk = min(dt, MAX_SUBSTEP_S)
+            self.world.step(chunk)
+            dt -= chunk
+
+    def state(self) -> BackendState:
+        r = self.world.robot()
+        return BackendState(
+            t=float(self.world.t), episode=r.episode, status=r.status, arm_status=r.arm_status,
+            base_status=r.base_status, otp=r.otp, base_linear=r.base_linear, base_angular=r.base_angular,
+            arm_linear=r.arm_linear, base_x=r.base_x, base_y=r.base_y, base_theta=r.base_theta,
+            gripper=tuple(r.gripper), handover_goal=tuple(r.handover_goal), primitive=r.primitive,
+            progress=float(r.progress), held=bool(r.held),
+        )
+
+    def pose(self) -> np.ndarray | None:
+        keypoints = np.asarray(self.world.pose(), dtype=np.float64)
+        return None if not keypoints.any() else keypoints

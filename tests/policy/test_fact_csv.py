@@ -1,0 +1,124 @@
+"""FACT CSV reader/writer: headers, byte-exact round trips, and clear errors for files that are not FACT."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from policy.fact_csv import FactFormatError, fact_csv_bytes, read_fact_bytes, read_fact_csv, write_fact_csv
+from policy.fact_schema import CLEAN_HEADER_LINE, COLUMNS, QUIRKY_HEADER_LINE, Otp, Status
+from policy.float_text import format_floats
+from tests.conftest import make_fact_session
+
+
+def test_quirky_header_splits_like_the_published_files():
+    # With '|' quoting the header has 146 fields; with pandas' '"' quoting it has 148 names.
+    assert "|gripper (z), gripper (qx)|" in QUIRKY_HEADER_LINE
+    assert "|handover_goal (z), handover_goal (qx)|" in QUIRKY_HEADER_LINE
+    assert len(next(csv.reader([QUIRKY_HEADER_LINE], quotechar="|"))) == 146
+    names = next(csv.reader([QUIRKY_HEADER_LINE], quotechar='"'))
+    assert len(names) == 148
+    assert "|gripper (z)" in names and " gripper (qx)|" in names
+
+
+@pytest.mark.parametrize("header", ["quirky", "clean"])
+def test_both_header_styles_read_to_the_same_values(tmp_path, fact_session, header):
+    path = tmp_path / "p1_2022-07-25.csv"
+    write_fact_csv(fact_session, path, header=header)
+    first_line = path.read_bytes().split(b"\r\n", 1)[0].decode()
+    assert first_line == (QUIRKY_HEADER_LINE if header == "quirky" else CLEAN_HEADER_LINE)
+    back = read_fact_csv(path)
+    assert back.name == "p1_2022-07-25"
+    assert np.array_equal(back.numeric, fact_session.numeric)
+    assert np.array_equal(back.categories, fact_session.categories)
+    assert np.array_equal(back.episode, fact_session.episode)
+    assert back.category("status", 0) is Status.TO_PARTICIPANT
+    assert back.category("handover status", 0) is Otp.MIDDLE
+
+
+def test_rows_are_written_as_pythons_csv_module_writes_them(fact_session):
+    data = fact_csv_bytes(fact_session).decode()
+    reference = io.StringIO()
+    writer = csv.writer(reference, quotechar="|", quoting=csv.QUOTE_MINIMAL)
+    for i in range(len(fact_session)):
+        row = fact_session.row_dict(i)
+        writer.writerow(
+            ["N/A" if v is None else v.value if hasattr(v, "value") else v for v in (row[c] for c in COLUMNS)]
+        )
+    assert data.split("\r\n", 1)[1] == reference.getvalue()
+    assert "0.30000000000000004" in data  # time (s) as Python float repr
+
+
+def test_quirky_file_round_trips_byte_for_byte(tmp_path, fact_session):
+    text = fact_csv_bytes(fact_session)
+    # Cells a float64 alone cannot reproduce: an int in a float column, N/A and blank numbers, 1.50.
+    lines = text.split(b"\r\n")
+    fields = lines[3].split(b",")
+    fields[60], fields[61], fields[62], fields[1] = b"0", b"N/A", b"", b"0.30"
+    lines[3] = b",".join(fields)
+    odd = b"\r\n".join(lines)
+    session = read_fact_bytes(odd, "p1")
+    assert math.isnan(session.numeric[2, 61 - 8])
+    assert fact_csv_bytes(session, header="source") == odd
+    assert fact_csv_bytes(session) == odd  # the source header is the quirky one
+
+
+def test_unix_line_endings_are_kept(fact_session):
+    fact_session.line_terminator = "\n"
+    data = fact_csv_bytes(fact_session)
+    assert b"\r" not in data
+    assert fact_csv_bytes(read_fact_bytes(data, "x")) == data
+
+
+def _with_cell(data: bytes, line: int, column: int, value: bytes) -> bytes:
+    lines = data.split(b"\r\n")
+    fields = lines[line - 1].split(b",")
+    fields[column] = value
+    lines[line - 1] = b",".join(fields)
+    return b"\r\n".join(lines)
+
+
+@pytest.mark.parametrize(
+    "mutate, expected",
+    [
+        (lambda d: _with_cell(d, 5, 2, b"FLYING"), "line 5, column 'status': unknown status value 'FLYING'"),
+        (lambda d: _with_cell(d, 7, 50, b"abc"), "line 7, column 'nose (z)': 'abc' is not a number"),
+        (lambda d: _with_cell(d, 9, 0, b"one"), "line 9, column 'episode': episode 'one' is not an integer"),
+        (lambda d: _with_cell(d, 4, 7, b"UP"), "line 4, column 'handover status': unknown handover status value 'UP'"),
+        (lambda d: _with_cell(d, 12, 147, b"0.5,0.7"), "line 12: expected 148 fields, found 149"),
+        (lambda d: d.replace(b"base (theta)", b"base (phi)", 1), "line 1, column 'base (phi)': header field 14 is 'base (phi)'"),
+        (lambda d: d.split(b"\r\n", 1)[0].rsplit(b",", 3)[0] + b"\r\n", "header has 145 column names, expected 148"),
+        (lambda d: b"", "no header line"),
+    ],
+    ids=["status", "keypoint", "episode", "otp", "columns", "header-name", "header-count", "empty"],
+)
+def test_files_that_are_not_fact_are_refused_with_file_line_and_column(tmp_path, fact_session, mutate, expected):
+    path = tmp_path / "bad.csv"
+    path.write_bytes(mutate(fact_csv_bytes(fact_session)))
+    with pytest.raises(FactFormatError) as err:
+        read_fact_csv(path)
+    assert str(err.value).startswith(str(path))
+    assert expected in str(err.value)
+
+
+def test_missing_file_is_a_format_error(tmp_path):
+    with pytest.raises(FactFormatError, match="cannot read file"):
+        read_fact_csv(tmp_path / "nope.csv")
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=1, max_size=50))
+def test_vectorised_float_text_matches_python_repr(values):
+    assert format_floats(np.array(values)).to_pylist() == [repr(v) for v in values]
+
+
+def test_long_session_round_trips(tmp_path):
+    session = make_fact_session(rows=3000, episodes=10, seed=3)
+    data = fact_csv_bytes(session)
+    assert fact_csv_bytes(read_fact_bytes(data, "p")) == data
