@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Literal
 
 from robot_bridge.backend import RobotBackend
-from robot_bridge.link import LinkConfig, open_session
+from robot_bridge.link import LinkConfig, open_session, undeclare_all
 from robot_bridge.protocol import (
     ControlCommand,
     Heartbeat,
@@ -94,12 +94,7 @@ class Bridge:
         log.info("bridge for robot %s (%s backend) is up", rid, self.backend.name)
 
     def close(self) -> None:
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        self._entities.clear()
+        undeclare_all(self._entities)
         if self._session is not None:
             self._session.close()
             self._session = None

@@ -18,6 +18,7 @@ import uuid
 from collections.abc import Callable
 
 from policy.fact_schema import Otp
+from robot_bridge.link import undeclare_all
 from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import (
     HEARTBEAT_PERIOD_S,
@@ -217,9 +218,4 @@ class RobotClient:
         self._heartbeat_stop.set()
         if self._heartbeat_thread is not None:
             self._heartbeat_thread.join(timeout=1.0)
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        self._entities.clear()
+        undeclare_all(self._entities)

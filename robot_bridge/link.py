@@ -107,3 +107,13 @@ def to_queue(loop: asyncio.AbstractEventLoop, queue: asyncio.Queue) -> Callable[
             log.warning("asyncio queue full: dropped one item")
 
     return to_loop(loop, put)
+
+
+def undeclare_all(entities: list) -> None:
+    """Undeclare Zenoh entities newest first (a token before its subscribers); empties the list."""
+    for entity in reversed(entities):
+        try:
+            entity.undeclare()
+        except Exception:  # already gone with a closed session
+            pass
+    entities.clear()
