@@ -1,0 +1,308 @@
+"""The 3D view of the lab (viser): the Fetch, the two desks, the participant's skeleton, OTP targets.
+
+`LabScene` owns one `viser.ViserServer` (127.0.0.1, a free port by default;
+viser silently takes the next port when the asked one is busy, so read
+`.port`). The console embeds `http://<host>:<port>/` in an iframe.
+
+The `update_*` methods are cheap and thread-safe: they store the newest value
+and a flusher thread applies it at most `max_rate_hz` times a second, so a
+30 Hz pose stream and a 10 Hz state stream never queue up. Every node is
+created once in `__init__` and only moved or recoloured afterwards, and the
+base path is a fixed-size ring, so an hour-long session does not grow the
+scene or viser's message buffer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import viser
+
+from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES, VALUES_PER_KEYPOINT
+from robot_bridge.primitives import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS
+from server.scene_fetch import build_fetch, quat_wxyz_from_xyzw, quat_yaw, solve_arm
+
+log = logging.getLogger(__name__)
+
+OTP_NAMES = ("LEFT", "MIDDLE", "RIGHT")
+PATH_POINTS = 600  # ring buffer of base positions, one per 2 cm moved: the last few trips
+PATH_MIN_STEP_M = 0.02
+
+
+@dataclass(frozen=True)
+class LabLayout:
+    """Where the robot stops at each desk (map frame x, y, heading); the desks follow from these."""
+
+    work_stop: tuple[float, float, float] = (-1.6, 0.0, HEADING_TO_PARTICIPANT)
+    storage_stop: tuple[float, float, float] = (0.0, 0.0, HEADING_TO_STORAGE)
+    desk_distance: float = 1.05  # robot stop -> desk centre, along the heading
+    seat_distance: float = 1.75  # robot stop -> participant's seat
+    desk_size: tuple[float, float, float] = (0.7, 1.3, 0.74)  # depth, width, height
+    pose_scale_m: float = 0.5  # metres per normalised keypoint unit
+    pose_centre_height_m: float = 1.05  # where keypoint (0, 0) lies (seated chest)
+
+
+def _field(state: Any, name: str, default: Any = None) -> Any:
+    """Read a field from a dict, a pydantic model or a dataclass alike."""
+    if isinstance(state, Mapping):
+        return state.get(name, default)
+    return getattr(state, name, default)
+
+
+def _text(value: Any) -> str | None:
+    if value is None:
+        return None
+    return str(getattr(value, "value", value))
+
+
+def _along(stop: tuple[float, float, float], distance: float, lateral: float = 0.0) -> np.ndarray:
+    x, y, theta = stop
+    forward = np.array([math.cos(theta), math.sin(theta)])
+    left = np.array([-math.sin(theta), math.cos(theta)])
+    return np.array([x, y]) + forward * distance + left * lateral
+
+
+def confidence_colours(confidence: np.ndarray) -> np.ndarray:
+    """uint8 RGB per value: red (0) through amber to green (1)."""
+    c = np.clip(np.nan_to_num(confidence, nan=0.0), 0.0, 1.0)[..., None]
+    low, mid, high = np.array([220, 40, 40]), np.array([240, 180, 30]), np.array([40, 190, 80])
+    rgb = np.where(c < 0.5, low + (mid - low) * (c / 0.5), mid + (high - mid) * ((c - 0.5) / 0.5))
+    return rgb.astype(np.uint8)
+
+
+class LabScene:
+    """The viser scene of one robot's lab; see the module docstring."""
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        layout: LabLayout | None = None,
+        urdf_path: Path | str | None = None,
+        max_rate_hz: float = 30.0,
+    ):
+        self.layout = layout or LabLayout()
+        self.server = viser.ViserServer(host=host, port=port, label="handover-console lab", verbose=False)
+        self.port = self.server.get_port()
+        self.host = host
+        self._lock = threading.Lock()
+        self._pending: dict[str, Any] = {}
+        self._period = 1.0 / max_rate_hz
+        self._path: deque[np.ndarray] = deque(maxlen=PATH_POINTS)
+
+        scene = self.server.scene
+        scene.set_up_direction("+z")
+        self.server.gui.configure_theme(show_logo=False, show_share_button=False, dark_mode=True)
+        self._build_lab(scene)
+        self._robot = scene.add_frame("/fetch", show_axes=False)
+        self.fetch, self.fetch_kind = build_fetch(self.server, "/fetch", Path(urdf_path) if urdf_path else None)
+        self._goal = scene.add_frame("/fetch/handover_goal", axes_length=0.12, axes_radius=0.008, origin_radius=0.02)
+        self._otp = {
+            name: scene.add_icosphere(
+                f"/fetch/otp/{name}", radius=1.0, color=(120, 120, 130), subdivisions=2, opacity=0.85,
+                position=OTP_GOALS[name][0], scale=0.03,  # type: ignore[index]
+            )
+            for name in OTP_NAMES
+        }  # fmt: skip
+        self._otp_labels = {
+            name: scene.add_label(f"/fetch/otp/{name}_label", name, position=np.array(OTP_GOALS[name][0]) + (0, 0, 0.12))  # type: ignore[index]
+            for name in OTP_NAMES
+        }
+        self._status = scene.add_label("/fetch/status", "waiting for the robot", position=(0.0, 0.0, 1.75))
+        self._path_lines = scene.add_line_segments(
+            "/lab/base_path", np.zeros((PATH_POINTS - 1, 2, 3)), (70, 160, 255), thickness=0.015
+        )
+        self._bones = scene.add_line_segments(
+            "/lab/participant/bones", np.zeros((len(SKELETON_BONES), 2, 3)), (200, 200, 200), thickness=0.02, visible=False
+        )
+        self._keypoints = scene.add_point_cloud(
+            "/lab/participant/keypoints", np.zeros((NUM_KEYPOINTS, 3)), (200, 200, 200),
+            point_size=0.035, point_shape="circle", visible=False,
+        )  # fmt: skip
+        self._apply_robot({})
+        self._place_camera()
+
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name="lab-scene-flush", daemon=True)
+        self._flusher.start()
+
+    # ------------------------------------------------------------- public API
+
+    def update_robot(self, state: Any) -> None:
+        """Newest robot state (RobotState, BackendState or a dict with the FACT robot fields)."""
+        self._set_pending("robot", state)
+
+    def update_participant(self, pose: Any) -> None:
+        """Newest pose: (25, 4) keypoints (x, y, z in [-1, 1], confidence) or 100 values; None hides it."""
+        self._set_pending("participant", pose)
+
+    def update_otp(self, probabilities: Mapping[Any, float] | None, predicted: Any | None) -> None:
+        """OTP estimate: targets sized by probability, the predicted one highlighted."""
+        self._set_pending("otp", (probabilities, predicted))
+
+    def flush(self) -> None:
+        """Apply whatever is pending now (the flusher thread does this on its own)."""
+        with self._lock:
+            pending, self._pending = self._pending, {}
+        for kind, value in pending.items():
+            try:
+                {"robot": self._apply_robot, "participant": self._apply_participant, "otp": self._apply_otp}[kind](value)
+            except (TypeError, ValueError, KeyError, IndexError) as exc:
+                # Bad data from one message must not stop the view for the rest of the session.
+                log.warning("3D view: ignored a bad %s update: %s", kind, exc)
+
+    @property
+    def url(self) -> str:
+        return f"http://{self.host}:{self.port}/"
+
+    def node_count(self) -> int:
+        """Scene nodes currently alive (for checking that updates do not add nodes)."""
+        return len(self.server.scene._handle_from_node_name)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._flusher.join(timeout=2.0)
+        self.server.stop()
+
+    def __enter__(self) -> "LabScene":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------- internals
+
+    def _set_pending(self, kind: str, value: Any) -> None:
+        with self._lock:
+            self._pending[kind] = value
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(self._period):
+            self.flush()
+
+    def _build_lab(self, scene: viser.SceneApi) -> None:
+        lay = self.layout
+        scene.add_grid("/lab/floor", width=8.0, height=6.0, cell_size=0.5, position=(-1.0, lay.work_stop[1], 0.0),
+                       plane_color=(48, 52, 60), plane_opacity=1.0, cell_color=(80, 86, 96), section_color=(110, 118, 130))  # fmt: skip
+        for name, stop, colour in (("work_desk", lay.work_stop, (176, 132, 90)), ("storage_desk", lay.storage_stop, (120, 130, 150))):
+            self._add_desk(scene, f"/lab/{name}", _along(stop, lay.desk_distance), stop[2], colour)
+        seat = _along(lay.work_stop, lay.seat_distance)
+        self._seat = (seat, lay.work_stop[2])
+        scene.add_box("/lab/chair", color=(70, 75, 90), dimensions=(0.45, 0.45, 0.45), position=(*seat, 0.225),
+                      wxyz=quat_yaw(lay.work_stop[2]))  # fmt: skip
+        # The experimenter stands behind the storage desk: a plain figure, not tracked.
+        person = _along(lay.storage_stop, lay.desk_distance + 0.7)
+        scene.add_cylinder("/lab/experimenter/body", radius=0.18, height=1.45, color=(90, 110, 150), position=(*person, 0.725))
+        scene.add_icosphere("/lab/experimenter/head", radius=0.12, color=(230, 200, 170), position=(*person, 1.6))
+        scene.add_label("/lab/experimenter/label", "experimenter", position=(*person, 1.9))
+        scene.add_label("/lab/participant/label", "participant", position=(*seat, 1.75))
+
+    def _add_desk(self, scene: viser.SceneApi, name: str, centre: np.ndarray, heading: float, colour: tuple[int, int, int]) -> None:
+        depth, width, height = self.layout.desk_size
+        q = quat_yaw(heading)
+        scene.add_box(f"{name}/top", color=colour, dimensions=(depth, width, 0.04), position=(*centre, height - 0.02), wxyz=q)
+        c, s = math.cos(heading), math.sin(heading)
+        for i, (dx, dy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
+            lx, ly = dx * (depth / 2 - 0.05), dy * (width / 2 - 0.05)
+            pos = (centre[0] + c * lx - s * ly, centre[1] + s * lx + c * ly, (height - 0.04) / 2)
+            scene.add_box(f"{name}/leg{i}", color=(60, 60, 66), dimensions=(0.04, 0.04, height - 0.04), position=pos)
+
+    def _place_camera(self) -> None:
+        lay = self.layout
+        middle = (np.array(lay.work_stop[:2]) + np.array(lay.storage_stop[:2])) / 2
+        self.server.initial_camera.look_at = (middle[0] - 0.4, middle[1], 0.7)
+        self.server.initial_camera.position = (middle[0] + 0.6, middle[1] - 4.2, 3.0)
+
+    def _apply_robot(self, state: Any) -> None:
+        x = float(_field(state, "base_x", self.layout.storage_stop[0]))
+        y = float(_field(state, "base_y", self.layout.storage_stop[1]))
+        theta = float(_field(state, "base_theta", self.layout.storage_stop[2]))
+        if not all(map(math.isfinite, (x, y, theta))):
+            raise ValueError(f"base pose ({x}, {y}, {theta}) is not finite")
+        self._robot.position = (x, y, 0.0)
+        self._robot.wxyz = tuple(quat_yaw(theta))
+        gripper = tuple(_field(state, "gripper", None) or (0.30, 0.0, 0.90, 0.0, 0.0, 0.0, 1.0))
+        goal = tuple(_field(state, "handover_goal", None) or (*OTP_GOALS["MIDDLE"][0], *OTP_GOALS["MIDDLE"][1]))  # type: ignore[index]
+        if len(gripper) != 7 or len(goal) != 7:
+            raise ValueError("gripper and handover_goal need 7 values (x, y, z, qx, qy, qz, qw)")
+        lift = _field(state, "torso_lift", None)
+        arm = solve_arm(gripper, np.array(goal[:3]), torso_lift=lift if lift is not None else 0.10)  # type: ignore[arg-type]
+        self.fetch.update(arm)
+        self._goal.position = tuple(goal[:3])
+        self._goal.wxyz = tuple(quat_wxyz_from_xyzw(goal[3:]))
+        self._status.text = self._status_text(state)
+        self._extend_path(np.array([x, y, 0.02]))
+
+    @staticmethod
+    def _status_text(state: Any) -> str:
+        if _field(state, "estopped", False):
+            return "E-STOPPED"
+        primitive = _text(_field(state, "primitive"))
+        phase = _text(_field(state, "status")) or "idle"
+        if primitive is None:
+            return phase
+        held = " (held)" if _field(state, "held", False) else ""
+        return f"{primitive} {round(100 * float(_field(state, 'progress', 0.0)))}%{held}"
+
+    def _extend_path(self, point: np.ndarray) -> None:
+        if self._path and np.linalg.norm(self._path[-1] - point) < PATH_MIN_STEP_M:
+            return
+        self._path.append(point)
+        pts = np.array(self._path)
+        # Fixed segment count: the unused tail collapses onto the newest point.
+        full = np.repeat(pts[-1:], PATH_POINTS, axis=0)
+        full[: len(pts)] = pts
+        self._path_lines.points = np.stack([full[:-1], full[1:]], axis=1)
+
+    def _apply_participant(self, pose: Any) -> None:
+        if pose is None:
+            self._bones.visible = self._keypoints.visible = False
+            return
+        kp = np.asarray(pose, dtype=float).reshape(NUM_KEYPOINTS, VALUES_PER_KEYPOINT)
+        confidence = kp[:, 3]
+        if not np.any(confidence > 0):  # before the first pose message everything is 0
+            self._bones.visible = self._keypoints.visible = False
+            return
+        lay = self.layout
+        seat, heading = self._seat
+        # Camera beside the robot looks at the participant: image right is the robot's right,
+        # image y points down, z grows away from the camera.
+        toward_robot = -np.array([math.cos(heading), math.sin(heading), 0.0])
+        robot_right = np.array([math.sin(heading), -math.cos(heading), 0.0])
+        xyz = np.nan_to_num(kp[:, :3])
+        world = (
+            np.array([seat[0], seat[1], lay.pose_centre_height_m])
+            + np.outer(xyz[:, 0] * lay.pose_scale_m, robot_right)
+            + np.outer(-xyz[:, 1] * lay.pose_scale_m, [0.0, 0.0, 1.0])
+            + np.outer(-xyz[:, 2] * lay.pose_scale_m * 0.5, toward_robot)
+        )
+        bones = np.array(SKELETON_BONES)
+        bone_conf = np.minimum(confidence[bones[:, 0]], confidence[bones[:, 1]])
+        self._bones.points = world[bones]
+        self._bones.colors = np.repeat(confidence_colours(bone_conf)[:, None, :], 2, axis=1)
+        self._keypoints.points = world.astype(np.float32)
+        self._keypoints.colors = confidence_colours(confidence)
+        self._bones.visible = self._keypoints.visible = True
+
+    def _apply_otp(self, value: tuple[Mapping[Any, float] | None, Any | None]) -> None:
+        probabilities, predicted = value
+        probs = {_text(k): float(v) for k, v in (probabilities or {}).items()}
+        unknown = set(probs) - set(OTP_NAMES)
+        if unknown:
+            raise ValueError(f"unknown OTP names {sorted(unknown)}")
+        chosen = _text(predicted)
+        for name in OTP_NAMES:
+            p = probs.get(name)
+            handle = self._otp[name]
+            handle.scale = 0.03 + 0.07 * (p if p is not None else 0.0)
+            handle.color = (255, 200, 40) if name == chosen else (120, 120, 130)
+            self._otp_labels[name].text = name if p is None else f"{name} {round(100 * p)}%"
