@@ -181,7 +181,7 @@ class Bridge:
 
 
 def build_backend(
-    kind: str, *, seed: int = 0, participant: int = 0, file: Path | None = None
+    kind: str, *, seed: int = 0, participant: int = 0, file: Path | None = None, autoplay: bool = False
 ) -> RobotBackend:
     """The backend named on the command line; heavy imports happen only here."""
     if kind == "sim":
@@ -193,7 +193,7 @@ def build_backend(
             raise ValueError("the replay backend needs --file FACT.csv")
         from robot_bridge.replay_backend import ReplayBackend
 
-        return ReplayBackend.from_file(file)
+        return ReplayBackend.from_file(file, autoplay=autoplay)
     raise ValueError(f"unknown backend {kind!r}: expected sim or replay")
 
 

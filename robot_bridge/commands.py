@@ -18,6 +18,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7448")
     p.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="pose frame and state rate (default 30)")
     p.add_argument("--file", type=Path, metavar="CSV", help="FACT CSV to play (replay backend)")
+    p.add_argument("--autoplay", action="store_true", help="replay: play at once (default: wait for RESUME)")
     p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time scale (replay 10 = 10x real time)")
     p.add_argument("--seed", type=int, default=0, help="simulator seed")
     p.add_argument("--participant", type=int, default=0, metavar="N", help="simulated participant index")
@@ -43,7 +44,8 @@ def run_bridge_command(args: argparse.Namespace) -> int:
         from robot_bridge.protocol import robot_prefix
 
         robot_prefix(args.robot)  # validates the id
-        backend = build_backend(args.backend, seed=args.seed, participant=args.participant, file=args.file)
+        backend = build_backend(args.backend, seed=args.seed, participant=args.participant, file=args.file,
+                                autoplay=args.autoplay)
         run_bridge(config, backend)
     except (LinkConfigError, ValueError, OSError) as exc:
         raise SystemExit(f"handover-console bridge: error: {exc}") from None

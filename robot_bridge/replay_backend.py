@@ -3,8 +3,9 @@
 Time advances with `step` (the bridge scales it by `--speed`); the current row
 is the last one whose `time (s)` is not after the playback time, so every
 published state and pose is exactly a recorded row. A recording cannot execute
-primitives: those commands are refused as unsupported. HOLD pauses playback,
-RESUME continues it, ESTOP pauses until RESET and a RESUME.
+primitives: those commands are refused as unsupported. Playback starts paused
+(so a server that attaches late misses nothing) unless `autoplay`; RESUME plays,
+HOLD pauses, ESTOP pauses until RESET and a RESUME.
 """
 
 from __future__ import annotations
@@ -32,20 +33,20 @@ class ReplayBackend(RobotBackend):
     primitives: tuple[Primitive, ...] = ()
     controls = (Control.HOLD, Control.RESUME, Control.ESTOP, Control.RESET)
 
-    def __init__(self, session: FactSession):
+    def __init__(self, session: FactSession, autoplay: bool = False):
         if len(session) == 0:
             raise ValueError(f"FACT session {session.name!r} has no rows to replay")
         self.session = session
         self._t = float(session.time[0])
         self._row = 0
-        self._paused = False
+        self._paused = not autoplay
         self._cols = {
             name: session.values(name) for name in (*_ROBOT_COLUMNS, *_GRIPPER, *_GOAL)
         }
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "ReplayBackend":
-        return cls(read_fact_csv(path))
+    def from_file(cls, path: str | Path, autoplay: bool = False) -> "ReplayBackend":
+        return cls(read_fact_csv(path), autoplay=autoplay)
 
     @property
     def row(self) -> int:
