@@ -112,34 +112,12 @@ class Observer:
         self.session.close()
 
 
-def write_fact_file(path: Path, rows: int = 300, phase_rows: int = 20) -> Path:
-    """A FACT CSV whose episodes walk through every phase, `phase_rows` steps each, with random pose."""
-    import numpy as np
-
+def write_fact_file(path: Path, rows: int = 300, episodes: int = 3) -> Path:
+    """A FACT CSV whose episodes walk through every phase (the shared builder in tests/conftest.py)."""
     from policy.fact_csv import write_fact_csv
-    from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-    from policy.fact_session import FactSession
+    from tests.conftest import make_fact_session
 
-    phases = [
-        (Status.TO_PARTICIPANT, BaseStatus.TO_PARTICIPANT, ArmStatus.STATIONARY),
-        (Status.PARTICIPANT_HANDOVER, BaseStatus.STATIONARY, ArmStatus.REACHING),
-        (Status.PARTICIPANT_HANDOVER, BaseStatus.STATIONARY, ArmStatus.TUCKING),
-        (Status.ROTATE_TO_OPERATOR, BaseStatus.ROTATING, ArmStatus.STATIONARY),
-        (Status.TO_OPERATOR, BaseStatus.TO_OPERATOR, ArmStatus.STATIONARY),
-        (Status.OPERATOR_HANDOVER, BaseStatus.STATIONARY, ArmStatus.STATIONARY),
-        (Status.ROTATE_TO_PARTICIPANT, BaseStatus.ROTATING, ArmStatus.STATIONARY),
-    ]
-    session = FactSession.empty(path.stem, rows)
-    session.time = np.array([0.1 * i for i in range(rows)])
-    rng = np.random.default_rng(7)
-    session.numeric[:] = rng.uniform(-1, 1, session.numeric.shape)
-    for i in range(rows):
-        phase = i // phase_rows
-        status, base, arm = phases[phase % len(phases)]
-        session.episode[i] = phase // len(phases)
-        otp = [Otp.MIDDLE, Otp.LEFT, Otp.RIGHT][int(session.episode[i]) % 3]
-        session.categories[i] = [status.code, -1, -1, arm.code, base.code, otp.code]
-    write_fact_csv(session, path)
+    write_fact_csv(make_fact_session(name=path.stem, rows=rows, episodes=episodes), path)
     return path
 
 

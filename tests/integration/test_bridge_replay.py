@@ -20,7 +20,7 @@ def _runs(rows):
 
 
 def test_replay_of_a_fact_file_reproduces_its_state_sequence(tmp_path):
-    path = write_fact_file(tmp_path / "p3_2022-07-27.csv", rows=420, phase_rows=20)
+    path = write_fact_file(tmp_path / "p3_2022-07-27.csv", rows=420, episodes=3)  # 20 rows per phase
     session = read_fact_csv(path)
     expected = _runs(
         (int(session.episode[i]), session.category("status", i), session.category("arm status", i),
