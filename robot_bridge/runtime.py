@@ -158,9 +158,13 @@ class RobotRuntime:
                 self._safety_hold(HoldReason.HEARTBEAT_STALE)
             self.backend.step(dt)
             after = self.backend.state()
-            if before.primitive is not None and after.primitive is None and not self._estopped:
+            if before.primitive is not None and after.primitive is not before.primitive and not self._estopped:
                 self._event(EventKind.DONE, after, primitive=before.primitive, progress=1.0)
                 self._command_id = None
+            if after.primitive is not None and after.primitive is not before.primitive:
+                # the backend chained one by itself (the sim's experimenter runs STORAGE_EXCHANGE)
+                self._progress_bucket = 0
+                self._event(EventKind.STARTED, after)
             elif after.moving and int(after.progress * 10) != self._progress_bucket:
                 self._progress_bucket = int(after.progress * 10)
                 self._event(EventKind.PROGRESS, after)

@@ -57,7 +57,7 @@ class SimBackend(RobotBackend):
         self.world.stop()
 
     def reset(self) -> None:
-        pass  # the world stays stopped where it is; the next primitive starts from there
+        self.world.reset()
 
     def step(self, dt: float) -> None:
         while dt > 1e-9:

@@ -1,0 +1,80 @@
+"""Robot-side safety with a real server process: SIGKILL (liveliness gone) and SIGSTOP (heartbeats stop)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from robot_bridge.primitives import Control, Primitive
+from robot_bridge.protocol import EventKind, HoldReason
+from tests.integration.bridge_rig import REPO, STARTUP_TIMEOUT_S, start_bridge_and_observer, wait_until
+
+pytestmark = pytest.mark.integration
+HOLD_BUDGET_S = 0.5
+
+
+@pytest.fixture
+def moving_sim_robot():
+    """A sim bridge whose APPROACH was started by a server stub subprocess; yields (observer, stub)."""
+    bridge, observer = start_bridge_and_observer("fetch1", "sim", "--rate", "30", "--seed", "3")
+    stub = subprocess.Popen(
+        [sys.executable, "-m", "tests.integration.bridge_server_stub", bridge.endpoint, "fetch1", "APPROACH", "LEFT"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        line = stub.stdout.readline().strip()  # blocks until the stub reports (or dies)
+        assert line == "MOVING", f"server stub said {line!r}: {stub.stdout.read() if stub.poll() is not None else ''}"
+        observer.states.wait_for(
+            lambda s: s.primitive is Primitive.APPROACH and not s.held and s.base_linear != 0 and s.controllers == 1,
+            STARTUP_TIMEOUT_S, "the robot driving toward the participant",
+        )
+        yield observer, stub
+    finally:
+        if stub.poll() is None:
+            stub.kill()
+        stub.wait()
+        observer.close()
+        bridge.stop()
+
+
+def _held_event(observer, reason: HoldReason):
+    return observer.events.wait_for(
+        lambda e: e.kind is EventKind.HELD and e.hold_reason is reason, 3.0, f"a HELD ({reason.value}) event"
+    )
+
+
+def test_killing_the_server_process_holds_the_robot_within_half_a_second(moving_sim_robot):
+    observer, stub = moving_sim_robot
+    killed_at = time.time()
+    os.kill(stub.pid, signal.SIGKILL)
+    event = _held_event(observer, HoldReason.SERVER_LOST)
+    assert event.stamp - killed_at < HOLD_BUDGET_S, f"held {event.stamp - killed_at:.3f} s after the kill"
+    held = observer.states.wait_for(lambda s: s.held and s.stamp > event.stamp, 2.0, "a held state")
+    assert held.hold_reason is HoldReason.SERVER_LOST and held.controllers == 0
+    # it stays put: no motion without an explicit command
+    time.sleep(0.6)
+    later = observer.states.snapshot()[-1]
+    assert later.held and (later.base_x, later.base_theta) == (held.base_x, held.base_theta)
+    # a new controller resumes it explicitly
+    observer.client.attach()
+    wait_until(lambda: observer.states.snapshot()[-1].controllers == 1, 3.0, "the new controller seen")
+    ack = observer.client.send_and_wait(Control.RESUME, timeout=2.0)
+    assert ack is not None and ack.accepted
+    observer.states.wait_for(lambda s: s.stamp > ack.received_at and not s.held and s.base_x != held.base_x,
+                             3.0, "the robot moving again")
+
+
+def test_a_hung_server_whose_heartbeats_stop_makes_the_robot_hold_within_half_a_second(moving_sim_robot):
+    observer, stub = moving_sim_robot
+    stopped_at = time.time()
+    os.kill(stub.pid, signal.SIGSTOP)  # liveliness stays (link lease ~10 s); heartbeats stop
+    try:
+        event = _held_event(observer, HoldReason.HEARTBEAT_STALE)
+    finally:
+        os.kill(stub.pid, signal.SIGKILL)
+    assert event.stamp - stopped_at < HOLD_BUDGET_S, f"held {event.stamp - stopped_at:.3f} s after the stop"
