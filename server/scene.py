@@ -39,14 +39,17 @@ PATH_MIN_STEP_M = 0.02
 
 @dataclass(frozen=True)
 class LabLayout:
-    """Where the robot stops at each desk (map frame x, y, heading); the desks follow from these."""
+    """Where the robot stops at each desk (map frame x, y, heading); the desks follow from these.
 
-    work_stop: tuple[float, float, float] = (-1.6, 0.0, HEADING_TO_PARTICIPANT)
-    storage_stop: tuple[float, float, float] = (0.0, 0.0, HEADING_TO_STORAGE)
+    The defaults are the simulator's nominal lab (robot_bridge/sim/fetch.py `LabLayout`).
+    """
+
+    work_stop: tuple[float, float, float] = (-1.85, 3.20, HEADING_TO_PARTICIPANT)
+    storage_stop: tuple[float, float, float] = (-0.40, 3.20, HEADING_TO_STORAGE)
     desk_distance: float = 1.05  # robot stop -> desk centre, along the heading
     seat_distance: float = 1.75  # robot stop -> participant's seat
     desk_size: tuple[float, float, float] = (0.7, 1.3, 0.74)  # depth, width, height
-    pose_scale_m: float = 0.5  # metres per normalised keypoint unit
+    pose_scale_m: float = 0.6  # metres per normalised keypoint unit
     pose_centre_height_m: float = 1.05  # where keypoint (0, 0) lies (seated chest)
 
 
@@ -102,6 +105,8 @@ class LabScene:
         scene = self.server.scene
         scene.set_up_direction("+z")
         self.server.gui.configure_theme(show_logo=False, show_share_button=False, dark_mode=True)
+        self.server.gui.main_panel.minimize()  # the console shows the controls; the view is the scene
+        scene.configure_default_lights(enabled=True, cast_shadow=True)
         self._build_lab(scene)
         self._robot = scene.add_frame("/fetch", show_axes=False)
         self.fetch, self.fetch_kind = build_fetch(self.server, "/fetch", Path(urdf_path) if urdf_path else None)
@@ -192,7 +197,7 @@ class LabScene:
     def _build_lab(self, scene: viser.SceneApi) -> None:
         lay = self.layout
         scene.add_grid("/lab/floor", width=8.0, height=6.0, cell_size=0.5, position=(-1.0, lay.work_stop[1], 0.0),
-                       plane_color=(48, 52, 60), plane_opacity=1.0, cell_color=(80, 86, 96), section_color=(110, 118, 130))  # fmt: skip
+                       plane_color=(92, 98, 110), plane_opacity=1.0, cell_color=(120, 126, 138), section_color=(150, 158, 170))  # fmt: skip
         for name, stop, colour in (("work_desk", lay.work_stop, (176, 132, 90)), ("storage_desk", lay.storage_stop, (120, 130, 150))):
             self._add_desk(scene, f"/lab/{name}", _along(stop, lay.desk_distance), stop[2], colour)
         seat = _along(lay.work_stop, lay.seat_distance)
@@ -201,7 +206,7 @@ class LabScene:
                       wxyz=quat_yaw(lay.work_stop[2]))  # fmt: skip
         # The experimenter stands behind the storage desk: a plain figure, not tracked.
         person = _along(lay.storage_stop, lay.desk_distance + 0.7)
-        scene.add_cylinder("/lab/experimenter/body", radius=0.18, height=1.45, color=(90, 110, 150), position=(*person, 0.725))
+        scene.add_cylinder("/lab/experimenter/body", radius=0.15, height=1.45, color=(90, 110, 150), position=(*person, 0.725))
         scene.add_icosphere("/lab/experimenter/head", radius=0.12, color=(230, 200, 170), position=(*person, 1.6))
         scene.add_label("/lab/experimenter/label", "experimenter", position=(*person, 1.9))
         scene.add_label("/lab/participant/label", "participant", position=(*seat, 1.75))
@@ -219,8 +224,8 @@ class LabScene:
     def _place_camera(self) -> None:
         lay = self.layout
         middle = (np.array(lay.work_stop[:2]) + np.array(lay.storage_stop[:2])) / 2
-        self.server.initial_camera.look_at = (middle[0] - 0.4, middle[1], 0.7)
-        self.server.initial_camera.position = (middle[0] + 0.6, middle[1] - 4.2, 3.0)
+        self.server.initial_camera.look_at = (middle[0] - 0.8, middle[1], 0.7)
+        self.server.initial_camera.position = (middle[0] - 0.9, middle[1] - 4.3, 2.6)
 
     def _apply_robot(self, state: Any) -> None:
         x = float(_field(state, "base_x", self.layout.storage_stop[0]))

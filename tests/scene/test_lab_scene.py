@@ -25,7 +25,7 @@ def _state(i: int) -> dict:
     goal = (*OTP_GOALS["LEFT"][0], *OTP_GOALS["LEFT"][1])
     gripper = tuple(np.array((*TUCKED_GRIPPER, 0, 0, 0, 1)) * (1 - s) + np.array(goal) * s)
     return {
-        "base_x": -1.6 * s, "base_y": 0.0, "base_theta": -3.07 * s + 0.15 * (1 - s),
+        "base_x": -0.4 - 1.45 * s, "base_y": 3.2, "base_theta": -3.07 * s + 0.15 * (1 - s),
         "gripper": gripper, "handover_goal": goal, "primitive": "REACH", "progress": s, "held": i % 7 == 0,
     }  # fmt: skip
 
@@ -67,7 +67,7 @@ def test_robot_state_moves_the_fetch_and_labels_it(scene: LabScene) -> None:
     state = _state(80)
     scene.update_robot(state)
     scene.flush()
-    assert np.allclose(scene._robot.position, (state["base_x"], 0.0, 0.0))
+    assert np.allclose(scene._robot.position, (state["base_x"], 3.2, 0.0))
     assert scene._status.text.startswith("REACH ")
     scene.update_robot({**state, "estopped": True})
     scene.flush()
