@@ -10,7 +10,8 @@ from __future__ import annotations
 import csv
 import io
 from collections import defaultdict
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
 
@@ -60,15 +61,45 @@ class HeaderStyle(str, Enum):
 
 
 def read_fact_csv(path: str | Path) -> FactSession:
-    path = Path(path)
+    return read_fact_bytes(read_file_bytes(path), name=Path(path).stem, source=str(path))
+
+
+def read_file_bytes(path: str | Path) -> bytes:
     try:
-        data = path.read_bytes()
+        return Path(path).read_bytes()
     except OSError as exc:
         raise FactFormatError(str(path), f"cannot read file ({exc.strerror})") from exc
-    return read_fact_bytes(data, name=path.stem, source=str(path))
 
 
 def read_fact_bytes(data: bytes, name: str, source: str | None = None) -> FactSession:
+    with ThreadPoolExecutor(_THREADS) as pool:
+        session, pending = read_fact_values(data, name, source, pool)
+        session.verbatim = pending.result()
+    return session
+
+
+@dataclass
+class PendingVerbatim:
+    """The non-canonical cells of a session, still being found on a thread pool.
+
+    Finding them means formatting every number back to text, the slowest part
+    of reading; a caller with other work (the importer's database insert) does
+    it meanwhile and collects the result after.
+    """
+
+    jobs: list[Future]
+
+    def result(self) -> dict[tuple[int, int], str]:
+        cells: dict[tuple[int, int], str] = {}
+        for job in self.jobs:
+            cells.update(job.result())
+        return cells
+
+
+def read_fact_values(
+    data: bytes, name: str, source: str | None, pool: ThreadPoolExecutor
+) -> tuple[FactSession, PendingVerbatim]:
+    """Parse and validate every value; the verbatim cells come later from `PendingVerbatim`."""
     source = source or name
     header_end = data.find(b"\n")
     if header_end < 0:
@@ -83,31 +114,30 @@ def read_fact_bytes(data: bytes, name: str, source: str | None = None) -> FactSe
     table = _parse_body(data, source)
     n = table.num_rows
     columns = table.columns
-    with ThreadPoolExecutor(_THREADS) as pool:
-        numeric_jobs = [
-            pool.submit(_parse_numeric, columns[j], j, source) for j in [1, *range(FIRST_NUMERIC, NUM_COLUMNS)]
-        ]
-        episode, episode_verbatim = _parse_episode(columns[0], source)
-        categories = np.empty((n, len(CATEGORICAL_COLUMNS)), np.int8)
-        for k, (col_name, enum) in enumerate(CATEGORICAL_COLUMNS):
-            categories[:, k] = _parse_categorical(columns[2 + k], col_name, enum, source)
-        parsed = [job.result() for job in numeric_jobs]
-    verbatim: dict[tuple[int, int], str] = dict(episode_verbatim)
-    for _, cells in parsed:
-        verbatim.update(cells)
+    float_columns = [1, *range(FIRST_NUMERIC, NUM_COLUMNS)]
+    numeric_jobs = [pool.submit(_parse_numeric, columns[j], j, source) for j in float_columns]
+    episode = _parse_episode(columns[0], source)
+    categories = np.empty((n, len(CATEGORICAL_COLUMNS)), np.int8)
+    for k, (col_name, enum) in enumerate(CATEGORICAL_COLUMNS):
+        categories[:, k] = _parse_categorical(columns[2 + k], col_name, enum, source)
+    parsed = [job.result() for job in numeric_jobs]
     numeric = np.empty((n, NUM_COLUMNS - FIRST_NUMERIC), np.float64)
-    for k, (values, _) in enumerate(parsed[1:]):
+    for k, values in enumerate(parsed[1:]):
         numeric[:, k] = values
-    return FactSession(
+    pending = PendingVerbatim(
+        [pool.submit(_verbatim_cells, columns[0], format_ints, episode, 0)]
+        + [pool.submit(_verbatim_cells, columns[j], format_floats, v, j) for j, v in zip(float_columns, parsed)]
+    )
+    session = FactSession(
         name=name,
         episode=episode,
-        time=parsed[0][0],
+        time=parsed[0],
         categories=categories,
         numeric=numeric,
-        verbatim=verbatim,
         header_line=header_line,
         line_terminator=terminator,
     )
+    return session, pending
 
 
 def _check_header(header_line: str, source: str) -> None:
@@ -157,7 +187,7 @@ def _line_of(row: int) -> int:
     return row + 2  # 1-based, after the header
 
 
-def _parse_episode(column: pa.ChunkedArray, source: str) -> tuple[np.ndarray, dict[tuple[int, int], str]]:
+def _parse_episode(column: pa.ChunkedArray, source: str) -> np.ndarray:
     try:
         values = pc.cast(column, pa.int64())
     except pa.ArrowInvalid:
@@ -165,8 +195,7 @@ def _parse_episode(column: pa.ChunkedArray, source: str) -> tuple[np.ndarray, di
             if not text.strip().lstrip("-").isdigit():
                 raise FactFormatError(source, f"episode {text!r} is not an integer", _line_of(row), COLUMNS[0])
         raise
-    episode = values.to_numpy()
-    return episode, _verbatim_cells(column, format_ints(episode), 0)
+    return values.to_numpy()
 
 
 def _parse_categorical(column: pa.ChunkedArray, col_name: str, enum: type, source: str) -> np.ndarray:
@@ -185,7 +214,7 @@ def _parse_categorical(column: pa.ChunkedArray, col_name: str, enum: type, sourc
     return out
 
 
-def _parse_numeric(column: pa.ChunkedArray, j: int, source: str) -> tuple[np.ndarray, dict[tuple[int, int], str]]:
+def _parse_numeric(column: pa.ChunkedArray, j: int, source: str) -> np.ndarray:
     try:
         floats = pc.cast(column, pa.float64())  # fast path: no missing values
     except pa.ArrowInvalid:
@@ -193,7 +222,7 @@ def _parse_numeric(column: pa.ChunkedArray, j: int, source: str) -> tuple[np.nda
     values = floats.to_numpy(zero_copy_only=False)
     if values.dtype != np.float64 or floats.null_count:
         values = pc.fill_null(floats, np.nan).to_numpy(zero_copy_only=False)
-    return values, _verbatim_cells(column, format_floats(values), j)
+    return values
 
 
 def _parse_numeric_with_missing(column: pa.ChunkedArray, j: int, source: str) -> pa.ChunkedArray:
@@ -213,8 +242,8 @@ def _parse_numeric_with_missing(column: pa.ChunkedArray, j: int, source: str) ->
         raise
 
 
-def _verbatim_cells(original: pa.ChunkedArray, canonical: pa.Array, j: int) -> dict[tuple[int, int], str]:
-    differs = pc.not_equal(original, canonical)
+def _verbatim_cells(original: pa.ChunkedArray, formatter, values: np.ndarray, j: int) -> dict[tuple[int, int], str]:
+    differs = pc.not_equal(original, formatter(values))
     if not pc.any(differs).as_py():
         return {}
     rows = pc.indices_nonzero(differs).to_pylist()

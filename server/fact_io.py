@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import json
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from migrations.m001_study_record import ROBOT_STATE_COLUMNS
 from policy.episodes import summarise_episodes
-from policy.fact_csv import HeaderStyle, read_fact_csv, write_fact_csv
+from policy.fact_csv import HeaderStyle, read_fact_values, read_file_bytes, write_fact_csv
 from policy.fact_schema import CATEGORICAL_COLUMNS, MISSING_CODE, NUMERIC_INDEX, Quality
 from policy.fact_session import POSE_SLICE, FactSession
 from server.store import Store, StoreError
@@ -41,18 +42,38 @@ def ensure_participant(store: Store, code: str) -> int:
 
 def import_fact_file(store: Store, path: str | Path, participant_code: str | None = None) -> int:
     """Import one FACT CSV as a session; returns the new session id. Raises FactFormatError for a bad file."""
-    session = read_fact_csv(path)  # parse everything before touching the database
-    code = participant_code or participant_code_from_name(session.name)
-    with store.db.atomic():  # one transaction: all or nothing
-        participant_id = ensure_participant(store, code)
-        session_id = store.db.execute(
-            "INSERT INTO sessions (participant_id, condition, source, source_name, fact_header,"
-            " fact_line_terminator, started_at, ended_at) VALUES (?, 'imported', 'import', ?, ?, ?, ?, ?)",
-            [participant_id, session.name, session.header_line, session.line_terminator, time.time(), time.time()],
-        ).lastrowid
-        insert_frames(store, session_id, session)
-        insert_episode_summaries(store, session_id, session)
+    data = read_file_bytes(path)
+    with ThreadPoolExecutor(2) as pool:
+        # Every value is parsed and checked before the database is touched; the
+        # search for non-canonical cell texts runs on the pool during the insert.
+        session, pending_verbatim = read_fact_values(data, Path(path).stem, str(path), pool)
+        code = participant_code or participant_code_from_name(session.name)
+        with store.db.atomic():  # one transaction: all or nothing
+            participant_id = ensure_participant(store, code)
+            session_id = store.db.execute(
+                "INSERT INTO sessions (participant_id, condition, source, source_name, fact_header,"
+                " fact_line_terminator, started_at, ended_at) VALUES (?, 'imported', 'import', ?, ?, ?, ?, ?)",
+                [participant_id, session.name, session.header_line, session.line_terminator, time.time(), time.time()],
+            ).lastrowid
+            insert_frames(store, session_id, session)
+            insert_episode_summaries(store, session_id, session)
+            session.verbatim = pending_verbatim.result()
+            update_verbatim(store, session_id, session.verbatim)
     return session_id
+
+
+def _verbatim_json(verbatim: dict[tuple[int, int], str]) -> dict[int, str]:
+    by_row: dict[int, dict[str, str]] = {}
+    for (row, col), text in verbatim.items():
+        by_row.setdefault(row, {})[str(col)] = text
+    return {row: json.dumps(cells, sort_keys=True) for row, cells in by_row.items()}
+
+
+def update_verbatim(store: Store, session_id: int, verbatim: dict[tuple[int, int], str], first_step: int = 0) -> None:
+    store.conn.executemany(
+        "UPDATE frames SET verbatim = ? WHERE session_id = ? AND step = ?",
+        [(text, session_id, first_step + row) for row, text in _verbatim_json(verbatim).items()],
+    )
 
 
 def insert_frames(store: Store, session_id: int, session: FactSession, first_step: int = 0) -> None:
@@ -65,11 +86,8 @@ def insert_frames(store: Store, session_id: int, session: FactSession, first_ste
     emotion = np.ascontiguousarray(session.numeric[:, EMOTION_SLICE])
     pose = np.ascontiguousarray(session.pose)
     verbatim: list[str | None] = [None] * n
-    by_row: dict[int, dict[str, str]] = {}
-    for (row, col), text in session.verbatim.items():
-        by_row.setdefault(row, {})[str(col)] = text
-    for row, cells in by_row.items():
-        verbatim[row] = json.dumps(cells, sort_keys=True)
+    for row, text in _verbatim_json(session.verbatim).items():
+        verbatim[row] = text
     rows = zip(
         [session_id] * n,
         range(first_step, first_step + n),
