@@ -46,10 +46,10 @@ def wait_until(predicate: Callable[[], object], timeout: float, what: str, poll:
 class BridgeProcess:
     """`handover-console bridge` in a subprocess listening on a free loopback port."""
 
-    def __init__(self, robot_id: str, backend: str, *extra: str):
+    def __init__(self, robot_id: str, backend: str, *extra: str, scheme: str = "tcp"):
         self.robot_id = robot_id
         self.port = free_port()
-        self.endpoint = endpoint(self.port)
+        self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
         cmd = [sys.executable, "-m", "server.cli", "bridge", "--backend", backend, "--robot", robot_id,
                "--listen", self.endpoint, "--log-level", "WARNING", *extra]
         self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -122,8 +122,8 @@ def write_fact_file(path: Path, rows: int = 300, episodes: int = 3) -> Path:
 
 
 def start_bridge_and_observer(robot_id: str, backend: str, *extra: str, config_file: Path | None = None,
-                              server_id: str | None = None) -> tuple[BridgeProcess, Observer]:
-    bridge = BridgeProcess(robot_id, backend, *extra)
+                              server_id: str | None = None, scheme: str = "tcp") -> tuple[BridgeProcess, Observer]:
+    bridge = BridgeProcess(robot_id, backend, *extra, scheme=scheme)
     observer = None
     try:
         observer = Observer(bridge.endpoint, robot_id, config_file=config_file, server_id=server_id)
