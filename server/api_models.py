@@ -58,7 +58,8 @@ class ProposalStatus(str, Enum):
     REJECTED = "rejected"  # "not now"
     VETOED = "vetoed"  # auto mode, operator stopped it (before or while it ran)
     EXPIRED = "expired"
-    SUPERSEDED = "superseded"  # the robot moved on (phase changed, manual command, mode switch)
+    SUPERSEDED = "superseded"  # the robot moved on (phase changed, manual command, mode switch, robot lost)
+    EXECUTED = "executed"  # approved and the robot finished the primitive
 
 
 class Quality(str, Enum):
@@ -85,6 +86,10 @@ ManualControl = Literal["HOLD", "RESUME", "REVERSE"]
 
 
 # ---------------------------------------------------------------- REST: health, auth, config
+
+
+class ErrorView(_Model):
+    detail: str  # what was wrong (401 token, 403 role, 404 unknown id, 409 not possible now)
 
 
 class RobotHealth(_Model):

@@ -14,6 +14,7 @@ import importlib
 COMMAND_MODULES = (
     "server.commands",
     "robot_bridge.commands",
+    "robot_bridge.sim.commands",
     "policy.commands",
 )
 

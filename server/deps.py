@@ -1,0 +1,63 @@
+"""FastAPI dependencies as `Annotated` aliases: the runtime, and the caller's role and client id."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated
+
+from fastapi import Depends, Header, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from server.api_models import Role
+from server.runtime import ServerRuntime
+
+_bearer = HTTPBearer(auto_error=False, description="A role token from the login URL the server printed.")
+
+
+@dataclass(frozen=True)
+class Principal:
+    role: Role
+    client_id: str
+
+
+def get_runtime(request: Request) -> ServerRuntime:
+    return request.app.state.runtime
+
+
+RuntimeDep = Annotated[ServerRuntime, Depends(get_runtime)]
+
+
+def client_id_or_default(client_id: str | None, role: Role) -> str:
+    if client_id:
+        cleaned = "".join(ch for ch in client_id if ch.isalnum() or ch in "-_.")[:64]
+        if cleaned:
+            return cleaned
+    return f"anon-{role.value}"
+
+
+def _principal(
+    runtime: RuntimeDep,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+    x_client_id: Annotated[str | None, Header(description="The browser tab's id; the control lease belongs to it.")] = None,
+) -> Principal:
+    token = credentials.credentials if credentials else None
+    role = runtime.tokens.role_of(token)
+    if role is None:
+        detail = "missing token: send 'Authorization: Bearer <token>'" if not token else "unknown token"
+        raise HTTPException(401, detail, headers={"WWW-Authenticate": "Bearer"})
+    return Principal(role, client_id_or_default(x_client_id, role))
+
+
+def _require(*roles: Role):
+    def check(principal: Annotated[Principal, Depends(_principal)]) -> Principal:
+        if principal.role not in roles:
+            allowed = " or ".join(r.value for r in roles)
+            raise HTTPException(403, f"this needs the {allowed} role; your token is {principal.role.value}")
+        return principal
+
+    return check
+
+
+AnyRole = Annotated[Principal, Depends(_require(Role.OPERATOR, Role.OBSERVER, Role.VIEWER))]
+Operator = Annotated[Principal, Depends(_require(Role.OPERATOR))]
+Annotator = Annotated[Principal, Depends(_require(Role.OPERATOR, Role.OBSERVER))]

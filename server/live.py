@@ -1,0 +1,538 @@
+"""`LiveSession`: one robot's live loop - state mirror, policy, proposals, modes, commands, record.
+
+Inputs arrive on the event loop (Zenoh callbacks are handed over by the
+runtime): `on_state`, `on_pose`, `on_ack`, `on_event`, `on_alive`, and `tick`
+every ~50 ms. Operator actions are the `async` methods; they raise
+`ActionError` (HTTP status + reason). Every command is written durably before
+it is published; nothing but ESTOP/RESET is published while the e-stop latch
+is set, and nothing from a prediction older than `max_prediction_age_s`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+import uuid
+from typing import Any, Protocol
+
+import numpy as np
+
+from policy.fact_schema import Otp
+from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, Control, DecisionPoint, Primitive
+from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, PrimitiveCommand, ProgressEvent, RobotState
+from server import live_record as rec
+from server.api_models import (
+    ActionResult, ClassifierView, CommandMsg, CommandView, DecisionMsg, DecisionView, EpisodeMsg, EpisodeView, Mode,
+    PoseMsg, PredictionMsg, PredictionView, ProposalMsg, ProposalStatus, ProposalView, RobotMsg, RobotStateMsg,
+    RobotStateView, RobotView,
+)  # fmt: skip
+from server.control import ActionError, EstopLatch, Lease
+from server.live_episodes import INSERT_FRAME_SQL, STEP_S, EpisodeTracker, FactRowBuilder, decision_point
+from server.store import as_json
+
+log = logging.getLogger(__name__)
+NEEDS_OTP = (Primitive.APPROACH, Primitive.REACH)
+RUNNING_GRACE_S = 1.0  # a primitive command counts as running at least this long
+TIMING_CLASSIFIER = {
+    DecisionPoint.START_EPISODE: "episode_start",
+    DecisionPoint.START_TRANSFER: "transfer_start",
+    DecisionPoint.TRANSFER_COMPLETE: "transfer_complete",
+}
+
+
+class CommandLink(Protocol):
+    """The server's end of a robot link (robot_bridge.client.RobotClient)."""
+
+    def make_command(self, action: Primitive | Control, otp: Otp | None = None) -> Command: ...
+
+    def publish(self, command: Command) -> None: ...
+
+
+class LiveSession:
+    def __init__(self, robot_id: str, *, settings, recorder, hub, policy, link: CommandLink, scene=None,
+                 model_version: str | None = None):  # fmt: skip
+        self.robot_id, self.settings, self.recorder, self.hub = robot_id, settings, recorder, hub
+        self.policy, self.link, self.scene = policy, link, scene
+        self.model_version = model_version or getattr(policy, "model_version", None)
+        self.mode: Mode = Mode(settings.default_mode)
+        self.lease, self.estop = Lease(), EstopLatch()
+        self.alive = False
+        self.state: RobotState | None = None
+        self.state_received_at: float | None = None
+        self.pose: np.ndarray | None = None
+        self.proposal: ProposalView | None = None  # pending, or approved and running
+        self.running_command: str | None = None
+        self.last_prediction: PredictionView | None = None
+        self.last_prediction_at: float | None = None
+        self.last_command: CommandView | None = None
+        self.commands: dict[str, CommandView] = {}
+        self.cooldown_until = 0.0
+        self.session_id: int | None = None
+        self.session_started_at = 0.0
+        self.episodes = EpisodeTracker()
+        self.rows: FactRowBuilder | None = None
+        self._next_policy_t = -math.inf
+        self._last_pose_t = -math.inf
+        self._sent_state_at = self._sent_pose_at = 0.0
+        self._auto_task: asyncio.Task | None = None
+        self._command_sent_at = 0.0
+        self.published: list[tuple[Command, bool]] = []  # (command, e-stop latched when sent), last 100: for tests
+
+    # ------------------------------------------------------------ session binding
+
+    def session_time(self, now: float | None = None) -> float:
+        return ((now or time.time()) - self.session_started_at) if self.session_id is not None else 0.0
+
+    def bind_session(self, session_id: int, started_at: float, condition: str | None = None) -> None:
+        self.finish_episode()
+        self.session_id, self.session_started_at = session_id, started_at
+        self.episodes, self.rows = EpisodeTracker(), FactRowBuilder(session_id)
+        if condition in {m.value for m in Mode}:
+            self.mode = Mode(condition)
+        self._publish_robot()
+
+    def unbind_session(self) -> None:
+        self.finish_episode()
+        self.session_id, self.rows = None, None
+
+    def finish_episode(self) -> None:
+        if self.session_id is not None and self.episodes.started:
+            self._record_episode_end(self.episodes.finish())
+
+    # ------------------------------------------------------------ inputs from the robot
+
+    def on_alive(self, alive: bool) -> None:
+        if alive == self.alive:
+            return
+        self.alive = alive
+        if not alive:
+            running = self.state.primitive.value if self.state and self.state.primitive else None
+            self._resolve_proposal(ProposalStatus.SUPERSEDED)
+            self.running_command = None
+            self._event("robot_lost", {"running_primitive": running})
+        else:
+            self._event("robot_found", {})
+        self._publish_robot()
+
+    def on_state(self, state: RobotState) -> None:
+        now = time.time()
+        self.state, self.state_received_at = state, now
+        if state.estopped:
+            if self.estop.latched and not self.estop.robot_confirmed:
+                self.estop.confirm()
+                self._publish_robot()
+        point = decision_point(state)
+        p = self.proposal
+        if p and p.status == ProposalStatus.PENDING and point != p.decision_point:
+            self._resolve_proposal(ProposalStatus.SUPERSEDED)
+        elif point is not None and self.running_command and now - self._command_sent_at > RUNNING_GRACE_S:
+            # The robot is idle at a decision point again: the primitive ended even if its DONE event was lost.
+            self.running_command = None
+            if p and p.status == ProposalStatus.APPROVED:
+                self._resolve_proposal(ProposalStatus.EXECUTED if point != p.decision_point else ProposalStatus.SUPERSEDED)
+        if now - self._sent_state_at >= 1.0 / self.settings.ws_state_hz:
+            self._sent_state_at = now
+            self.hub.publish(RobotStateMsg(robot_id=self.robot_id, state=self._state_view()))
+        self._scene("update_robot", state)
+
+    def on_pose(self, frame: PoseFrame) -> None:
+        now = time.time()
+        self.pose = frame.keypoints
+        if self.session_id is not None:
+            self.recorder.telemetry(rec.INSERT_POSE, (self.session_id, frame.seq, frame.stamp, now, frame.keypoints.tobytes()))
+        if now - self._sent_pose_at >= 1.0 / self.settings.ws_pose_hz:
+            self._sent_pose_at = now
+            self.hub.publish(PoseMsg(robot_id=self.robot_id, frame_seq=frame.seq, stamp=frame.stamp,
+                                     keypoints=frame.keypoints.tolist(), detected=frame.detected))  # fmt: skip
+            self._scene("update_participant", frame.keypoints)
+        if frame.t < self._last_pose_t - 1.0 and hasattr(self.policy, "reset"):
+            self.policy.reset()  # the bridge restarted: its clock began again
+            self._next_policy_t = -math.inf
+        self._last_pose_t = frame.t
+        if frame.t + 1e-6 >= self._next_policy_t:  # one policy step per 0.1 s of robot time
+            self._next_policy_t = (math.floor(frame.t / STEP_S + 1e-6) + 1) * STEP_S
+            self._policy_step(frame, now)
+
+    def on_ack(self, ack: CommandAck) -> None:
+        view = self.commands.get(ack.command_id)
+        if view is None:
+            return  # another server's command
+        view = view.model_copy(update={"acked": ack.accepted, "ack_reason": ack.reason.value if ack.reason else None})
+        self.commands[ack.command_id] = view
+        if self.last_command and self.last_command.command_id == ack.command_id:
+            self.last_command = view
+        self.recorder.telemetry(rec.INSERT_ACK, (ack.command_id, self.robot_id, time.time(), int(ack.accepted),
+                                                 (ack.reason.value + ": " + ack.detail) if ack.reason else ack.detail, ack.received_at))  # fmt: skip
+        self.hub.publish(CommandMsg(command=view))
+        if view.name == Control.ESTOP.value and ack.accepted:
+            self.estop.confirm()
+            self._publish_robot()
+        elif view.name == Control.RESET.value and ack.accepted:
+            self.estop.clear()
+            self._event("estop_reset", {"command_id": ack.command_id})
+            self._publish_robot()
+        elif not ack.accepted:
+            self._event("fault", {"command_id": ack.command_id, "command": view.name, "refused": view.ack_reason, "detail": ack.detail})
+            if ack.command_id == self.running_command:
+                self.running_command = None
+                self._resolve_proposal(ProposalStatus.SUPERSEDED)
+
+    def on_event(self, event: ProgressEvent) -> None:
+        if event.kind == EventKind.DONE and event.command_id and event.command_id == self.running_command:
+            self.running_command = None
+            self._resolve_proposal(ProposalStatus.EXECUTED)
+
+    def tick(self, now: float | None = None) -> None:
+        """Expiry, the auto-mode grace period and the 10 Hz FACT rows."""
+        now = now or time.time()
+        p = self.proposal
+        if p is not None and p.status == ProposalStatus.PENDING:
+            if p.expires_at is not None and now >= p.expires_at:
+                self._resolve_proposal(ProposalStatus.EXPIRED, decision="expire", actor="server")
+                self.cooldown_until = now + self.settings.reject_cooldown_s
+            elif p.execute_at is not None and now >= p.execute_at and self._auto_task is None:
+                self._auto_task = asyncio.get_running_loop().create_task(self._auto_execute(p.id))
+        if self.rows is not None and self.state is not None:
+            due = int((now - self.session_started_at) / STEP_S)
+            for _ in range(min(due - self.rows.step + 1, 50)):  # catch up after a stall, bounded
+                self._write_row()
+
+    # ------------------------------------------------------------ operator actions
+
+    async def acquire_lease(self, client_id: str, take_over: bool = False) -> None:
+        previous = self.lease.acquire(client_id, take_over, self.robot_id)
+        if previous is not None:
+            await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "lease",
+                                                                  {"holder": client_id, "taken_from": previous}))  # fmt: skip
+        else:
+            self._event("lease", {"holder": client_id})
+        self._publish_robot()
+
+    async def release_lease(self, client_id: str) -> None:
+        self.lease.release(client_id, self.robot_id)
+        self._event("lease", {"holder": None, "released_by": client_id})
+        self._publish_robot()
+
+    async def _command_rights(self, client_id: str) -> None:
+        if self.lease.holder is None:
+            await self.acquire_lease(client_id)  # a free lease goes to the first client that commands
+        self.lease.check(client_id, self.robot_id)
+
+    async def set_mode(self, client_id: str, mode: Mode) -> None:
+        await self._command_rights(client_id)
+        if mode != self.mode:
+            self._resolve_proposal(ProposalStatus.SUPERSEDED)
+            previous, self.mode = self.mode, mode
+            await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "mode",
+                                                                  {"from": previous.value, "to": mode.value, "by": client_id}))  # fmt: skip
+        self._publish_robot()
+
+    async def estop_now(self, client_id: str) -> ActionResult:
+        """Any operator client, no lease: latch first, then record durably, then send."""
+        self.estop.request(client_id)
+        self._resolve_proposal(ProposalStatus.SUPERSEDED)
+        self.running_command = None
+        self._publish_robot()
+        decision = self._decision(client_id, "estop")
+        result = await self._issue(Control.ESTOP, None, decision, event=("estop", {"by": client_id}))
+        return result
+
+    async def reset_estop(self, client_id: str) -> ActionResult:
+        await self._command_rights(client_id)
+        if not self.estop.latched:
+            raise ActionError(409, f"robot {self.robot_id} is not e-stopped")
+        return await self._issue(Control.RESET, None, self._decision(client_id, "reset"))
+
+    async def control(self, client_id: str, control: Control) -> ActionResult:
+        await self._command_rights(client_id)
+        if control not in (Control.HOLD, Control.RESUME, Control.REVERSE):
+            raise ActionError(422, f"{control.value} is not a primitive control; use the e-stop routes")
+        return await self._issue(control, None, self._decision(client_id, control.value.lower()))
+
+    async def manual(self, client_id: str, primitive: Primitive, otp: Otp | None) -> ActionResult:
+        """Wizard-of-Oz: any primitive, any mode. A pending proposal is superseded and recorded as corrected."""
+        await self._command_rights(client_id)
+        otp = (otp or Otp.MIDDLE) if primitive in NEEDS_OTP else None
+        pending = self.proposal if self.proposal and self.proposal.status == ProposalStatus.PENDING else None
+        decision = self._decision(client_id, "manual", pending, primitive, otp)
+        result = await self._issue(primitive, otp, decision, proposal_status=ProposalStatus.SUPERSEDED if pending else None)
+        self.running_command = result.command_id
+        return result
+
+    async def approve(self, client_id: str, proposal_id: str, otp: Otp | None = None) -> ActionResult:
+        await self._command_rights(client_id)
+        p = self._pending(proposal_id)
+        chosen = (otp or p.otp) if p.primitive in NEEDS_OTP else None
+        action = "change_otp" if otp is not None and otp != p.otp else "approve"
+        return await self._execute(p, client_id, action, chosen)
+
+    async def reject(self, client_id: str, proposal_id: str) -> ActionResult:
+        await self._command_rights(client_id)
+        p = self._pending(proposal_id)
+        decision_id = await self._resolve_durably(p, ProposalStatus.REJECTED, self._decision(client_id, "reject", p))
+        self.cooldown_until = time.time() + self.settings.reject_cooldown_s
+        return ActionResult(decision_id=decision_id, detail="rejected")
+
+    async def veto(self, client_id: str) -> ActionResult:
+        """Stop the policy: a pending proposal is vetoed; a running one is held."""
+        await self._command_rights(client_id)
+        p = self.proposal
+        if p is not None and p.status == ProposalStatus.PENDING:
+            decision_id = await self._resolve_durably(p, ProposalStatus.VETOED, self._decision(client_id, "veto", p))
+            self.cooldown_until = time.time() + self.settings.reject_cooldown_s
+            return ActionResult(decision_id=decision_id, detail="vetoed before execution")
+        moving = self.state is not None and self.state.primitive is not None and not self.state.held
+        if p is None and not moving:
+            raise ActionError(409, f"robot {self.robot_id}: nothing to veto (no proposal, no running primitive)")
+        result = await self._issue(Control.HOLD, None, self._decision(client_id, "veto", p),
+                                   proposal_status=ProposalStatus.VETOED if p else None)  # fmt: skip
+        self.running_command = None
+        return result
+
+    # ------------------------------------------------------------ proposals
+
+    def _policy_step(self, frame: PoseFrame, received_at: float) -> None:
+        point = decision_point(self.state) if self.state is not None and self.alive else None
+        try:
+            step = self.policy.push(frame.keypoints, frame.t, point)
+        except ValueError as exc:  # FrameRejected: a bad frame never stops the loop
+            log.warning("%s", exc)
+            return
+        if not step.ready:
+            return
+        classifiers = [
+            ClassifierView(name=o.classifier, classes=list(o.classes), probabilities=list(o.probabilities),
+                           thresholds=list(o.thresholds), decision=o.decision)
+            for o in step.outputs.values()
+        ]  # fmt: skip
+        otp_out = step.outputs.get("otp")
+        otp_probs = dict(zip(otp_out.classes, otp_out.probabilities)) if otp_out else None
+        self.last_prediction = PredictionView(
+            robot_id=self.robot_id, decision_point=point, model_version=step.model_version, frame_seq=frame.seq,
+            frame_stamp=frame.stamp, classifiers=classifiers, otp_probabilities=otp_probs,
+        )  # fmt: skip
+        self.last_prediction_at = received_at
+        if self.session_id is not None:
+            t = self.session_time(received_at)
+            for o in step.outputs.values():
+                self.recorder.telemetry(rec.INSERT_PREDICTION, (
+                    self.session_id, t, received_at, step.model_version, point.value if point else "", o.classifier,
+                    as_json(list(o.probabilities)), as_json(list(o.thresholds)), step.vote_window_s, o.decision))  # fmt: skip
+        self.hub.publish(PredictionMsg(prediction=self.last_prediction))
+        self._scene("update_otp", otp_probs, otp_out.decision if otp_out else None)
+        if point is not None and step.go:
+            self._propose(point, step)
+
+    def _propose(self, point: DecisionPoint, step) -> None:
+        now = time.time()
+        if (self.mode == Mode.TELEOP or self.estop.latched or self.proposal is not None or now < self.cooldown_until
+                or self.running_command is not None):  # fmt: skip
+            return
+        primitive = PRIMITIVE_FOR_DECISION[point]
+        timing = step.outputs[TIMING_CLASSIFIER[point]]
+        otp = Otp(step.otp) if primitive in NEEDS_OTP and step.otp else (Otp.MIDDLE if primitive in NEEDS_OTP else None)
+        self.proposal = ProposalView(
+            id=uuid.uuid4().hex, robot_id=self.robot_id, session_id=self.session_id, decision_point=point,
+            primitive=primitive, otp=otp, confidence=float(timing.probabilities[timing.classes.index("go")]),
+            probabilities={o.classifier: list(o.probabilities) for o in step.outputs.values()},
+            model_version=step.model_version, mode=self.mode, created_at=now,
+            expires_at=now + self.settings.proposal_expiry_s if self.mode == Mode.ASSIST else None,
+            execute_at=now + self.settings.grace_period_s if self.mode == Mode.AUTO else None,
+            status=ProposalStatus.PENDING, resolved_at=None,
+        )  # fmt: skip
+        p = self.proposal
+        if self.session_id is not None:
+            self.recorder.telemetry(rec.INSERT_PROPOSAL, (
+                p.id, self.session_id, now, self.session_time(now), point.value, primitive.value, otp.value if otp else None,
+                p.confidence, as_json(p.probabilities), p.model_version, p.mode.value, p.expires_at or p.execute_at))  # fmt: skip
+        self.hub.publish(ProposalMsg(proposal=p))
+        self._publish_robot()
+
+    def _pending(self, proposal_id: str) -> ProposalView:
+        p = self.proposal
+        if p is None or p.id != proposal_id:
+            raise ActionError(409, f"proposal {proposal_id} is not the current proposal of robot {self.robot_id}")
+        if p.status != ProposalStatus.PENDING:
+            raise ActionError(409, f"proposal {proposal_id} is {p.status.value}, not pending")
+        return p
+
+    async def _auto_execute(self, proposal_id: str) -> None:
+        try:
+            p = self._pending(proposal_id)
+            if self.mode == Mode.AUTO:
+                await self._execute(p, "policy", "auto_execute", p.otp)
+        except ActionError as exc:
+            log.info("auto execution of %s not done: %s", proposal_id, exc.detail)
+            if self.proposal is not None and self.proposal.id == proposal_id and self.proposal.status == ProposalStatus.PENDING:
+                self._resolve_proposal(ProposalStatus.SUPERSEDED, decision="auto_skipped", actor="policy")
+        finally:
+            self._auto_task = None
+
+    async def _execute(self, p: ProposalView, actor: str, action: str, otp: Otp | None) -> ActionResult:
+        age = math.inf if self.last_prediction_at is None else time.time() - self.last_prediction_at
+        if age > self.settings.max_prediction_age_s:
+            raise ActionError(409, f"the latest prediction is {age:.2f} s old (limit {self.settings.max_prediction_age_s} s): not sending")
+        if self.state is None or decision_point(self.state) != p.decision_point:
+            raise ActionError(409, f"robot {self.robot_id} is no longer at {p.decision_point.value}")
+        decision = self._decision(actor, action, p, p.primitive, otp)
+        result = await self._issue(p.primitive, otp, decision, proposal_status=ProposalStatus.APPROVED)
+        self.running_command = result.command_id
+        return result
+
+    def _resolve_proposal(self, status: ProposalStatus, decision: str | None = None, actor: str = "server") -> None:
+        """Non-durable status change (expiry, supersession, completion); the proposal stops being current."""
+        p = self.proposal
+        if p is None:
+            return
+        self.proposal = None
+        now = time.time()
+        p = p.model_copy(update={"status": status, "resolved_at": now})
+        if self.session_id is not None:
+            self.recorder.telemetry(rec.UPDATE_PROPOSAL, (status.value, now, p.id))
+            if decision:
+                row = self._decision(actor, decision, p)
+                self.recorder.durable_future(lambda s: rec.insert_decision(s, row, now))
+        self.hub.publish(ProposalMsg(proposal=p))
+        self._publish_robot()
+
+    async def _resolve_durably(self, p: ProposalView, status: ProposalStatus, decision: rec.DecisionRow) -> int | None:
+        now = time.time()
+
+        def write(store):
+            store.conn.execute(rec.UPDATE_PROPOSAL, [status.value, now, p.id])
+            return rec.insert_decision(store, decision, now)
+
+        decision_id = await self.recorder.durable(write) if self.session_id is not None else None
+        if self.proposal is not None and self.proposal.id == p.id:
+            self.proposal = None
+        self.hub.publish(ProposalMsg(proposal=p.model_copy(update={"status": status, "resolved_at": now})))
+        self._publish_decision(decision, decision_id, now)
+        self._publish_robot()
+        return decision_id
+
+    # ------------------------------------------------------------ commands
+
+    def _decision(self, actor: str, action: str, p: ProposalView | None = None, primitive: Primitive | Control | None = None,
+                  otp: Otp | None = None) -> rec.DecisionRow:  # fmt: skip
+        now = time.time()
+        details: dict[str, Any] = {"mode": self.mode.value}
+        if self.last_prediction is not None:  # what the policy thought at this moment: the correction's context
+            details["prediction"] = {c.name: c.probabilities for c in self.last_prediction.classifiers}
+            details["decision_point"] = self.last_prediction.decision_point.value if self.last_prediction.decision_point else None
+        return rec.DecisionRow(
+            session_id=self.session_id, time_s=self.session_time(now), actor=actor, action=action,
+            proposal_id=p.id if p else None, proposed_primitive=p.primitive.value if p else None,
+            proposed_otp=p.otp.value if p and p.otp else None,
+            executed_primitive=primitive.value if primitive is not None else None, executed_otp=otp.value if otp else None,
+            reaction_time_s=round(now - p.created_at, 4) if p else None, details=details,
+        )  # fmt: skip
+
+    async def _issue(self, action: Primitive | Control, otp: Otp | None, decision: rec.DecisionRow,
+                     proposal_status: ProposalStatus | None = None, event: tuple[str, dict] | None = None) -> ActionResult:  # fmt: skip
+        safety = action in (Control.ESTOP, Control.RESET)
+        if self.estop.latched and not safety:
+            raise ActionError(409, f"robot {self.robot_id} is e-stopped: reset the e-stop first")
+        if not self.alive and action != Control.ESTOP:
+            raise ActionError(409, f"robot {self.robot_id} is not alive (no liveliness token)")
+        if decision.executed_primitive is None:
+            decision.executed_primitive = action.value
+        command = self.link.make_command(action, otp)
+        proposal_id = decision.proposal_id if proposal_status is not None else None
+        now = time.time()
+
+        def write(store):
+            decision_id = rec.insert_decision(store, decision, now)
+            rec.insert_command(store, command, self.robot_id, self.session_id, decision_id)
+            if proposal_id:
+                store.conn.execute(rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id])
+            if event:
+                rec.insert_event(store, self.session_id, self.robot_id, decision.time_s, event[0], {**event[1], "command_id": command.command_id})
+            return decision_id
+
+        decision_id = await self.recorder.durable(write)
+        if self.estop.latched and not safety:  # an e-stop arrived while we were writing
+            self._event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
+            raise ActionError(409, f"robot {self.robot_id} was e-stopped: command withheld")
+        self.link.publish(command)
+        self._command_sent_at = time.time()
+        self.published = (self.published + [(command, self.estop.latched and not safety)])[-100:]
+        view = CommandView(
+            command_id=command.command_id, robot_id=self.robot_id, kind=command.type,
+            name=command.primitive.value if isinstance(command, PrimitiveCommand) else command.control.value,
+            otp=otp.value if otp else None, issued_at=command.issued_at, acked=None,
+        )  # fmt: skip
+        self.commands[command.command_id] = self.last_command = view
+        if len(self.commands) > 500:
+            self.commands.pop(next(iter(self.commands)))
+        if proposal_status is not None and self.proposal is not None and self.proposal.id == decision.proposal_id:
+            self.proposal = self.proposal.model_copy(update={"status": proposal_status, "resolved_at": now})
+            self.hub.publish(ProposalMsg(proposal=self.proposal))
+            if proposal_status != ProposalStatus.APPROVED:
+                self.proposal = None
+        self.hub.publish(CommandMsg(command=view))
+        self._publish_decision(decision, decision_id, now)
+        self._publish_robot()
+        return ActionResult(decision_id=decision_id, command_id=command.command_id, detail=f"sent {view.name}")
+
+    # ------------------------------------------------------------ record and views
+
+    def _write_row(self) -> None:
+        started, finished = self.episodes.observe(0.1 * self.rows.step, self.state)
+        if finished is not None:
+            self._record_episode_end(finished)
+        if started is not None:
+            self.recorder.telemetry(rec.INSERT_EPISODE, (self.session_id, started, 0.1 * self.rows.step))
+            self.hub.publish(EpisodeMsg(episode=EpisodeView(
+                session_id=self.session_id, number=started, start_time_s=0.1 * self.rows.step, end_time_s=None,
+                handover_type=None, otp=None, length_s=None, pause_work_s=None, pause_storage_s=None, annotation=None)))  # fmt: skip
+        self.recorder.telemetry(INSERT_FRAME_SQL, self.rows.row(self.episodes.number, self.state, self.pose))
+
+    def _record_episode_end(self, s) -> None:
+        if s is None or self.session_id is None:
+            return
+        self.recorder.telemetry(rec.INSERT_EPISODE, (self.session_id, s.number, s.start_time_s))
+        self.recorder.telemetry(rec.FINISH_EPISODE, (s.end_time_s, s.handover_type, s.otp, s.length_s, s.pause_work_s,
+                                                     s.pause_storage_s, self.session_id, s.number))  # fmt: skip
+        self.hub.publish(EpisodeMsg(episode=EpisodeView(
+            session_id=self.session_id, number=s.number, start_time_s=s.start_time_s, end_time_s=s.end_time_s,
+            handover_type=s.handover_type, otp=s.otp, length_s=s.length_s, pause_work_s=s.pause_work_s,
+            pause_storage_s=s.pause_storage_s, annotation=None)))  # fmt: skip
+
+    def _event(self, kind: str, details: dict) -> None:
+        self.recorder.telemetry(rec.INSERT_EVENT, (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)))
+
+    def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:
+        self.hub.publish(DecisionMsg(decision=DecisionView(
+            id=decision_id or 0, session_id=d.session_id, proposal_id=d.proposal_id, created_at=now, actor=d.actor,
+            action=d.action, proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp,
+            executed_primitive=d.executed_primitive, executed_otp=d.executed_otp, reaction_time_s=d.reaction_time_s)))  # fmt: skip
+
+    def _publish_robot(self) -> None:
+        self.hub.publish(RobotMsg(robot=self.view()))
+
+    def _scene(self, method: str, *args) -> None:
+        if self.scene is None:
+            return
+        try:
+            getattr(self.scene, method)(*args)
+        except Exception:  # the 3D view must never stop the live loop
+            log.exception("scene.%s failed", method)
+
+    def _state_view(self) -> RobotStateView | None:
+        s = self.state
+        if s is None:
+            return None
+        return RobotStateView(
+            seq=s.seq, stamp=s.stamp, received_at=self.state_received_at or 0.0, t=s.t, episode=s.episode, status=s.status,
+            arm_status=s.arm_status, base_status=s.base_status, otp=s.otp, base_x=s.base_x, base_y=s.base_y,
+            base_theta=s.base_theta, gripper=list(s.gripper), handover_goal=list(s.handover_goal), primitive=s.primitive,
+            progress=s.progress, held=s.held, hold_reason=s.hold_reason.value if s.hold_reason else None, estopped=s.estopped,
+        )  # fmt: skip
+
+    def view(self) -> RobotView:
+        return RobotView(
+            robot_id=self.robot_id, alive=self.alive, mode=self.mode, lease=self.lease.view(), estop=self.estop.view(),
+            session_id=self.session_id, state=self._state_view(), proposal=self.proposal, last_command=self.last_command,
+        )  # fmt: skip

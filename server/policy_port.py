@@ -1,0 +1,86 @@
+"""What a LiveSession needs from the policy: `push(frame, timestamp, decision_point) -> PolicyStep`.
+
+The real one is `policy.runtime.PolicyRunner` over a model bundle. `ConstantPolicy`
+always says "go" at every decision point with a fixed OTP: a scripted stand-in
+for studies that need deterministic proposals, and for the server's tests.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from policy.runtime import DECISION_CLASSIFIERS, ClassifierOutput, PolicyStep, decision_point_name
+
+OTP_CLASSES = ("LEFT", "MIDDLE", "RIGHT")
+BINARY_CLASSES = ("go", "wait")
+
+
+class PolicyLike(Protocol):
+    vote_window_s: float
+    thresholds: dict[str, tuple[float, ...]]
+
+    def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep: ...
+
+
+class ConstantPolicy:
+    """Says "go" with probability `go_p` and picks `otp` at every decision point."""
+
+    model_version = "constant-1"
+
+    def __init__(self, robot_id: str = "robot", go_p: float = 0.9, otp: str = "MIDDLE", vote_window_s: float = 0.5):
+        self.robot_id, self.go_p, self.otp, self.vote_window_s = robot_id, go_p, otp, vote_window_s
+        self.thresholds = {
+            "episode_start": (0.6, 0.4), "transfer_start": (0.6, 0.4), "transfer_complete": (0.6, 0.4),
+            "otp": (0.4, 0.5, 0.1),
+        }  # fmt: skip
+
+    def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep:
+        point = decision_point_name(decision_point)
+        outputs: dict[str, ClassifierOutput] = {}
+        for name in DECISION_CLASSIFIERS.get(point, ()) if point else ():
+            if name == "otp":
+                probs = tuple(0.8 if c == self.otp else 0.1 for c in OTP_CLASSES)
+                classes, decision = OTP_CLASSES, self.otp
+            else:
+                probs, classes = (self.go_p, 1.0 - self.go_p), BINARY_CLASSES
+                decision = "go" if self.go_p > self.thresholds[name][0] else "wait"
+            outputs[name] = ClassifierOutput(
+                classifier=name, classes=classes, probabilities=probs, step_class=decision, decision=decision,
+                votes=1, thresholds=self.thresholds[name],
+            )  # fmt: skip
+        return PolicyStep(
+            robot_id=self.robot_id, timestamp=timestamp, decision_point=point, model_version=self.model_version,
+            outputs=outputs, vote_window_s=self.vote_window_s, missing_keypoints=0, window_steps=5,
+        )  # fmt: skip
+
+
+class PolicyFactory:
+    """Makes one policy per robot from the settings (the bundle is loaded once, shared)."""
+
+    def __init__(self, kind: str, model_path: Path | None, thresholds: dict[str, list[float]], vote_window_s: float | None):
+        self.kind, self._thresholds, self._vote_window_s = kind, thresholds, vote_window_s
+        self.bundle = None
+        self.model_path: Path | None = None
+        if kind == "bundle":
+            from policy.bundle import default_bundle_path, load_bundle
+
+            self.model_path = Path(model_path) if model_path else default_bundle_path()
+            self.bundle = load_bundle(self.model_path)  # raises BundleError with a clear message
+
+    @property
+    def model_version(self) -> str:
+        return self.bundle.version if self.bundle is not None else ConstantPolicy.model_version
+
+    def for_robot(self, robot_id: str) -> PolicyLike:
+        if self.bundle is None:
+            policy: PolicyLike = ConstantPolicy(robot_id, vote_window_s=self._vote_window_s or 0.5)
+            return policy
+        from policy.runtime import PolicyRunner
+
+        runner = PolicyRunner(self.bundle, robot_id, vote_window_s=self._vote_window_s)
+        for classifier, values in self._thresholds.items():
+            runner.set_thresholds(classifier, values)
+        return runner

@@ -1,0 +1,15 @@
+"""All REST routers and the WebSocket, collected in one place (docs/API.md lists them)."""
+
+from fastapi import APIRouter
+
+from server.api_models import ErrorView
+from server.routes import health, proposals, robots, sessions, ws
+
+ERRORS = {code: {"model": ErrorView} for code in (401, 403, 404, 409)}
+
+api_router = APIRouter(prefix="/api")
+api_router.include_router(health.router)
+api_router.include_router(sessions.router, responses=ERRORS)
+api_router.include_router(robots.router, responses=ERRORS)
+api_router.include_router(proposals.router, responses=ERRORS)
+ws_router = ws.router

@@ -1,0 +1,280 @@
+"""`ServerRuntime`: everything one server process runs - built per app, started and stopped by its lifespan.
+
+One Zenoh session; robots discovered by their liveliness tokens; a LiveSession
+and a `RobotClient` (heartbeats, controller token) per robot; the study-record
+writer; the WebSocket hub; the optional viser scene; a 20 Hz ticker.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+import uuid
+from collections.abc import Callable
+from typing import TypeVar
+
+from migrations import SCHEMA_VERSION
+from robot_bridge.protocol import PROTOCOL_VERSION, all_robots_alive_key, robot_id_from_key
+from server import live_record as rec
+from server.api_models import Mode
+from server.auth import TokenBook, prepare_tokens
+from server.control import ActionError
+from server.hub import Hub
+from server.live import CommandLink, LiveSession
+from server.policy_port import PolicyFactory
+from server.recorder import Recorder, read_store
+from server.settings import Settings, SettingsError
+from server.store import Store, open_store
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+TICK_S = 0.05
+
+
+class ServerRuntime:
+    def __init__(self, settings: Settings, rotate_tokens: bool = False):
+        self.settings = settings
+        self.rotate_tokens = rotate_tokens
+        self.server_id = settings.server_id or f"server-{uuid.uuid4().hex[:8]}"
+        self.hub = Hub()
+        self.recorder = Recorder(settings.database, settings.telemetry_flush_s)
+        self.lives: dict[str, LiveSession] = {}
+        self.clients: dict[str, object] = {}
+        self.tokens = TokenBook()
+        self.policies: PolicyFactory | None = None
+        self.scene = None
+        self.zenoh_session = None
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.port = settings.port
+        self._reader: Store | None = None
+        self._read_lock = threading.Lock()
+        self._ticker: asyncio.Task | None = None
+        self._entities: list = []
+        self._creating: dict[str, asyncio.Task] = {}
+
+    # ------------------------------------------------------------ lifecycle
+
+    async def start(self) -> None:
+        self.loop = asyncio.get_running_loop()
+        setup = open_store(self.settings.database)  # applies migrations
+        try:
+            self.tokens = prepare_tokens(setup, self.settings, rotate=self.rotate_tokens)
+            setup.db.execute("UPDATE sessions SET ended_at = ? WHERE source = 'live' AND ended_at IS NULL", [time.time()])
+            setup.conn.commit()  # sessions of a previous (crashed) run end here
+        finally:
+            setup.close()
+        self._reader = read_store(self.settings.database)
+        try:
+            self.policies = PolicyFactory(self.settings.policy, self.settings.model_path, self.settings.thresholds,
+                                          self.settings.vote_window_s)  # fmt: skip
+        except ValueError as exc:  # BundleError
+            raise SettingsError(f"cannot load the policy: {exc}") from None
+        self.recorder.start()
+        self._register_model()
+        if self.settings.scene_enabled:
+            self._start_scene()
+        if self.settings.zenoh_enabled:
+            self._open_zenoh()
+        self._ticker = self.loop.create_task(self._tick_forever())
+
+    async def stop(self) -> None:
+        if self._ticker:
+            self._ticker.cancel()
+        for entity in self._entities:
+            _quietly(entity.undeclare)
+        for client in self.clients.values():
+            _quietly(client.close)
+        for live in self.lives.values():
+            live.unbind_session()
+        if self.zenoh_session is not None:
+            _quietly(self.zenoh_session.close)
+        if self.scene is not None:
+            _quietly(self.scene.close)
+        self.recorder.close()
+        if self._reader is not None:
+            self._reader.close()
+
+    def _open_zenoh(self) -> None:
+        from robot_bridge.link import LinkConfig, LinkConfigError, open_session, to_loop
+
+        try:
+            link = LinkConfig(connect=tuple(self.settings.zenoh_connect), listen=tuple(self.settings.zenoh_listen),
+                              config_file=self.settings.zenoh_config_file)  # fmt: skip
+            self.zenoh_session = open_session(link)
+        except LinkConfigError as exc:
+            raise SettingsError(str(exc)) from None
+        import zenoh
+
+        def on_liveliness(sample) -> None:
+            try:
+                robot_id = robot_id_from_key(str(sample.key_expr))
+            except ValueError:
+                return
+            self._robot_liveliness(robot_id, sample.kind == zenoh.SampleKind.PUT)
+
+        self._entities.append(self.zenoh_session.liveliness().declare_subscriber(
+            all_robots_alive_key(), to_loop(self.loop, on_liveliness), history=True))  # fmt: skip
+
+    def _start_scene(self) -> None:
+        try:
+            from server.scene import LabScene
+        except ImportError:
+            log.warning("3D scene not available (server/scene.py missing)")
+            return
+        try:
+            self.scene = LabScene(host=self.settings.host, port=self.settings.scene_port)
+        except Exception:
+            log.exception("3D scene failed to start; continuing without it")
+
+    def _register_model(self) -> None:
+        assert self.policies is not None
+        version, path = self.policies.model_version, str(self.policies.model_path or "")
+        manifest = self.policies.bundle.manifest.model_dump_json() if self.policies.bundle is not None else "{}"
+        fingerprint = ""
+        if self.policies.bundle is not None:
+            fingerprint = str(self.policies.bundle.manifest.training_data.get("fingerprint", ""))
+        self.recorder.telemetry(
+            "INSERT OR IGNORE INTO models (version, path, fingerprint, manifest, created_at) VALUES (?, ?, ?, ?, ?)",
+            (version, path, fingerprint, manifest, time.time()),
+        )
+
+    # ------------------------------------------------------------ robots
+
+    def _robot_liveliness(self, robot_id: str, alive: bool) -> None:
+        live = self.lives.get(robot_id)
+        if live is not None:
+            live.on_alive(alive)
+        elif alive and robot_id not in self._creating:
+            self._creating[robot_id] = self.loop.create_task(self._discover(robot_id))
+
+    async def _discover(self, robot_id: str) -> None:
+        from robot_bridge.client import RobotClient
+        from robot_bridge.link import to_loop
+
+        try:
+            client = RobotClient(self.zenoh_session, robot_id, self.server_id)
+            self.clients[robot_id] = client
+            live = await self.add_robot(robot_id, client)
+            client.on_state(to_loop(self.loop, live.on_state))
+            client.on_pose(to_loop(self.loop, live.on_pose))
+            client.on_event(to_loop(self.loop, live.on_event))
+            client.on_ack(to_loop(self.loop, live.on_ack))
+            client.on_robot_liveliness(to_loop(self.loop, live.on_alive))
+            client.attach(self.settings.heartbeat_period_s)
+            live.on_alive(True)
+            log.info("robot %s found", robot_id)
+        except Exception:
+            log.exception("could not attach robot %s", robot_id)
+        finally:
+            self._creating.pop(robot_id, None)
+
+    async def add_robot(self, robot_id: str, link: CommandLink) -> LiveSession:
+        """A LiveSession for `robot_id`, recording into its open session (one is opened if none is)."""
+        assert self.policies is not None
+        live = LiveSession(robot_id, settings=self.settings, recorder=self.recorder, hub=self.hub,
+                           policy=self.policies.for_robot(robot_id), link=link, scene=self.scene,
+                           model_version=self.policies.model_version)  # fmt: skip
+        self.lives[robot_id] = live
+        found = self.read(lambda s: s.db.execute(
+            "SELECT id, started_at, condition FROM sessions WHERE robot_id = ? AND source = 'live' AND ended_at IS NULL"
+            " ORDER BY id DESC LIMIT 1", [robot_id]).fetchone())  # fmt: skip
+        if found is None:
+            mode = live.mode.value
+            found = await self.recorder.durable(lambda s: (*rec.start_live_session(
+                s, robot_id, mode, None, self.policies.model_version, "opened automatically: no session was open"), mode))  # fmt: skip
+        live.bind_session(found[0], found[1], found[2] if found[2] in {m.value for m in Mode} else None)
+        return live
+
+    async def open_session(self, participant_code: str, condition: str, robot_id: str, notes: str = "") -> int:
+        """End the robot's open session, start a new one and record the robot's live data into it."""
+        from server import study
+
+        version = self.policies.model_version if self.policies else None
+        session_id, started = await self.recorder.durable(
+            lambda s: study.open_session(s, participant_code, condition, robot_id, version, notes))
+        live = self.lives.get(robot_id)
+        if live is not None:
+            live.unbind_session()
+            live.bind_session(session_id, started, condition)
+        return session_id
+
+    async def end_session(self, session_id: int) -> None:
+        """End a session; its robot goes on recording into a new automatic one (decisions are never unrecorded)."""
+        live = next((lv for lv in self.lives.values() if lv.session_id == session_id), None)
+        time_s = live.session_time() if live else 0.0
+        await self.recorder.durable(lambda s: rec.end_live_session(s, session_id, time_s))
+        if live is not None:
+            live.unbind_session()
+            mode, version = live.mode.value, self.policies.model_version if self.policies else None
+            new_id, started = await self.recorder.durable(lambda s: rec.start_live_session(
+                s, live.robot_id, mode, None, version, "opened automatically after a session ended"))  # fmt: skip
+            live.bind_session(new_id, started)
+
+    def live(self, robot_id: str) -> LiveSession:
+        live = self.lives.get(robot_id)
+        if live is None:
+            raise ActionError(404, f"no robot {robot_id!r} (known: {', '.join(sorted(self.lives)) or 'none'})")
+        return live
+
+    async def _tick_forever(self) -> None:
+        while True:
+            await asyncio.sleep(TICK_S)
+            now = time.time()
+            for live in list(self.lives.values()):
+                try:
+                    live.tick(now)
+                except Exception:
+                    log.exception("tick of robot %s failed", live.robot_id)
+
+    # ------------------------------------------------------------ reads
+
+    def read(self, fn: Callable[[Store], T]) -> T:
+        """Run a read on the shared read connection (serialised; SQLite reads are fast)."""
+        assert self._reader is not None, "runtime not started"
+        with self._read_lock:
+            return fn(self._reader)
+
+    def session_time(self, session_id: int) -> float:
+        live = next((lv for lv in self.lives.values() if lv.session_id == session_id), None)
+        if live is not None:
+            return live.session_time()
+        started = self.read(lambda s: s.db.execute("SELECT started_at FROM sessions WHERE id = ?", [session_id]).fetchone())
+        return max(0.0, time.time() - started[0]) if started else 0.0
+
+    def config_view(self):
+        from server.api_models import ConfigView
+
+        first = next(iter(self.lives.values()), None)
+        thresholds = {k: list(v) for k, v in getattr(first.policy, "thresholds", {}).items()} if first else {}
+        if not thresholds and self.policies and self.policies.bundle is not None:
+            thresholds = {c: list(self.policies.bundle.thresholds(c)) for c in self.policies.bundle.classifiers}
+        scene_url = None
+        if self.scene is not None:
+            scene_url = f"http://{self.settings.host}:{self.scene.port}/"
+        return ConfigView(
+            grace_period_s=self.settings.grace_period_s, proposal_expiry_s=self.settings.proposal_expiry_s,
+            max_prediction_age_s=self.settings.max_prediction_age_s, thresholds=thresholds,
+            vote_window_s=getattr(first.policy, "vote_window_s", 0.5) if first else (self.settings.vote_window_s or 0.5),
+            scene_url=scene_url, model_version=self.policies.model_version if self.policies else None,
+        )  # fmt: skip
+
+    def health(self) -> dict:
+        now = time.time()
+        robots = [
+            {"robot_id": r, "alive": live.alive,
+             "last_state_age_s": None if live.state_received_at is None else round(now - live.state_received_at, 3)}
+            for r, live in sorted(self.lives.items())
+        ]  # fmt: skip
+        from server import __version__
+
+        return {"server_version": __version__, "schema_version": SCHEMA_VERSION, "protocol_version": PROTOCOL_VERSION,
+                "robots": robots}  # fmt: skip
+
+
+def _quietly(fn: Callable[[], object]) -> None:
+    try:
+        fn()
+    except Exception:
+        log.debug("cleanup step failed", exc_info=True)

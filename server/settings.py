@@ -1,0 +1,125 @@
+"""Server settings: one pydantic model, read from a TOML file and `HANDOVER_*` environment variables.
+
+Built in `main` (or a test) and passed to `create_app(settings)`; nothing reads
+the environment at import time. Precedence: explicit overrides > environment >
+TOML file > defaults. Every field is listed in docs/API.md ("Settings").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, field_validator
+
+from server.api_models import Mode
+
+ENV_PREFIX = "HANDOVER_"
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+class SettingsError(ValueError):
+    """Settings that cannot be used; the message names the file, variable or field."""
+
+
+class Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+    # --- HTTP
+    host: str = "127.0.0.1"  # loopback by default: expose deliberately
+    port: int = Field(8000, ge=0, le=65535)
+    allowed_origins: list[str] = Field(default_factory=list)  # WebSocket Origins besides the server's own
+    web_dir: Path = WEB_DIR
+
+    # --- study record
+    database: Path = Path("data/handover.db")
+    telemetry_flush_s: float = Field(0.25, gt=0, le=1.0)  # at most this much telemetry is lost on kill -9
+
+    # --- Zenoh link
+    server_id: str = ""  # empty: "server-<random>"
+    zenoh_connect: list[str] = Field(default_factory=list)
+    zenoh_listen: list[str] = Field(default_factory=list)
+    zenoh_config_file: Path | None = None
+    zenoh_enabled: bool = True  # off: REST/WS only (unit tests)
+
+    # --- tokens (None: generated on first start, stored hashed)
+    operator_token: SecretStr | None = None
+    observer_token: SecretStr | None = None
+    viewer_token: SecretStr | None = None
+
+    # --- shared autonomy
+    default_mode: Mode = Mode.ASSIST
+    grace_period_s: float = Field(2.0, ge=0, le=30)  # auto: proposal -> execution unless vetoed
+    proposal_expiry_s: float = Field(10.0, gt=0, le=600)  # assist: unanswered proposals expire
+    reject_cooldown_s: float = Field(2.0, ge=0, le=60)  # no new proposal this long after "not now"
+    max_prediction_age_s: float = Field(0.5, gt=0, le=0.5)  # never command from an older prediction
+    heartbeat_period_s: float = Field(0.1, gt=0, le=0.25)
+
+    # --- policy
+    policy: Literal["bundle", "constant"] = "bundle"  # constant: always proposes (scripted studies, tests)
+    model_path: Path | None = None  # None: policy.bundle.default_bundle_path()
+    thresholds: dict[str, list[float]] = Field(default_factory=dict)  # override the bundle's, per classifier
+    vote_window_s: float | None = Field(None, gt=0, le=10)
+
+    # --- streaming and scene
+    ws_state_hz: float = Field(15.0, ge=10, le=60)
+    ws_pose_hz: float = Field(15.0, ge=1, le=60)
+    scene_enabled: bool = True
+    scene_port: int = Field(0, ge=0, le=65535)
+    log_level: str = "INFO"
+
+    @field_validator("zenoh_connect", "zenoh_listen")
+    @classmethod
+    def _endpoints(cls, value: list[str]) -> list[str]:
+        for endpoint in value:
+            if "/" not in endpoint:
+                raise ValueError(f"endpoint {endpoint!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447")
+        return value
+
+    def own_origins(self, port: int | None = None) -> list[str]:
+        port = self.port if port is None else port
+        hosts = {self.host, "127.0.0.1", "localhost"} if self.host in ("127.0.0.1", "localhost") else {self.host}
+        return sorted(f"http://{h}:{port}" for h in hosts)
+
+
+def _env_value(field: str, text: str) -> Any:
+    """Lists and dicts come as JSON; everything else as text for pydantic to convert."""
+    annotation = str(Settings.model_fields[field].annotation)
+    if annotation.startswith(("list", "dict")):
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise SettingsError(f"{ENV_PREFIX}{field.upper()}: expected JSON ({exc})") from None
+    return text
+
+
+def load_settings(
+    path: str | Path | None = None, env: Mapping[str, str] | None = None, **overrides: Any
+) -> Settings:
+    """Settings from `path` (TOML, flat keys; optional), then `env` (default os.environ), then `overrides`."""
+    values: dict[str, Any] = {}
+    if path is not None:
+        try:
+            values.update(tomllib.loads(Path(path).read_text()))
+        except OSError as exc:
+            raise SettingsError(f"settings file {str(path)!r}: {exc.strerror}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise SettingsError(f"settings file {str(path)!r}: {exc}") from None
+    env = os.environ if env is None else env
+    for field in Settings.model_fields:
+        key = ENV_PREFIX + field.upper()
+        if key in env:
+            values[field] = _env_value(field, env[key])
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    unknown = sorted(set(values) - set(Settings.model_fields))
+    if unknown:
+        raise SettingsError(f"unknown setting(s) {', '.join(unknown)}; see docs/API.md for the list")
+    try:
+        return Settings(**values)
+    except ValidationError as exc:
+        problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        raise SettingsError(f"invalid settings: {problems}") from None
