@@ -1,0 +1,242 @@
+"""Model bundles: a folder with `weights.npz` (plain float32 arrays) and `manifest.json`.
+
+The manifest says everything needed to use the weights safely: architecture
+and training preset, window size, thresholds, keypoint order, normalisation
+statistics, the training data's fingerprint, CV metrics, creation time, the
+parent version and the version id. The version id is a content hash of the
+weights and the manifest, so a bundle cannot change without changing its id;
+`save_bundle` never writes into an existing bundle and `load_bundle` refuses a
+bundle whose content no longer matches its id.
+
+Loading never unpickles: weights are read with `numpy.load(allow_pickle=False)`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Mapping
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from policy.keypoints import KEYPOINT_FIELDS, KEYPOINT_NAMES
+from policy.labels import CLASSIFIERS, WINDOW_STEPS, classes_of
+from policy.model import Architecture, HandoverCNN, NumpyHandoverCNN
+
+BUNDLE_FORMAT = 1
+MANIFEST_FILE = "manifest.json"
+WEIGHTS_FILE = "weights.npz"
+STEP_SECONDS = 0.1
+# The published decision rule: the first class whose probability exceeds its threshold.
+DEFAULT_THRESHOLDS: dict[str, tuple[float, ...]] = {
+    "episode_start": (0.6, 0.4),
+    "transfer_start": (0.6, 0.4),
+    "transfer_complete": (0.6, 0.4),
+    "otp": (0.4, 0.5, 0.1),
+}
+DEFAULT_VOTE_WINDOW_S = 0.5
+
+
+class BundleError(ValueError):
+    """A bundle cannot be used by this code; the message says what and where."""
+
+
+class ClassifierEntry(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    classes: list[str]
+    thresholds: list[float]
+    input_mean: list[float]
+    input_std: list[float]
+    training_samples: int | None = None
+    epochs: int | None = None
+
+
+class BundleManifest(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+    format_version: int
+    version_id: str
+    parent_version: str | None = None
+    created_at: str
+    architecture: dict
+    preset: dict
+    seed: int
+    window_steps: int
+    step_seconds: float
+    vote_window_s: float
+    keypoint_order: list[str]
+    keypoint_fields: list[str]
+    classifiers: dict[str, ClassifierEntry]
+    training_data: dict  # fingerprint, sessions, ...
+    cv_metrics: dict | None = None
+    command: str | None = None
+    weights_digest: str
+
+
+class PolicyBundle:
+    """A loaded, checked bundle: numpy models for the runtime, torch models for fine-tuning."""
+
+    def __init__(self, manifest: BundleManifest, weights: dict[str, dict[str, np.ndarray]], path: Path | None):
+        self.manifest, self.weights, self.path = manifest, weights, path
+        self.numpy_models: dict[str, NumpyHandoverCNN] = {}
+        for name, entry in manifest.classifiers.items():
+            try:
+                self.numpy_models[name] = NumpyHandoverCNN(
+                    weights[name], np.array(entry.input_mean), np.array(entry.input_std), manifest.window_steps
+                )
+            except (KeyError, ValueError) as exc:
+                raise BundleError(f"{path}: weights of classifier {name!r} do not fit HandoverCNN ({exc})") from exc
+
+    @property
+    def version(self) -> str:
+        return self.manifest.version_id
+
+    @property
+    def classifiers(self) -> tuple[str, ...]:
+        return tuple(self.manifest.classifiers)
+
+    def thresholds(self, classifier: str) -> tuple[float, ...]:
+        return tuple(self.manifest.classifiers[classifier].thresholds)
+
+    def torch_model(self, classifier: str) -> HandoverCNN:
+        entry = self.manifest.classifiers[classifier]
+        return HandoverCNN.from_weights(
+            self.weights[classifier], np.array(entry.input_mean), np.array(entry.input_std), self.manifest.window_steps
+        )
+
+
+def default_bundle_path() -> Path:
+    """The small bundle shipped with the package (trained on synthesised sessions; see its manifest)."""
+    return Path(__file__).resolve().parent / "bundles" / "default"
+
+
+def weights_digest(weights: Mapping[str, Mapping[str, np.ndarray]]) -> str:
+    digest = hashlib.sha256()
+    for classifier in sorted(weights):
+        for key in sorted(weights[classifier]):
+            array = np.ascontiguousarray(weights[classifier][key])
+            digest.update(f"{classifier}/{key}:{array.dtype.str}:{array.shape}".encode())
+            digest.update(array.tobytes())
+    return digest.hexdigest()
+
+
+def _version_id(manifest_fields: dict) -> str:
+    body = {k: v for k, v in manifest_fields.items() if k != "version_id"}
+    return "hc-" + hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def save_bundle(
+    out_dir: str | Path,
+    classifiers: Mapping[str, tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]],
+    preset: dict,
+    seed: int,
+    training_data: dict,
+    *,
+    training_samples: Mapping[str, int] | None = None,
+    epochs: Mapping[str, int] | None = None,
+    thresholds: Mapping[str, tuple[float, ...]] | None = None,
+    parent_version: str | None = None,
+    cv_metrics: dict | None = None,
+    command: str | None = None,
+) -> PolicyBundle:
+    """Write a new bundle; `classifiers[name] = (weights, input_mean, input_std)`. Refuses an existing bundle."""
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()):
+        raise BundleError(f"{out}: already exists and is not empty; bundle versions are immutable, choose a new folder")
+    thresholds = {**DEFAULT_THRESHOLDS, **(thresholds or {})}
+    weights = {name: {k: np.asarray(v, np.float32) for k, v in w.items()} for name, (w, _, _) in classifiers.items()}
+    fields = {
+        "format_version": BUNDLE_FORMAT,
+        "version_id": "",
+        "parent_version": parent_version,
+        "created_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "architecture": Architecture().as_dict(),
+        "preset": preset,
+        "seed": seed,
+        "window_steps": WINDOW_STEPS,
+        "step_seconds": STEP_SECONDS,
+        "vote_window_s": DEFAULT_VOTE_WINDOW_S,
+        "keypoint_order": list(KEYPOINT_NAMES),
+        "keypoint_fields": list(KEYPOINT_FIELDS),
+        "classifiers": {
+            name: {
+                "classes": list(classes_of(name)),
+                "thresholds": list(thresholds[name]),
+                "input_mean": [float(v) for v in mean],
+                "input_std": [float(v) for v in std],
+                "training_samples": (training_samples or {}).get(name),
+                "epochs": (epochs or {}).get(name),
+            }
+            for name, (_, mean, std) in classifiers.items()
+        },
+        "training_data": training_data,
+        "cv_metrics": cv_metrics,
+        "command": command,
+        "weights_digest": weights_digest(weights),
+    }
+    fields["version_id"] = _version_id(fields)
+    manifest = BundleManifest.model_validate(fields)
+    bundle = PolicyBundle(manifest, weights, out)  # checks the weights fit before anything is written
+    _check_compatible(manifest, out)
+    out.mkdir(parents=True, exist_ok=True)
+    flat = {f"{name}/{key}": array for name, w in weights.items() for key, array in w.items()}
+    with open(out / WEIGHTS_FILE, "wb") as f:
+        np.savez(f, **flat)
+    (out / MANIFEST_FILE).write_text(json.dumps(manifest.model_dump(), indent=1) + "\n")
+    return bundle
+
+
+def _check_compatible(manifest: BundleManifest, where: Path) -> None:
+    problems = []
+    if manifest.format_version != BUNDLE_FORMAT:
+        problems.append(f"bundle format {manifest.format_version}, this code reads format {BUNDLE_FORMAT}")
+    if manifest.architecture != Architecture().as_dict():
+        problems.append(f"architecture {manifest.architecture} differs from this code's {Architecture().as_dict()}")
+    if manifest.window_steps != WINDOW_STEPS:
+        problems.append(f"window of {manifest.window_steps} steps, this code uses {WINDOW_STEPS}")
+    if manifest.keypoint_order != list(KEYPOINT_NAMES) or manifest.keypoint_fields != list(KEYPOINT_FIELDS):
+        problems.append("keypoint order differs from policy/keypoints.py (features would be read in the wrong places)")
+    for name, entry in manifest.classifiers.items():
+        if name not in CLASSIFIERS:
+            problems.append(f"unknown classifier {name!r}")
+            continue
+        if entry.classes != list(classes_of(name)):
+            problems.append(f"classifier {name!r} has classes {entry.classes}, expected {list(classes_of(name))}")
+        if len(entry.thresholds) != len(entry.classes):
+            problems.append(f"classifier {name!r} has {len(entry.thresholds)} thresholds for {len(entry.classes)} classes")
+        if len(entry.input_mean) != len(entry.input_std) or len(entry.input_mean) != Architecture().features:
+            problems.append(f"classifier {name!r} normalisation stats have the wrong length")
+    if problems:
+        raise BundleError(f"{where}: incompatible bundle: " + "; ".join(problems))
+
+
+def load_bundle(path: str | Path) -> PolicyBundle:
+    """Load and check a bundle folder; raises BundleError naming the folder and the mismatch."""
+    where = Path(path)
+    manifest_path, weights_path = where / MANIFEST_FILE, where / WEIGHTS_FILE
+    if not manifest_path.is_file() or not weights_path.is_file():
+        raise BundleError(f"{where}: not a model bundle (needs {MANIFEST_FILE} and {WEIGHTS_FILE})")
+    try:
+        raw = json.loads(manifest_path.read_text())
+        manifest = BundleManifest.model_validate(raw)
+    except (json.JSONDecodeError, ValidationError) as exc:
+        raise BundleError(f"{manifest_path}: unreadable manifest: {exc}") from exc
+    _check_compatible(manifest, where)
+    try:
+        with np.load(weights_path, allow_pickle=False) as npz:
+            flat = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError) as exc:
+        raise BundleError(f"{weights_path}: unreadable weights ({exc})") from exc
+    weights: dict[str, dict[str, np.ndarray]] = {}
+    for key, array in flat.items():
+        classifier, _, name = key.partition("/")
+        weights.setdefault(classifier, {})[name] = array
+    if set(weights) != set(manifest.classifiers):
+        raise BundleError(f"{where}: weights hold classifiers {sorted(weights)}, manifest lists {sorted(manifest.classifiers)}")
+    if weights_digest(weights) != manifest.weights_digest:
+        raise BundleError(f"{where}: weights do not match the manifest's digest (bundle modified after creation?)")
+    if _version_id(manifest.model_dump()) != manifest.version_id:
+        raise BundleError(f"{where}: manifest content does not match version id {manifest.version_id} (edited by hand?)")
+    return PolicyBundle(manifest, weights, where)

@@ -1,0 +1,110 @@
+"""`handover-console train` and `handover-console cv`: thin layers over policy.fit and policy.cv."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+
+def _error(command: str, message: str) -> SystemExit:
+    return SystemExit(f"handover-console {command}: error: {message}")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    train = subparsers.add_parser("train", help="train the four policy classifiers into a new model bundle")
+    train.add_argument("data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them")
+    train.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)")
+    train.add_argument("--preset", choices=("fast", "paper"), default="fast")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--parent", metavar="VERSION", help="version id of the bundle this one derives from")
+    train.add_argument("--cv-json", type=Path, metavar="FILE", help="a `cv --json` report to record in the manifest")
+    train.add_argument("--quiet", action="store_true", help="no progress bars")
+    train.set_defaults(func=run_train)
+
+    cv = subparsers.add_parser("cv", help="5-fold cross-validation of the policy classifiers")
+    cv.add_argument("data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them (file order = fold order)")
+    cv.add_argument("--by", choices=("participant", "episode", "both"), default="both")
+    cv.add_argument("--preset", choices=("fast", "paper"), default="fast")
+    cv.add_argument("--seed", type=int, default=0)
+    cv.add_argument("--baseline", action="store_true", help="also fit the logistic-regression baseline")
+    cv.add_argument("--classifier", action="append", metavar="NAME", help="only these classifiers (repeatable)")
+    cv.add_argument("--fold", action="append", type=int, metavar="N", help="only test these folds, 1-5 (repeatable)")
+    cv.add_argument("--json", type=Path, metavar="FILE")
+    cv.add_argument("--report", type=Path, metavar="FILE.md")
+    cv.add_argument("--quiet", action="store_true", help="no progress bars")
+    cv.set_defaults(func=run_cv)
+
+
+def _load(command: str, data: list[str], quiet: bool):
+    from policy.dataset import PolicyData
+    from policy.fact_csv import FactFormatError
+
+    try:
+        return PolicyData.load(data, progress=not quiet)
+    except (FactFormatError, ValueError) as exc:
+        raise _error(command, str(exc)) from None
+
+
+def _command_line() -> str:
+    return "handover-console " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from policy.bundle import BundleError
+    from policy.fit import train_bundle
+    from policy.train import preset_named
+
+    if args.out.exists() and any(args.out.iterdir()):
+        raise _error("train", f"{args.out} already exists and is not empty (bundles are immutable; pick a new folder)")
+    cv_metrics = None
+    if args.cv_json is not None:
+        try:
+            cv_metrics = json.loads(args.cv_json.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise _error("train", f"--cv-json {args.cv_json}: {exc}") from None
+    data = _load("train", args.data, args.quiet)
+    try:
+        bundle = train_bundle(
+            data, args.out, preset_named(args.preset), args.seed,
+            parent_version=args.parent, cv_metrics=cv_metrics, command=_command_line(), progress=not args.quiet,
+        )
+    except (BundleError, ValueError) as exc:
+        raise _error("train", str(exc)) from None
+    print(f"wrote model bundle {bundle.version} to {args.out}")
+    return 0
+
+
+def run_cv(args: argparse.Namespace) -> int:
+    from policy.cv import cross_validate
+    from policy.labels import CLASSIFIERS
+    from policy.report import report_markdown, write_reports
+    from policy.train import preset_named
+
+    classifiers = args.classifier or list(CLASSIFIERS)
+    unknown = [c for c in classifiers if c not in CLASSIFIERS]
+    if unknown:
+        raise _error("cv", f"unknown classifier {unknown[0]!r}; expected one of {', '.join(CLASSIFIERS)}")
+    folds = None
+    if args.fold:
+        if any(not 1 <= f <= 5 for f in args.fold):
+            raise _error("cv", f"--fold must be 1-5, got {args.fold}")
+        folds = [f - 1 for f in args.fold]
+    schemes = ["episode", "participant"] if args.by == "both" else [args.by]
+    data = _load("cv", args.data, args.quiet)
+    results = []
+    try:
+        for scheme in schemes:
+            results.append(
+                cross_validate(
+                    data, scheme, preset_named(args.preset), args.seed, baseline=args.baseline,
+                    classifiers=classifiers, folds=folds, progress=not args.quiet,
+                )
+            )
+    except ValueError as exc:
+        raise _error("cv", str(exc)) from None
+    write_reports(results, args.json, args.report, _command_line())
+    print(report_markdown(results, _command_line()))
+    return 0

@@ -1,0 +1,105 @@
+"""Training data for the policy: FACT sessions reduced to what the classifiers need.
+
+A one-hour session holds ~40 MB of float64 columns; the policy keeps only its
+pose (float32), episode numbers and the samples of each classifier, so 20
+sessions fit comfortably in memory. The fingerprint identifies the exact data
+a model or a CV report came from.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from policy.fact_session import FactSession
+from policy.labels import CLASSIFIERS, SampleSet, balance, oversample_otp, session_samples, windows
+
+
+def _natural_key(path: Path) -> list:
+    return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", path.name)]
+
+
+def resolve_data_paths(items: Iterable[str | Path]) -> list[Path]:
+    """FACT CSV files in the order given; a directory contributes its *.csv in natural order (p2 before p10)."""
+    paths: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(path.glob("*.csv"), key=_natural_key)
+            if not found:
+                raise ValueError(f"{path}: directory has no .csv files")
+            paths.extend(found)
+        elif path.is_file():
+            paths.append(path)
+        else:
+            raise ValueError(f"{path}: no such file or directory")
+    return paths
+
+
+def session_fingerprint(session: FactSession) -> str:
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(f"{session.name}:{len(session)}".encode())
+    for array in (session.episode, session.categories, np.ascontiguousarray(session.pose)):
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
+
+
+def combined_fingerprint(parts: Sequence[str]) -> str:
+    return hashlib.blake2b("\n".join(parts).encode(), digest_size=16).hexdigest()
+
+
+@dataclass
+class PolicyData:
+    names: list[str]
+    poses: list[np.ndarray]  # float32 (rows, 100) per session
+    session_episodes: list[np.ndarray]  # sorted unique episode numbers per session
+    samples: dict[str, SampleSet]  # per classifier, timing negatives not yet down-sampled
+    session_fingerprints: list[str]
+
+    @property
+    def fingerprint(self) -> str:
+        return combined_fingerprint(self.session_fingerprints)
+
+    @classmethod
+    def from_sessions(cls, sessions: Iterable[FactSession]) -> "PolicyData":
+        data = cls([], [], [], {c: SampleSet.concat([]) for c in CLASSIFIERS}, [])
+        for session in sessions:
+            data.add(session)
+        return data
+
+    @classmethod
+    def load(cls, paths: Sequence[str | Path], progress: bool = True) -> "PolicyData":
+        from policy.fact_csv import read_fact_csv
+
+        files = resolve_data_paths(paths)
+        data = cls.from_sessions([])
+        for path in tqdm(files, desc="reading FACT files", unit="file", disable=not progress):
+            data.add(read_fact_csv(path))
+        return data
+
+    def add(self, session: FactSession) -> None:
+        index = len(self.names)
+        self.names.append(session.name)
+        self.poses.append(np.ascontiguousarray(session.pose, np.float32))
+        self.session_episodes.append(np.unique(session.episode))
+        self.session_fingerprints.append(session_fingerprint(session))
+        for classifier in CLASSIFIERS:
+            new = session_samples(session, index, classifier)
+            self.samples[classifier] = SampleSet.concat([self.samples[classifier], new])
+
+    def arrays(
+        self, classifier: str, samples: SampleSet, rng: np.random.Generator, training: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Windows and labels ready for a classifier: timing sets balanced; OTP over-sampled only when training."""
+        if classifier != "otp":
+            samples = balance(samples, rng)
+        w, labels = windows(self.poses, samples), samples.label.astype(np.int64)
+        if classifier == "otp" and training:
+            w, labels = oversample_otp(w, labels, rng)
+        return w, labels

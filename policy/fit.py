@@ -1,0 +1,55 @@
+"""Train all four classifiers on all the data and save them as one bundle (`handover-console train`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+from policy.bundle import PolicyBundle, save_bundle
+from policy.dataset import PolicyData
+from policy.labels import CLASSIFIERS, classes_of
+from policy.train import TrainPreset, train_classifier, use_all_cores
+
+
+def train_bundle(
+    data: PolicyData,
+    out_dir: str | Path,
+    preset: TrainPreset,
+    seed: int = 0,
+    *,
+    classifiers: Sequence[str] = CLASSIFIERS,
+    parent_version: str | None = None,
+    cv_metrics: dict | None = None,
+    command: str | None = None,
+    progress: bool = True,
+) -> PolicyBundle:
+    if not data.names:
+        raise ValueError("no training sessions given")
+    use_all_cores()
+    trained, samples, epochs = {}, {}, {}
+    for i, classifier in enumerate(tqdm(classifiers, desc=f"training ({preset.name})", unit="classifier", disable=not progress)):
+        rng = np.random.default_rng([seed, 99, i])
+        x, y = data.arrays(classifier, data.samples[classifier], rng, training=True)
+        if len(np.unique(y)) < 2:
+            raise ValueError(
+                f"classifier {classifier!r}: the data has only class(es) {sorted(set(y.tolist()))} of "
+                f"{list(classes_of(classifier))}; are there episodes in these sessions?"
+            )
+        result = train_classifier(x, y, len(classes_of(classifier)), preset, seed=seed + i)
+        trained[classifier] = (result.model.weights(), result.mean, result.std)
+        samples[classifier], epochs[classifier] = len(y), result.epochs
+    return save_bundle(
+        out_dir,
+        trained,
+        preset=preset.as_dict(),
+        seed=seed,
+        training_data={"fingerprint": data.fingerprint, "sessions": list(data.names)},
+        training_samples=samples,
+        epochs=epochs,
+        parent_version=parent_version,
+        cv_metrics=cv_metrics,
+        command=command,
+    )
