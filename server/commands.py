@@ -1,4 +1,4 @@
-"""Server-side subcommands: import, export, db info (and serve/demo, added by the server)."""
+"""Server-side subcommands: import, export (FACT CSV + corrections), db info, serve, demo."""
 
 from __future__ import annotations
 
@@ -20,13 +20,85 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, metavar="FILE.csv")
     p.add_argument("--db", default=DEFAULT_DB)
     p.add_argument("--clean-header", action="store_true", help="148 plain column names instead of the published quirky header")
+    p.add_argument("--corrections", metavar="FILE.csv", help="corrections file (default: <out stem>.corrections.csv)")
     p.set_defaults(func=_export)
+
+    p = subparsers.add_parser("serve", help="run the console server (settings: --config TOML and HANDOVER_* variables)")
+    _server_options(p)
+    p.add_argument("--new-tokens", action="store_true", help="replace the generated role tokens and print new login URLs")
+    p.set_defaults(func=_serve)
+
+    p = subparsers.add_parser("demo", help="server + a simulated Fetch and participant + the default model")
+    _server_options(p, default_db="data/demo.db")
+    p.add_argument("--robot", default="fetch1", metavar="ID")
+    p.add_argument("--no-open", action="store_true", help="do not open a browser (scripted use)")
+    p.set_defaults(func=_demo)
 
     p = subparsers.add_parser("db", help="inspect the study database")
     sub = p.add_subparsers(dest="db_command", required=True)
     info = sub.add_parser("info", help="schema version and row counts")
     info.add_argument("--db", default=DEFAULT_DB)
     info.set_defaults(func=_db_info)
+
+
+def _server_options(p: argparse.ArgumentParser, default_db: str | None = None) -> None:
+    p.add_argument("--config", metavar="FILE.toml", help="settings file (see docs/API.md, Settings)")
+    p.add_argument("--host", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, help="HTTP port (default 8000; 0 = any free port)")
+    p.add_argument("--db", default=default_db, help="study database (default data/handover.db)")
+    p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT")
+    p.add_argument("--model", metavar="DIR", help="policy bundle (default: the bundled default model)")
+    p.add_argument("--no-scene", action="store_true", help="no viser 3D view")
+
+
+def _settings_from(args: argparse.Namespace, **extra):
+    from server.settings import SettingsError, load_settings
+
+    overrides = dict(host=args.host, port=args.port, database=args.db, zenoh_listen=args.zenoh_listen,
+                     zenoh_connect=args.zenoh_connect, model_path=args.model, **extra)  # fmt: skip
+    if args.no_scene:
+        overrides["scene_enabled"] = False
+    try:
+        return load_settings(args.config, **overrides)
+    except SettingsError as exc:
+        raise SystemExit(f"handover-console {args.command}: error: {exc}") from None
+
+
+def _run(args: argparse.Namespace, fn) -> int:
+    import logging
+
+    from server.settings import SettingsError
+
+    try:
+        logging.basicConfig(level="INFO", format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+        fn()
+    except SettingsError as exc:
+        raise SystemExit(f"handover-console {args.command}: error: {exc}") from None
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from server.serve import serve
+
+    settings = _settings_from(args)
+    return _run(args, lambda: serve(settings, rotate_tokens=args.new_tokens))
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from server.serve import demo
+
+    extra = {}
+    if not args.model:
+        from policy.bundle import default_bundle_path
+
+        if not default_bundle_path().is_dir():
+            print(f"note: no default model at {default_bundle_path()}; the demo proposes with the constant policy")
+            extra["policy"] = "constant"
+    settings = _settings_from(args, **extra)
+    return _run(args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open))
 
 
 def _import(args: argparse.Namespace) -> int:
@@ -51,15 +123,17 @@ def _import(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from server.fact_io import export_fact_file
+    from server.corrections import export_session
     from server.store import StoreError, open_store
 
     store = open_store(args.db)
     try:
-        out = export_fact_file(store, args.session, args.out, header="clean" if args.clean_header else "quirky")
+        out, corrections = export_session(store, args.session, args.out, header="clean" if args.clean_header else "quirky",
+                                          corrections=args.corrections)  # fmt: skip
     except StoreError as exc:
         raise SystemExit(f"handover-console export: error: {exc}") from None
     print(f"wrote {out}")
+    print(f"wrote {corrections}")
     return 0
 
 

@@ -1,0 +1,116 @@
+"""Running the server: `serve` (uvicorn on a socket we bind, login URLs printed) and `demo` (+ a sim bridge).
+
+Both are library functions the CLI wraps and tests call. We bind the socket
+ourselves so `--port 0` works and the printed URLs carry the real port.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import os
+import signal
+import socket
+import subprocess
+import sys
+import webbrowser
+from collections.abc import Callable
+
+from server.api_models import Role
+from server.auth import login_urls
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    with socket.socket() as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def announce(runtime, out=print) -> dict[Role, str]:
+    """Print the server's address and the login URLs (like Jupyter's); returns the URLs."""
+    base = f"http://{runtime.settings.host}:{runtime.port}"
+    urls = login_urls(base, runtime.tokens.new_tokens)
+    out(f"handover-console {runtime.health()['server_version']} serving on {base}  (study record: {runtime.settings.database})")
+    if urls:
+        for role, url in urls.items():
+            out(f"    {role.value + ':':<10} {url}")
+    else:
+        out("    tokens: those printed on first start (or set in the settings); rotate with `serve --new-tokens`")
+    if runtime.scene is not None:
+        out(f"    3D view:   http://{runtime.settings.host}:{runtime.scene.port}/")
+    sys.stdout.flush()
+    return urls
+
+
+def serve(settings: Settings, rotate_tokens: bool = False, on_ready: Callable[[object], None] | None = None) -> None:
+    """Run until SIGINT/SIGTERM; `on_ready(runtime)` runs once the server accepts connections."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.runtime import ServerRuntime
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((settings.host, settings.port))
+    except OSError as exc:
+        raise SystemExit(f"handover-console serve: error: cannot listen on {settings.host}:{settings.port}: {exc.strerror}") from None
+    runtime = ServerRuntime(settings, rotate_tokens=rotate_tokens)
+    runtime.port = sock.getsockname()[1]
+    app = create_app(settings, runtime=runtime)
+    config = uvicorn.Config(app, log_level=settings.log_level.lower(), lifespan="on", ws_ping_interval=None)
+    server = uvicorn.Server(config)
+
+    async def main() -> None:
+        task = asyncio.get_running_loop().create_task(server.serve(sockets=[sock]))
+        while not server.started and not task.done():
+            await asyncio.sleep(0.02)
+        if server.started:
+            (on_ready or announce)(runtime)
+        await task
+
+    asyncio.run(main())
+
+
+def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True, out=print) -> None:
+    """The server, one simulated Fetch + participant in a bridge subprocess, and the default model."""
+    zenoh_port = free_port()
+    settings = settings.model_copy(update={"zenoh_listen": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh_connect": []})
+    bridge_cmd = [sys.executable, "-m", "server.cli", "bridge", "--backend", "sim", "--robot", robot_id,
+                  "--connect", f"tcp/127.0.0.1:{zenoh_port}", "--log-level", "WARNING"]  # fmt: skip
+    bridge: subprocess.Popen | None = None
+
+    def ready(runtime) -> None:
+        nonlocal bridge
+        bridge = subprocess.Popen(bridge_cmd, start_new_session=True)  # its own group: our Ctrl-C is ours to pass on
+        urls = announce(runtime, out)
+        out(f"    simulated robot {robot_id!r}: bridge pid {bridge.pid}. Ctrl-C stops everything.")
+        if open_browser and Role.OPERATOR in urls:
+            webbrowser.open(urls[Role.OPERATOR])
+
+    try:
+        serve(settings, rotate_tokens=True, on_ready=ready)
+    finally:
+        if bridge is not None:
+            stop_process(bridge)
+
+
+def stop_process(process: subprocess.Popen, timeout: float = 5.0) -> None:
+    if process.poll() is not None:
+        return
+    process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait(timeout)
+
+
+def default_demo_db() -> str:
+    return os.environ.get("HANDOVER_DEMO_DB", "data/demo.db")
+
+
+__all__ = ["serve", "demo", "announce", "free_port", "stop_process"]

@@ -1,0 +1,226 @@
+"""LiveSession rules with a fake link and the constant policy, on a real study-record file."""
+
+from __future__ import annotations
+
+import asyncio
+import sqlite3
+import time
+
+import pytest
+
+from policy.fact_schema import BaseStatus, Otp, Status
+from robot_bridge.primitives import Control, DecisionPoint, Primitive
+from server.api_models import Mode, ProposalStatus
+from server.control import ActionError
+from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, HOLDING_OUT, Rig, make_settings
+
+
+@pytest.fixture
+def rig(tmp_path):
+    rig = Rig(make_settings(tmp_path))
+    yield rig
+    rig.close()
+
+
+def rows(rig: Rig, sql: str, params=()):
+    rig.recorder.flush()
+    with sqlite3.connect(rig.settings.database) as conn:
+        return conn.execute(sql, params).fetchall()
+
+
+def test_assist_proposal_approved_with_another_otp_is_recorded_before_it_is_sent(rig):
+    async def scenario():
+        rig.feed(6, **AT_STORAGE)
+        proposal = rig.live.proposal
+        assert proposal is not None and proposal.decision_point == DecisionPoint.START_EPISODE
+        assert proposal.primitive == Primitive.APPROACH and proposal.otp == Otp.MIDDLE
+        assert proposal.probabilities["episode_start"][0] == pytest.approx(0.9)
+        assert rig.link.sent == []  # assist: nothing moves before approval
+        result = await rig.live.approve("tab1", proposal.id, Otp.LEFT)
+        return proposal, result
+
+    proposal, result = asyncio.run(scenario())
+    command = rig.link.sent[0][0]
+    assert (command.primitive, command.otp) == (Primitive.APPROACH, Otp.LEFT)
+    assert rig.link.recorded_before_send == [True]
+    decision = rows(rig, "SELECT action, proposed_otp, executed_primitive, executed_otp, proposal_id FROM decisions")
+    assert decision == [("change_otp", "MIDDLE", "APPROACH", "LEFT", proposal.id)]
+    assert rows(rig, "SELECT status FROM proposals") == [("approved",)]
+    assert rows(rig, "SELECT decision_id IS NOT NULL, name, otp FROM commands") == [(1, "APPROACH", "LEFT")]
+    assert result.command_id == command.command_id
+
+
+def test_proposals_follow_the_decision_points(rig):
+    rig.feed(6, **AT_PARTICIPANT)
+    reach = rig.live.proposal
+    assert reach.primitive == Primitive.REACH
+    rig.feed(1, **HOLDING_OUT)  # the robot moved on: the old proposal is superseded
+    assert [p.status for p in rig.proposals() if p.id == reach.id][-1] == ProposalStatus.SUPERSEDED
+    assert rig.live.proposal.decision_point == DecisionPoint.TRANSFER_COMPLETE
+    assert rig.live.proposal.primitive == Primitive.RETRACT and rig.live.proposal.otp is None
+
+
+def test_no_proposal_while_a_primitive_runs_or_in_teleop(rig):
+    rig.feed(6, primitive=Primitive.APPROACH, progress=0.5, status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT)
+    assert rig.live.proposal is None
+    rig.live.mode = Mode.TELEOP
+    rig.feed(6, **AT_STORAGE)
+    assert rig.live.proposal is None
+    assert any(m.type == "prediction" for m in rig.messages)  # hints are still shown
+
+
+def test_stale_prediction_is_never_acted_on(rig):
+    async def scenario():
+        rig.feed(6, **AT_STORAGE)
+        rig.live.last_prediction_at = time.time() - 0.8  # the pose stream stalled
+        with pytest.raises(ActionError) as err:
+            await rig.live.approve("tab1", rig.live.proposal.id)
+        return err.value
+
+    error = asyncio.run(scenario())
+    assert error.status == 409 and "old" in error.detail
+    assert rig.link.sent == []
+
+
+def test_assist_proposals_expire_and_are_recorded(rig):
+    rig.feed(6, **AT_STORAGE)
+    proposal = rig.live.proposal
+    rig.live.tick(proposal.expires_at + 0.01)
+    assert rig.live.proposal is None
+    assert rig.proposals()[-1].status == ProposalStatus.EXPIRED
+    assert rows(rig, "SELECT status FROM proposals") == [("expired",)]
+    assert rows(rig, "SELECT action, actor FROM decisions") == [("expire", "server")]
+
+
+def test_reject_records_the_operators_no(rig):
+    async def scenario():
+        rig.feed(6, **AT_STORAGE)
+        await rig.live.reject("tab1", rig.live.proposal.id)
+
+    asyncio.run(scenario())
+    assert rows(rig, "SELECT action, reaction_time_s >= 0 FROM decisions") == [("reject", 1)]
+    assert rig.link.sent == []
+
+
+def test_auto_executes_after_the_grace_period_unless_vetoed(rig):
+    async def scenario():
+        rig.live.mode = Mode.AUTO
+        rig.feed(6, **AT_STORAGE)
+        first = rig.live.proposal
+        await rig.live.veto("tab1")  # within the grace period: nothing is sent
+        assert rig.link.sent == []
+        rig.feed(6, **AT_STORAGE)
+        second = rig.live.proposal
+        assert second is not None and second.id != first.id
+        deadline = time.time() + 2
+        while not rig.link.sent and time.time() < deadline:
+            rig.feed(1, **AT_STORAGE)
+            rig.live.tick()
+            await asyncio.sleep(0.02)
+        return first, second
+
+    first, second = asyncio.run(scenario())
+    assert rig.link.names() == ["APPROACH"]
+    actions = rows(rig, "SELECT action, actor, proposal_id FROM decisions ORDER BY id")
+    assert actions == [("veto", "tab1", first.id), ("auto_execute", "policy", second.id)]
+
+
+def test_veto_holds_a_running_primitive(rig):
+    async def scenario():
+        rig.live.mode = Mode.AUTO
+        rig.feed(6, **AT_STORAGE)
+        p = rig.live.proposal
+        rig.live.proposal = p.model_copy(update={"execute_at": time.time()})
+        rig.live.tick()
+        while not rig.link.sent:
+            await asyncio.sleep(0.01)
+        rig.feed(2, primitive=Primitive.APPROACH, progress=0.2, status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT)
+        await rig.live.veto("tab1")
+
+    asyncio.run(scenario())
+    assert rig.link.names() == ["APPROACH", "HOLD"]
+    assert rows(rig, "SELECT status FROM proposals") == [("vetoed",)]
+
+
+def test_estop_latches_until_the_robot_accepts_reset(rig):
+    async def scenario():
+        rig.feed(6, **AT_STORAGE)
+        await rig.live.estop_now("other-tab")  # any operator client, no lease needed
+        assert rig.live.proposal is None
+        with pytest.raises(ActionError):
+            await rig.live.manual("tab1", Primitive.APPROACH, Otp.MIDDLE)
+        assert not rig.live.estop.robot_confirmed
+        rig.link.ack()
+        assert rig.live.estop.robot_confirmed
+        rig.feed(6, **AT_STORAGE)
+        assert rig.live.proposal is None  # no proposals while e-stopped
+        await rig.live.reset_estop("tab1")
+        assert rig.live.estop.latched  # until the robot accepts the reset
+        rig.link.ack()
+        assert not rig.live.estop.latched
+        await rig.live.manual("tab1", Primitive.APPROACH, None)
+
+    asyncio.run(scenario())
+    assert rig.link.names() == ["ESTOP", "RESET", "APPROACH"]
+    assert not any(latched for command, latched, _ in rig.link.sent if command.type == "primitive")
+    assert rows(rig, "SELECT kind FROM events WHERE kind LIKE 'estop%' ORDER BY id") == [("estop",), ("estop_reset",)]
+
+
+def test_lease_one_commander_and_explicit_take_over(rig):
+    async def scenario():
+        await rig.live.control("tab1", Control.HOLD)  # a free lease goes to the first commander
+        with pytest.raises(ActionError) as err:
+            await rig.live.control("tab2", Control.RESUME)
+        assert err.value.status == 409
+        await rig.live.acquire_lease("tab2", take_over=True)
+        await rig.live.control("tab2", Control.RESUME)
+        with pytest.raises(ActionError):
+            await rig.live.control("tab1", Control.HOLD)
+
+    asyncio.run(scenario())
+    assert [holder for _, _, holder in rig.link.sent] == ["tab1", "tab2"]
+    taken = rows(rig, "SELECT details FROM events WHERE kind = 'lease' AND details LIKE '%taken_from%'")
+    assert taken and '"taken_from":"tab1"' in taken[0][0]
+
+
+def test_manual_primitive_while_proposing_is_a_recorded_correction(rig):
+    async def scenario():
+        rig.feed(6, **AT_PARTICIPANT)
+        proposal = rig.live.proposal
+        await rig.live.manual("tab1", Primitive.RETRACT, None)
+        return proposal
+
+    proposal = asyncio.run(scenario())
+    assert rows(rig, "SELECT action, proposed_primitive, executed_primitive FROM decisions") == [("manual", "REACH", "RETRACT")]
+    assert rows(rig, "SELECT status FROM proposals WHERE id = ?", [proposal.id]) == [("superseded",)]
+
+
+def test_robot_lost_refuses_commands_and_drops_the_proposal(rig):
+    async def scenario():
+        rig.feed(6, **AT_STORAGE)
+        rig.live.on_alive(False)
+        assert rig.live.proposal is None
+        with pytest.raises(ActionError) as err:
+            await rig.live.manual("tab1", Primitive.APPROACH, None)
+        return err.value
+
+    assert "not alive" in asyncio.run(scenario()).detail
+    assert rows(rig, "SELECT kind FROM events WHERE kind = 'robot_lost'") == [("robot_lost",)]
+
+
+def test_frames_and_episodes_follow_the_fact_rule(rig):
+    live = rig.live
+    start = live.session_started_at
+    phases = [dict(**AT_STORAGE)] * 5 + [dict(status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT,
+                                             primitive=Primitive.APPROACH, progress=0.5)] * 5
+    phases += [dict(**AT_PARTICIPANT)] * 5 + [dict(**AT_STORAGE)] * 3
+    phases += [dict(status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT, primitive=Primitive.APPROACH, progress=0.1)] * 2
+    for i, kwargs in enumerate(phases):
+        rig.feed(1, **kwargs)
+        live.tick(start + 0.1 * i + 0.001)
+    frames = rows(rig, "SELECT step, episode, base_status FROM frames ORDER BY step")
+    assert [f[0] for f in frames] == list(range(len(phases)))
+    assert [f[1] for f in frames] == [0] * 18 + [1] * 2  # the second TO PARTICIPANT starts episode 1
+    episodes = rows(rig, "SELECT number, start_time_s, end_time_s, length_s FROM episodes ORDER BY number")
+    assert episodes[0][0] == 0 and episodes[0][1] == pytest.approx(0.5) and episodes[0][3] == pytest.approx(1.8)
+    assert episodes[1][:2] == (1, pytest.approx(1.8)) and episodes[1][2] is None
