@@ -16,6 +16,8 @@ COMMAND_MODULES = (
     "robot_bridge.commands",
     "robot_bridge.sim.commands",
     "policy.commands",
+    "server.learning_commands",  # after policy.commands: extends its `train`
+    "robot_bridge.sim.study_commands",
 )
 
 
