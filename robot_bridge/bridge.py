@@ -19,6 +19,7 @@ from typing import Literal
 from robot_bridge.backend import RobotBackend
 from robot_bridge.link import LinkConfig, open_session, undeclare_all
 from robot_bridge.protocol import (
+    HEARTBEAT_TIMEOUT_S,
     ControlCommand,
     Heartbeat,
     PrimitiveCommand,
@@ -48,12 +49,16 @@ class BridgeConfig:
     rate_hz: float = 30.0  # pose frames and robot state
     pose_dtype: Literal["float32", "float64"] = "float64"
     speed: float = 1.0  # backend time per wall-clock second (replay faster than real time)
+    heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
 
     def __post_init__(self) -> None:
         if not 1.0 <= self.rate_hz <= 200.0:
             raise ValueError(f"pose rate {self.rate_hz} Hz: expected 1-200 Hz")
         if not 0.01 <= self.speed <= 1000.0:
             raise ValueError(f"speed {self.speed}: expected 0.01-1000")
+        if not 0.1 <= self.heartbeat_timeout_s <= 0.48:
+            # above ~0.48 s a robot could no longer hold within 0.5 s of its server's last heartbeat
+            raise ValueError(f"heartbeat timeout {self.heartbeat_timeout_s} s: expected 0.1-0.48 s")
 
 
 class Bridge:
@@ -62,7 +67,8 @@ class Bridge:
     def __init__(self, config: BridgeConfig, backend: RobotBackend):
         self.config = config
         self.backend = backend
-        self.runtime = RobotRuntime(backend, config.robot_id, emit_event=self._publish_event)
+        self.runtime = RobotRuntime(backend, config.robot_id, emit_event=self._publish_event,
+                                    heartbeat_timeout_s=config.heartbeat_timeout_s)
         self._session = None
         self._entities: list = []
         self._event_pub = None

@@ -23,6 +23,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="simulator seed")
     p.add_argument("--participant", type=int, default=0, metavar="N", help="simulated participant index")
     p.add_argument("--pose-dtype", choices=("float64", "float32"), default="float64")
+    p.add_argument("--heartbeat-timeout", type=float, default=None, metavar="S",
+                   help="hold a moving robot after this much server silence (default 0.3, at most 0.48)")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config (TLS, usrpwd, ACL)")
     p.add_argument("--log-level", default="INFO")
     p.set_defaults(func=run_bridge_command)
@@ -33,16 +35,16 @@ def run_bridge_command(args: argparse.Namespace) -> int:
 
     from robot_bridge.bridge import BridgeConfig, build_backend, run_bridge
     from robot_bridge.link import LinkConfig, LinkConfigError
+    from robot_bridge.protocol import robot_prefix
 
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if not args.connect and not args.listen:
         raise SystemExit("handover-console bridge: error: give --connect ENDPOINT and/or --listen ENDPOINT")
     try:
         link = LinkConfig(connect=tuple(args.connect), listen=tuple(args.listen), config_file=args.zenoh_config)
+        timeout = {} if args.heartbeat_timeout is None else {"heartbeat_timeout_s": args.heartbeat_timeout}
         config = BridgeConfig(robot_id=args.robot, link=link, rate_hz=args.rate, pose_dtype=args.pose_dtype,
-                              speed=args.speed)
-        from robot_bridge.protocol import robot_prefix
-
+                              speed=args.speed, **timeout)
         robot_prefix(args.robot)  # validates the id
         backend = build_backend(args.backend, seed=args.seed, participant=args.participant, file=args.file,
                                 autoplay=args.autoplay)
