@@ -86,6 +86,8 @@ class LiveSession:
         return ((now or time.time()) - self.session_started_at) if self.session_id is not None else 0.0
 
     def bind_session(self, session_id: int, started_at: float, condition: str | None = None) -> None:
+        if self.proposal is not None and self.proposal.status == ProposalStatus.PENDING:
+            self._resolve_proposal(ProposalStatus.SUPERSEDED)  # each session's record starts clean
         self.finish_episode()
         self.session_id, self.session_started_at = session_id, started_at
         self.episodes, self.rows = EpisodeTracker(), FactRowBuilder(session_id)
