@@ -72,6 +72,10 @@ def one_trial(sig: int, reason: HoldReason) -> float:
             got.set()
 
     watcher.on_event(on_event)
+    first_state = threading.Event()
+    watcher.on_state(lambda state: first_state.set())
+    if not first_state.wait(30):  # the watcher must be linked to the robot before the trial starts
+        raise RuntimeError("no robot state")
     server = subprocess.Popen([sys.executable, __file__, "--role", "server", "--endpoint", endpoint], cwd=REPO,
                               stdout=subprocess.PIPE, text=True)
     try:
