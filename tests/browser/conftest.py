@@ -1,0 +1,92 @@
+"""Real Chromium (Debian's /usr/bin/chromium via Playwright) against a real server and sim bridge.
+
+Every test here is marked `browser` and skips cleanly when Chromium or
+Playwright is missing. Each test gets a fresh browser context (its own
+sessionStorage, so its own client id). Screenshots go to the directory named
+by HANDOVER_SCREENSHOTS (e.g. docs/img) or to pytest's temporary directory.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = Path(os.environ.get("HANDOVER_CHROMIUM", "/usr/bin/chromium"))
+# The flags DESIGN.md lists for headless Debian Chromium with software WebGL (Playwright adds --headless).
+CHROMIUM_ARGS = [
+    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
+]  # fmt: skip
+VIEWPORT = {"width": 1600, "height": 1000}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    here = Path(__file__).parent
+    for item in items:
+        if here in Path(item.fspath).parents:
+            item.add_marker(pytest.mark.browser)
+
+
+def _skip_reason() -> str | None:
+    if not CHROMIUM.exists() and shutil.which(str(CHROMIUM)) is None:
+        return f"Chromium not found at {CHROMIUM} (make browser-deps installs it)"
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        return "playwright (Python) is not installed"
+    return None
+
+
+@pytest.fixture(scope="session")
+def browser():
+    reason = _skip_reason()
+    if reason:
+        pytest.skip(reason)
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        chromium = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS)
+        yield chromium
+        chromium.close()
+
+
+class Pages:
+    """Opens pages in fresh contexts and remembers JavaScript errors so tests can assert there were none."""
+
+    def __init__(self, browser):
+        self.browser = browser
+        self.contexts: list = []
+        self.errors: list[str] = []
+
+    def open(self, url: str, viewport: dict | None = None):
+        context = self.browser.new_context(viewport=viewport or VIEWPORT)
+        self.contexts.append(context)
+        page = context.new_page()
+        page.on("pageerror", lambda exc: self.errors.append(f"{url}: {exc}"))
+        page.set_default_timeout(15_000)
+        page.goto(url)
+        return page
+
+    def close(self) -> None:
+        for context in self.contexts:
+            context.close()
+
+
+@pytest.fixture
+def pages(browser) -> Iterator[Pages]:
+    opened = Pages(browser)
+    yield opened
+    opened.close()
+    assert not opened.errors, f"JavaScript errors: {opened.errors}"
+
+
+@pytest.fixture(scope="session")
+def screenshot_dir(tmp_path_factory) -> Path:
+    target = os.environ.get("HANDOVER_SCREENSHOTS")
+    path = Path(target) if target else tmp_path_factory.mktemp("screenshots")
+    path.mkdir(parents=True, exist_ok=True)
+    return path

@@ -1,0 +1,198 @@
+// The operator console: wires the live state to the panels, the buttons and the keys.
+
+import { LiveSocket, readToken } from "./api.js";
+import { $, h, setText } from "./dom.js";
+import { createActions } from "./operator/actions.js";
+import { renderEpisodes, renderSession, wireSession } from "./operator/episodes.js";
+import { wireKeys } from "./operator/keys.js";
+import {
+  holdsLease, renderClassifiers, renderCountdown, renderEstop, renderHeader, renderProposal, renderRunning, renderTimeline,
+} from "./operator/panels.js";
+import { applyMessage, createState, pendingProposal } from "./state.js";
+import { sceneSrc } from "./scene_link.js";
+
+const URGENT = new Set(["snapshot", "robot", "proposal", "command", "decision"]);
+const BENCH_KEEP = 2000;
+
+const ctx = {
+  state: createState(),
+  socket: null,
+  robotId: new URL(window.location.href).searchParams.get("robot"),
+  wsStatus: "connecting",
+  selectedOtp: null,
+  manualOtp: "MIDDLE",
+  shownProposalId: null,
+  estopRequested: false,
+  annotationRevisions: new Map(),
+  // Proposal -> on screen, for bench/bench_dom_latency.py and the browser tests.
+  proposalsShown: [],
+  onProposalShown(proposal) {
+    const shownAt = (performance.timeOrigin + performance.now()) / 1000;
+    const record = { id: proposal.id, created_at: proposal.created_at, shown_at: shownAt, painted_at: null };
+    ctx.proposalsShown.push(record);
+    if (ctx.proposalsShown.length > BENCH_KEEP) ctx.proposalsShown.shift();
+    requestAnimationFrame(() => { record.painted_at = (performance.timeOrigin + performance.now()) / 1000; });
+  },
+};
+
+let toastTimer = null;
+function notify(text, kind = "info") {
+  const toast = $("#toast");
+  toast.textContent = text;
+  toast.className = "toast " + (kind === "error" ? "" : "info");
+  toast.hidden = false;
+  clearTimeout(toastTimer);
+  toastTimer = setTimeout(() => { toast.hidden = true; }, kind === "error" ? 6000 : 2500);
+}
+
+const actions = createActions(ctx, notify);
+
+function chooseRobot() {
+  const ids = [...ctx.state.robots.keys()].sort();
+  if (!ctx.robotId || (!ctx.state.robots.has(ctx.robotId) && ids.length)) ctx.robotId = ids[0] || null;
+  const select = $("#robot-select");
+  const options = ids.map((id) => h("option", { value: id, selected: id === ctx.robotId }, id));
+  if (select.options.length !== ids.length || [...select.options].some((o, i) => o.value !== ids[i])) select.replaceChildren(...options);
+  select.value = ctx.robotId || "";
+}
+
+function renderAll() {
+  chooseRobot();
+  renderHeader(ctx);
+  renderEstop(ctx);
+  renderProposal(ctx);
+  renderRunning(ctx);
+  renderClassifiers(ctx);
+  renderTimeline(ctx);
+  renderEpisodes(ctx);
+  renderSession(ctx);
+  const scene = $("#scene");
+  const src = sceneSrc(ctx.state.config);
+  if (src && scene.dataset.src !== src) {
+    scene.dataset.src = src;
+    scene.src = src;
+  }
+  setText($("#scene-note"), src ? "" : "3D view off on this server");
+}
+
+// Telemetry redraws once per animation frame; decisions (proposal, robot, e-stop) at once.
+let frameQueued = false;
+function scheduleRender() {
+  if (frameQueued) return;
+  frameQueued = true;
+  requestAnimationFrame(() => { frameQueued = false; renderAll(); });
+}
+
+let leaseAsked = false;
+function onMessage(message) {
+  const kind = applyMessage(ctx.state, message);
+  if (kind === "snapshot") {
+    if (ctx.state.role !== "operator") notify(`signed in as ${ctx.state.role}: watching only`, "info");
+    maybeTakeFreeLease();
+  }
+  if (URGENT.has(kind)) {
+    if (kind === "robot" || kind === "snapshot") ctx.estopRequested = false;
+    renderAll();
+  } else scheduleRender();
+}
+
+// The first operator to open the console gets a free lease; taking a held one is explicit.
+function maybeTakeFreeLease() {
+  chooseRobot();
+  const robot = ctx.state.robots.get(ctx.robotId);
+  if (leaseAsked || ctx.state.role !== "operator" || !robot || robot.lease.holder) return;
+  leaseAsked = true;
+  actions.takeLease(false);
+}
+
+function currentProposal() {
+  return pendingProposal(ctx.state, ctx.robotId);
+}
+
+const handlers = {
+  estop() {
+    if (!ctx.robotId) return;
+    ctx.estopRequested = true;
+    renderEstop(ctx);
+    actions.estop();
+  },
+  approve() {
+    const proposal = currentProposal();
+    if (proposal) actions.approve(proposal, ctx.selectedOtp);
+  },
+  reject() {
+    const proposal = currentProposal();
+    if (!proposal) return;
+    if (proposal.mode === "auto") actions.veto();
+    else actions.reject(proposal);
+  },
+  chooseOtp(otp) {
+    ctx.manualOtp = otp;
+    const proposal = currentProposal();
+    if (proposal && proposal.otp) ctx.selectedOtp = otp;
+    renderProposal(ctx);
+    renderRunning(ctx);
+  },
+  control(control) {
+    if (holdsLease(ctx, ctx.state.robots.get(ctx.robotId))) actions.control(control);
+  },
+  veto() {
+    if (holdsLease(ctx, ctx.state.robots.get(ctx.robotId))) actions.veto();
+  },
+  manual(primitive) {
+    if (holdsLease(ctx, ctx.state.robots.get(ctx.robotId))) actions.manual(primitive, ctx.manualOtp);
+  },
+};
+
+function wireButtons() {
+  $("#estop").addEventListener("click", handlers.estop);
+  $("#approve").addEventListener("click", handlers.approve);
+  $("#reject").addEventListener("click", handlers.reject);
+  for (const b of document.querySelectorAll("#otp-choice button")) b.addEventListener("click", () => handlers.chooseOtp(b.dataset.otp));
+  for (const b of document.querySelectorAll("#manual-otp button")) b.addEventListener("click", () => handlers.chooseOtp(b.dataset.otp));
+  $("#hold").addEventListener("click", () => handlers.control("HOLD"));
+  $("#resume").addEventListener("click", () => handlers.control("RESUME"));
+  $("#reverse").addEventListener("click", () => handlers.control("REVERSE"));
+  $("#veto").addEventListener("click", handlers.veto);
+  for (const b of document.querySelectorAll(".manual [data-primitive]")) b.addEventListener("click", () => handlers.manual(b.dataset.primitive));
+  for (const b of document.querySelectorAll("#mode-switch button")) b.addEventListener("click", () => actions.setMode(b.dataset.mode));
+  $("#lease-take").addEventListener("click", () => {
+    const robot = ctx.state.robots.get(ctx.robotId);
+    actions.takeLease(Boolean(robot && robot.lease.holder));
+  });
+  $("#robot-select").addEventListener("change", (event) => { ctx.robotId = event.target.value; leaseAsked = false; maybeTakeFreeLease(); renderAll(); });
+  // Resetting the e-stop takes two deliberate clicks: "Reset e-stop…" then "Yes, reset".
+  $("#estop-reset").addEventListener("click", () => { $("#estop-reset").hidden = true; $("#estop-confirm").hidden = false; });
+  $("#estop-reset-cancel").addEventListener("click", () => { $("#estop-reset").hidden = false; $("#estop-confirm").hidden = true; });
+  $("#estop-reset-confirm").addEventListener("click", async () => {
+    $("#estop-confirm").hidden = true;
+    $("#estop-reset").hidden = false;
+    await actions.estopReset();
+  });
+  wireSession(ctx, actions);
+  wireKeys(handlers);
+}
+
+function start() {
+  const token = readToken();
+  if (!token) notify("No token: open the login URL the server printed (…/?token=…)", "error");
+  ctx.socket = new LiveSocket({
+    onMessage,
+    onStatus: (status) => {
+      ctx.wsStatus = status.state === "refused" ? "refused (token?)" : status.state;
+      if (status.state === "refused") notify("The server refused this page's token or origin: use the login URL it printed", "error");
+      renderHeader(ctx);
+    },
+  });
+  wireButtons();
+  ctx.socket.connect();
+  // Ages and countdowns move even when no message arrives.
+  setInterval(() => {
+    renderHeader(ctx);
+    renderCountdown(ctx, currentProposal());
+    renderSession(ctx);
+  }, 250);
+  window.__console = ctx; // for the browser tests and benchmarks
+}
+
+start();

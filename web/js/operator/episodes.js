@@ -1,0 +1,91 @@
+// The episode list (with the observer's labels as they arrive) and the session setup panel.
+
+import { $, annotationSummary, clock, h, replaceChildren, seconds, setText } from "../dom.js";
+import { annotationOf, episodesOfSession, sessionOfRobot, sessionTime } from "../state.js";
+
+const MAX_ROWS = 60;
+
+export function renderEpisodes(ctx) {
+  const session = sessionOfRobot(ctx.state, ctx.robotId);
+  const body = $("#episode-rows");
+  if (!session) {
+    replaceChildren(body, [h("tr", {}, h("td", { colspan: 7, class: "muted" }, "no active session"))]);
+    setText($("#episodes-note"), "");
+    return;
+  }
+  const episodes = episodesOfSession(ctx.state, session.id);
+  const labelled = episodes.filter((e) => annotationOf(ctx.state, session.id, e.number)).length;
+  setText($("#episodes-note"), `${episodes.length} · ${labelled} labelled`);
+  const seen = ctx.annotationRevisions;
+  const rows = episodes.slice(0, MAX_ROWS).map((episode) => {
+    const annotation = annotationOf(ctx.state, session.id, episode.number);
+    const key = `${session.id}:${episode.number}`;
+    const revision = annotation ? annotation.revision : 0;
+    const fresh = seen.has(key) && seen.get(key) !== revision;
+    seen.set(key, revision);
+    const label = h("td", { class: "observer" },
+      annotation && annotation.quality ? h("span", { class: `badge ${annotation.quality}` }, annotation.quality) : null,
+      " ", annotationSummary(annotation),
+      annotation && annotation.notes ? h("div", { class: "muted" }, `“${annotation.notes}”`) : null);
+    return h("tr", { class: (episode.end_time_s == null ? "running" : "") + (fresh ? " fresh" : ""), dataset: { episode: episode.number } },
+      h("td", {}, episode.number),
+      h("td", {}, episode.handover_type || (episode.end_time_s == null ? "running" : "–")),
+      h("td", {}, episode.otp || "–"),
+      h("td", {}, seconds(episode.length_s)),
+      h("td", {}, seconds(episode.pause_work_s)),
+      h("td", {}, seconds(episode.pause_storage_s)),
+      label);
+  });
+  replaceChildren(body, rows.length ? rows : [h("tr", {}, h("td", { colspan: 7, class: "muted" }, "no episodes yet"))]);
+}
+
+export function renderSession(ctx) {
+  const session = sessionOfRobot(ctx.state, ctx.robotId);
+  const operator = ctx.state.role === "operator";
+  // Without a participant the server records into an automatic session: offer to start a real one.
+  const automatic = Boolean(session) && !session.participant_code;
+  $("#session-form").hidden = (Boolean(session) && !automatic) || !operator;
+  $("#session-live").hidden = !session;
+  setText($("#model-version"), (ctx.state.config && ctx.state.config.model_version) || "–");
+  if (!session) return;
+  const stage = session.current_stage;
+  const who = automatic ? "automatic session (no participant)" : session.participant_code;
+  setText($("#session-title"), `${who} · ${session.condition} · ${stage ? stage.name : "no stage yet"}`);
+  setText($("#session-clock"), `session ${clock(sessionTime(session, ctx.socket.serverNow()))}`);
+  for (const button of document.querySelectorAll("#stage-buttons [data-stage]")) {
+    button.setAttribute("aria-checked", stage && stage.name === button.dataset.stage ? "true" : "false");
+    button.disabled = !operator;
+  }
+  $("#session-end").disabled = !operator;
+}
+
+// Session form and stage buttons; "End session" asks once more on the button itself.
+export function wireSession(ctx, actions) {
+  $("#session-form").addEventListener("submit", (event) => {
+    event.preventDefault();
+    const code = $("#participant-code").value.trim();
+    if (!code) return;
+    actions.startSession(code, $("#condition").value);
+  });
+  for (const button of document.querySelectorAll("#stage-buttons [data-stage]")) {
+    button.addEventListener("click", () => {
+      const session = sessionOfRobot(ctx.state, ctx.robotId);
+      if (session) actions.setStage(session.id, button.dataset.stage);
+    });
+  }
+  const end = $("#session-end");
+  let armedUntil = 0;
+  end.addEventListener("click", () => {
+    const session = sessionOfRobot(ctx.state, ctx.robotId);
+    if (!session) return;
+    if (Date.now() < armedUntil) {
+      armedUntil = 0;
+      end.textContent = "End session…";
+      actions.endSession(session.id);
+      return;
+    }
+    armedUntil = Date.now() + 4000;
+    end.textContent = "Click again to end";
+    setTimeout(() => { if (Date.now() >= armedUntil) end.textContent = "End session…"; }, 4100);
+  });
+}

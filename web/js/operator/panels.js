@@ -1,0 +1,223 @@
+// Drawing the operator console from the state (web/js/state.js). Each function redraws
+// one panel and writes only what changed, so calling them at the data rate is cheap.
+
+import { $, h, LABELS, pct, replaceChildren, setClass, setText, wallTime } from "../dom.js";
+import { pendingProposal, sessionOfRobot } from "../state.js";
+
+const OTPS = ["LEFT", "MIDDLE", "RIGHT"];
+const CLASSIFIERS = [
+  ["episode_start", "Episode start"],
+  ["transfer_start", "Transfer start"],
+  ["transfer_complete", "Transfer complete"],
+  ["otp", "OTP"],
+];
+const NEGATIVE = new Set(["wait", "no", "negative", "stay", "none", "0"]);
+export const PHASES = [
+  "TO PARTICIPANT", "PARTICIPANT HANDOVER", "ROTATE TO OPERATOR", "TO OPERATOR", "OPERATOR HANDOVER", "ROTATE TO PARTICIPANT",
+];
+const phaseClass = (status) => "phase-" + (status ? status.replaceAll(" ", "_") : "NONE");
+const STALE_PREDICTION_S = 2.0;
+
+export function holdsLease(ctx, robot) {
+  return Boolean(robot && robot.lease && robot.lease.holder === ctx.state.clientId);
+}
+
+export function renderHeader(ctx) {
+  const { state, socket } = ctx;
+  const robot = state.robots.get(ctx.robotId);
+  const session = sessionOfRobot(state, ctx.robotId);
+  setText($("#hdr-participant"), session ? session.participant_code || "–" : "no session");
+  setText($("#hdr-condition"), session ? session.condition : "–");
+  setText($("#hdr-stage"), session && session.current_stage ? session.current_stage.name : "–");
+  for (const button of document.querySelectorAll("#mode-switch button")) {
+    const on = robot && robot.mode === button.dataset.mode;
+    button.setAttribute("aria-checked", on ? "true" : "false");
+    button.disabled = !holdsLease(ctx, robot);
+  }
+  const alive = $("#h-robot");
+  setText(alive, robot ? (robot.alive ? "robot alive" : "robot LOST") : "no robot");
+  alive.className = "pill " + (robot && robot.alive ? "ok" : "bad");
+  const age = $("#h-age");
+  const st = robot && robot.state;
+  if (st) {
+    const ms = Math.max(0, (socket.serverNow() - st.received_at) * 1000);
+    setText(age, `age ${ms < 10000 ? Math.round(ms) + " ms" : "> 10 s"}`);
+    age.className = "pill " + (ms < 300 ? "ok" : ms < 1000 ? "warn" : "bad");
+  } else {
+    setText(age, "age –");
+    age.className = "pill";
+  }
+  const rtt = $("#h-rtt");
+  setText(rtt, socket.rttMs === null ? "rtt –" : `rtt ${Math.round(socket.rttMs)} ms`);
+  rtt.className = "pill " + (socket.rttMs === null ? "" : socket.rttMs < 100 ? "ok" : socket.rttMs < 500 ? "warn" : "bad");
+  const ws = $("#h-ws");
+  setText(ws, ctx.wsStatus === "open" ? "live" : ctx.wsStatus);
+  ws.className = "pill " + (ctx.wsStatus === "open" ? "ok" : "bad");
+
+  const holder = robot && robot.lease ? robot.lease.holder : null;
+  const mine = holdsLease(ctx, robot);
+  setText($("#lease-text"), mine ? "You have control" : holder ? `Watching · control: ${holder}` : "No one has control");
+  $("#lease-text").className = mine ? "pill ok" : "pill warn";
+  const take = $("#lease-take");
+  take.hidden = mine || !robot || state.role !== "operator";
+  setText(take, holder ? "Take over" : "Take control");
+}
+
+export function renderEstop(ctx) {
+  const robot = ctx.state.robots.get(ctx.robotId);
+  const estop = robot && robot.estop;
+  const banner = $("#estop-banner");
+  const latched = Boolean(estop && estop.latched);
+  banner.hidden = !latched && !ctx.estopRequested;
+  if (banner.hidden) {
+    $("#estop-confirm").hidden = true;
+    $("#estop-reset").hidden = false;
+    return;
+  }
+  const confirmed = latched && estop.robot_confirmed;
+  setClass(banner, "pending", !confirmed);
+  let text;
+  if (confirmed) {
+    const lag = estop.requested_at && estop.confirmed_at ? ` (${Math.round((estop.confirmed_at - estop.requested_at) * 1000)} ms)` : "";
+    text = `E-STOPPED · robot confirmed at ${wallTime(estop.confirmed_at)}${lag}`;
+  } else if (latched) {
+    text = "E-STOP SENT · waiting for the robot's acknowledgement…";
+  } else {
+    text = "E-STOP requested…";
+  }
+  setText($("#estop-text"), text);
+  $("#estop-reset").disabled = !latched || !holdsLease(ctx, robot);
+}
+
+export function renderProposal(ctx) {
+  const robot = ctx.state.robots.get(ctx.robotId);
+  const proposal = robot && robot.proposal;
+  const pending = pendingProposal(ctx.state, ctx.robotId);
+  const card = $("#proposal-card");
+  setClass(card, "pending", Boolean(pending));
+  setClass(card, "auto", Boolean(pending && pending.mode === "auto"));
+  if (proposal && proposal.id !== ctx.shownProposalId) {
+    ctx.shownProposalId = proposal.id;
+    ctx.selectedOtp = proposal.otp;
+    ctx.onProposalShown(proposal);
+  }
+  setText($("#proposal-primitive"), proposal ? LABELS.primitive[proposal.primitive] || proposal.primitive : "no proposal");
+  setText($("#proposal-point"), proposal ? LABELS.decisionPoint[proposal.decision_point] || proposal.decision_point : "");
+  setText($("#proposal-otp"), proposal && proposal.otp ? proposal.otp : "–");
+  setText($("#proposal-confidence"), proposal ? pct(proposal.confidence) : "–");
+  setText($("#proposal-status"), proposal ? (pending ? (pending.mode === "auto" ? "auto: executes unless vetoed" : "waiting for you") : proposal.status) : "–");
+  card.dataset.proposalId = proposal ? proposal.id : "";
+  card.dataset.status = proposal ? proposal.status : "";
+  renderCountdown(ctx, pending);
+
+  const canAct = Boolean(pending) && holdsLease(ctx, robot) && !(robot.estop && robot.estop.latched);
+  const otpMatters = Boolean(pending && pending.otp);
+  for (const button of document.querySelectorAll("#otp-choice button")) {
+    const otp = button.dataset.otp;
+    button.disabled = !canAct || !otpMatters;
+    button.setAttribute("aria-checked", otpMatters && ctx.selectedOtp === otp ? "true" : "false");
+    setClass(button, "proposed", Boolean(proposal && proposal.otp === otp));
+  }
+  const approve = $("#approve");
+  approve.disabled = !canAct;
+  const changed = otpMatters && ctx.selectedOtp && ctx.selectedOtp !== pending.otp;
+  approve.firstChild.textContent = changed ? `Approve as ${ctx.selectedOtp} ` : "Approve ";
+  const reject = $("#reject");
+  reject.disabled = !canAct;
+  reject.firstChild.textContent = pending && pending.mode === "auto" ? "Veto " : "Reject ";
+}
+
+export function renderCountdown(ctx, pending) {
+  const el = $("#proposal-countdown");
+  if (!pending) return setText(el, "");
+  const now = ctx.socket.serverNow();
+  if (pending.mode === "auto" && pending.execute_at) {
+    setText(el, `executes in ${Math.max(0, pending.execute_at - now).toFixed(1)} s`);
+  } else if (pending.expires_at) {
+    setText(el, `expires in ${Math.max(0, Math.ceil(pending.expires_at - now))} s`);
+  } else setText(el, "");
+}
+
+export function renderRunning(ctx) {
+  const robot = ctx.state.robots.get(ctx.robotId);
+  const st = robot && robot.state;
+  const running = Boolean(st && st.primitive);
+  setText($("#run-primitive"), running ? LABELS.primitive[st.primitive] || st.primitive : "idle");
+  $("#run-progress").style.width = `${Math.round((running ? st.progress : 0) * 100)}%`;
+  setClass($("#run-progress").parentElement, "held", Boolean(st && st.held));
+  setText($("#run-state"), !st ? "" : st.estopped ? "e-stopped" : st.held ? `held${st.hold_reason ? " (" + st.hold_reason.toLowerCase() + ")" : ""}` : running ? "moving" : "");
+  const mine = holdsLease(ctx, robot);
+  const latched = Boolean(robot && robot.estop && robot.estop.latched);
+  $("#hold").disabled = !mine || latched || !running || st.held;
+  $("#resume").disabled = !mine || latched || !running || !st.held;
+  $("#reverse").disabled = !mine || latched || !running;
+  $("#veto").disabled = !mine || latched || !robot || robot.mode !== "auto";
+  for (const button of document.querySelectorAll(".manual [data-primitive]")) button.disabled = !mine || latched;
+  for (const button of document.querySelectorAll("#manual-otp button")) {
+    button.setAttribute("aria-checked", ctx.manualOtp === button.dataset.otp ? "true" : "false");
+  }
+}
+
+function positiveIndex(classes) {
+  const i = classes.findIndex((c) => !NEGATIVE.has(String(c).toLowerCase()));
+  return i >= 0 ? i : classes.length - 1;
+}
+
+function bar(p, threshold) {
+  const over = threshold !== undefined && p >= threshold;
+  return h("div", { class: "bar" },
+    h("div", { class: "fill" + (over ? " over" : ""), style: `width:${Math.round(Math.min(Math.max(p, 0), 1) * 100)}%` }),
+    threshold === undefined ? null : h("div", { class: "threshold", style: `left:calc(${(threshold * 100).toFixed(1)}% - 1px)`, title: `threshold ${pct(threshold)}` }),
+  );
+}
+
+export function renderClassifiers(ctx) {
+  const entry = ctx.state.predictions.get(ctx.robotId);
+  const now = ctx.socket.serverNow();
+  const rows = CLASSIFIERS.map(([name, label]) => {
+    const c = entry && entry.classifiers[name];
+    const fresh = c && now - c.at < STALE_PREDICTION_S;
+    if (!c) return h("div", { class: "bar-row idle", dataset: { classifier: name } }, h("span", { class: "bar-name" }, label), bar(0), h("span", { class: "bar-value" }, "–"));
+    if (name === "otp") {
+      const split = h("div", { class: "otp-split" }, c.classes.map((cls, i) =>
+        h("div", {}, h("div", { class: "cls" }, `${cls} ${pct(c.probabilities[i])}`), bar(c.probabilities[i], c.thresholds[i]))));
+      return h("div", { class: "bar-row" + (fresh ? "" : " idle"), dataset: { classifier: name } }, h("span", { class: "bar-name" }, label), split, h("span", { class: "bar-value" }, c.decision || "–"));
+    }
+    const i = positiveIndex(c.classes);
+    return h("div", { class: "bar-row" + (fresh ? "" : " idle"), dataset: { classifier: name } },
+      h("span", { class: "bar-name" }, label), bar(c.probabilities[i], c.thresholds[i]), h("span", { class: "bar-value" }, pct(c.probabilities[i])));
+  });
+  replaceChildren($("#classifier-bars"), rows);
+  setText($("#policy-note"), entry ? `${LABELS.decisionPoint[entry.decisionPoint] || "no decision point"} · ${entry.modelVersion || ""}` : "no predictions yet");
+  const estimate = ctx.state.otpEstimate.get(ctx.robotId);
+  const robot = ctx.state.robots.get(ctx.robotId);
+  if (estimate) {
+    const [best, p] = Object.entries(estimate.probabilities).sort((a, b) => b[1] - a[1])[0];
+    setText($("#otp-estimate"), `${best} ${pct(p)}`);
+  } else setText($("#otp-estimate"), robot && robot.state && robot.state.otp ? `${robot.state.otp} (robot)` : "–");
+}
+
+export function renderTimeline(ctx) {
+  const track = ctx.state.phases.get(ctx.robotId);
+  const robot = ctx.state.robots.get(ctx.robotId);
+  setText($("#timeline-episode"), track ? track.episode : "–");
+  const st = robot && robot.state;
+  setText($("#timeline-phase"), st ? `${st.status || "idle"}${st.primitive ? " · " + (LABELS.primitive[st.primitive] || st.primitive) : ""} · t ${st.t.toFixed(1)} s` : "");
+  const items = track ? track.items : [];
+  const segs = items.map((item, i) => {
+    const end = i + 1 < items.length ? items[i + 1].t : track.now;
+    const duration = Math.max(end - item.t, 0.05);
+    const current = i === items.length - 1;
+    return h("div", {
+      class: `seg ${phaseClass(item.status)}${current ? " current" : ""}`,
+      style: `flex:${duration.toFixed(2)} 1 0`,
+      title: `${item.status || "idle"} ${duration.toFixed(1)} s`,
+    }, duration > 2 ? (item.status || "idle").toLowerCase() : "");
+  });
+  replaceChildren($("#timeline-bar"), segs);
+  if (!$("#timeline-legend").childElementCount) {
+    replaceChildren($("#timeline-legend"), PHASES.map((p) => h("span", {}, h("i", { class: phaseClass(p) }), p.toLowerCase())));
+  }
+}
+
+export { OTPS };

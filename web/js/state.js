@@ -1,0 +1,188 @@
+// The page's model of the server: every WebSocket message goes through `applyMessage`.
+//
+// No DOM here, so the same module serves the operator and the observer page. Message
+// shapes are the `ServerMessage`s of server/api_models.py (docs/API.md). A `snapshot`
+// (sent on every reconnect) replaces everything, so a page that lost its connection
+// recovers its whole state from the next snapshot.
+
+const MAX_LIST = 200; // decisions and commands kept for display
+const MAX_PHASES = 400; // phase changes kept for the current episode's timeline
+
+export function createState() {
+  return {
+    role: null,
+    clientId: null,
+    config: null,
+    robots: new Map(), // robot_id -> RobotView
+    sessions: new Map(), // session id -> SessionView
+    episodes: new Map(), // "sid:n" -> EpisodeView
+    annotations: new Map(), // "sid:n" -> AnnotationView (latest revision)
+    predictions: new Map(), // robot_id -> {classifier name -> ClassifierView, at}
+    otpEstimate: new Map(), // robot_id -> {probabilities, at}
+    poses: new Map(), // robot_id -> PoseMsg
+    proposals: new Map(), // proposal id -> ProposalView (newest status)
+    phases: new Map(), // robot_id -> {episode, items: [{t, status}]}
+    decisions: [],
+    commands: [],
+    lastSeq: 0,
+    seqGaps: 0,
+    lastMessageAt: 0,
+    snapshots: 0,
+  };
+}
+
+export const episodeKey = (sessionId, number) => `${sessionId}:${number}`;
+
+function remember(list, item, max = MAX_LIST) {
+  list.unshift(item);
+  if (list.length > max) list.length = max;
+}
+
+function putEpisode(state, episode) {
+  const key = episodeKey(episode.session_id, episode.number);
+  state.episodes.set(key, episode);
+  if (episode.annotation) state.annotations.set(key, episode.annotation);
+}
+
+function putAnnotation(state, annotation) {
+  const key = episodeKey(annotation.session_id, annotation.episode);
+  const known = state.annotations.get(key);
+  if (!known || known.revision <= annotation.revision) state.annotations.set(key, annotation);
+}
+
+function putRobot(state, robot) {
+  state.robots.set(robot.robot_id, robot);
+  if (robot.proposal) state.proposals.set(robot.proposal.id, robot.proposal);
+  if (robot.state) trackPhase(state, robot.robot_id, robot.state);
+}
+
+function trackPhase(state, robotId, robotState) {
+  let track = state.phases.get(robotId);
+  if (!track || track.episode !== robotState.episode) {
+    track = { episode: robotState.episode, items: [] };
+    state.phases.set(robotId, track);
+  }
+  const last = track.items[track.items.length - 1];
+  if (!last || last.status !== robotState.status || last.primitive !== robotState.primitive) {
+    track.items.push({ t: robotState.t, status: robotState.status, primitive: robotState.primitive });
+    if (track.items.length > MAX_PHASES) track.items.shift();
+  }
+  track.now = robotState.t;
+}
+
+function applySnapshot(state, msg) {
+  state.role = msg.role;
+  state.clientId = msg.client_id;
+  state.config = msg.config;
+  state.robots.clear();
+  state.sessions.clear();
+  state.episodes.clear();
+  state.annotations.clear();
+  state.proposals.clear();
+  for (const robot of msg.robots) putRobot(state, robot);
+  for (const session of msg.sessions) state.sessions.set(session.id, session);
+  for (const episode of msg.episodes) putEpisode(state, episode);
+  for (const annotation of msg.annotations) putAnnotation(state, annotation);
+  state.snapshots += 1;
+}
+
+// Apply one server message; returns its type (what changed) for the renderers.
+export function applyMessage(state, msg) {
+  if (typeof msg.seq === "number") {
+    if (msg.type === "snapshot") state.lastSeq = msg.seq;
+    else if (state.lastSeq && msg.seq > state.lastSeq + 1) state.seqGaps += msg.seq - state.lastSeq - 1;
+    state.lastSeq = Math.max(state.lastSeq, msg.seq);
+  }
+  state.lastMessageAt = Date.now();
+  switch (msg.type) {
+    case "snapshot":
+      applySnapshot(state, msg);
+      break;
+    case "robot":
+      putRobot(state, msg.robot);
+      break;
+    case "robot_state": {
+      const robot = state.robots.get(msg.robot_id);
+      if (robot) robot.state = msg.state;
+      trackPhase(state, msg.robot_id, msg.state);
+      break;
+    }
+    case "pose":
+      state.poses.set(msg.robot_id, msg);
+      break;
+    case "prediction": {
+      const p = msg.prediction;
+      const entry = state.predictions.get(p.robot_id) || { classifiers: {}, at: 0 };
+      for (const c of p.classifiers) entry.classifiers[c.name] = { ...c, at: msg.server_time };
+      entry.at = msg.server_time;
+      entry.decisionPoint = p.decision_point;
+      entry.modelVersion = p.model_version;
+      state.predictions.set(p.robot_id, entry);
+      if (p.otp_probabilities) state.otpEstimate.set(p.robot_id, { probabilities: p.otp_probabilities, at: msg.server_time });
+      break;
+    }
+    case "proposal": {
+      const proposal = msg.proposal;
+      state.proposals.set(proposal.id, proposal);
+      const robot = state.robots.get(proposal.robot_id);
+      // The card shows the newest pending proposal, or the last one with its outcome.
+      if (robot && (proposal.status === "pending" || !robot.proposal || robot.proposal.id === proposal.id)) {
+        robot.proposal = proposal;
+      }
+      break;
+    }
+    case "decision":
+      remember(state.decisions, msg.decision);
+      break;
+    case "command": {
+      const i = state.commands.findIndex((c) => c.command_id === msg.command.command_id);
+      if (i >= 0) state.commands[i] = msg.command;
+      else remember(state.commands, msg.command);
+      const robot = state.robots.get(msg.command.robot_id);
+      if (robot) robot.last_command = msg.command;
+      break;
+    }
+    case "episode":
+      putEpisode(state, msg.episode);
+      break;
+    case "annotation":
+      putAnnotation(state, msg.annotation);
+      break;
+    case "session":
+      state.sessions.set(msg.session.id, msg.session);
+      break;
+    default:
+      break; // pong and result are handled by the socket and the caller
+  }
+  return msg.type;
+}
+
+// ---- derived views the pages share
+
+export function pendingProposal(state, robotId) {
+  const robot = state.robots.get(robotId);
+  const proposal = robot && robot.proposal;
+  return proposal && proposal.status === "pending" ? proposal : null;
+}
+
+export function sessionOfRobot(state, robotId) {
+  const robot = state.robots.get(robotId);
+  if (robot && robot.session_id != null && state.sessions.has(robot.session_id)) return state.sessions.get(robot.session_id);
+  for (const session of state.sessions.values()) if (session.robot_id === robotId && session.ended_at == null) return session;
+  return null;
+}
+
+export function episodesOfSession(state, sessionId) {
+  const list = [];
+  for (const episode of state.episodes.values()) if (episode.session_id === sessionId) list.push(episode);
+  return list.sort((a, b) => b.number - a.number); // newest first
+}
+
+export function annotationOf(state, sessionId, number) {
+  return state.annotations.get(episodeKey(sessionId, number)) || null;
+}
+
+// Session time (s) now, from the session's start on the server clock.
+export function sessionTime(session, serverNow) {
+  return session ? Math.max(0, serverNow - session.started_at) : 0;
+}
