@@ -1,0 +1,225 @@
+"""Per-participant adaptation of a base bundle from that participant's earlier episodes.
+
+Two cheap steps, both bounded so a new version is ready within seconds on
+2 CPU cores (e.g. in the questionnaire pause between stages):
+
+1. fine-tune: start from the base weights and train on the participant's
+   own samples for at most `max_seconds` / `max_epochs`, batch norm frozen
+   (its statistics stay the base's), with an L2 pull toward the base weights
+   so a few dozen episodes cannot wreck the model;
+2. prior recalibration: shift the output biases by log(q / p), q = the
+   participant's recent class frequencies, p = the mean probabilities the
+   model gives their samples (a label-shift correction; with drifting
+   preferences the recent episodes matter most, so samples are weighted
+   by recency with a half-life in episodes).
+
+The result is saved as a new immutable bundle whose parent is the base and
+whose training data names the participant, the sessions and the episodes used.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from policy.bundle import PolicyBundle, save_bundle
+from policy.dataset import combined_fingerprint
+from policy.decision_log import DecisionLog
+from policy.labels import TIMING_CLASSIFIERS, SampleSet, classes_of, windows
+from policy.model import HandoverCNN
+from policy.retrain import LabelRules, build_labels, log_fingerprints
+
+METHODS = ("finetune", "prior", "both")
+
+
+@dataclass(frozen=True)
+class PersonaliseConfig:
+    method: str = "both"
+    classifiers: tuple[str, ...] = ("otp",)  # timing classifiers can be added; OTP is what drifts
+    max_seconds: float = 20.0  # wall-clock cap per classifier
+    max_epochs: int = 20
+    learning_rate: float = 1e-3
+    batch_size: int = 64
+    anchor: float = 1e-2  # L2 pull toward the base weights
+    recency_half_life: float = 8.0  # episodes; <= 0 weighs all episodes equally
+    prior_smoothing: float = 1.0  # pseudo-counts per class in q
+    threads: int = 2
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"unknown personalisation method {self.method!r}; expected one of {', '.join(METHODS)}")
+        for name in self.classifiers:
+            classes_of(name)
+
+    def as_dict(self) -> dict:
+        out = asdict(self)
+        out["classifiers"] = list(self.classifiers)
+        return out
+
+
+def recency_weights(episode_rank: np.ndarray, half_life: float) -> np.ndarray:
+    """1 for the latest episode, halving every `half_life` episodes before it."""
+    if half_life <= 0 or len(episode_rank) == 0:
+        return np.ones(len(episode_rank))
+    return 0.5 ** ((episode_rank.max() - episode_rank) / half_life)
+
+
+@dataclass
+class AdaptationSet:
+    x: np.ndarray  # (n, 5, 100) float32
+    y: np.ndarray  # int64
+    w: np.ndarray  # float64 recency weights
+    episodes: int  # distinct episodes the samples come from
+
+
+def adaptation_set(
+    logs: Sequence[DecisionLog], classifier: str, before_episode: Sequence[int | None], config: PersonaliseConfig,
+    rules: LabelRules = LabelRules(),
+) -> AdaptationSet:
+    """The participant's samples from episodes before `before_episode[i]` of log i (None: all of it).
+
+    Logs are in time order; episode ranks continue across them for the recency weights.
+    """
+    labelled = build_labels(logs, classifier, rules)
+    keep = labelled.weight > 0
+    for i, limit in enumerate(before_episode):
+        if limit is not None:
+            keep &= ~((labelled.samples.session == i) & (labelled.samples.episode >= limit))
+    chosen = labelled.take(np.flatnonzero(keep))
+    samples: SampleSet = chosen.samples
+    if classifier in TIMING_CLASSIFIERS:  # balance go/wait by weight rather than by discarding
+        go = samples.label == 0
+        if go.any() and (~go).any():
+            chosen.weight[~go] *= go.sum() / (~go).sum()
+    rank = samples.session.astype(np.int64) * 10_000 + samples.episode
+    _, dense_rank = np.unique(rank, return_inverse=True)
+    w = recency_weights(dense_rank.astype(np.float64), config.recency_half_life) * chosen.weight
+    poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
+    return AdaptationSet(windows(poses, samples), samples.label.astype(np.int64), w, int(len(np.unique(rank))))
+
+
+def _probabilities(model: HandoverCNN, x: np.ndarray) -> np.ndarray:
+    model.eval()
+    with torch.inference_mode():
+        return torch.softmax(model(torch.from_numpy(x)), -1).numpy()
+
+
+def finetune(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> tuple[HandoverCNN, int, float]:
+    """Bounded fine-tuning in place; returns (model, epochs run, seconds)."""
+    started = time.perf_counter()
+    torch.manual_seed(config.seed)
+    base = {k: v.detach().clone() for k, v in model.named_parameters()}
+    x = torch.from_numpy(np.ascontiguousarray(data.x, np.float32))
+    y = torch.from_numpy(data.y)
+    w = torch.from_numpy((data.w / max(data.w.mean(), 1e-12)).astype(np.float32))
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    loss_fn = nn.CrossEntropyLoss(reduction="none")
+    generator = torch.Generator().manual_seed(config.seed)
+    epochs = 0
+    for epochs in range(1, config.max_epochs + 1):
+        model.eval()  # batch norm keeps the base statistics: a few hundred samples cannot re-estimate them
+        order = torch.randperm(len(x), generator=generator)
+        for start in range(0, len(order), config.batch_size):
+            batch = order[start : start + config.batch_size]
+            optimiser.zero_grad(set_to_none=True)
+            loss = (loss_fn(model(x[batch]), y[batch]) * w[batch]).mean()
+            anchor = sum(((p - base[k]) ** 2).sum() for k, p in model.named_parameters())
+            (loss + config.anchor * anchor).backward()
+            optimiser.step()
+        if time.perf_counter() - started > config.max_seconds:
+            break
+    return model.eval(), epochs, time.perf_counter() - started
+
+
+def recalibrate_prior(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> np.ndarray:
+    """Shift the output biases by log(q / p); returns the shift applied."""
+    classes = model.num_classes
+    q = np.bincount(data.y, weights=data.w, minlength=classes) + config.prior_smoothing
+    q /= q.sum()
+    probs = _probabilities(model, data.x)
+    p = (probs * data.w[:, None]).sum(axis=0) + 1e-6
+    p /= p.sum()
+    shift = np.log(q / p)
+    with torch.no_grad():
+        model.out.bias += torch.as_tensor(shift, dtype=torch.float32)
+    return shift
+
+
+def adapt_classifier(
+    base: PolicyBundle, classifier: str, data: AdaptationSet, config: PersonaliseConfig
+) -> tuple[HandoverCNN, dict]:
+    """A personalised copy of one of the base bundle's classifiers, and what was done to it."""
+    return adapt_model(base.torch_model(classifier), data, config)
+
+
+def adapt_model(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> tuple[HandoverCNN, dict]:
+    """Adapt `model` (modified in place) to the participant's samples; returns it and what was done."""
+    torch.set_num_threads(max(1, config.threads))
+    info: dict = {"samples": int(len(data.y)), "episodes": data.episodes}
+    if len(data.y) == 0:
+        info["note"] = "no samples from this participant yet: base weights kept"
+        return model, info
+    if config.method in ("finetune", "both"):
+        model, epochs, seconds = finetune(model, data, config)
+        info.update(epochs=epochs, seconds=round(seconds, 2))
+    if config.method in ("prior", "both"):
+        info["bias_shift"] = [round(float(v), 4) for v in recalibrate_prior(model, data, config)]
+    return model, info
+
+
+def personalise_bundle(
+    base: PolicyBundle,
+    logs: Sequence[DecisionLog],
+    out_dir: str | Path,
+    participant: str,
+    before_episode: Sequence[int | None] | None = None,
+    config: PersonaliseConfig = PersonaliseConfig(),
+    command: str | None = None,
+) -> PolicyBundle:
+    """Save a participant-specific version of `base` adapted on `logs` (that participant's sessions, in order)."""
+    if not logs:
+        raise ValueError(f"no sessions of participant {participant!r} to adapt on")
+    limits = list(before_episode) if before_episode is not None else [None] * len(logs)
+    if len(limits) != len(logs):
+        raise ValueError(f"before_episode has {len(limits)} entries for {len(logs)} sessions")
+    started = time.perf_counter()
+    classifiers: dict[str, tuple[dict, np.ndarray, np.ndarray]] = {}
+    details: dict[str, dict] = {}
+    for name in base.classifiers:
+        entry = base.manifest.classifiers[name]
+        if name in config.classifiers:
+            data = adaptation_set(logs, name, limits, config)
+            model, details[name] = adapt_classifier(base, name, data, config)
+            weights = model.weights()
+        else:
+            weights = base.weights[name]
+        classifiers[name] = (weights, np.array(entry.input_mean), np.array(entry.input_std))
+    return save_bundle(
+        out_dir,
+        classifiers,
+        preset=base.manifest.preset,
+        seed=config.seed,
+        training_data={
+            "kind": "personalised",
+            "participant": participant,
+            "base_version": base.version,
+            "sessions": [log.name for log in logs],
+            "before_episode": limits,
+            "fingerprint": combined_fingerprint(log_fingerprints(logs)),
+            "personalisation": config.as_dict(),
+            "adaptation": details,
+            "seconds": round(time.perf_counter() - started, 2),
+        },
+        training_samples={n: d.get("samples", 0) for n, d in details.items()},
+        thresholds={n: base.thresholds(n) for n in base.classifiers},
+        parent_version=base.version,
+        cv_metrics=base.manifest.cv_metrics,
+        command=command,
+    )

@@ -1,0 +1,64 @@
+"""`handover-console simstudy`: closed-loop simulated study (a thin layer over robot_bridge.sim.study_report)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "simstudy",
+        help="run whole simulated sessions with the policy in the loop and report the study table",
+        description="Simulated participants, the simulated Fetch and a policy (auto) or policy + scripted operator "
+        "(assist), faster than real time.",
+    )
+    p.add_argument("--participants", type=int, default=16, metavar="N")
+    p.add_argument("--condition", choices=("auto", "assist", "teleop"), default="auto")
+    p.add_argument("--model", metavar="VERSION_OR_PATH", help="bundle folder (default: the shipped default bundle)")
+    p.add_argument("--minutes", type=float, default=60.0, help="session length (default 60)")
+    p.add_argument("--blind-retract", action="store_true",
+                   help="the published failure mode: the policy stops watching during the retract and return")
+    p.add_argument("--personalise-every", type=float, default=0.0, metavar="MIN",
+                   help="adapt the OTP classifier online every MIN minutes and hot-swap it (0: off)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--json", type=Path, metavar="FILE", help="also write per-session results as JSON")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run_simstudy)
+
+
+def _model_path(model: str | None, condition: str) -> Path | None:
+    if condition == "teleop":
+        return None
+    from policy.bundle import BundleError, default_bundle_path, load_bundle
+
+    path = Path(model) if model else default_bundle_path()
+    try:
+        load_bundle(path)
+    except BundleError as exc:
+        raise SystemExit(f"handover-console simstudy: error: {exc}") from None
+    return path
+
+
+def run_simstudy(args: argparse.Namespace) -> int:
+    from robot_bridge.sim.study import StudyConfig
+    from robot_bridge.sim.study_report import run_study, study_markdown, summary_row
+
+    try:
+        config = StudyConfig(condition=args.condition, minutes=args.minutes, interruptible=not args.blind_retract,
+                             personalise_every_min=args.personalise_every)  # fmt: skip
+        model = _model_path(args.model, args.condition)
+        results = run_study(args.participants, model, config, args.seed, args.workers, progress=not args.quiet)
+    except ValueError as exc:
+        raise SystemExit(f"handover-console simstudy: error: {exc}") from None
+    label = f"{args.condition}" + (" blind retract" if args.blind_retract else "") + (
+        f" personalised/{args.personalise_every:g} min" if args.personalise_every else "")
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"label": label, "model": str(model) if model else None,
+                                         "summary": summary_row(results),
+                                         "sessions": [r.as_dict() for r in results]}, indent=1) + "\n")  # fmt: skip
+    print(study_markdown(label, results))
+    return 0

@@ -1,0 +1,142 @@
+"""Run a whole simulated study (many participants, one condition) and tabulate it like the paper.
+
+Per session and overall: OTP % (transfers on the participant's preferred
+side), the handover type mix, quality (% BAD: interrupted, waited, wrong side),
+mean episode length and mean pauses at the work and storage desks. Paper,
+autonomous condition: 37.3 % bad, episode length 89.4 s, pauses 21.1 s (work
+desk) and 25.6 s (storage desk).
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robot_bridge.sim.study import SessionResult, StudyConfig, run_session
+
+PAPER_AUTONOMOUS = {"bad_pct": 37.3, "episode_length_s": 89.4, "pause_work_s": 21.1, "pause_storage_s": 25.6}
+
+
+@dataclass(frozen=True)
+class StudyJob:
+    index: int
+    model: str | None  # bundle folder
+    config: StudyConfig
+    seed: int
+    personalise: bool
+
+
+def _run(job: StudyJob) -> SessionResult:
+    bundle = None
+    if job.model is not None:
+        from policy.bundle import load_bundle
+
+        bundle = load_bundle(job.model)
+    personalise_config = None
+    if job.personalise:
+        from policy.personalise import PersonaliseConfig
+
+        personalise_config = PersonaliseConfig(threads=1, max_seconds=10.0)
+    return run_session(job.index, bundle, job.config, job.seed, personalise_config)
+
+
+def run_study(
+    participants: int, model: str | Path | None, config: StudyConfig, seed: int = 0, workers: int = 2,
+    progress: bool = True,
+) -> list[SessionResult]:
+    """Every participant's session (in parallel processes); results in participant order."""
+    if participants < 1:
+        raise ValueError(f"participants must be at least 1, got {participants}")
+    if config.condition != "teleop" and model is None:
+        raise ValueError(f"condition {config.condition!r} needs a model")
+    personalise = config.personalise_every_min > 0
+    jobs = [StudyJob(i, str(model) if model else None, config, seed, personalise) for i in range(participants)]
+    from tqdm import tqdm
+
+    bar = tqdm(total=participants, desc=f"simstudy {config.condition}", unit="participant", disable=not progress)
+    results: list[SessionResult] = []
+    try:
+        if workers <= 1 or participants == 1:
+            for job in jobs:
+                results.append(_run(job))
+                bar.update()
+        else:
+            with multiprocessing.get_context("fork").Pool(min(workers, participants)) as pool:
+                for result in pool.imap(_run, jobs):
+                    results.append(result)
+                    bar.update()
+    finally:
+        bar.close()
+    return results
+
+
+def _pct(part: int, whole: int) -> float | None:
+    return 100.0 * part / whole if whole else None
+
+
+def _mean(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
+
+
+def summary_row(results: list[SessionResult]) -> dict:
+    episodes = sum(r.episodes for r in results)
+    types: dict[str, int] = {}
+    for r in results:
+        for k, v in r.types.items():
+            types[k] = types.get(k, 0) + v
+    actions: dict[str, int] = {}
+    for r in results:
+        for k, v in r.actions.items():
+            actions[k] = actions.get(k, 0) + v
+    return {
+        "sessions": len(results),
+        "episodes": episodes,
+        "otp_pct": _pct(sum(r.otp_correct for r in results), sum(r.episodes - r.aborted for r in results)),
+        "type_pct": {k: _pct(v, episodes) for k, v in sorted(types.items())},
+        "bad_pct": _pct(sum(r.bad for r in results), episodes),
+        "interrupted_pct": _pct(sum(r.interrupted for r in results), episodes),
+        "waited_pct": _pct(sum(r.waited for r in results), episodes),
+        "wrong_side_pct": _pct(sum(r.wrong_side for r in results), episodes),
+        "episode_length_s": _mean([v for r in results for v in r.episode_length_s]),
+        "pause_work_s": _mean([v for r in results for v in r.pause_work_s]),
+        "pause_storage_s": _mean([v for r in results for v in r.pause_storage_s]),
+        "actions": actions,
+        "sim_seconds": float(sum(r.seconds for r in results)),
+    }
+
+
+def _cell(v: float | None, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
+
+
+TABLE_HEAD = (
+    "| run | sessions | episodes | OTP % | R2H / H2R / both % | bad % | interrupted % | waited % | wrong side % "
+    "| episode length s | pause work s | pause storage s |"
+)
+
+
+def table_row(label: str, row: dict) -> str:
+    types = row["type_pct"]
+    mix = " / ".join(_cell(types.get(k), 0) for k in ("ROBOT TO HUMAN", "HUMAN TO ROBOT", "BOTH"))
+    return (
+        f"| {label} | {row['sessions']} | {row['episodes']} | {_cell(row['otp_pct'])} | {mix} | {_cell(row['bad_pct'])} "
+        f"| {_cell(row['interrupted_pct'])} | {_cell(row['waited_pct'])} | {_cell(row['wrong_side_pct'])} "
+        f"| {_cell(row['episode_length_s'])} | {_cell(row['pause_work_s'])} | {_cell(row['pause_storage_s'])} |"
+    )
+
+
+def paper_row() -> str:
+    p = PAPER_AUTONOMOUS
+    return (f"| paper, autonomous | 16 | - | - | - | {p['bad_pct']} | - | - | - | {p['episode_length_s']} "
+            f"| {p['pause_work_s']} | {p['pause_storage_s']} |")  # fmt: skip
+
+
+def study_markdown(label: str, results: list[SessionResult], per_session: bool = True) -> str:
+    lines = [TABLE_HEAD, "|---" * 12 + "|", paper_row(), table_row(label, summary_row(results))]
+    if per_session:
+        lines += ["", TABLE_HEAD.replace("| run |", "| participant |"), "|---" * 12 + "|"]
+        lines += [table_row(r.participant, summary_row([r])) for r in results]
+    return "\n".join(lines) + "\n"
