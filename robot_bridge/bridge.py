@@ -80,14 +80,16 @@ class Bridge:
 
         rid = self.config.robot_id
         self._session = session = open_session(self.config.link)
-        reliable = dict(congestion_control=zenoh.CongestionControl.BLOCK, priority=zenoh.Priority.INTERACTIVE_HIGH)
-        self._pose_pub = session.declare_publisher(
-            pose_key(rid), express=True, congestion_control=zenoh.CongestionControl.DROP,
-            priority=zenoh.Priority.DATA_HIGH,
-        )
-        self._state_pub = session.declare_publisher(state_key(rid), **reliable)
-        self._ack_pub = session.declare_publisher(ack_key(rid), express=True, **reliable)
-        self._event_pub = session.declare_publisher(event_key(rid), **reliable)
+        # Only acks may block on a full queue (they are sent outside the runtime's lock); frames, state
+        # and events are dropped instead, so a congested link can never stall the safety loop.
+        drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
+        high = zenoh.Priority.INTERACTIVE_HIGH
+        self._pose_pub = session.declare_publisher(pose_key(rid), express=True, congestion_control=drop,
+                                                   priority=zenoh.Priority.DATA_HIGH)
+        self._state_pub = session.declare_publisher(state_key(rid), congestion_control=drop, priority=high)
+        self._ack_pub = session.declare_publisher(ack_key(rid), express=True, congestion_control=block, priority=high)
+        self._event_pub = session.declare_publisher(event_key(rid), express=True, congestion_control=drop,
+                                                    priority=high)
         liveliness = session.liveliness()
         self._entities += [
             self._pose_pub, self._state_pub, self._ack_pub, self._event_pub,
@@ -151,8 +153,8 @@ class Bridge:
             if isinstance(message, (PrimitiveCommand, ControlCommand)):
                 ack = self.runtime.handle_command(message)
                 self._ack_pub.put(ack.to_bytes())
-            elif isinstance(message, Heartbeat):
-                self.runtime.handle_heartbeat(message)
+            elif message is not None:
+                self.runtime.note_malformed("cmd", f"a {message.type!r} message on the command key")
         except Exception:
             log.exception("handling a command failed")
 
