@@ -538,8 +538,8 @@ class LeaseMsg(_ClientMsg):
 
 class AnnotateMsg(_ClientMsg):
     type: Literal["annotate"] = "annotate"
-    session_id: int
-    episode: int
+    session_id: int = Field(ge=1, le=2**53)
+    episode: int = Field(ge=0, le=10**6)
     update: AnnotationIn
 
 

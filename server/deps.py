@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, Header, HTTPException, Request
+from fastapi import Depends, Header, HTTPException, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from server.api_models import Role
@@ -61,3 +61,9 @@ def _require(*roles: Role):
 AnyRole = Annotated[Principal, Depends(_require(Role.OPERATOR, Role.OBSERVER, Role.VIEWER))]
 Operator = Annotated[Principal, Depends(_require(Role.OPERATOR))]
 Annotator = Annotated[Principal, Depends(_require(Role.OPERATOR, Role.OBSERVER))]
+
+# Path parameters, bounded so a huge number is a 422, not an SQLite overflow.
+SessionId = Annotated[int, Path(ge=1, le=2**53, description="session id")]
+EpisodeNo = Annotated[int, Path(ge=0, le=10**6, description="FACT episode number")]
+RobotId = Annotated[str, Path(min_length=1, max_length=64, description="robot id")]
+ProposalId = Annotated[str, Path(min_length=1, max_length=64, description="proposal id")]

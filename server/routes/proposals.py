@@ -4,7 +4,7 @@ from fastapi import APIRouter
 
 from server import study
 from server.api_models import ActionResult, ApproveIn, ProposalView
-from server.deps import AnyRole, Operator, RuntimeDep
+from server.deps import AnyRole, Operator, ProposalId, RuntimeDep
 
 router = APIRouter(prefix="/proposals", tags=["proposals"])
 
@@ -21,7 +21,7 @@ def _owner(runtime, proposal_id: str):
 
 
 @router.get("/{proposal_id}", response_model=ProposalView)
-async def get_proposal(proposal_id: str, runtime: RuntimeDep, principal: AnyRole) -> ProposalView:
+async def get_proposal(proposal_id: ProposalId, runtime: RuntimeDep, principal: AnyRole) -> ProposalView:
     for live in runtime.lives.values():
         if live.proposal is not None and live.proposal.id == proposal_id:
             return live.proposal
@@ -29,10 +29,10 @@ async def get_proposal(proposal_id: str, runtime: RuntimeDep, principal: AnyRole
 
 
 @router.post("/{proposal_id}/approve", response_model=ActionResult)
-async def approve(proposal_id: str, body: ApproveIn, runtime: RuntimeDep, principal: Operator) -> ActionResult:
+async def approve(proposal_id: ProposalId, body: ApproveIn, runtime: RuntimeDep, principal: Operator) -> ActionResult:
     return await _owner(runtime, proposal_id).approve(principal.client_id, proposal_id, body.otp)
 
 
 @router.post("/{proposal_id}/reject", response_model=ActionResult)
-async def reject(proposal_id: str, runtime: RuntimeDep, principal: Operator) -> ActionResult:
+async def reject(proposal_id: ProposalId, runtime: RuntimeDep, principal: Operator) -> ActionResult:
     return await _owner(runtime, proposal_id).reject(principal.client_id, proposal_id)

@@ -9,7 +9,7 @@ from server.api_models import (
     AnnotationIn, AnnotationView, DecisionView, EpisodeView, ParticipantIn, ParticipantView, ProposalView, SessionIn,
     SessionView, StageIn,
 )  # fmt: skip
-from server.deps import Annotator, AnyRole, Operator, RuntimeDep
+from server.deps import Annotator, AnyRole, EpisodeNo, Operator, RuntimeDep, SessionId
 from server.hub_messages import announce_annotation, announce_session
 
 router = APIRouter(tags=["sessions"])
@@ -38,12 +38,12 @@ async def create_session(body: SessionIn, runtime: RuntimeDep, principal: Operat
 
 
 @router.get("/sessions/{session_id}", response_model=SessionView)
-async def get_session(session_id: int, runtime: RuntimeDep, principal: AnyRole) -> SessionView:
+async def get_session(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> SessionView:
     return runtime.read(lambda s: study.session_view(s, session_id))
 
 
 @router.post("/sessions/{session_id}/stage", response_model=SessionView)
-async def advance_stage(session_id: int, body: StageIn, runtime: RuntimeDep, principal: Operator) -> SessionView:
+async def advance_stage(session_id: SessionId, body: StageIn, runtime: RuntimeDep, principal: Operator) -> SessionView:
     runtime.read(lambda s: study.session_view(s, session_id))  # 404 first
     time_s = runtime.session_time(session_id)
     await runtime.recorder.durable(lambda s: study.advance_stage(s, session_id, body.name.value, time_s))
@@ -51,42 +51,42 @@ async def advance_stage(session_id: int, body: StageIn, runtime: RuntimeDep, pri
 
 
 @router.post("/sessions/{session_id}/end", response_model=SessionView)
-async def end_session(session_id: int, runtime: RuntimeDep, principal: Operator) -> SessionView:
+async def end_session(session_id: SessionId, runtime: RuntimeDep, principal: Operator) -> SessionView:
     runtime.read(lambda s: study.session_view(s, session_id))
     await runtime.end_session(session_id)
     return announce_session(runtime, session_id)
 
 
 @router.get("/sessions/{session_id}/episodes", response_model=list[EpisodeView])
-async def list_episodes(session_id: int, runtime: RuntimeDep, principal: AnyRole) -> list[EpisodeView]:
+async def list_episodes(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> list[EpisodeView]:
     runtime.read(lambda s: study.session_view(s, session_id))
     return runtime.read(lambda s: study.episodes(s, [session_id]))
 
 
 @router.get("/sessions/{session_id}/proposals", response_model=list[ProposalView])
-async def list_proposals(session_id: int, runtime: RuntimeDep, principal: AnyRole) -> list[ProposalView]:
+async def list_proposals(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> list[ProposalView]:
     runtime.read(lambda s: study.session_view(s, session_id))
     return runtime.read(lambda s: study.proposals(s, session_id))
 
 
 @router.get("/sessions/{session_id}/decisions", response_model=list[DecisionView])
-async def list_decisions(session_id: int, runtime: RuntimeDep, principal: AnyRole) -> list[DecisionView]:
+async def list_decisions(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> list[DecisionView]:
     runtime.read(lambda s: study.session_view(s, session_id))
     return runtime.read(lambda s: study.decisions(s, session_id))
 
 
 @router.get("/sessions/{session_id}/episodes/{episode}/annotations", response_model=list[AnnotationView])
-async def annotation_history(session_id: int, episode: int, runtime: RuntimeDep, principal: AnyRole) -> list[AnnotationView]:
+async def annotation_history(session_id: SessionId, episode: EpisodeNo, runtime: RuntimeDep, principal: AnyRole) -> list[AnnotationView]:
     return runtime.read(lambda s: study.annotation_history(s, session_id, episode))
 
 
 @router.post("/sessions/{session_id}/episodes/{episode}/annotations", response_model=AnnotationView, status_code=201)
-async def annotate(session_id: int, episode: int, body: AnnotationIn, runtime: RuntimeDep, principal: Annotator) -> AnnotationView:
+async def annotate(session_id: SessionId, episode: EpisodeNo, body: AnnotationIn, runtime: RuntimeDep, principal: Annotator) -> AnnotationView:
     return await announce_annotation(runtime, session_id, episode, body, principal.client_id)
 
 
 @router.get("/sessions/{session_id}/export/fact.csv", response_class=Response, responses=CSV)
-async def export_fact(session_id: int, runtime: RuntimeDep, principal: AnyRole) -> Response:
+async def export_fact(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> Response:
     from server.corrections import fact_csv_text
 
     await runtime.recorder.durable(lambda s: None)  # everything queued so far is in the file
@@ -95,7 +95,7 @@ async def export_fact(session_id: int, runtime: RuntimeDep, principal: AnyRole) 
 
 
 @router.get("/sessions/{session_id}/export/corrections.csv", response_class=Response, responses=CSV)
-async def export_corrections(session_id: int, runtime: RuntimeDep, principal: AnyRole) -> Response:
+async def export_corrections(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> Response:
     from server.corrections import corrections_csv_text
 
     runtime.read(lambda s: study.session_view(s, session_id))

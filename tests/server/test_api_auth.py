@@ -1,0 +1,89 @@
+"""Every state-changing route and WebSocket message refuses a missing or wrong-role token; GET changes nothing."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import httpx
+import pytest
+
+from server.api_models import CLIENT_MESSAGE_ROLES, Role
+from tests.server.api_rig import TOKENS, InProcessServer
+
+ANNOTATION_ROUTE = re.compile(r"/annotations$")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = InProcessServer(tmp_path_factory.mktemp("auth"))
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def http(server):
+    with httpx.Client(base_url=server.base, timeout=10) as client:  # one client: no per-request TLS setup
+        yield client
+
+
+def _fill(path: str) -> str:
+    return re.sub(r"\{[^}]+\}", lambda m: "1" if m.group(0) in ("{session_id}", "{episode}") else "r1", path)
+
+
+def state_changing_routes(spec: dict) -> list[tuple[str, str]]:
+    return [(method.upper(), path) for path, ops in spec["paths"].items() for method in ops if method != "get"]
+
+
+def test_every_state_changing_route_refuses_missing_and_wrong_role_tokens(server, http):
+    spec = http.get("/openapi.json").json()
+    routes = state_changing_routes(spec)
+    assert len(routes) >= 15
+    for method, path in routes:
+        allowed = {Role.OPERATOR, Role.OBSERVER} if ANNOTATION_ROUTE.search(path) else {Role.OPERATOR}
+        url = _fill(path)
+        missing = http.request(method, url, json={}, headers=server.headers(None))
+        assert missing.status_code == 401, (method, path, missing.text)
+        wrong = http.request(method, url, json={}, headers={"Authorization": "Bearer not-a-token"})
+        assert wrong.status_code == 401, (method, path)
+        for role in set(Role) - allowed:
+            refused = http.request(method, url, json={}, headers=server.headers(role.value))
+            assert refused.status_code == 403, (method, path, role, refused.text)
+        for role in allowed:  # the right role gets past auth (to validation or the action itself)
+            assert http.request(method, url, json={}, headers=server.headers(role.value)).status_code not in (401, 403)
+
+
+def test_reads_need_a_token_but_any_role_and_health_none(server, http):
+    spec = http.get("/openapi.json").json()
+    assert http.get("/api/health").json()["robots"][0]["robot_id"] == "r1"
+    for path, ops in spec["paths"].items():
+        if "get" not in ops or path == "/api/health":
+            continue
+        assert http.get(_fill(path)).status_code == 401, path
+        assert http.get(_fill(path), headers=server.headers("viewer")).status_code != 403, path
+
+
+def test_websocket_messages_are_checked_against_the_role(server):
+    from websockets.sync.client import connect
+
+    samples = {
+        "approve": {"proposal_id": "x"}, "reject": {"proposal_id": "x"}, "veto": {"robot_id": "r1"},
+        "control": {"robot_id": "r1", "control": "HOLD"}, "manual": {"robot_id": "r1", "primitive": "APPROACH"},
+        "estop": {"robot_id": "r1"}, "estop_reset": {"robot_id": "r1"}, "set_mode": {"robot_id": "r1", "mode": "auto"},
+        "lease": {"robot_id": "r1"}, "annotate": {"session_id": 1, "episode": 0, "update": {"quality": "GOOD"}},
+        "ping": {"id": 1, "client_time": 1.0},
+    }  # fmt: skip
+    assert set(samples) == set(CLIENT_MESSAGE_ROLES)
+    sent_before = len(server.link.sent)
+    with connect(f"ws://127.0.0.1:{server.runtime.port}/ws?token={TOKENS['viewer']}&client_id=v1") as ws:
+        assert json.loads(ws.recv(timeout=5))["type"] == "snapshot"
+        for kind, body in samples.items():
+            ws.send(json.dumps({"type": kind, "request_id": kind, **body}))
+            reply = json.loads(ws.recv(timeout=5))
+            while reply["type"] not in ("result", "pong"):
+                reply = json.loads(ws.recv(timeout=5))
+            if Role.VIEWER in CLIENT_MESSAGE_ROLES[kind]:
+                assert reply["type"] == "pong"
+            else:
+                assert (reply["ok"], reply["status"], reply["request_id"]) == (False, 403, kind)
+    assert len(server.link.sent) == sent_before  # nothing reached the robot

@@ -1,0 +1,46 @@
+"""Schemathesis against the live OpenAPI spec with valid tokens: no 5xx, responses match the schema.
+
+Bounded: a few examples per operation so the whole file stays well under a minute.
+"""
+
+from __future__ import annotations
+
+import pytest
+import requests
+import schemathesis
+from hypothesis import HealthCheck, given, settings
+
+from tests.server.api_rig import TOKENS, InProcessServer
+
+
+@pytest.fixture(scope="module")
+def api_server(tmp_path_factory):
+    server = InProcessServer(tmp_path_factory.mktemp("schemathesis"))
+    yield server
+    server.stop()
+
+
+@pytest.fixture(scope="module")
+def api_schema(api_server):
+    return schemathesis.openapi.from_url(api_server.base + "/openapi.json")
+
+
+@pytest.fixture(scope="module")
+def http_session():
+    with requests.Session() as session:
+        yield session
+
+
+def test_api_conforms_to_its_schema(api_schema, api_server, http_session):
+    # The operator token may call every route (annotations included), so every operation is exercised past auth.
+    headers = {"Authorization": f"Bearer {TOKENS['operator']}", "X-Client-Id": "schemathesis"}
+    operations = [result.ok() for result in api_schema.get_all_operations()]
+    assert len(operations) >= 25
+    for operation in operations:
+
+        @settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+        @given(case=operation.as_strategy())
+        def check(case):
+            case.call_and_validate(base_url=api_server.base, session=http_session, headers=headers)
+
+        check()
