@@ -63,6 +63,8 @@ class RobotBackend(abc.ABC):
     name: str = "backend"
     primitives: tuple[Primitive, ...] = tuple(Primitive)
     controls: tuple[Control, ...] = tuple(Control)
+    # A recording must arrive complete (every row once); a live robot's stale frame is better dropped.
+    lossless_stream: bool = False
 
     @abc.abstractmethod
     def execute(self, primitive: Primitive, otp: Otp | None) -> None:
@@ -99,6 +101,11 @@ class RobotBackend(abc.ABC):
     @abc.abstractmethod
     def pose(self) -> np.ndarray | None:
         """Latest participant keypoints (25, 4) float64, or None when nobody is detected."""
+
+    def samples(self) -> list[tuple[BackendState, np.ndarray | None]]:
+        """What to publish now: (state, keypoints) pairs, oldest first. A live robot reports its present;
+        a recording overrides this to report every recorded step since the last call."""
+        return [(self.state(), self.pose())]
 
     def close(self) -> None:
         """Release hardware or files; the default has nothing to release."""

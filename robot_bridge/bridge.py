@@ -80,13 +80,15 @@ class Bridge:
 
         rid = self.config.robot_id
         self._session = session = open_session(self.config.link)
-        # Only acks may block on a full queue (they are sent outside the runtime's lock); frames, state
-        # and events are dropped instead, so a congested link can never stall the safety loop.
+        # Acks may block on a full queue (they are sent outside the runtime's lock); a live robot's frames,
+        # state and events are dropped instead, so a congested link never stalls the safety loop. A
+        # recording (nothing moves) blocks instead, so that every row arrives.
         drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
+        stream = block if self.backend.lossless_stream else drop
         high = zenoh.Priority.INTERACTIVE_HIGH
-        self._pose_pub = session.declare_publisher(pose_key(rid), express=True, congestion_control=drop,
+        self._pose_pub = session.declare_publisher(pose_key(rid), express=True, congestion_control=stream,
                                                    priority=zenoh.Priority.DATA_HIGH)
-        self._state_pub = session.declare_publisher(state_key(rid), congestion_control=drop, priority=high)
+        self._state_pub = session.declare_publisher(state_key(rid), congestion_control=stream, priority=high)
         self._ack_pub = session.declare_publisher(ack_key(rid), express=True, congestion_control=block, priority=high)
         self._event_pub = session.declare_publisher(event_key(rid), express=True, congestion_control=drop,
                                                     priority=high)
@@ -133,8 +135,9 @@ class Bridge:
             stop.wait(max(0.0, min(next_publish, now + tick) - time.monotonic()))
 
     def _publish_frame_and_state(self) -> None:
-        self._pose_pub.put(self.runtime.pose_frame().to_bytes(self.config.pose_dtype))
-        self._state_pub.put(self.runtime.robot_state().to_bytes())
+        for state, frame in self.runtime.outgoing():
+            self._pose_pub.put(frame.to_bytes(self.config.pose_dtype))
+            self._state_pub.put(state.to_bytes())
 
     # ------------------------------------------------------------ Zenoh callbacks (Zenoh threads)
 

@@ -1,8 +1,10 @@
 """`ReplayBackend`: a recorded FACT session played back as a live robot and participant.
 
 Time advances with `step` (the bridge scales it by `--speed`); the current row
-is the last one whose `time (s)` is not after the playback time, so every
-published state and pose is exactly a recorded row. A recording cannot execute
+is the last one whose `time (s)` is not after the playback time. `samples`
+hands the bridge every row played since its last call, so each recorded row is
+published exactly once and in order whatever `--rate` and `--speed` are (while
+paused, the current row repeats at the publish rate). A recording cannot execute
 primitives: those commands are refused as unsupported. Playback starts paused
 (so a server that attaches late misses nothing) unless `autoplay`; RESUME plays,
 HOLD pauses, ESTOP pauses until RESET and a RESUME.
@@ -26,12 +28,14 @@ _ROBOT_COLUMNS = (
 )
 _GRIPPER = tuple(f"gripper ({a})" for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))
 _GOAL = tuple(f"handover_goal ({a})" for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))
+MAX_ROWS_PER_CALL = 500  # a stalled loop catches up over several publishes, not in one burst
 
 
 class ReplayBackend(RobotBackend):
     name = "replay"
     primitives: tuple[Primitive, ...] = ()
     controls = (Control.HOLD, Control.RESUME, Control.ESTOP, Control.RESET)
+    lossless_stream = True  # nothing moves, so blocking the loop on a full queue is safe
 
     def __init__(self, session: FactSession, autoplay: bool = False):
         if len(session) == 0:
@@ -39,6 +43,7 @@ class ReplayBackend(RobotBackend):
         self.session = session
         self._t = float(session.time[0])
         self._row = 0
+        self._reported = -1  # last row handed out by `samples`
         self._paused = not autoplay
         self._cols = {
             name: session.values(name) for name in (*_ROBOT_COLUMNS, *_GRIPPER, *_GOAL)
@@ -81,8 +86,24 @@ class ReplayBackend(RobotBackend):
         row = int(np.searchsorted(self.session.time, self._t, side="right")) - 1
         self._row = min(max(row, 0), len(self.session) - 1)
 
+    def samples(self) -> list[tuple[BackendState, np.ndarray | None]]:
+        """Every row played since the last call, once each (at most MAX_ROWS_PER_CALL); else the current row."""
+        first = self._reported + 1
+        if first > self._row:
+            rows = [self._row]
+        else:
+            rows = list(range(first, min(self._row, first + MAX_ROWS_PER_CALL - 1) + 1))
+        self._reported = rows[-1]
+        return [(self.state_at(r), self.pose_at(r)) for r in rows]
+
     def state(self) -> BackendState:
-        s, r = self.session, self._row
+        return self.state_at(self._row)
+
+    def pose(self) -> np.ndarray | None:
+        return self.pose_at(self._row)
+
+    def state_at(self, r: int) -> BackendState:
+        s = self.session
         col = self._cols
         return replace(
             _EMPTY,
@@ -103,8 +124,8 @@ class ReplayBackend(RobotBackend):
             held=self._paused,
         )
 
-    def pose(self) -> np.ndarray | None:
-        keypoints = self.session.pose[self._row].reshape(25, 4).copy()
+    def pose_at(self, r: int) -> np.ndarray | None:
+        keypoints = self.session.pose[r].reshape(25, 4).copy()
         return None if not keypoints.any() else keypoints  # all zeros: no pose message yet
 
 

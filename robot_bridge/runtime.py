@@ -172,25 +172,33 @@ class RobotRuntime:
     # ------------------------------------------------------------ outputs
 
     def robot_state(self) -> RobotState:
+        """The robot now, as a wire message."""
         with self._lock:
-            s = self.backend.state()
-            self._state_seq += 1
-            return RobotState(
-                robot_id=self.robot_id, seq=self._state_seq, stamp=self._clock(), t=s.t, episode=s.episode,
-                status=s.status, arm_status=s.arm_status, base_status=s.base_status, otp=s.otp,
-                base_linear=s.base_linear, base_angular=s.base_angular, arm_linear=s.arm_linear,
-                base_x=s.base_x, base_y=s.base_y, base_theta=s.base_theta, gripper=s.gripper,
-                handover_goal=s.handover_goal, primitive=s.primitive, progress=min(1.0, max(0.0, s.progress)),
-                held=s.held, hold_reason=self._hold_reason if s.held else None, estopped=self._estopped,
-                controllers=len(self._controllers),
-            )
+            return self._state_message(self.backend.state())
 
-    def pose_frame(self) -> PoseFrame:
+    def outgoing(self) -> list[tuple[RobotState, PoseFrame]]:
+        """State + pose messages for every backend sample since the last call (replay: one per row)."""
         with self._lock:
-            keypoints = self.backend.pose()
-            t = self.backend.state().t
-            self._pose_seq += 1
-            self._counts["pose_frames"] += 1
+            out = []
+            for state, keypoints in self.backend.samples():
+                out.append((self._state_message(state), self._pose_message(state.t, keypoints)))
+            return out
+
+    def _state_message(self, s: BackendState) -> RobotState:
+        self._state_seq += 1
+        return RobotState(
+            robot_id=self.robot_id, seq=self._state_seq, stamp=self._clock(), t=s.t, episode=s.episode,
+            status=s.status, arm_status=s.arm_status, base_status=s.base_status, otp=s.otp,
+            base_linear=s.base_linear, base_angular=s.base_angular, arm_linear=s.arm_linear,
+            base_x=s.base_x, base_y=s.base_y, base_theta=s.base_theta, gripper=s.gripper,
+            handover_goal=s.handover_goal, primitive=s.primitive, progress=min(1.0, max(0.0, s.progress)),
+            held=s.held, hold_reason=self._hold_reason if s.held else None, estopped=self._estopped,
+            controllers=len(self._controllers),
+        )
+
+    def _pose_message(self, t: float, keypoints: np.ndarray | None) -> PoseFrame:
+        self._pose_seq += 1
+        self._counts["pose_frames"] += 1
         if keypoints is None:
             return PoseFrame(self._pose_seq, self._clock(), t, np.zeros((25, 4)), detected=False)
         return PoseFrame(self._pose_seq, self._clock(), t, keypoints, detected=True)

@@ -124,3 +124,16 @@ def test_sim_estop_through_the_runtime_latches(sim):
     assert sim.state().base_x == x
     assert send(Control.RESUME).reason is RefusalReason.ESTOP_LATCHED
     assert send(Control.RESET).accepted
+
+
+def test_replay_samples_hand_out_every_played_row_once(replay):
+    assert [s.t for s, _ in replay.samples()] == [0.0]  # paused: the current row
+    replay.resume()
+    replay.step(1.0)
+    rows = [s.t for s, _ in replay.samples()]
+    assert rows == [float(t) for t in replay.session.time[1:11]]
+    assert [s.t for s, _ in replay.samples()] == [float(replay.session.time[10])]  # nothing new: current again
+    replay.step(0.25)
+    states = replay.samples()
+    assert [s.t for s, _ in states] == [float(t) for t in replay.session.time[11:13]]
+    assert np.array_equal(states[-1][1].reshape(-1), replay.session.pose[12])
