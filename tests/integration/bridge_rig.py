@@ -21,6 +21,8 @@ from robot_bridge.link import LinkConfig, open_session
 
 REPO = Path(__file__).resolve().parents[2]
 STARTUP_TIMEOUT_S = 20.0  # a cold Python + Zenoh start on a busy 2-core machine
+# The test side usually dials before the bridge listens; Zenoh's default first retry is after 1 s, then 2 s.
+FAST_RETRY = {"connect/retry": {"period_init_ms": 50, "period_max_ms": 500, "period_increase_factor": 2}}
 
 
 def free_port() -> int:
@@ -94,7 +96,8 @@ class Observer:
 
     def __init__(self, bridge_endpoint: str, robot_id: str, config_file: Path | None = None,
                  server_id: str | None = None):
-        link = LinkConfig(connect=(bridge_endpoint,), listen=(endpoint(free_port()),), config_file=config_file)
+        link = LinkConfig(connect=(bridge_endpoint,), listen=(endpoint(free_port()),), config_file=config_file,
+                          extra=FAST_RETRY)
         self.session = open_session(link)
         self.client = RobotClient(self.session, robot_id, server_id=server_id)
         self.states, self.events, self.poses, self.acks, self.alive = (Collector() for _ in range(5))

@@ -15,13 +15,13 @@ from policy.fact_schema import Otp
 from robot_bridge.client import RobotClient
 from robot_bridge.link import LinkConfig, open_session
 from robot_bridge.primitives import Primitive
-from tests.integration.bridge_rig import endpoint, free_port
+from tests.integration.bridge_rig import FAST_RETRY, endpoint, free_port
 
 
 def main(argv: list[str]) -> int:
     connect, robot_id, primitive = argv[0], argv[1], Primitive(argv[2])
     otp = Otp(argv[3]) if len(argv) > 3 else None
-    session = open_session(LinkConfig(connect=(connect,), listen=(endpoint(free_port()),)))
+    session = open_session(LinkConfig(connect=(connect,), listen=(endpoint(free_port()),), extra=FAST_RETRY))
     client = RobotClient(session, robot_id, server_id="stub-server")
     alive = threading.Event()
     client.on_robot_liveliness(lambda up: alive.set() if up else None)
