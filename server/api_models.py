@@ -287,6 +287,7 @@ class ProposalView(_Model):
     execute_at: float | None  # auto: executes at this time unless vetoed
     status: ProposalStatus
     resolved_at: float | None
+    frame_stamp: float | None = None  # robot clock of the pose frame that triggered it (data age, latency)
 
 
 class ApproveIn(_Model):

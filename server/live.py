@@ -325,9 +325,9 @@ class LiveSession:
         self.hub.publish(PredictionMsg(prediction=self.last_prediction))
         self._scene("update_otp", otp_probs, otp_out.decision if otp_out else None)
         if point is not None and step.go:
-            self._propose(point, step)
+            self._propose(point, step, frame.stamp)
 
-    def _propose(self, point: DecisionPoint, step) -> None:
+    def _propose(self, point: DecisionPoint, step, frame_stamp: float) -> None:
         now = time.time()
         if (self.mode == Mode.TELEOP or self.estop.latched or self.proposal is not None or now < self.cooldown_until
                 or self.running_command is not None):  # fmt: skip
@@ -342,7 +342,7 @@ class LiveSession:
             model_version=step.model_version, mode=self.mode, created_at=now,
             expires_at=now + self.settings.proposal_expiry_s if self.mode == Mode.ASSIST else None,
             execute_at=now + self.settings.grace_period_s if self.mode == Mode.AUTO else None,
-            status=ProposalStatus.PENDING, resolved_at=None,
+            status=ProposalStatus.PENDING, resolved_at=None, frame_stamp=frame_stamp,
         )  # fmt: skip
         p = self.proposal
         if self.session_id is not None:

@@ -1,0 +1,92 @@
+"""Pose frame published by a bridge process -> proposal (and prediction) on an operator WebSocket.
+
+Real processes: `handover-console serve` (constant policy, so every decision point proposes), N sim
+bridges at 30 Hz on loopback Zenoh, and this script as the browser: it rejects each proposal at once
+so the next pose step proposes again. Latency = WebSocket receive time - the frame's robot stamp
+(same machine, same clock). Prints BENCH lines; figures go in docs/BENCHMARKS.md ("## server").
+
+    .venv/bin/python bench/bench_server_latency.py [--seconds 15] [--robots 1 8]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from tests.integration.server_rig import TOKENS, ServerProcess, SimBridge  # noqa: E402
+
+
+WARMUP_S = 3.0  # first WebSocket messages, lazy imports, Zenoh routes settling
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def run(robots: int, seconds: float, policy: str) -> dict:
+    from websockets.sync.client import connect
+
+    with tempfile.TemporaryDirectory() as tmp:
+        server = ServerProcess(Path(tmp), policy=policy, proposal_expiry_s=30.0, ws_state_hz=15.0)
+        bridges = [SimBridge(f"bench{i}", server.zenoh_endpoint, 1.0, "--rate", "30") for i in range(robots)]
+        try:
+            for i in range(robots):
+                server.wait_robot(f"bench{i}")
+            ws = connect(f"ws://127.0.0.1:{server.port}/ws?token={TOKENS['operator']}&client_id=bench", origin=server.base)
+            proposals, predictions, start = [], [], time.time()
+            warm = start + WARMUP_S
+            while time.time() - start < seconds + WARMUP_S:
+                try:
+                    text = ws.recv(timeout=1)
+                except TimeoutError:
+                    continue
+                now = time.time()
+                m = json.loads(text)
+                if m["type"] == "proposal" and m["proposal"]["status"] == "pending":
+                    if now > warm:
+                        proposals.append(now - m["proposal"]["frame_stamp"])
+                    ws.send(json.dumps({"type": "reject", "proposal_id": m["proposal"]["id"]}))
+                elif m["type"] == "prediction" and now > warm:
+                    predictions.append(now - m["prediction"]["frame_stamp"])
+            rss = rss_mb(server.proc.pid)
+            ws.close()
+        finally:
+            for b in bridges:
+                b.stop()
+            server.stop()
+    return {"proposals": np.array(proposals) * 1000, "predictions": np.array(predictions) * 1000, "rss": rss}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=15.0)
+    parser.add_argument("--robots", type=int, nargs="+", default=[1, 8])
+    parser.add_argument("--policy", default="constant", choices=("constant", "bundle"))
+    args = parser.parse_args()
+    for n in args.robots:
+        r = run(n, args.seconds, args.policy)
+        for what in ("proposals", "predictions"):
+            values = r[what]
+            if len(values) == 0:
+                print(f"BENCH server_{what}_{n}robot_count 0 samples")
+                continue
+            print(f"BENCH server_frame_to_{what[:-1]}_{n}robot_p50 {np.percentile(values, 50):.2f} ms")
+            print(f"BENCH server_frame_to_{what[:-1]}_{n}robot_p99 {np.percentile(values, 99):.2f} ms")
+            print(f"BENCH server_frame_to_{what[:-1]}_{n}robot_samples {len(values)} count")
+        print(f"BENCH server_rss_{n}robot {r['rss']:.0f} MB")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
