@@ -21,6 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--parent", metavar="VERSION", help="version id of the bundle this one derives from")
     train.add_argument("--cv-json", type=Path, metavar="FILE", help="a `cv --json` report to record in the manifest")
+    train.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     train.add_argument("--quiet", action="store_true", help="no progress bars")
     train.set_defaults(func=run_train)
 
@@ -32,6 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cv.add_argument("--baseline", action="store_true", help="also fit the logistic-regression baseline")
     cv.add_argument("--classifier", action="append", metavar="NAME", help="only these classifiers (repeatable)")
     cv.add_argument("--fold", action="append", type=int, metavar="N", help="only test these folds, 1-5 (repeatable)")
+    cv.add_argument("--no-otp-oversampling", action="store_true", help="ablation: train OTP without the published augmentation")
+    cv.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     cv.add_argument("--json", type=Path, metavar="FILE")
     cv.add_argument("--report", type=Path, metavar="FILE.md")
     cv.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -70,6 +73,7 @@ def run_train(args: argparse.Namespace) -> int:
         bundle = train_bundle(
             data, args.out, preset_named(args.preset), args.seed,
             parent_version=args.parent, cv_metrics=cv_metrics, command=_command_line(), progress=not args.quiet,
+            threads=args.threads,
         )
     except (BundleError, ValueError) as exc:
         raise _error("train", str(exc)) from None
@@ -101,6 +105,7 @@ def run_cv(args: argparse.Namespace) -> int:
                 cross_validate(
                     data, scheme, preset_named(args.preset), args.seed, baseline=args.baseline,
                     classifiers=classifiers, folds=folds, progress=not args.quiet,
+                    otp_oversampling=not args.no_otp_oversampling, threads=args.threads,
                 )
             )
     except ValueError as exc:

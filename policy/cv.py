@@ -50,6 +50,7 @@ class CvResult:
     scores: dict[str, ClassifierScore]
     otp_fifth_correct: list[int]
     otp_fifth_total: list[int]
+    otp_oversampling: bool = True
     seconds: float = 0.0
 
     @property
@@ -70,21 +71,23 @@ def cross_validate(
     classifiers: Sequence[str] = CLASSIFIERS,
     folds: Sequence[int] | None = None,
     progress: bool = True,
+    otp_oversampling: bool = True,
+    threads: int | None = None,
 ) -> CvResult:
     """Run the CV; `folds` restricts which folds are tested (e.g. one fold for a timing estimate)."""
     scheme = Scheme(scheme)
     folds_run = list(range(NUM_FOLDS)) if folds is None else sorted(set(folds))
-    use_all_cores()
+    use_all_cores(threads)
     started = time.perf_counter()
     result = CvResult(
         scheme, preset, seed, data.fingerprint, list(data.names), folds_run,
-        {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS,
+        {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS, otp_oversampling,
     )
     jobs = [(c, f) for c in classifiers for f in folds_run]
     bar = tqdm(jobs, desc=f"CV by {scheme.value} ({preset.name})", unit="fold", disable=not progress)
     for classifier, fold in bar:
         bar.set_postfix_str(f"{classifier} fold {fold + 1}")
-        _run_fold(data, scheme, classifier, fold, preset, seed, baseline, result)
+        _run_fold(data, scheme, classifier, fold, preset, seed, baseline, otp_oversampling, result)
     result.seconds = time.perf_counter() - started
     return result
 
@@ -98,12 +101,12 @@ def fold_split(data: PolicyData, classifier: str, scheme: Scheme | str, fold: in
 
 def _run_fold(
     data: PolicyData, scheme: Scheme, classifier: str, fold: int, preset: TrainPreset,
-    seed: int, baseline: bool, result: CvResult,
+    seed: int, baseline: bool, otp_oversampling: bool, result: CvResult,
 ) -> None:
     train, test = fold_split(data, classifier, scheme, fold)
     rng = np.random.default_rng([seed, fold, CLASSIFIERS.index(classifier)])
     num_classes = len(classes_of(classifier))
-    x_train, y_train = data.arrays(classifier, train, rng, training=True)
+    x_train, y_train = data.arrays(classifier, train, rng, training=True, oversample=otp_oversampling)
     x_test, y_test = data.arrays(classifier, test, rng, training=False)
     trained = train_classifier(x_train, y_train, num_classes, preset, seed=seed + fold)
     predicted = trained.predict(x_test) if len(x_test) else np.zeros(0, np.int64)

@@ -94,12 +94,12 @@ class PolicyData:
             self.samples[classifier] = SampleSet.concat([self.samples[classifier], new])
 
     def arrays(
-        self, classifier: str, samples: SampleSet, rng: np.random.Generator, training: bool
+        self, classifier: str, samples: SampleSet, rng: np.random.Generator, training: bool, oversample: bool = True
     ) -> tuple[np.ndarray, np.ndarray]:
         """Windows and labels ready for a classifier: timing sets balanced; OTP over-sampled only when training."""
         if classifier != "otp":
             samples = balance(samples, rng)
         w, labels = windows(self.poses, samples), samples.label.astype(np.int64)
-        if classifier == "otp" and training:
+        if classifier == "otp" and training and oversample:
             w, labels = oversample_otp(w, labels, rng)
         return w, labels

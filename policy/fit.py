@@ -25,10 +25,11 @@ def train_bundle(
     cv_metrics: dict | None = None,
     command: str | None = None,
     progress: bool = True,
+    threads: int | None = None,
 ) -> PolicyBundle:
     if not data.names:
         raise ValueError("no training sessions given")
-    use_all_cores()
+    use_all_cores(threads)
     trained, samples, epochs = {}, {}, {}
     for i, classifier in enumerate(tqdm(classifiers, desc=f"training ({preset.name})", unit="classifier", disable=not progress)):
         rng = np.random.default_rng([seed, 99, i])

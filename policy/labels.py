@@ -8,7 +8,7 @@ data is not copied 5 times. Labels come from the robot state (FACT_FORMAT):
   the 50 steps before each key time are positives (class 0, "go"); every other
   step is a negative (class 1, "wait"), down-sampled with `balance`.
 - `otp`: the steps within 5 s before episode starts and transfer starts,
-  labelled with that row's `handover status` (LEFT / MIDDLE / RIGHT).
+  labelled with the `handover status` at that key time (LEFT / MIDDLE / RIGHT).
 
 `oversample_otp` is the published training-set augmentation; it is only ever
 applied to training windows (cv.py), never to a test fold.
@@ -120,9 +120,14 @@ def session_samples(session: FactSession, session_index: int, classifier: str) -
     if classifier == "otp":
         starts = np.union1d(keys.episode_start, keys.transfer_start)
         otp = session.codes("handover status").astype(np.int64)
-        rows = np.flatnonzero(_rows_before(starts, OTP_STEPS, n) & valid & (otp >= 0))
-        labels = otp[rows]
-        episodes = _owner_episode(rows, starts, session.episode) if len(starts) else session.episode[rows]
+        rows = np.flatnonzero(_rows_before(starts, OTP_STEPS, n) & valid)
+        # The label is the OTP in force at the key row: what the operator chose for that primitive.
+        # A row's own value can lag behind (it still shows the previous episode's OTP before an
+        # episode start in the FACT-style logs), which would teach the network stale targets.
+        key_rows = starts[np.minimum(np.searchsorted(starts, rows, side="right"), len(starts) - 1)] if len(starts) else rows
+        labels = otp[key_rows]
+        rows, labels, key_rows = rows[labels >= 0], labels[labels >= 0], key_rows[labels >= 0]
+        episodes = session.episode[key_rows]
     elif classifier in TIMING_CLASSIFIERS:
         k = keys.of(classifier)
         positive = _rows_before(k, POSITIVE_STEPS, n)

@@ -35,6 +35,7 @@ def report_json(results: Sequence[CvResult]) -> dict:
         "preset": first.preset.name,
         "preset_settings": first.preset.as_dict(),
         "seed": first.seed,
+        "otp_oversampling": first.otp_oversampling,
         "data_fingerprint": first.data_fingerprint,
         "sessions": first.sessions,
     }
@@ -77,7 +78,8 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
     lines = [
         f"### Cross-validation, preset `{first.preset.name}`",
         "",
-        f"Data: {len(first.sessions)} sessions, fingerprint `{first.data_fingerprint}`, seed {first.seed}.",
+        f"Data: {len(first.sessions)} sessions, fingerprint `{first.data_fingerprint}`, seed {first.seed}; "
+        f"OTP training over-sampling {'on (published)' if first.otp_oversampling else 'OFF (ablation)'}.",
     ]
     if command:
         lines += ["", f"Command: `{command}`"]

@@ -34,7 +34,7 @@ class TrainPreset:
 
 PRESETS: dict[str, TrainPreset] = {
     "paper": TrainPreset("paper", learning_rate=1e-4, batch_size=8, max_epochs=100, patience=20),
-    "fast": TrainPreset("fast", learning_rate=3e-3, batch_size=256, max_epochs=25, patience=5),
+    "fast": TrainPreset("fast", learning_rate=3e-3, batch_size=256, max_epochs=12, patience=3),
 }
 
 
@@ -49,8 +49,9 @@ def training_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def use_all_cores() -> None:
-    torch.set_num_threads(os.cpu_count() or 1)
+def use_all_cores(threads: int | None = None) -> None:
+    """All cores by default; on a CPU shared with other jobs, 1 thread is often faster (no spin-waiting)."""
+    torch.set_num_threads(threads or os.cpu_count() or 1)
 
 
 @dataclass
