@@ -61,6 +61,7 @@ class RobotClient:
         self._heartbeat_stop = threading.Event()
         self._heartbeat_thread: threading.Thread | None = None
         self.malformed = 0
+        self._beats = 0
         import zenoh
 
         self._cmd_pub = session.declare_publisher(
@@ -74,24 +75,34 @@ class RobotClient:
 
     # ------------------------------------------------------------ control presence
 
-    def attach(self, heartbeat_period_s: float = HEARTBEAT_PERIOD_S) -> None:
-        """Declare the controller token and start heartbeats: the robot may now move on our commands."""
+    def attach(self, heartbeat_period_s: float | None = HEARTBEAT_PERIOD_S) -> None:
+        """Declare the controller token and start heartbeats: the robot may now move on our commands.
+
+        With `heartbeat_period_s=None` no thread is started: call `beat()` yourself, best from the
+        loop that makes the decisions (e.g. an asyncio task), so that if that loop hangs the
+        heartbeats stop and the robot holds, even though this process is still alive.
+        """
         self._entities.append(self.session.liveliness().declare_token(controller_alive_key(self.robot_id, self.server_id)))
+        if heartbeat_period_s is None:
+            return
         self._heartbeat_stop.clear()
         self._heartbeat_thread = threading.Thread(
             target=self._heartbeat_loop, args=(heartbeat_period_s,), name=f"heartbeat-{self.robot_id}", daemon=True
         )
         self._heartbeat_thread.start()
 
+    def beat(self) -> None:
+        """Send one heartbeat now."""
+        self._beats += 1
+        beat = Heartbeat(sender=self.server_id, seq=self._beats, sent_at=time.time(), protocol_version=PROTOCOL_VERSION)
+        try:
+            self._hb_pub.put(beat.to_bytes())
+        except Exception:
+            log.exception("heartbeat to %s failed", self.robot_id)
+
     def _heartbeat_loop(self, period: float) -> None:
-        seq = 0
         while not self._heartbeat_stop.wait(period):
-            seq += 1
-            beat = Heartbeat(sender=self.server_id, seq=seq, sent_at=time.time(), protocol_version=PROTOCOL_VERSION)
-            try:
-                self._hb_pub.put(beat.to_bytes())
-            except Exception:
-                log.exception("heartbeat to %s failed", self.robot_id)
+            self.beat()
 
     # ------------------------------------------------------------ subscriptions
 

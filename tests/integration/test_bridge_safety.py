@@ -78,3 +78,26 @@ def test_a_hung_server_whose_heartbeats_stop_makes_the_robot_hold_within_half_a_
     finally:
         os.kill(stub.pid, signal.SIGKILL)
     assert event.stamp - stopped_at < HOLD_BUDGET_S, f"held {event.stamp - stopped_at:.3f} s after the stop"
+
+
+def test_heartbeats_from_the_callers_loop_keep_the_robot_moving_and_stopping_them_holds_it():
+    """`attach(None)` + `beat()`: a server whose decision loop hangs stops beating, and the robot holds."""
+    bridge, observer = start_bridge_and_observer("fetch1", "sim", "--seed", "4")
+    try:
+        client = observer.client
+        client.attach(heartbeat_period_s=None)
+        wait_until(lambda: (observer.states.snapshot() or [None])[-1] and observer.states.snapshot()[-1].controllers,
+                   3.0, "the controller token seen")
+        ack = client.send_and_wait(Primitive.APPROACH, timeout=2.0)
+        assert ack is not None and ack.accepted
+        until = time.monotonic() + 1.0
+        while time.monotonic() < until:  # the "decision loop", beating every 0.1 s
+            client.beat()
+            time.sleep(0.1)
+        assert not observer.states.snapshot()[-1].held
+        hung_at = time.time()  # the loop hangs: no more beats, the token stays
+        event = _held_event(observer, HoldReason.HEARTBEAT_STALE)
+        assert event.stamp - hung_at < HOLD_BUDGET_S
+    finally:
+        observer.close()
+        bridge.stop()
