@@ -231,6 +231,8 @@ class BodyRenderer:
         draws = self._dropouts.at_many(frames // 3)
         chance, which = draws[:, 0], draws[:, 1]
         dropped = chance < self._dropout_rate
+        if not dropped.any():
+            return
         out[dropped & (which < 0.25)] = 0.0
         out[np.ix_(dropped & (which >= 0.25) & (which < 0.55), _HIPS)] = 0.0
         hand = np.floor(which * 100).astype(np.int64) % 2

@@ -194,7 +194,7 @@ class KinematicFetch:
                               ArmStatus.STATIONARY, base_to=at_participant)]
         if primitive is Primitive.REACH:
             goal = otp_pose(otp)
-            reach_s = NOMINAL_DURATION_S["reach"] * (math.dist(self.gripper[:3], goal[:3]) / 0.55) ** 0.3
+            reach_s = NOMINAL_DURATION_S["reach"] * (math.dist(self.gripper[:3], goal[:3]) / 0.55) ** 0.15
             return [self._seg("reach", reach_s, Status.PARTICIPANT_HANDOVER, BaseStatus.STATIONARY,
                               ArmStatus.REACHING, grip_to=goal)]
         if primitive is Primitive.RETRACT:

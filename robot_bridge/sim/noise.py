@@ -54,6 +54,8 @@ class NoiseStream:
     def at_many(self, frames: np.ndarray) -> np.ndarray:
         """Noise of many frames, shape (len(frames), dim); equal to stacking `at` for each."""
         frames = np.asarray(frames, np.int64)
+        if len(frames) == 1:  # the live path: one frame per call, skip the grouping
+            return self.at(int(frames[0]))[None, :]
         chunks, offsets = np.divmod(frames, _CHUNK)
         out = np.empty((len(frames), self._dim))
         for chunk in np.unique(chunks):

@@ -49,7 +49,7 @@ class ParticipantProfile:
     def sample(cls, rng: np.random.Generator, index: int) -> "ParticipantProfile":
         right_handed = rng.random() < 0.88
         if right_handed:
-            drifts = rng.random() < 0.58
+            drifts = rng.random() < 0.5
             final = rng.uniform(0.5, 1.1) if drifts else rng.uniform(-0.15, 0.35)
         else:
             drifts = rng.random() < 0.3

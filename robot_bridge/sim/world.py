@@ -67,7 +67,7 @@ class RobotSnapshot:
 def sample_lab(rng: np.random.Generator) -> LabLayout:
     storage_x = float(rng.uniform(-0.55, -0.25))
     return LabLayout(storage_x=storage_x, participant_x=storage_x - float(rng.uniform(1.35, 1.6)),
-                     y=float(rng.uniform(2.5, 4.0)), speed_factor=float(rng.uniform(0.96, 1.05)))
+                     y=float(rng.uniform(2.5, 4.0)), speed_factor=float(rng.uniform(0.97, 1.03)))
 
 
 class SimWorld:
