@@ -40,6 +40,7 @@ from robot_bridge.runtime import RobotRuntime
 log = logging.getLogger(__name__)
 
 SAFETY_TICK_HZ = 50.0  # the watchdog runs at least this often, whatever the pose rate
+LOOP_ERROR_LOG_INTERVAL_S = 5.0
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ class Bridge:
         self._session = None
         self._entities: list = []
         self._event_pub = None
+        self._next_publish = 0.0  # monotonic time of the next pose + state publish
 
     # ------------------------------------------------------------ setup
 
@@ -115,24 +117,34 @@ class Bridge:
     def run(self, stop: threading.Event, max_seconds: float | None = None) -> None:
         """Tick the backend, publish at `rate_hz`; returns when `stop` is set."""
         tick = 1.0 / max(self.config.rate_hz, SAFETY_TICK_HZ)
-        publish_every = 1.0 / self.config.rate_hz
         start = last = time.monotonic()
-        next_publish = start
+        self._next_publish = start
+        failures, failure_logged_at = 0, -1e9
         while not stop.is_set():
             now = time.monotonic()
             if max_seconds is not None and now - start >= max_seconds:
                 return
-            try:
-                self.runtime.tick((now - last) * self.config.speed)
-                if now >= next_publish:
-                    self._publish_frame_and_state()
-                    next_publish += publish_every
-                    if next_publish < now:  # fell behind (machine busy): skip, do not burst
-                        next_publish = now + publish_every
-            except Exception:  # a backend bug must not silently stop the safety loop
-                log.exception("bridge loop step failed")
+            # A backend bug must stop neither the safety loop nor the state stream (the server should
+            # see the robot is there but stuck); it is logged, though not 50 times a second.
+            for step in (lambda: self.runtime.tick((now - last) * self.config.speed), self._publish_if_due):
+                try:
+                    step()
+                except Exception:
+                    failures += 1
+                    if now - failure_logged_at >= LOOP_ERROR_LOG_INTERVAL_S:
+                        log.exception("bridge loop step failed (%d failures so far)", failures)
+                        failure_logged_at = now
             last = now
-            stop.wait(max(0.0, min(next_publish, now + tick) - time.monotonic()))
+            stop.wait(max(0.0, min(self._next_publish, now + tick) - time.monotonic()))
+
+    def _publish_if_due(self) -> None:
+        now = time.monotonic()
+        if now < self._next_publish:
+            return
+        self._next_publish += 1.0 / self.config.rate_hz
+        if self._next_publish < now:  # fell behind (machine busy): skip, do not burst
+            self._next_publish = now + 1.0 / self.config.rate_hz
+        self._publish_frame_and_state()
 
     def _publish_frame_and_state(self) -> None:
         for state, frame in self.runtime.outgoing():
