@@ -8,7 +8,8 @@ import pytest
 
 from tests.integration.bridge_rig import start_bridge_and_observer, write_fact_file
 from robot_bridge.primitives import Control, Primitive
-from robot_bridge.protocol import PROTOCOL_VERSION, RefusalReason, new_command
+from policy.fact_schema import Otp
+from robot_bridge.protocol import PROTOCOL_VERSION, EventKind, RefusalReason, new_command
 
 pytestmark = pytest.mark.integration
 
@@ -82,3 +83,27 @@ def test_estop_latches_until_reset_over_the_wire(rig):
     assert client.send_and_wait(Control.RESUME, timeout=2.0).reason is RefusalReason.ESTOP_LATCHED
     assert client.send_and_wait(Control.RESET, timeout=2.0).accepted
     assert client.send_and_wait(Control.RESUME, timeout=2.0).accepted
+
+
+def test_primitive_round_trip_on_the_sim_robot():
+    bridge, observer = start_bridge_and_observer("fetch1", "sim", "--seed", "5")
+    try:
+        client = observer.client
+        client.attach()
+        wrong = client.send_and_wait(Primitive.REACH, otp=Otp.LEFT, timeout=2.0)
+        assert wrong is not None and wrong.reason is RefusalReason.NOT_POSSIBLE and "REACH" in wrong.detail
+        stale = client.make_command(Primitive.APPROACH, otp=Otp.LEFT, ttl_s=0.5)
+        time.sleep(0.6)
+        assert client.publish_and_wait(stale, timeout=2.0).reason is RefusalReason.EXPIRED
+        time.sleep(0.2)
+        assert observer.states.snapshot()[-1].primitive is None  # the stale APPROACH did not move it
+        ack = client.send_and_wait(Primitive.APPROACH, otp=Otp.LEFT, timeout=2.0)
+        assert ack is not None and ack.accepted
+        started = observer.events.wait_for(lambda e: e.kind is EventKind.STARTED, 2.0, "a STARTED event")
+        assert started.command_id == ack.command_id and started.primitive is Primitive.APPROACH
+        state = observer.states.wait_for(lambda s: s.primitive is Primitive.APPROACH and s.base_linear != 0, 3.0,
+                                         "the robot driving")
+        assert state.otp is Otp.LEFT and state.handover_goal[1] == 0.35
+    finally:
+        observer.close()
+        bridge.stop()
