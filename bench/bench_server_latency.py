@@ -42,9 +42,9 @@ def run(robots: int, seconds: float, policy: str) -> dict:
         bridges = [SimBridge(f"bench{i}", server.zenoh_endpoint, 1.0, "--rate", "30") for i in range(robots)]
         try:
             for i in range(robots):
-                server.wait_robot(f"bench{i}")
+                server.wait_robot(f"bench{i}", timeout=90)  # 8 cold starts on a busy 2-core machine
             ws = connect(f"ws://127.0.0.1:{server.port}/ws?token={TOKENS['operator']}&client_id=bench", origin=server.base)
-            proposals, predictions, start = [], [], time.time()
+            proposals, predictions, in_server, start = [], [], [], time.time()
             warm = start + WARMUP_S
             while time.time() - start < seconds + WARMUP_S:
                 try:
@@ -53,9 +53,14 @@ def run(robots: int, seconds: float, policy: str) -> dict:
                     continue
                 now = time.time()
                 m = json.loads(text)
-                if m["type"] == "proposal" and m["proposal"]["status"] == "pending":
+                if m["type"] == "snapshot":  # proposals made before we connected wait in the snapshot
+                    for robot in m["robots"]:
+                        if robot["proposal"] and robot["proposal"]["status"] == "pending":
+                            ws.send(json.dumps({"type": "reject", "proposal_id": robot["proposal"]["id"]}))
+                elif m["type"] == "proposal" and m["proposal"]["status"] == "pending":
                     if now > warm:
                         proposals.append(now - m["proposal"]["frame_stamp"])
+                        in_server.append(m["server_time"] - m["proposal"]["frame_stamp"])
                     ws.send(json.dumps({"type": "reject", "proposal_id": m["proposal"]["id"]}))
                 elif m["type"] == "prediction" and now > warm:
                     predictions.append(now - m["prediction"]["frame_stamp"])
@@ -65,7 +70,8 @@ def run(robots: int, seconds: float, policy: str) -> dict:
             for b in bridges:
                 b.stop()
             server.stop()
-    return {"proposals": np.array(proposals) * 1000, "predictions": np.array(predictions) * 1000, "rss": rss}
+    ms = lambda values: np.array(values) * 1000  # noqa: E731
+    return {"proposals": ms(proposals), "predictions": ms(predictions), "proposals_sent": ms(in_server), "rss": rss}
 
 
 def main() -> int:
@@ -76,14 +82,16 @@ def main() -> int:
     args = parser.parse_args()
     for n in args.robots:
         r = run(n, args.seconds, args.policy)
-        for what in ("proposals", "predictions"):
+        labels = {"proposals": "frame_to_proposal", "predictions": "frame_to_prediction",
+                  "proposals_sent": "frame_to_proposal_sent_by_server"}  # the last: server_time stamp, no client lag
+        for what, label in labels.items():
             values = r[what]
             if len(values) == 0:
-                print(f"BENCH server_{what}_{n}robot_count 0 samples")
+                print(f"BENCH server_{label}_{n}robot_samples 0 count")
                 continue
-            print(f"BENCH server_frame_to_{what[:-1]}_{n}robot_p50 {np.percentile(values, 50):.2f} ms")
-            print(f"BENCH server_frame_to_{what[:-1]}_{n}robot_p99 {np.percentile(values, 99):.2f} ms")
-            print(f"BENCH server_frame_to_{what[:-1]}_{n}robot_samples {len(values)} count")
+            print(f"BENCH server_{label}_{n}robot_p50 {np.percentile(values, 50):.2f} ms")
+            print(f"BENCH server_{label}_{n}robot_p99 {np.percentile(values, 99):.2f} ms")
+            print(f"BENCH server_{label}_{n}robot_samples {len(values)} count")
         print(f"BENCH server_rss_{n}robot {r['rss']:.0f} MB")
     return 0
 
