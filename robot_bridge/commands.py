@@ -12,7 +12,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run the robot side: a simulated or replayed Fetch on the Zenoh link",
         description="Publish pose frames and robot state for one robot and execute the server's commands.",
     )
-    p.add_argument("--backend", choices=("sim", "replay"), default="sim")
+    p.add_argument("--backend", choices=("sim", "replay"), default="sim",
+                   help="sim: simulated Fetch + participant (default); replay: play a FACT CSV (--file)")
     p.add_argument("--robot", required=True, metavar="ID", help="robot id, e.g. fetch1 (a key chunk: no '/')")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7448")
@@ -26,7 +27,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--heartbeat-timeout", type=float, default=None, metavar="S",
                    help="hold a moving robot after this much server silence (default 0.3, at most 0.48)")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config (TLS, usrpwd, ACL)")
-    p.add_argument("--log-level", default="INFO")
+    p.add_argument("--log-level", default="INFO", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR"))
     p.set_defaults(func=run_bridge_command)
 
 
@@ -37,7 +38,7 @@ def run_bridge_command(args: argparse.Namespace) -> int:
     from robot_bridge.link import LinkConfig, LinkConfigError
     from robot_bridge.protocol import robot_prefix
 
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if not args.connect and not args.listen:
         raise SystemExit("handover-console bridge: error: give --connect ENDPOINT and/or --listen ENDPOINT")
     try:
