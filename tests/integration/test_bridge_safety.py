@@ -19,9 +19,13 @@ HOLD_BUDGET_S = 0.5
 
 
 @pytest.fixture
-def moving_sim_robot():
-    """A sim bridge whose APPROACH was started by a server stub subprocess; yields (observer, stub)."""
-    bridge, observer = start_bridge_and_observer("fetch1", "sim", "--rate", "30", "--seed", "3")
+def moving_sim_robot(request):
+    """A sim bridge whose APPROACH was started by a server stub subprocess; yields (observer, stub).
+
+    Parametrised indirectly with extra bridge arguments.
+    """
+    extra = getattr(request, "param", ())
+    bridge, observer = start_bridge_and_observer("fetch1", "sim", "--rate", "30", "--seed", "3", *extra)
     stub = subprocess.Popen(
         [sys.executable, "-m", "tests.integration.bridge_server_stub", bridge.endpoint, "fetch1", "APPROACH", "LEFT"],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -42,17 +46,21 @@ def moving_sim_robot():
         bridge.stop()
 
 
-def _held_event(observer, reason: HoldReason):
+def _held_event(observer, reason: HoldReason, after: float):
     return observer.events.wait_for(
-        lambda e: e.kind is EventKind.HELD and e.hold_reason is reason, 3.0, f"a HELD ({reason.value}) event"
+        lambda e: e.kind is EventKind.HELD and e.hold_reason is reason and e.stamp >= after, 3.0,
+        f"a HELD ({reason.value}) event",
     )
 
 
+# The stub's heartbeats keep coming until the kill; the longest allowed watchdog timeout keeps a
+# heartbeat delayed by a loaded machine from holding the robot before the test pulls the plug.
+@pytest.mark.parametrize("moving_sim_robot", [("--heartbeat-timeout", "0.48")], indirect=True)
 def test_killing_the_server_process_holds_the_robot_within_half_a_second(moving_sim_robot):
     observer, stub = moving_sim_robot
     killed_at = time.time()
     os.kill(stub.pid, signal.SIGKILL)
-    event = _held_event(observer, HoldReason.SERVER_LOST)
+    event = _held_event(observer, HoldReason.SERVER_LOST, after=killed_at)
     assert event.stamp - killed_at < HOLD_BUDGET_S, f"held {event.stamp - killed_at:.3f} s after the kill"
     held = observer.states.wait_for(lambda s: s.held and s.stamp > event.stamp, 2.0, "a held state")
     assert held.hold_reason is HoldReason.SERVER_LOST and held.controllers == 0
@@ -74,7 +82,7 @@ def test_a_hung_server_whose_heartbeats_stop_makes_the_robot_hold_within_half_a_
     stopped_at = time.time()
     os.kill(stub.pid, signal.SIGSTOP)  # liveliness stays (link lease ~10 s); heartbeats stop
     try:
-        event = _held_event(observer, HoldReason.HEARTBEAT_STALE)
+        event = _held_event(observer, HoldReason.HEARTBEAT_STALE, after=stopped_at)
     finally:
         os.kill(stub.pid, signal.SIGKILL)
     assert event.stamp - stopped_at < HOLD_BUDGET_S, f"held {event.stamp - stopped_at:.3f} s after the stop"
@@ -96,7 +104,7 @@ def test_heartbeats_from_the_callers_loop_keep_the_robot_moving_and_stopping_the
             time.sleep(0.1)
         assert not observer.states.snapshot()[-1].held
         hung_at = time.time()  # the loop hangs: no more beats, the token stays
-        event = _held_event(observer, HoldReason.HEARTBEAT_STALE)
+        event = _held_event(observer, HoldReason.HEARTBEAT_STALE, after=hung_at)
         assert event.stamp - hung_at < HOLD_BUDGET_S
     finally:
         observer.close()
