@@ -2,7 +2,8 @@
 
 One Zenoh session; robots discovered by their liveliness tokens; a LiveSession
 and a `RobotClient` (heartbeats, controller token) per robot; the study-record
-writer; the WebSocket hub; the optional viser scene; a 20 Hz ticker.
+writer; the WebSocket hub; the optional viser scene; a 20 Hz ticker that also heartbeats
+every robot (from the event loop, so a hung loop lets the robots hold).
 """
 
 from __future__ import annotations
@@ -162,7 +163,7 @@ class ServerRuntime:
             client.on_event(to_loop(self.loop, live.on_event))
             client.on_ack(to_loop(self.loop, live.on_ack))
             client.on_robot_liveliness(to_loop(self.loop, live.on_alive))
-            client.attach(self.settings.heartbeat_period_s)
+            client.attach(None)  # heartbeats come from the ticker: if the event loop hangs, the robot holds
             live.on_alive(True)
             log.info("robot %s found", robot_id)
         except Exception:
@@ -173,8 +174,9 @@ class ServerRuntime:
     async def add_robot(self, robot_id: str, link: CommandLink) -> LiveSession:
         """A LiveSession for `robot_id`, recording into its open session (one is opened if none is)."""
         assert self.policies is not None
+        shown = any(lv.scene is not None for lv in self.lives.values())  # one 3D lab: the first robot's
         live = LiveSession(robot_id, settings=self.settings, recorder=self.recorder, hub=self.hub,
-                           policy=self.policies.for_robot(robot_id), link=link, scene=self.scene,
+                           policy=self.policies.for_robot(robot_id), link=link, scene=None if shown else self.scene,
                            model_version=self.policies.model_version)  # fmt: skip
         self.lives[robot_id] = live
         found = self.read(lambda s: s.db.execute(
@@ -219,9 +221,17 @@ class ServerRuntime:
         return live
 
     async def _tick_forever(self) -> None:
+        last_beat = 0.0
         while True:
-            await asyncio.sleep(TICK_S)
+            await asyncio.sleep(min(TICK_S, self.settings.heartbeat_period_s))
             now = time.time()
+            if now - last_beat >= self.settings.heartbeat_period_s * 0.9:
+                last_beat = now
+                for client in list(self.clients.values()):
+                    try:
+                        client.beat()
+                    except Exception:
+                        log.exception("heartbeat failed")
             for live in list(self.lives.values()):
                 try:
                     live.tick(now)
