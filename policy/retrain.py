@@ -2,9 +2,8 @@
 
 Rules (docs/PERSONALISATION.md):
 - labels come from what was actually executed: the key times in the robot
-  state, as `policy.labels` derives them from a FACT file, and for the OTP
-  the position the robot then used (a row's own `handover status` before a
-  start still shows the previous episode's OTP);
+  state and the OTP in force at each start, as `policy.labels` derives them
+  from a FACT file;
 - a rejected (or vetoed) proposal is a negative ("wait") at that time: the
   steps of the vote window that made the policy say "go";
 - an OTP change is an OTP label: the 5 s before the decision get the OTP the
@@ -154,27 +153,6 @@ def _corrections(log: DecisionLog, index: int, classifier: str, rules: LabelRule
     return parts, sources, overridden
 
 
-def executed_otp_at_keys(session) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of the episode and transfer starts, and the OTP code the robot used there (-1: none)."""
-    keys = key_times(session)
-    starts = np.union1d(keys.episode_start, keys.transfer_start)
-    # The robot state shows a primitive's OTP from the row it starts on (the row before may be the old one).
-    used = session.codes("handover status")[np.minimum(starts + 1, len(session) - 1)].astype(np.int64)
-    return starts, used
-
-
-def _label_with_executed_otp(log: DecisionLog, samples: SampleSet) -> SampleSet:
-    """OTP samples labelled with the OTP of the start they lead up to, not the rows' own (earlier) value."""
-    starts, used = executed_otp_at_keys(log.session)
-    if len(starts) == 0 or len(samples) == 0:
-        return samples
-    owner = np.minimum(np.searchsorted(starts, samples.row, side="right"), len(starts) - 1)
-    label = used[owner]
-    keep = np.flatnonzero(label >= 0)
-    out = samples.take(keep)
-    return SampleSet(out.session, out.row, label[keep].astype(np.int8), out.episode)
-
-
 def episode_weights(log: DecisionLog, episodes: np.ndarray, rules: LabelRules) -> np.ndarray:
     out = np.empty(len(episodes), np.float64)
     cache: dict[int, float] = {}
@@ -190,8 +168,6 @@ def session_labels(log: DecisionLog, index: int, classifier: str, rules: LabelRu
     """All weighted samples of one classifier from one log (timing negatives not yet down-sampled)."""
     classes_of(classifier)  # raises on an unknown name
     executed = session_samples(log.session, index, classifier)
-    if classifier == "otp":
-        executed = _label_with_executed_otp(log, executed)
     parts, sources, overridden = _corrections(log, index, classifier, rules)
     keep = ~overridden[executed.row]
     executed = executed.take(np.flatnonzero(keep))
@@ -239,6 +215,16 @@ def _keys(samples: SampleSet) -> np.ndarray:
     return samples.session.astype(np.int64) << 32 | samples.row.astype(np.int64)
 
 
+def set_threads(threads: int | None) -> None:
+    """All cores by default; fewer on a shared machine, where oversubscribed OpenMP threads mostly spin."""
+    if threads is None:
+        use_all_cores()
+    else:
+        import torch
+
+        torch.set_num_threads(max(1, int(threads)))
+
+
 def log_fingerprints(logs: Sequence[DecisionLog]) -> list[str]:
     return [session_fingerprint(log.session) for log in logs]
 
@@ -253,11 +239,12 @@ def retrain_bundle(
     seed: int = 0,
     command: str | None = None,
     progress: bool = True,
+    threads: int | None = None,
 ) -> PolicyBundle:
     """Train the four classifiers on decision logs into a new bundle that records its parent and sessions."""
     if not logs:
         raise ValueError("no sessions to learn from")
-    use_all_cores()
+    set_threads(threads)
     trained, samples, epochs, counts = {}, {}, {}, {}
     for i, classifier in enumerate(tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)):
         rng = np.random.default_rng([seed, 77, i])

@@ -38,7 +38,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB}, env HANDOVER_DB)")
     p.add_argument("--tolerance", type=float, default=1.0, metavar="S", help="agreement window, seconds (default 1)")
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="histogram of timing errors per decision point")
     p.set_defaults(func=run_shadow)
+
+    p = subparsers.add_parser("personalise", help="adapt a model to one participant from their earlier episodes")
+    p.add_argument("--base", required=True, type=Path, metavar="MODEL_DIR", help="the generic bundle to start from")
+    p.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)")
+    p.add_argument("--participant", required=True, metavar="CODE", help="participant code, e.g. p07")
+    p.add_argument("--files", nargs="*", default=[], metavar="FILE.csv", help="their FACT files (else: the database)")
+    p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB})")
+    p.add_argument("--before-episode", type=int, metavar="N", help="use only episodes before N of the last session")
+    p.add_argument("--method", choices=("finetune", "prior", "both"), default="both")
+    p.add_argument("--max-seconds", type=float, default=20.0, help="compute cap per classifier (default 20 s)")
+    p.set_defaults(func=run_personalise)
+
+    p = subparsers.add_parser("personalise-eval", help="OTP accuracy per fifth of episodes: generic vs personalised")
+    p.add_argument("data", nargs="+", metavar="DATA", help="FACT files or folders, one per participant (file order = folds)")
+    p.add_argument("--preset", choices=("fast", "paper"), default="fast")
+    p.add_argument("--method", choices=("finetune", "prior", "both"), default="both")
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", type=Path, metavar="FILE")
+    p.add_argument("--plot", type=Path, metavar="FILE.png", help="bar chart of accuracy per fifth")
+    p.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run_personalise_eval)
 
 
 def _extend_train(train: argparse.ArgumentParser) -> None:
@@ -51,6 +75,8 @@ def _extend_train(train: argparse.ArgumentParser) -> None:
     group.add_argument("--sessions", nargs="*", metavar="SEL", help="with --from-db: session ids, ranges or participant codes")
     group.add_argument("--base", type=Path, metavar="MODEL_DIR", help="with --from-db: parent bundle (its thresholds are kept)")
     group.add_argument("--keep-bad", action="store_true", help="with --from-db: keep episodes the observer rated BAD")
+    if "--threads" not in train._option_string_actions:  # policy/commands.py may already offer it
+        group.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     original = train.get_default("func")
 
     def dispatch(args: argparse.Namespace) -> int:
@@ -90,7 +116,7 @@ def run_train_from_db(args: argparse.Namespace) -> int:
             print(f"  {classifier:<18} {counts['sources']}  dropped by observer: {counts['dropped_by_observer']}")
         bundle = retrain_bundle(
             logs, args.out, preset_named(args.preset), parent=parent, rules=rules, seed=args.seed,
-            command=_command_line(), progress=not args.quiet,
+            command=_command_line(), progress=not args.quiet, threads=args.threads,
         )  # fmt: skip
         register_model(store, bundle)
     except (StoreError, BundleError, ValueError) as exc:
@@ -120,20 +146,13 @@ def _resolve_model(model: str, db: str) -> Path:
 
 def run_shadow(args: argparse.Namespace) -> int:
     from policy.bundle import BundleError, load_bundle
-    from policy.decision_log import logs_from_sessions
-    from policy.fact_csv import FactFormatError, read_fact_csv
     from policy.shadow import shadow_evaluate, shadow_markdown
 
     try:
         bundle = load_bundle(_resolve_model(args.model, args.db))
     except BundleError as exc:
         raise _error("shadow", str(exc)) from None
-    logs = []
-    if args.files:
-        try:
-            logs += logs_from_sessions(read_fact_csv(f) for f in args.files)
-        except (FactFormatError, OSError) as exc:
-            raise _error("shadow", str(exc)) from None
+    logs = _fact_logs("shadow", args.files) if args.files else []
     if args.sessions is not None or not args.files:
         from server.store import StoreError, open_store
         from server.training_data import decision_logs
@@ -154,5 +173,95 @@ def run_shadow(args: argparse.Namespace) -> int:
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report.as_dict(), indent=1) + "\n")
+    if args.plot:
+        from policy.png_plot import histograms
+
+        errors = {name: p.errors_s for name, p in report.points.items() if p.errors_s}
+        bins = [x / 2 for x in range(-16, 9)]  # -8 .. +4 s in 0.5 s bins (clipped at the ends)
+        histograms(args.plot, f"Timing error, model {report.model_version} (policy - operator)", errors, bins, "seconds")
     print(shadow_markdown(report))
+    return 0
+
+
+def _fact_logs(command: str, files: list[str]):
+    from policy.dataset import resolve_data_paths
+    from policy.decision_log import logs_from_sessions
+    from policy.fact_csv import FactFormatError, read_fact_csv
+
+    try:
+        return logs_from_sessions(read_fact_csv(p) for p in resolve_data_paths(files))
+    except (FactFormatError, OSError, ValueError) as exc:
+        raise _error(command, str(exc)) from None
+
+
+def run_personalise(args: argparse.Namespace) -> int:
+    from policy.bundle import BundleError, load_bundle
+    from policy.personalise import PersonaliseConfig, personalise_bundle
+
+    if args.out.exists() and any(args.out.iterdir()):
+        raise _error("personalise", f"{args.out} already exists and is not empty (bundles are immutable)")
+    try:
+        base = load_bundle(args.base)
+    except BundleError as exc:
+        raise _error("personalise", str(exc)) from None
+    store = None
+    if args.files:
+        logs = _fact_logs("personalise", args.files)
+    else:
+        from server.store import StoreError, open_store
+        from server.training_data import decision_logs
+
+        if not Path(args.db).is_file():
+            raise _error("personalise", f"no database at {args.db} (or give --files FACT.csv)")
+        store = open_store(args.db)
+        try:
+            logs = decision_logs(store, [args.participant])
+        except StoreError as exc:
+            store.close()
+            raise _error("personalise", str(exc)) from None
+    limits = [None] * len(logs)
+    if args.before_episode is not None and logs:
+        limits[-1] = args.before_episode
+    try:
+        config = PersonaliseConfig(method=args.method, max_seconds=args.max_seconds)
+        bundle = personalise_bundle(base, logs, args.out, args.participant, limits, config, command=_command_line())
+        if store is not None:
+            from server.training_data import register_model
+
+            register_model(store, bundle, participant_code=args.participant)
+    except (BundleError, ValueError) as exc:
+        raise _error("personalise", str(exc)) from None
+    finally:
+        if store is not None:
+            store.close()
+    seconds = bundle.manifest.training_data.get("seconds")
+    print(f"wrote personalised bundle {bundle.version} for {args.participant} (parent {base.version}) "
+          f"to {args.out} in {seconds} s")  # fmt: skip
+    return 0
+
+
+def run_personalise_eval(args: argparse.Namespace) -> int:
+    from policy.personalise import PersonaliseConfig
+    from policy.personalise_eval import PAPER_GENERIC_BY_FIFTH, evaluate_personalisation, personalisation_markdown
+    from policy.train import preset_named
+
+    logs = _fact_logs("personalise-eval", args.data)
+    try:
+        result = evaluate_personalisation(
+            logs, preset_named(args.preset), PersonaliseConfig(method=args.method, seed=args.seed), folds=args.folds,
+            seed=args.seed, progress=not args.quiet, threads=args.threads,
+        )  # fmt: skip
+    except ValueError as exc:
+        raise _error("personalise-eval", str(exc)) from None
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(result.as_dict(), indent=1) + "\n")
+    if args.plot:
+        from policy.png_plot import grouped_bars
+
+        grouped_bars(args.plot, "OTP accuracy per fifth of each participant's episodes",
+                     [f"fifth {n + 1}" for n in range(5)],
+                     {"paper, generic": list(PAPER_GENERIC_BY_FIFTH), "generic": result.generic.percent,
+                      f"personalised ({args.method})": result.personalised.percent})  # fmt: skip
+    print(personalisation_markdown(result, _command_line()))
     return 0
