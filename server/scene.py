@@ -92,6 +92,7 @@ class LabScene:
         layout: LabLayout | None = None,
         urdf_path: Path | str | None = None,
         max_rate_hz: float = 30.0,
+        rich_lighting: bool = False,
     ):
         self.layout = layout or LabLayout()
         self.server = viser.ViserServer(host=host, port=port, label="handover-console lab", verbose=False)
@@ -106,7 +107,7 @@ class LabScene:
         scene.set_up_direction("+z")
         self.server.gui.configure_theme(show_logo=False, show_share_button=False, dark_mode=True)
         self.server.gui.main_panel.minimize()  # the console shows the controls; the view is the scene
-        scene.configure_default_lights(enabled=True, cast_shadow=True)
+        self._light(scene, rich_lighting)
         self._build_lab(scene)
         self._robot = scene.add_frame("/fetch", show_axes=False)
         self.fetch, self.fetch_kind = build_fetch(self.server, "/fetch", Path(urdf_path) if urdf_path else None)
@@ -118,10 +119,8 @@ class LabScene:
             )
             for name in OTP_NAMES
         }  # fmt: skip
-        self._otp_labels = {
-            name: scene.add_label(f"/fetch/otp/{name}_label", name, position=np.array(OTP_GOALS[name][0]) + (0, 0, 0.12))  # type: ignore[index]
-            for name in OTP_NAMES
-        }
+        # One label, over the predicted target (three would overlap in most views).
+        self._otp_label = scene.add_label("/fetch/otp/label", "OTP", position=np.array(OTP_GOALS["MIDDLE"][0]) + (0, 0, 0.14), visible=False)  # type: ignore[index]
         self._status = scene.add_label("/fetch/status", "waiting for the robot", position=(0.0, 0.0, 1.75))
         self._path_lines = scene.add_line_segments(
             "/lab/base_path", np.zeros((PATH_POINTS - 1, 2, 3)), (70, 160, 255), thickness=0.015
@@ -194,6 +193,19 @@ class LabScene:
         while not self._stop.wait(self._period):
             self.flush()
 
+    @staticmethod
+    def _light(scene: viser.SceneApi, rich: bool) -> None:
+        if rich:  # viser's HDRI environment and shadows: good on a GPU
+            scene.configure_default_lights(enabled=True, cast_shadow=True)
+            return
+        # Plain lights, no environment map, no shadows: a software (SwiftShader) renderer shows
+        # the first lit frame ~5x sooner and redraws several times cheaper.
+        scene.configure_environment_map(None)
+        scene.configure_default_lights(enabled=False)
+        scene.add_light_ambient("/lights/ambient", intensity=1.2)
+        scene.add_light_hemisphere("/lights/sky", intensity=1.5)
+        scene.add_light_directional("/lights/sun", intensity=2.0, position=(1.0, -2.0, 4.0), cast_shadow=False)
+
     def _build_lab(self, scene: viser.SceneApi) -> None:
         lay = self.layout
         scene.add_grid("/lab/floor", width=8.0, height=6.0, cell_size=0.5, position=(-1.0, lay.work_stop[1], 0.0),
@@ -224,8 +236,8 @@ class LabScene:
     def _place_camera(self) -> None:
         lay = self.layout
         middle = (np.array(lay.work_stop[:2]) + np.array(lay.storage_stop[:2])) / 2
-        self.server.initial_camera.look_at = (middle[0] - 0.8, middle[1], 0.7)
-        self.server.initial_camera.position = (middle[0] - 0.9, middle[1] - 4.3, 2.6)
+        self.server.initial_camera.look_at = (middle[0] - 0.55, middle[1], 0.75)
+        self.server.initial_camera.position = (middle[0] - 0.75, middle[1] - 3.1, 2.0)
 
     def _apply_robot(self, state: Any) -> None:
         x = float(_field(state, "base_x", self.layout.storage_stop[0]))
@@ -305,9 +317,17 @@ class LabScene:
         if unknown:
             raise ValueError(f"unknown OTP names {sorted(unknown)}")
         chosen = _text(predicted)
+        if chosen is not None and chosen not in OTP_NAMES:
+            raise ValueError(f"unknown predicted OTP {chosen!r}")
         for name in OTP_NAMES:
             p = probs.get(name)
             handle = self._otp[name]
             handle.scale = 0.03 + 0.07 * (p if p is not None else 0.0)
             handle.color = (255, 200, 40) if name == chosen else (120, 120, 130)
-            self._otp_labels[name].text = name if p is None else f"{name} {round(100 * p)}%"
+        if chosen is None:
+            self._otp_label.visible = False
+            return
+        p = probs.get(chosen)
+        self._otp_label.text = f"OTP {chosen}" + ("" if p is None else f" {round(100 * p)}%")
+        self._otp_label.position = tuple(np.array(OTP_GOALS[chosen][0]) + (0, 0, 0.14))  # type: ignore[index]
+        self._otp_label.visible = True

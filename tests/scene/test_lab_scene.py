@@ -79,7 +79,7 @@ def test_predicted_otp_is_highlighted_and_sized_by_probability(scene: LabScene) 
     scene.flush()
     assert float(np.max(scene._otp["RIGHT"].scale)) > float(np.max(scene._otp["LEFT"].scale))
     assert tuple(scene._otp["RIGHT"].color) != tuple(scene._otp["LEFT"].color)
-    assert scene._otp_labels["RIGHT"].text == "RIGHT 70%"
+    assert scene._otp_label.text == "OTP RIGHT 70%" and scene._otp_label.visible
 
 
 def test_participant_skeleton_faces_the_robot_with_confidence_colours(scene: LabScene) -> None:

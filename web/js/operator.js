@@ -24,16 +24,22 @@ const ctx = {
   shownProposalId: null,
   estopRequested: false,
   annotationRevisions: new Map(),
-  // Proposal -> on screen, for bench/bench_dom_latency.py and the browser tests.
+  // Live proposals -> on screen, for bench/bench_dom_latency.py and the browser tests.
   proposalsShown: [],
-  onProposalShown(proposal) {
-    const shownAt = (performance.timeOrigin + performance.now()) / 1000;
-    const record = { id: proposal.id, created_at: proposal.created_at, shown_at: shownAt, painted_at: null };
-    ctx.proposalsShown.push(record);
-    if (ctx.proposalsShown.length > BENCH_KEEP) ctx.proposalsShown.shift();
-    requestAnimationFrame(() => { record.painted_at = (performance.timeOrigin + performance.now()) / 1000; });
-  },
 };
+
+const nowS = () => (performance.timeOrigin + performance.now()) / 1000;
+
+// Times one live proposal: created on the server, sent, received, in the DOM, painted.
+function timeProposal(message, receivedAt) {
+  const record = {
+    id: message.proposal.id, created_at: message.proposal.created_at, sent_at: message.server_time,
+    received_at: receivedAt, shown_at: nowS(), painted_at: null,
+  };
+  ctx.proposalsShown.push(record);
+  if (ctx.proposalsShown.length > BENCH_KEEP) ctx.proposalsShown.shift();
+  requestAnimationFrame(() => { record.painted_at = nowS(); });
+}
 
 let toastTimer = null;
 function notify(text, kind = "info") {
@@ -85,6 +91,7 @@ function scheduleRender() {
 
 let leaseAsked = false;
 function onMessage(message) {
+  const receivedAt = nowS();
   const kind = applyMessage(ctx.state, message);
   if (kind === "snapshot") {
     if (ctx.state.role !== "operator") notify(`signed in as ${ctx.state.role}: watching only`, "info");
@@ -93,6 +100,7 @@ function onMessage(message) {
   if (URGENT.has(kind)) {
     if (kind === "robot" || kind === "snapshot") ctx.estopRequested = false;
     renderAll();
+    if (kind === "proposal" && message.proposal.status === "pending") timeProposal(message, receivedAt);
   } else scheduleRender();
 }
 
@@ -171,6 +179,25 @@ function wireButtons() {
   });
   wireSession(ctx, actions);
   wireKeys(handlers);
+  wireSceneFocus();
+}
+
+// Keys typed while the (cross-origin) 3D view has focus go to viser, not to the console.
+// Turning the camera needs the view focused; once the pointer leaves it, focus comes back
+// here so Enter, Esc and the e-stop key work again. Until then the header says so.
+function wireSceneFocus() {
+  const scene = $("#scene");
+  const note = $("#keys-note");
+  const paused = () => document.activeElement === scene;
+  window.addEventListener("blur", () => setTimeout(() => { note.hidden = !paused(); }, 0));
+  window.addEventListener("focus", () => { note.hidden = true; });
+  // The pointer back over any part of the console (this document gets mouse events again).
+  document.addEventListener("mousemove", () => {
+    if (!paused()) return;
+    scene.blur();
+    $("#topbar").focus({ preventScroll: true });
+    note.hidden = true;
+  });
 }
 
 function start() {

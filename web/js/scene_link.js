@@ -1,9 +1,13 @@
 // Where the embedded 3D view (viser) lives, as seen from this browser.
 //
 // The server reports the viser page it started (`config.scene_url`, e.g.
-// http://127.0.0.1:8081/). When the console is opened from another machine, a loopback
-// host in that URL would point at the wrong computer, so the page's own host is used
-// with viser's port instead.
+// http://127.0.0.1:8081/). Two adjustments:
+// - opened from another machine, a loopback host in that URL would point at the wrong
+//   computer, so the page's own host is used with viser's port;
+// - on one machine, the view is embedded under the *other* loopback name (localhost for a
+//   console at 127.0.0.1 and the other way round). That makes the iframe a different site,
+//   so Chromium renders it in its own process: a slow (software) WebGL renderer can then
+//   never stall the console's own buttons, the e-stop among them.
 
 const LOOPBACK = new Set(["127.0.0.1", "localhost", "0.0.0.0", "::1", "[::1]"]);
 
@@ -16,6 +20,10 @@ export function sceneSrc(config) {
     return null;
   }
   const here = window.location.hostname;
-  if (LOOPBACK.has(url.hostname) && !LOOPBACK.has(here)) url.hostname = here;
+  if (LOOPBACK.has(url.hostname)) {
+    if (here === "127.0.0.1") url.hostname = "localhost";
+    else if (here === "localhost") url.hostname = "127.0.0.1";
+    else url.hostname = here;
+  }
   return url.toString();
 }

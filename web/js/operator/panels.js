@@ -99,7 +99,6 @@ export function renderProposal(ctx) {
   if (proposal && proposal.id !== ctx.shownProposalId) {
     ctx.shownProposalId = proposal.id;
     ctx.selectedOtp = proposal.otp;
-    ctx.onProposalShown(proposal);
   }
   setText($("#proposal-primitive"), proposal ? LABELS.primitive[proposal.primitive] || proposal.primitive : "no proposal");
   setText($("#proposal-point"), proposal ? LABELS.decisionPoint[proposal.decision_point] || proposal.decision_point : "");

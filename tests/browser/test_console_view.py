@@ -1,0 +1,109 @@
+"""The 3D view (viser) embedded in the console renders the lab with the Fetch in it, moving with the robot.
+
+Also takes the documentation screenshots (console, 3D view) and prints the
+proposal -> on-screen latency of the real proposals it saw as BENCH lines.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+
+import numpy as np
+import pytest
+
+from tests.browser.lab import operator_url, start_robot, start_server, wait_robot_state
+from tests.integration.bridge_rig import wait_until
+
+ROBOT = "b-viewed"
+PIL = pytest.importorskip("PIL.Image")
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = start_server(tmp_path_factory.mktemp("view"), scene_enabled=True, scene_port=0)
+    bridge = start_robot(server, ROBOT)
+    yield server
+    bridge.stop()
+    server.stop()
+
+
+def pixels(png: bytes) -> np.ndarray:
+    return np.asarray(PIL.open(io.BytesIO(png)).convert("RGB")).astype(np.int16)
+
+
+def is_rendered(img: np.ndarray) -> bool:
+    """Not blank: a lit scene has many colours and contrast, an empty canvas has neither.
+
+    The lit floor fills most of the view, so the mean is well above the near-black of a
+    canvas whose lights and environment are still loading.
+    """
+    colours = len(np.unique(img.reshape(-1, 3) // 8, axis=0))
+    return float(img.std()) > 12.0 and colours > 60 and float(img.mean()) > 45.0
+
+
+def dismiss_viser_notice(frame) -> None:
+    # Viser warns about software WebGL (SwiftShader) in a closable notification.
+    close = frame.locator("#webgl-software-rendering .mantine-Notification-closeButton")
+    try:
+        close.click(timeout=20_000)
+    except Exception:
+        pass  # a real GPU: no notice
+
+
+def shot(page, selector: str) -> np.ndarray:
+    # A clipped page screenshot: an element screenshot waits for the element to be "stable",
+    # which a continuously rendering WebGL canvas on a busy machine may never be in time.
+    box = page.locator(selector).first.bounding_box()
+    return pixels(page.screenshot(clip=box, timeout=30_000))
+
+
+def shot_until_rendered(page, selector: str, timeout: float = 60.0) -> np.ndarray:
+    images = []
+    wait_until(lambda: is_rendered(images.append(shot(page, selector)) or images[-1]), timeout, "a rendered 3D view", poll=0.5)
+    return images[-1]
+
+
+def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot_dir):
+    console = pages.open(operator_url(server, ROBOT))
+    console.wait_for_selector("#lease-text:text('You have control')")
+    console.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
+    console.wait_for_function("document.querySelector('#scene').src.startsWith('http')")
+    dismiss_viser_notice(console.frame_locator("#scene"))
+    at_storage = shot_until_rendered(console, "#scene")
+
+    # An operator who clicked into the 3D view gets the keys back once the pointer leaves it.
+    box = console.locator("#scene").bounding_box()
+    console.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    console.mouse.move(box["x"] - 20, box["y"] + 50, steps=4)
+    console.wait_for_function("document.activeElement !== document.querySelector('#scene')")
+    console.keyboard.press("1")
+    console.keyboard.press("Enter")
+    wait_robot_state(server, ROBOT, lambda s: s["primitive"] is None and s["base_x"] < -1.4, timeout=30, what="the robot at the participant")
+    console.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Reach')", timeout=20_000)
+    time.sleep(1.0)  # the scene flushes at 30 Hz; the browser needs a few frames
+    at_participant = shot_until_rendered(console, "#scene")
+
+    # The robot drove ~1.5 m: pixels changed where it was and where it is now, and the
+    # changed area holds the Fetch's white shell (bright, unsaturated pixels).
+    changed = np.abs(at_storage - at_participant).sum(axis=2) > 60
+    assert changed.mean() > 0.002, f"only {changed.mean():.4%} of the view changed when the robot moved"
+    bright = (at_storage.min(axis=2) > 165) & (at_storage.max(axis=2) - at_storage.min(axis=2) < 30)
+    assert (bright & changed).sum() > 150, "no white Fetch body where the robot was"
+    console.screenshot(path=str(screenshot_dir / "console.png"), full_page=True)
+
+    console.keyboard.press("Enter")  # reach, at the proposed OTP
+    wait_robot_state(server, ROBOT, lambda s: s["arm_status"] == "REACHING" and s["progress"] > 0.6, timeout=30, what="the arm reaching")
+    time.sleep(1.0)
+    reaching = shot_until_rendered(console, "#scene")
+    arm_moved = np.abs(reaching - at_participant).sum(axis=2) > 60
+    assert arm_moved.mean() > 0.0005, "the arm did not move in the view"
+    PIL.fromarray(reaching.astype(np.uint8)).save(screenshot_dir / "scene.png")
+
+    # Live proposals only (the first one was waiting before the page opened).
+    shown = console.evaluate("window.__console.proposalsShown.filter(r => r.painted_at)")
+    assert shown, "the console recorded no live proposal"
+    in_dom = max(1000 * (r["shown_at"] - r["created_at"]) for r in shown)
+    painted = max(1000 * (r["painted_at"] - r["created_at"]) for r in shown)
+    print(f"\nBENCH browser_live_proposal_to_dom_max {in_dom:.1f} ms ({len(shown)} proposals, live server, 3D view on)")
+    print(f"BENCH browser_live_proposal_to_paint_max {painted:.1f} ms ({len(shown)} proposals, live server, 3D view on)")
