@@ -15,7 +15,7 @@ from typing import Annotated, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-from robot_bridge.primitives import Control, DecisionPoint, Primitive
+from robot_bridge.primitives import DecisionPoint, Primitive
 
 API_VERSION = 1
 

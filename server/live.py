@@ -24,12 +24,13 @@ from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, Control, DecisionPoi
 from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, PrimitiveCommand, ProgressEvent, RobotState
 from server import live_record as rec
 from server.api_models import (
-    ActionResult, ClassifierView, CommandMsg, CommandView, DecisionMsg, DecisionView, EpisodeMsg, EpisodeView, Mode,
-    PoseMsg, PredictionMsg, PredictionView, ProposalMsg, ProposalStatus, ProposalView, RobotMsg, RobotStateMsg,
-    RobotStateView, RobotView,
+    ActionResult, CommandMsg, CommandView, DecisionMsg, Mode, PoseMsg, PredictionMsg, PredictionView, ProposalMsg,
+    ProposalStatus, ProposalView, RobotMsg, RobotStateMsg, RobotView,
 )  # fmt: skip
 from server.control import ActionError, EstopLatch, Lease
-from server.live_episodes import INSERT_FRAME_SQL, STEP_S, EpisodeTracker, FactRowBuilder, decision_point
+from server.live_episodes import STEP_S, decision_point
+from server.live_views import decision_view, prediction_view, state_view
+from server.session_log import SessionLog
 from server.store import as_json
 
 log = logging.getLogger(__name__)
@@ -71,8 +72,7 @@ class LiveSession:
         self.cooldown_until = 0.0
         self.session_id: int | None = None
         self.session_started_at = 0.0
-        self.episodes = EpisodeTracker()
-        self.rows: FactRowBuilder | None = None
+        self.log: SessionLog | None = None
         self._next_policy_t = -math.inf
         self._last_pose_t = -math.inf
         self._sent_state_at = self._sent_pose_at = 0.0
@@ -88,20 +88,17 @@ class LiveSession:
     def bind_session(self, session_id: int, started_at: float, condition: str | None = None) -> None:
         if self.proposal is not None and self.proposal.status == ProposalStatus.PENDING:
             self._resolve_proposal(ProposalStatus.SUPERSEDED)  # each session's record starts clean
-        self.finish_episode()
+        self.unbind_session()
         self.session_id, self.session_started_at = session_id, started_at
-        self.episodes, self.rows = EpisodeTracker(), FactRowBuilder(session_id)
+        self.log = SessionLog(session_id, started_at, self.recorder, self.hub.publish)
         if condition in {m.value for m in Mode}:
             self.mode = Mode(condition)
         self._publish_robot()
 
     def unbind_session(self) -> None:
-        self.finish_episode()
-        self.session_id, self.rows = None, None
-
-    def finish_episode(self) -> None:
-        if self.session_id is not None and self.episodes.started:
-            self._record_episode_end(self.episodes.finish())
+        if self.log is not None:
+            self.log.finish()
+        self.session_id, self.log = None, None
 
     # ------------------------------------------------------------ inputs from the robot
 
@@ -136,7 +133,7 @@ class LiveSession:
                 self._resolve_proposal(ProposalStatus.EXECUTED if point != p.decision_point else ProposalStatus.SUPERSEDED)
         if now - self._sent_state_at >= 1.0 / self.settings.ws_state_hz:
             self._sent_state_at = now
-            self.hub.publish(RobotStateMsg(robot_id=self.robot_id, state=self._state_view()))
+            self.hub.publish(RobotStateMsg(robot_id=self.robot_id, state=state_view(self.state, self.state_received_at)))
         self._scene("update_robot", state)
 
     def on_pose(self, frame: PoseFrame) -> None:
@@ -196,10 +193,8 @@ class LiveSession:
                 self.cooldown_until = now + self.settings.reject_cooldown_s
             elif p.execute_at is not None and now >= p.execute_at and self._auto_task is None:
                 self._auto_task = asyncio.get_running_loop().create_task(self._auto_execute(p.id))
-        if self.rows is not None and self.state is not None:
-            due = int((now - self.session_started_at) / STEP_S)
-            for _ in range(min(due - self.rows.step + 1, 50)):  # catch up after a stall, bounded
-                self._write_row()
+        if self.log is not None:
+            self.log.tick(now, self.state, self.pose)
 
     # ------------------------------------------------------------ operator actions
 
@@ -304,17 +299,7 @@ class LiveSession:
             return
         if not step.ready:
             return
-        classifiers = [
-            ClassifierView(name=o.classifier, classes=list(o.classes), probabilities=list(o.probabilities),
-                           thresholds=list(o.thresholds), decision=o.decision)
-            for o in step.outputs.values()
-        ]  # fmt: skip
-        otp_out = step.outputs.get("otp")
-        otp_probs = dict(zip(otp_out.classes, otp_out.probabilities)) if otp_out else None
-        self.last_prediction = PredictionView(
-            robot_id=self.robot_id, decision_point=point, model_version=step.model_version, frame_seq=frame.seq,
-            frame_stamp=frame.stamp, classifiers=classifiers, otp_probabilities=otp_probs,
-        )  # fmt: skip
+        self.last_prediction = prediction_view(self.robot_id, point, step, frame)
         self.last_prediction_at = received_at
         if self.session_id is not None:
             t = self.session_time(received_at)
@@ -323,7 +308,7 @@ class LiveSession:
                     self.session_id, t, received_at, step.model_version, point.value if point else "", o.classifier,
                     as_json(list(o.probabilities)), as_json(list(o.thresholds)), step.vote_window_s, o.decision))  # fmt: skip
         self.hub.publish(PredictionMsg(prediction=self.last_prediction))
-        self._scene("update_otp", otp_probs, otp_out.decision if otp_out else None)
+        self._scene("update_otp", self.last_prediction.otp_probabilities, step.otp)
         if point is not None and step.go:
             self._propose(point, step, frame.stamp)
 
@@ -480,36 +465,11 @@ class LiveSession:
 
     # ------------------------------------------------------------ record and views
 
-    def _write_row(self) -> None:
-        started, finished = self.episodes.observe(0.1 * self.rows.step, self.state)
-        if finished is not None:
-            self._record_episode_end(finished)
-        if started is not None:
-            self.recorder.telemetry(rec.INSERT_EPISODE, (self.session_id, started, 0.1 * self.rows.step))
-            self.hub.publish(EpisodeMsg(episode=EpisodeView(
-                session_id=self.session_id, number=started, start_time_s=0.1 * self.rows.step, end_time_s=None,
-                handover_type=None, otp=None, length_s=None, pause_work_s=None, pause_storage_s=None, annotation=None)))  # fmt: skip
-        self.recorder.telemetry(INSERT_FRAME_SQL, self.rows.row(self.episodes.number, self.state, self.pose))
-
-    def _record_episode_end(self, s) -> None:
-        if s is None or self.session_id is None:
-            return
-        self.recorder.telemetry(rec.INSERT_EPISODE, (self.session_id, s.number, s.start_time_s))
-        self.recorder.telemetry(rec.FINISH_EPISODE, (s.end_time_s, s.handover_type, s.otp, s.length_s, s.pause_work_s,
-                                                     s.pause_storage_s, self.session_id, s.number))  # fmt: skip
-        self.hub.publish(EpisodeMsg(episode=EpisodeView(
-            session_id=self.session_id, number=s.number, start_time_s=s.start_time_s, end_time_s=s.end_time_s,
-            handover_type=s.handover_type, otp=s.otp, length_s=s.length_s, pause_work_s=s.pause_work_s,
-            pause_storage_s=s.pause_storage_s, annotation=None)))  # fmt: skip
-
     def _event(self, kind: str, details: dict) -> None:
         self.recorder.telemetry(rec.INSERT_EVENT, (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)))
 
     def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:
-        self.hub.publish(DecisionMsg(decision=DecisionView(
-            id=decision_id or 0, session_id=d.session_id, proposal_id=d.proposal_id, created_at=now, actor=d.actor,
-            action=d.action, proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp,
-            executed_primitive=d.executed_primitive, executed_otp=d.executed_otp, reaction_time_s=d.reaction_time_s)))  # fmt: skip
+        self.hub.publish(DecisionMsg(decision=decision_view(d, decision_id, now)))
 
     def _publish_robot(self) -> None:
         self.hub.publish(RobotMsg(robot=self.view()))
@@ -522,19 +482,8 @@ class LiveSession:
         except Exception:  # the 3D view must never stop the live loop
             log.exception("scene.%s failed", method)
 
-    def _state_view(self) -> RobotStateView | None:
-        s = self.state
-        if s is None:
-            return None
-        return RobotStateView(
-            seq=s.seq, stamp=s.stamp, received_at=self.state_received_at or 0.0, t=s.t, episode=s.episode, status=s.status,
-            arm_status=s.arm_status, base_status=s.base_status, otp=s.otp, base_x=s.base_x, base_y=s.base_y,
-            base_theta=s.base_theta, gripper=list(s.gripper), handover_goal=list(s.handover_goal), primitive=s.primitive,
-            progress=s.progress, held=s.held, hold_reason=s.hold_reason.value if s.hold_reason else None, estopped=s.estopped,
-        )  # fmt: skip
-
     def view(self) -> RobotView:
         return RobotView(
             robot_id=self.robot_id, alive=self.alive, mode=self.mode, lease=self.lease.view(), estop=self.estop.view(),
-            session_id=self.session_id, state=self._state_view(), proposal=self.proposal, last_command=self.last_command,
+            session_id=self.session_id, state=state_view(self.state, self.state_received_at), proposal=self.proposal, last_command=self.last_command,
         )  # fmt: skip

@@ -149,10 +149,13 @@ class WsClient:
         self.ws.close()
 
 
-def is_proposal(robot_id: str, point: str | None = None, status: str = "pending"):
+def is_proposal(robot_id: str, point: str | None = None, status: str = "pending", session_id: int | None = None):
+    """Matches proposal messages; with `session_id` only those of that session (not of the automatic one before)."""
+
     def check(m: dict) -> bool:
         p = m.get("proposal") if m["type"] == "proposal" else None
-        return bool(p) and p["robot_id"] == robot_id and p["status"] == status and (point is None or p["decision_point"] == point)
+        return (bool(p) and p["robot_id"] == robot_id and p["status"] == status and (point is None or p["decision_point"] == point)
+                and (session_id is None or p["session_id"] == session_id))  # fmt: skip
 
     return check
 

@@ -55,16 +55,16 @@ def session_for(server, robot_id: str, condition: str) -> int:
 def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "assist")
-    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE"), what="a START_EPISODE proposal")["proposal"]
+    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="a START_EPISODE proposal")["proposal"]
     assert proposal["primitive"] == "APPROACH" and proposal["probabilities"]["episode_start"]
     r = server.post(f"/api/proposals/{proposal['id']}/approve", {"otp": "LEFT"})
     assert r.status_code == 200, r.text
     ws.wait(robot_state(robot_id, lambda s: s["primitive"] == "APPROACH" and s["otp"] == "LEFT"), what="the robot approaching")
     for point in ("START_TRANSFER", "TRANSFER_COMPLETE"):
-        p = ws.wait(is_proposal(robot_id, point), timeout=15, what=f"a {point} proposal")["proposal"]
+        p = ws.wait(is_proposal(robot_id, point, session_id=sid), timeout=15, what=f"a {point} proposal")["proposal"]
         assert server.post(f"/api/proposals/{p['id']}/approve").status_code == 200
     # RETRACT runs, the experimenter exchanges, and the robot is back: the next episode is proposed.
-    ws.wait(lambda m: is_proposal(robot_id, "START_EPISODE")(m) and m["proposal"]["id"] != proposal["id"], timeout=20,
+    ws.wait(lambda m: is_proposal(robot_id, "START_EPISODE", session_id=sid)(m) and m["proposal"]["id"] != proposal["id"], timeout=20,
             what="the next START_EPISODE proposal")
     decisions = db_rows(server, "SELECT action, proposed_primitive, executed_primitive, executed_otp FROM decisions"
                                 " WHERE session_id = ? ORDER BY id", [sid])  # fmt: skip
@@ -81,8 +81,8 @@ def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server,
 
 def test_auto_mode_executes_after_the_grace_period_and_veto_holds_it(server, robot, ws):
     robot_id, _ = robot
-    session_for(server, robot_id, "auto")
-    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE"), what="an auto proposal")["proposal"]
+    sid = session_for(server, robot_id, "auto")
+    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="an auto proposal")["proposal"]
     assert proposal["execute_at"] == pytest.approx(proposal["created_at"] + 0.3, abs=0.01)
     ws.wait(robot_state(robot_id, lambda s: s["primitive"] == "APPROACH" and not s["held"]), what="auto execution")
     assert server.post(f"/api/robots/{robot_id}/veto").status_code == 200
@@ -103,7 +103,7 @@ def test_teleop_manual_primitives_wizard_of_oz(server, robot, ws):
     assert server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "REACH", "otp": "RIGHT"}).status_code == 200
     ws.wait(robot_state(robot_id, lambda s: s["gripper"][1] < -0.3 and s["primitive"] is None), timeout=10,
             what="the arm at the RIGHT OTP")
-    assert not [m for m in ws.messages.snapshot() if is_proposal(robot_id)(m)]  # teleop: no proposals
+    assert not [m for m in ws.messages.snapshot() if is_proposal(robot_id, session_id=sid)(m)]  # teleop: no proposals
     assert db_rows(server, "SELECT action, executed_primitive FROM decisions WHERE session_id = ? ORDER BY id", [sid]) == [
         ("manual", "APPROACH"), ("manual", "REACH")]
 
@@ -145,8 +145,8 @@ def test_lease_take_over_is_explicit_and_recorded(server, robot):
 
 def test_unanswered_assist_proposals_expire(server, robot, ws):
     robot_id, _ = robot
-    session_for(server, robot_id, "assist")
-    p = ws.wait(is_proposal(robot_id, "START_EPISODE"), what="a proposal")["proposal"]
+    sid = session_for(server, robot_id, "assist")
+    p = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="a proposal")["proposal"]
     expired = ws.wait(lambda m: is_proposal(robot_id, status="expired")(m) and m["proposal"]["id"] == p["id"], timeout=5,
                       what="the proposal expiring")
     assert expired["proposal"]["resolved_at"] >= p["expires_at"]
@@ -173,13 +173,10 @@ def test_robot_disappearing_mid_primitive(server, robot, ws):
 
 def test_websocket_refuses_foreign_origins_and_bad_tokens(server):
     from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
 
-    for origin, token in (("http://evil.example", "op-secret-token"), (None, "wrong")):
-        client = WsClient.__new__(WsClient)
-        from websockets.sync.client import connect
-
-        ws = connect(f"ws://127.0.0.1:{server.port}/ws?token={token}", origin=origin or server.base, open_timeout=10)
-        with pytest.raises(ConnectionClosed) as closed:
-            ws.recv(timeout=5)
-        assert closed.value.rcvd.code == (4403 if origin else 4401)
-        del client
+    for origin, token, code in (("http://evil.example", "op-secret-token", 4403), (server.base, "wrong", 4401)):
+        with connect(f"ws://127.0.0.1:{server.port}/ws?token={token}", origin=origin, open_timeout=10) as ws:
+            with pytest.raises(ConnectionClosed) as closed:
+                ws.recv(timeout=5)
+        assert closed.value.rcvd.code == code

@@ -1,0 +1,42 @@
+"""API views built from live data (pure functions): robot state, predictions, decisions."""
+
+from __future__ import annotations
+
+from robot_bridge.primitives import DecisionPoint
+from robot_bridge.protocol import PoseFrame, RobotState
+from server import live_record as rec
+from server.api_models import ClassifierView, DecisionView, PredictionView, RobotStateView
+
+
+def state_view(s: RobotState | None, received_at: float | None) -> RobotStateView | None:
+    if s is None:
+        return None
+    return RobotStateView(
+        seq=s.seq, stamp=s.stamp, received_at=received_at or 0.0, t=s.t, episode=s.episode, status=s.status,
+        arm_status=s.arm_status, base_status=s.base_status, otp=s.otp, base_x=s.base_x, base_y=s.base_y,
+        base_theta=s.base_theta, gripper=list(s.gripper), handover_goal=list(s.handover_goal), primitive=s.primitive,
+        progress=s.progress, held=s.held, hold_reason=s.hold_reason.value if s.hold_reason else None, estopped=s.estopped,
+    )  # fmt: skip
+
+
+def prediction_view(robot_id: str, point: DecisionPoint | None, step, frame: PoseFrame) -> PredictionView:
+    """From a policy.runtime.PolicyStep."""
+    classifiers = [
+        ClassifierView(name=o.classifier, classes=list(o.classes), probabilities=list(o.probabilities),
+                       thresholds=list(o.thresholds), decision=o.decision)
+        for o in step.outputs.values()
+    ]  # fmt: skip
+    otp_out = step.outputs.get("otp")
+    return PredictionView(
+        robot_id=robot_id, decision_point=point, model_version=step.model_version, frame_seq=frame.seq,
+        frame_stamp=frame.stamp, classifiers=classifiers,
+        otp_probabilities=dict(zip(otp_out.classes, otp_out.probabilities)) if otp_out else None,
+    )  # fmt: skip
+
+
+def decision_view(d: rec.DecisionRow, decision_id: int | None, created_at: float) -> DecisionView:
+    return DecisionView(
+        id=decision_id or 0, session_id=d.session_id, proposal_id=d.proposal_id, created_at=created_at, actor=d.actor,
+        action=d.action, proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp,
+        executed_primitive=d.executed_primitive, executed_otp=d.executed_otp, reaction_time_s=d.reaction_time_s,
+    )  # fmt: skip
