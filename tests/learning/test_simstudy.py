@@ -2,32 +2,19 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
-import torch
 
-from policy.bundle import load_bundle, save_bundle
-from policy.labels import CLASSIFIERS, classes_of
-from policy.model import HandoverCNN
+from policy.bundle import load_bundle
 from policy.personalise import PersonaliseConfig
 from robot_bridge.sim.study import StudyConfig, run_session
 from robot_bridge.sim.study_report import study_markdown, summary_row
 from server.cli import main
+from tests.learning.bundles import eager_bundle
 
 
 @pytest.fixture(scope="module")
 def untrained_bundle(tmp_path_factory):
-    """A real bundle with untrained weights biased to "go": nonsense decisions, but the whole loop runs."""
-    torch.manual_seed(0)
-    classifiers = {}
-    for name in CLASSIFIERS:
-        weights = HandoverCNN(len(classes_of(name))).weights()
-        if name != "otp":
-            weights["out.bias"] = np.array([1.5, 0.0], np.float32)  # eager: "go" wins at every decision point
-        classifiers[name] = (weights, np.zeros(100), np.ones(100))
-    path = tmp_path_factory.mktemp("bundle") / "untrained"
-    save_bundle(path, classifiers, preset={"name": "none"}, seed=0, training_data={"sessions": []})
-    return path
+    return eager_bundle(tmp_path_factory.mktemp("bundle") / "untrained")
 
 
 def test_teleop_reference_session_scores_episodes():
