@@ -104,7 +104,8 @@ def fact_csv_text(db_path: str | Path, session_id: int) -> str:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             path, _ = export_session(store, session_id, Path(tmp) / "session.csv")
-            return path.read_text(newline="")
+            with path.open(newline="") as f:  # keep FACT's \r\n line endings
+                return f.read()
     finally:
         store.close()
 
