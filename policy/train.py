@@ -34,7 +34,7 @@ class TrainPreset:
 
 PRESETS: dict[str, TrainPreset] = {
     "paper": TrainPreset("paper", learning_rate=1e-4, batch_size=8, max_epochs=100, patience=20),
-    "fast": TrainPreset("fast", learning_rate=3e-3, batch_size=256, max_epochs=12, patience=3),
+    "fast": TrainPreset("fast", learning_rate=4e-3, batch_size=512, max_epochs=10, patience=3),
 }
 
 

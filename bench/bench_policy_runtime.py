@@ -1,0 +1,116 @@
+"""Policy step latency: one robot on one thread, and 16 robots batched.
+
+    .venv/bin/python bench/bench_policy_runtime.py [--bundle DIR] [--steps N]
+
+A step is `PolicyRunner.push` (frame checks, window update, the classifiers of
+the decision point, threshold rule and vote). START_EPISODE evaluates two
+classifiers (timing + OTP), the worst case. Also prints the torch forward of
+one classifier for comparison with the numpy runtime. Prints `BENCH` lines.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from policy.bundle import PolicyBundle, default_bundle_path, load_bundle, save_bundle
+from policy.labels import CLASSIFIERS, classes_of
+from policy.model import HandoverCNN
+from policy.runtime import BatchedPolicy, PolicyRunner
+
+
+def _bundle(path: Path | None) -> PolicyBundle:
+    if path is not None:
+        return load_bundle(path)
+    if (default_bundle_path() / "manifest.json").is_file():
+        return load_bundle(default_bundle_path())
+    # Latency does not depend on the weights: an untrained bundle is as good for timing.
+    classifiers = {n: (HandoverCNN(len(classes_of(n))).weights(), np.zeros(100), np.ones(100)) for n in CLASSIFIERS}
+    folder = Path(tempfile.mkdtemp()) / "bundle"
+    return save_bundle(folder, classifiers, preset={"name": "untrained"}, seed=0, training_data={})
+
+
+def _frames(rng: np.random.Generator, n: int) -> np.ndarray:
+    frames = rng.uniform(-1, 1, (n, 25, 4))
+    frames[:, :, 3] = rng.uniform(0, 1, (n, 25))
+    return frames
+
+
+class Timer:
+    """Wall time and this thread's CPU time per call. On a shared, overloaded CPU the wall-time
+    p99 measures the scheduler (a preempted step waits a whole time slice); the CPU-time p99
+    measures the code."""
+
+    def __init__(self) -> None:
+        self.wall: list[float] = []
+        self.cpu: list[float] = []
+
+    def __enter__(self) -> "Timer":
+        self._w, self._c = time.perf_counter(), time.thread_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.wall.append(time.perf_counter() - self._w)
+        self.cpu.append(time.thread_time() - self._c)
+
+    def report(self, name: str, warmup: int = 5) -> None:
+        for kind, samples in (("wall", self.wall), ("cpu", self.cpu)):
+            p50, p99 = np.percentile(np.array(samples[warmup:]) * 1e3, [50, 99])
+            print(f"BENCH {name}_{kind}_p50 {p50:.3f} ms")
+            print(f"BENCH {name}_{kind}_p99 {p99:.3f} ms")
+
+
+def bench_single(bundle: PolicyBundle, steps: int, point: str) -> Timer:
+    runner = PolicyRunner(bundle, "bench")
+    frames = _frames(np.random.default_rng(0), steps + 5)
+    timer = Timer()
+    for i, frame in enumerate(frames):
+        with timer:
+            runner.push(frame, 0.1 * i, point)
+    return timer
+
+
+def bench_batched(bundle: PolicyBundle, steps: int, robots: int) -> Timer:
+    policy = BatchedPolicy(bundle)
+    ids = [f"fetch{i}" for i in range(robots)]
+    frames = _frames(np.random.default_rng(1), (steps + 5) * robots).reshape(steps + 5, robots, 25, 4)
+    timer = Timer()
+    for i in range(steps + 5):
+        batch = {r: (frames[i, j], 0.1 * i, "START_EPISODE") for j, r in enumerate(ids)}
+        with timer:
+            policy.step(batch)
+    return timer
+
+
+def bench_torch_forward(bundle: PolicyBundle, steps: int) -> Timer:
+    model = bundle.torch_model("episode_start")
+    x = torch.from_numpy(_frames(np.random.default_rng(2), 5).reshape(1, 5, 100).astype(np.float32))
+    timer = Timer()
+    with torch.inference_mode():
+        for _ in range(steps):
+            with timer:
+                torch.softmax(model(x), -1)
+    return timer
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--bundle", type=Path)
+    parser.add_argument("--steps", type=int, default=5000)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    bundle = _bundle(args.bundle)
+    print(f"# bundle {bundle.version}, {args.steps} steps, 1 torch thread")
+    for point, label in (("START_EPISODE", "start_episode_2clf"), ("TRANSFER_COMPLETE", "transfer_complete_1clf")):
+        bench_single(bundle, args.steps, point).report(f"policy_step_1robot_{label}")
+    bench_batched(bundle, args.steps // 5, 16).report("policy_step_16robots_batched")
+    bench_torch_forward(bundle, args.steps // 5).report("torch_forward_1clf_inference_mode")
+
+
+if __name__ == "__main__":
+    main()
