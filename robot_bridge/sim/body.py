@@ -40,6 +40,8 @@ class Ch(IntEnum):
     ASIDE_R = 16  # arm out to the side, low (fetching material)
     ASIDE_L = 17
     CRAFT = 18  # amplitude of the idle crafting hand motion
+    GRASP_R = 19  # fingers closed around the object at the gripper
+    GRASP_L = 20
 
 
 NUM_CHANNELS = len(Ch)
@@ -146,6 +148,15 @@ def _lateral_shape(hand: str) -> np.ndarray:
     return shape
 
 
+def _grasp_shape(hand: str) -> np.ndarray:
+    """Fingers curl toward the palm and the wrist turns a little."""
+    prefix, sign = _side(hand)
+    shape = np.zeros((NUM_KEYPOINTS, 3))
+    for finger, offset in (("index", (-0.03, 0.05, 0.03)), ("pinky", (-0.01, 0.04, 0.03)), ("thumb", (0.03, 0.02, 0.0))):
+        shape[KEYPOINT_INDEX[f"{prefix}_{finger}"]] = np.array(offset) * np.array([sign, 1.0, 1.0])
+    return shape
+
+
 def _build_shapes() -> np.ndarray:
     shapes = np.zeros((NUM_CHANNELS, NUM_KEYPOINTS, 3))
     shapes[Ch.PITCH] = _head_shape((0.0, -0.08, 0.02), (0.0, -0.07, 0.02), (0.0, -0.02, 0.0), (0.0, -0.06, 0.02))
@@ -160,6 +171,7 @@ def _build_shapes() -> np.ndarray:
         shapes[Ch[f"SCRATCH_{hand}"]] = _arm_shape(hand, (0.12, -0.22, 0.0), (-0.04, -0.80, 0.05), (0.0, -0.05, 0.0))
         shapes[Ch[f"DRINK_{hand}"]] = _arm_shape(hand, (0.0, -0.25, -0.15), (-0.13, -0.72, -0.20))
         shapes[Ch[f"ASIDE_{hand}"]] = _arm_shape(hand, (0.20, 0.02, -0.05), (0.45, 0.05, -0.10), (0.04, 0.02, 0.0))
+        shapes[Ch[f"GRASP_{hand}"]] = _grasp_shape(hand)
     return shapes.reshape(NUM_CHANNELS, NUM_KEYPOINTS * 3)
 
 

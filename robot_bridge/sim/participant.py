@@ -29,6 +29,9 @@ __all__ = ["Participant", "ParticipantProfile", "Distractor", "Engagement"]
 
 _TYPES = (HandoverType.ROBOT_TO_HUMAN, HandoverType.HUMAN_TO_ROBOT, HandoverType.BOTH)
 _TYPE_P = (0.45, 0.35, 0.20)
+# Per hand: extend, lateral, withdraw, raise channels.
+_HAND_CHANNELS = {h: (Ch[f"EXT_{h}"], Ch[f"EXTLAT_{h}"], Ch[f"WITHDRAW_{h}"], Ch[f"RAISE_{h}"], Ch[f"GRASP_{h}"])
+                  for h in ("R", "L")}
 _DISTRACTORS = ("look_around", "scratch", "drink", "stretch", "aside")
 _DISTRACTOR_P = (0.30, 0.20, 0.15, 0.15, 0.20)
 
@@ -178,9 +181,9 @@ class Participant:
     def _targets(self, t: float, fetch: KinematicFetch) -> np.ndarray:
         plan, s = self.plan, self.plan.strength
         g = np.zeros(NUM_CHANNELS)
-        ext, lat, wd = Ch[f"EXT_{plan.hand}"], Ch[f"EXTLAT_{plan.hand}"], Ch[f"WITHDRAW_{plan.hand}"]
+        ext, lat, wd, raise_, grasp = _HAND_CHANNELS[plan.hand]
         carrying = plan.type is not HandoverType.ROBOT_TO_HUMAN
-        lean = -0.35 * s * plan.lateral  # they lean toward the side they will hand over on
+        lean = -0.45 * s * plan.lateral  # they lean toward the side they will hand over on
         if self.engagement is Engagement.CRAFTING:
             start = plan.start
             if t < self._settle_until:
@@ -196,21 +199,26 @@ class Participant:
                 g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.7 * s, lean
                 g[ext] = 0.12 if carrying else 0.0
                 if plan.start_form == "raise" and self._raising(t - start.cue_onset, t - start.ready):
-                    g[Ch[f"RAISE_{plan.hand}"]] = 0.6 + 0.4 * s
+                    g[raise_] = 0.6 + 0.4 * s
             g[lat] = g[ext] * plan.lateral
             return g
         g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.7 * s, lean
-        if self.engagement is Engagement.AWAITING:
-            g[Ch.YAW], g[Ch.PITCH] = 0.75 * s * (1.0 - fetch.approach_fraction), 0.25
-            g[ext] = 0.12 if carrying else 0.0
+        if self.engagement is Engagement.AWAITING:  # the robot is coming: they get the object ready
+            near = fetch.approach_fraction  # their head comes up as the robot gets close
+            g[Ch.YAW], g[Ch.PITCH], g[Ch.SIT_UP] = 0.3 * s * (1.0 - near), -0.35 + 0.5 * near, 0.3 * s
+            g[Ch.CRAFT] = 0.15
+            g[ext] = 0.2 if carrying else 0.0
         if self.engagement in (Engagement.AWAITING, Engagement.AT_ROBOT) and t >= (plan.transfer.cue_onset or 1e18):
-            g[ext], g[Ch.PITCH] = 0.5 + 0.3 * s, 0.15
+            g[ext], g[Ch.PITCH] = 0.45 + 0.25 * s, 0.15  # offering: half way out
         if self.engagement is Engagement.TRANSFER:
             reach = fetch.arm_extension
+            offer = 0.45 + 0.25 * s
             withdrawing = plan.complete.cue_onset is not None and t >= plan.complete.cue_onset
-            g[ext] = 0.0 if withdrawing else 0.55 + 0.45 * reach
+            holding = plan.reached_at is not None and not withdrawing
+            g[ext] = 0.0 if withdrawing else offer + (1.0 - offer) * reach  # the hand meets the gripper
             g[wd] = 1.0 if withdrawing else 0.0
-            g[Ch.PITCH] = -0.2 if withdrawing else 0.1
+            g[grasp] = 1.0 if holding else (0.5 if withdrawing and not carrying else 0.0)  # keeps what it got
+            g[Ch.PITCH] = -0.2 if withdrawing else -0.1  # eyes on the gripper and the object
             gripper_side = fetch.gripper[1] / 0.35  # robot's left (+y) is the participant's right (+lateral)
             g[lat] = g[ext] * (plan.lateral + (gripper_side - plan.lateral) * reach)
             return g

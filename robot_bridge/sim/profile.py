@@ -60,7 +60,7 @@ class ParticipantProfile:
             handedness="right" if right_handed else "left",
             cue_strength=float(rng.uniform(0.45, 1.0)),
             cue_lead_s=float(rng.uniform(0.8, 2.3)),
-            prep_s=float(rng.uniform(3.5, 5.5)),
+            prep_s=float(rng.uniform(4.5, 6.5)),
             raise_prob=float(rng.uniform(0.15, 0.85)),
             work_mean_s=float(rng.uniform(80.0, 130.0)),
             transfer_delay_s=float(rng.uniform(-1.5, 1.0)),

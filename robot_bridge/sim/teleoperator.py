@@ -32,7 +32,7 @@ class TeleoperatorStyle:
     reaction_median_s: float = 1.3
     reaction_spread: float = 0.35  # sigma of the log-normal
     late_prob: float = 0.05  # misses a cue for a few seconds
-    fooled_prob: float = 0.06  # takes a look toward the storage desk for a call
+    fooled_prob: float = 0.08  # takes a look toward the storage desk for a call
     otp_error_prob: float = 0.07  # picks another OTP than it believes in
     belief_rate: float = 0.3  # how fast it learns the participant's side
     patience_s: float = 25.0  # at the participant with no cue this long: reach anyway
@@ -88,7 +88,7 @@ class ScriptedTeleoperator:
             return
         self._judged_distractor = d.start
         if world.phase is Phase.AT_STORAGE and d.kind == "look_around" and d.toward_storage:
-            if self._rng.random() < self.style.fooled_prob * 4:  # most such looks are brief; some convince
+            if self._rng.random() < self.style.fooled_prob:
                 self._due, self._due_otp = ("start_episode", t + self._reaction()), None
                 self.errors.append({"t": round(t, 3), "kind": "fooled_by_distractor"})
 

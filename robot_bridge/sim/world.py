@@ -2,8 +2,10 @@
 
 The world is what a `RobotBackend` wraps: start a primitive, hold, resume,
 reverse, e-stop, step time, read the robot's FACT columns and the latest
-keypoints. It is deterministic given the profile and the seed, whatever step
-size the caller uses for the robot (pose noise is indexed by camera frame).
+keypoints. It is deterministic given the profile, the seed and the sequence of
+calls; pose noise is indexed by camera frame, so two callers stepping at
+different rates see the same noise, while the smoothed movements differ only
+by the integration step.
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ def test_participant_looks_up_before_the_episode_starts_and_extends_a_hand_befor
         before_start = (t > plan.start.action - 1.5) & (t < plan.start.action)
         before_reach = (t > plan.transfer.action - 1.0) & (t < plan.transfer.action)
         assert head_up[before_start].mean() > head_up[crafting].mean() + 0.03
-        assert reach_out[before_reach].mean() > reach_out[crafting].mean() + 0.15
+        assert reach_out[before_reach].mean() > reach_out[crafting].mean() + 0.08
 
 
 @pytest.mark.parametrize("side, sign", [(0.95, -1.0), (-0.95, 1.0)])
