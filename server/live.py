@@ -110,18 +110,21 @@ class LiveSession:
             running = self.state.primitive.value if self.state and self.state.primitive else None
             self._resolve_proposal(ProposalStatus.SUPERSEDED)
             self.running_command = None
-            self._event("robot_lost", {"running_primitive": running})
+            self.record_event("robot_lost", {"running_primitive": running})
         else:
-            self._event("robot_found", {})
+            self.record_event("robot_found", {})
         self._publish_robot()
 
     def on_state(self, state: RobotState) -> None:
         now = time.time()
         self.state, self.state_received_at = state, now
-        if state.estopped:
-            if self.estop.latched and not self.estop.robot_confirmed:
-                self.estop.confirm()
-                self._publish_robot()
+        if state.estopped and not (self.estop.latched and self.estop.robot_confirmed):
+            if not self.estop.latched:  # e-stopped before we knew (server restart, another server): latch too
+                self.estop.request("robot")
+                self._resolve_proposal(ProposalStatus.SUPERSEDED)
+                self.record_event("estop", {"by": "robot", "reason": "robot reports a latched e-stop"})
+            self.estop.confirm()
+            self._publish_robot()
         point = decision_point(state)
         p = self.proposal
         if p and p.status == ProposalStatus.PENDING and point != p.decision_point:
@@ -170,10 +173,10 @@ class LiveSession:
             self._publish_robot()
         elif view.name == Control.RESET.value and ack.accepted:
             self.estop.clear()
-            self._event("estop_reset", {"command_id": ack.command_id})
+            self.record_event("estop_reset", {"command_id": ack.command_id})
             self._publish_robot()
         elif not ack.accepted:
-            self._event("fault", {"command_id": ack.command_id, "command": view.name, "refused": view.ack_reason, "detail": ack.detail})
+            self.record_event("fault", {"command_id": ack.command_id, "command": view.name, "refused": view.ack_reason, "detail": ack.detail})
             if ack.command_id == self.running_command:
                 self.running_command = None
                 self._resolve_proposal(ProposalStatus.SUPERSEDED)
@@ -204,12 +207,12 @@ class LiveSession:
             await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "lease",
                                                                   {"holder": client_id, "taken_from": previous}))  # fmt: skip
         else:
-            self._event("lease", {"holder": client_id})
+            self.record_event("lease", {"holder": client_id})
         self._publish_robot()
 
     async def release_lease(self, client_id: str) -> None:
         self.lease.release(client_id, self.robot_id)
-        self._event("lease", {"holder": None, "released_by": client_id})
+        self.record_event("lease", {"holder": None, "released_by": client_id})
         self._publish_robot()
 
     async def _command_rights(self, client_id: str) -> None:
@@ -440,7 +443,7 @@ class LiveSession:
 
         decision_id = await self.recorder.durable(write)
         if self.estop.latched and not safety:  # an e-stop arrived while we were writing
-            self._event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
+            self.record_event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
             raise ActionError(409, f"robot {self.robot_id} was e-stopped: command withheld")
         self.link.publish(command)
         self._command_sent_at = time.time()
@@ -465,7 +468,7 @@ class LiveSession:
 
     # ------------------------------------------------------------ record and views
 
-    def _event(self, kind: str, details: dict) -> None:
+    def record_event(self, kind: str, details: dict) -> None:
         self.recorder.telemetry(rec.INSERT_EVENT, (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)))
 
     def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:

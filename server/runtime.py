@@ -54,6 +54,7 @@ class ServerRuntime:
         self._ticker: asyncio.Task | None = None
         self._entities: list = []
         self._creating: dict[str, asyncio.Task] = {}
+        self._malformed_noted: dict[str, int] = {}
 
     # ------------------------------------------------------------ lifecycle
 
@@ -232,11 +233,22 @@ class ServerRuntime:
                         client.beat()
                     except Exception:
                         log.exception("heartbeat failed")
+                self._note_malformed()
             for live in list(self.lives.values()):
                 try:
                     live.tick(now)
                 except Exception:
                     log.exception("tick of robot %s failed", live.robot_id)
+
+    def _note_malformed(self) -> None:
+        """Record (as an event) how many malformed payloads each robot link dropped since the last note."""
+        for robot_id, client in self.clients.items():
+            count = getattr(client, "malformed", 0)
+            if count > self._malformed_noted.get(robot_id, 0):
+                live = self.lives.get(robot_id)
+                if live is not None:
+                    live.record_event("malformed", {"dropped_total": count})
+                self._malformed_noted[robot_id] = count
 
     # ------------------------------------------------------------ reads
 

@@ -224,3 +224,16 @@ def test_frames_and_episodes_follow_the_fact_rule(rig):
     episodes = rows(rig, "SELECT number, start_time_s, end_time_s, length_s FROM episodes ORDER BY number")
     assert episodes[0][0] == 0 and episodes[0][1] == pytest.approx(0.5) and episodes[0][3] == pytest.approx(1.8)
     assert episodes[1][:2] == (1, pytest.approx(1.8)) and episodes[1][2] is None
+
+
+def test_a_robot_reporting_a_latched_estop_latches_the_server_too(rig):
+    rig.feed(6, **AT_STORAGE)
+    assert rig.live.proposal is not None
+    rig.feed(1, estopped=True, **AT_STORAGE)  # e.g. after a server restart
+    assert rig.live.estop.latched and rig.live.estop.robot_confirmed and rig.live.proposal is None
+
+    async def reset():
+        await rig.live.reset_estop("tab1")
+
+    asyncio.run(reset())
+    assert rig.link.names() == ["RESET"]
