@@ -25,6 +25,8 @@ from robot_bridge.protocol import (
     PrimitiveCommand,
     ProtocolError,
     ack_key,
+    bridge_instance_key,
+    bridge_instances_key,
     command_key,
     controllers_key,
     event_key,
@@ -74,6 +76,9 @@ class Bridge:
         self._entities: list = []
         self._event_pub = None
         self._next_publish = 0.0  # monotonic time of the next pose + state publish
+        self._stop = threading.Event()
+        self.instance = ""
+        self.duplicate_of: str | None = None  # set when an older bridge serves the same robot id
 
     # ------------------------------------------------------------ setup
 
@@ -95,6 +100,12 @@ class Bridge:
         self._event_pub = session.declare_publisher(event_key(rid), express=True, congestion_control=drop,
                                                     priority=high)
         liveliness = session.liveliness()
+        # Zenoh ids are hex; the start time orders two bridges that claim the same robot id.
+        self.instance = f"{time.time_ns()}-{session.zid()}"
+        self._entities += [
+            liveliness.declare_subscriber(bridge_instances_key(rid), self._on_instance, history=True),
+            liveliness.declare_token(bridge_instance_key(rid, self.instance)),
+        ]
         self._entities += [
             self._pose_pub, self._state_pub, self._ack_pub, self._event_pub,
             session.declare_subscriber(command_key(rid), self._on_command),
@@ -115,7 +126,10 @@ class Bridge:
     # ------------------------------------------------------------ loop
 
     def run(self, stop: threading.Event, max_seconds: float | None = None) -> None:
-        """Tick the backend, publish at `rate_hz`; returns when `stop` is set."""
+        """Tick the backend, publish at `rate_hz`; returns when `stop` is set (or a duplicate is found)."""
+        self._stop = stop
+        if self.duplicate_of is not None:
+            stop.set()
         tick = 1.0 / max(self.config.rate_hz, SAFETY_TICK_HZ)
         start = last = time.monotonic()
         self._next_publish = start
@@ -191,6 +205,20 @@ class Bridge:
         else:
             self.runtime.controller_lost(key)
 
+    def _on_instance(self, sample) -> None:
+        """Another bridge for the same robot id: the younger one stops (two would both obey commands)."""
+        import zenoh
+
+        other = str(sample.key_expr).rsplit("/", 1)[-1]
+        if sample.kind != zenoh.SampleKind.PUT or other == self.instance:
+            return
+        if _started_ns(other) < _started_ns(self.instance):
+            log.error("robot %s is already served by bridge %s: this bridge stops", self.config.robot_id, other)
+            self.duplicate_of = other
+            self._stop.set()
+        else:
+            log.error("a second bridge (%s) claims robot %s; it will stop itself", other, self.config.robot_id)
+
     def _on_info_query(self, query) -> None:
         try:
             info = self.runtime.info(self.config.rate_hz, self.config.pose_dtype)
@@ -234,3 +262,19 @@ def run_bridge(config: BridgeConfig, backend: RobotBackend, stop: threading.Even
         bridge.run(stop)
     finally:
         bridge.close()
+    if bridge.duplicate_of is not None:
+        raise DuplicateRobotError(
+            f"robot id {config.robot_id!r} is already served by another bridge ({bridge.duplicate_of}); "
+            "stop that one or choose another --robot id"
+        )
+
+
+class DuplicateRobotError(RuntimeError):
+    """Another bridge already serves this robot id."""
+
+
+def _started_ns(instance: str) -> int:
+    try:
+        return int(instance.split("-", 1)[0])
+    except ValueError:
+        return 0  # not ours to judge: treat the stranger as older, and stop

@@ -34,7 +34,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run_bridge_command(args: argparse.Namespace) -> int:
     import logging
 
-    from robot_bridge.bridge import BridgeConfig, build_backend, run_bridge
+    from robot_bridge.bridge import BridgeConfig, DuplicateRobotError, build_backend, run_bridge
     from robot_bridge.link import LinkConfig, LinkConfigError
     from robot_bridge.protocol import robot_prefix
 
@@ -50,6 +50,6 @@ def run_bridge_command(args: argparse.Namespace) -> int:
         backend = build_backend(args.backend, seed=args.seed, participant=args.participant, file=args.file,
                                 autoplay=args.autoplay)
         run_bridge(config, backend)
-    except (LinkConfigError, ValueError, OSError) as exc:
+    except (LinkConfigError, DuplicateRobotError, ValueError, OSError) as exc:
         raise SystemExit(f"handover-console bridge: error: {exc}") from None
     return 0

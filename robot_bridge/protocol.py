@@ -104,6 +104,16 @@ def controllers_key(robot_id: str) -> str:
     return f"{robot_prefix(robot_id)}/controller/*"
 
 
+def bridge_instance_key(robot_id: str, instance: str) -> str:
+    """Liveliness token of one bridge process (`<start ns>-<zenoh id>`): two bridges must not share a robot id."""
+    return f"{robot_prefix(robot_id)}/bridge/{_check_id('instance', instance)}"
+
+
+def bridge_instances_key(robot_id: str) -> str:
+    """Key expression matching every bridge instance token of a robot."""
+    return f"{robot_prefix(robot_id)}/bridge/*"
+
+
 def all_robots_alive_key() -> str:
     """Key expression matching every robot's liveliness token (for discovery)."""
     return f"{PREFIX}/robot/*/alive"
