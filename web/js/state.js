@@ -51,6 +51,12 @@ function putAnnotation(state, annotation) {
 }
 
 function putRobot(state, robot) {
+  const previous = state.robots.get(robot.robot_id);
+  if (!robot.proposal && previous && previous.proposal) {
+    // The server clears a resolved proposal; the card keeps showing how it ended.
+    const last = state.proposals.get(previous.proposal.id) || previous.proposal;
+    if (last.status !== "pending") robot.proposal = last;
+  }
   state.robots.set(robot.robot_id, robot);
   if (robot.proposal) state.proposals.set(robot.proposal.id, robot.proposal);
   if (robot.state) trackPhase(state, robot.robot_id, robot.state);

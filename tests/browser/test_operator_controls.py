@@ -1,0 +1,78 @@
+"""Console controls beyond approval: hold/resume by key, auto mode's countdown and veto, lease take-over."""
+
+from __future__ import annotations
+
+import pytest
+
+from tests.browser.lab import moved_since, operator_url, query, start_robot, start_server, wait_robot_state
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    server = start_server(tmp_path_factory.mktemp("controls"), grace_period_s=6.0)
+    yield server
+    server.stop()
+
+
+@pytest.fixture
+def robot(server, request):
+    robot_id = "c-" + request.node.name.replace("test_", "")[:24].replace("_", "-")
+    bridge = start_robot(server, robot_id)
+    yield robot_id
+    bridge.stop()
+
+
+def console_for(pages, server, robot_id):
+    page = pages.open(operator_url(server, robot_id))
+    page.wait_for_selector("#lease-text:text('You have control')")
+    return page
+
+
+def test_hold_and_resume_keys_pause_the_running_primitive(pages, server, robot):
+    page = console_for(pages, server, robot)
+    page.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
+    page.keyboard.press("Enter")
+    wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH" and s["progress"] > 0.05, what="the approach under way")
+    page.keyboard.press("h")
+    wait_robot_state(server, robot, lambda s: s["held"], what="the robot holding")
+    page.wait_for_selector("#run-state:text('held')")
+    assert moved_since(server, robot, 0.5) < 1e-3
+    page.wait_for_selector("#resume:enabled")
+    page.keyboard.press("r")
+    wait_robot_state(server, robot, lambda s: not s["held"] and s["primitive"] == "APPROACH", what="the robot moving again")
+    actions = [r["action"] for r in query(server, "SELECT action FROM decisions WHERE session_id = ? ORDER BY id",
+                                          (server.robot(robot)["session_id"],))]  # fmt: skip
+    assert actions[-2:] == ["hold", "resume"]
+
+
+def test_auto_mode_counts_down_and_escape_vetoes(pages, server, robot):
+    page = console_for(pages, server, robot)
+    page.click("#mode-switch [data-mode='auto']")
+    page.wait_for_selector("#mode-switch [data-mode='auto'][aria-checked='true']")
+    page.wait_for_selector("#proposal-card.auto.pending", timeout=20_000)
+    page.wait_for_selector("#proposal-countdown:text('executes in')")
+    assert "Veto" in page.inner_text("#reject")
+    page.keyboard.press("Escape")
+    page.wait_for_selector("#proposal-card[data-status='vetoed']")
+    assert server.robot(robot)["state"]["primitive"] is None  # vetoed before it ran
+    assert server.robot(robot)["mode"] == "auto"
+
+
+def test_take_over_moves_the_lease_between_consoles(pages, server, robot):
+    first = console_for(pages, server, robot)
+    second = pages.open(operator_url(server, robot))
+    second.wait_for_selector("#lease-text:text('Watching')")
+    assert second.is_disabled("#approve") and second.is_disabled("#mode-switch [data-mode='auto']")
+    second.click("#lease-take")
+    second.wait_for_selector("#lease-text:text('You have control')")
+    first.wait_for_selector("#lease-text:text('Watching')")
+    assert first.is_disabled("#mode-switch [data-mode='auto']")
+    # Any operator console can e-stop, lease or not.
+    first.click("#estop")
+    first.wait_for_selector("#estop-text:text('robot confirmed')", timeout=10_000)
+    second.wait_for_selector("#estop-banner:visible")
+    second.click("#estop-reset")
+    second.click("#estop-reset-confirm")
+    second.wait_for_selector("#estop-banner", state="hidden")
+    kinds = [r["kind"] for r in query(server, "SELECT kind FROM events WHERE robot_id = ? ORDER BY id", (robot,))]
+    assert "lease" in kinds and "estop" in kinds
