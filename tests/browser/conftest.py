@@ -90,3 +90,14 @@ def screenshot_dir(tmp_path_factory) -> Path:
     path = Path(target) if target else tmp_path_factory.mktemp("screenshots")
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+@pytest.fixture
+def robot(server, request) -> Iterator[str]:
+    """A fresh sim robot per test (its own bridge process and id) on the module's `server`."""
+    from tests.browser.lab import start_robot
+
+    robot_id = "b-" + request.node.name.replace("test_", "")[:24].replace("_", "-")
+    bridge = start_robot(server, robot_id)
+    yield robot_id
+    bridge.stop()

@@ -75,3 +75,10 @@ def moved_since(server: ServerProcess, robot_id: str, seconds: float) -> float:
     time.sleep(seconds)
     b = server.robot(robot_id)["state"]
     return abs(b["base_x"] - a["base_x"]) + abs(b["base_y"] - a["base_y"])
+
+
+def open_console(pages, server: ServerProcess, robot_id: str):
+    """The operator console for `robot_id`, once it holds the control lease."""
+    page = pages.open(operator_url(server, robot_id))
+    page.wait_for_selector("#lease-text:text('You have control')")
+    return page

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.browser.lab import moved_since, operator_url, query, start_robot, start_server, wait_robot_state, wait_rows
+from tests.browser.lab import moved_since, open_console, query, start_server, wait_robot_state, wait_rows
 
 OTP_RIGHT_Y = -0.35
 
@@ -19,20 +19,6 @@ def server(tmp_path_factory):
     server = start_server(tmp_path_factory.mktemp("console"))
     yield server
     server.stop()
-
-
-@pytest.fixture
-def robot(server, request):
-    robot_id = "b-" + request.node.name.replace("test_", "")[:24].replace("_", "-")
-    bridge = start_robot(server, robot_id)
-    yield robot_id
-    bridge.stop()
-
-
-def open_console(pages, server, robot_id):
-    page = pages.open(operator_url(server, robot_id))
-    page.wait_for_selector("#lease-text:text('You have control')")
-    return page
 
 
 def wait_pending(page, primitive: str) -> str:

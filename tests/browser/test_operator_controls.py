@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tests.browser.lab import moved_since, operator_url, query, start_robot, start_server, wait_robot_state
+from tests.browser.lab import moved_since, open_console, operator_url, query, start_server, wait_robot_state
 
 
 @pytest.fixture(scope="module")
@@ -14,22 +14,8 @@ def server(tmp_path_factory):
     server.stop()
 
 
-@pytest.fixture
-def robot(server, request):
-    robot_id = "c-" + request.node.name.replace("test_", "")[:24].replace("_", "-")
-    bridge = start_robot(server, robot_id)
-    yield robot_id
-    bridge.stop()
-
-
-def console_for(pages, server, robot_id):
-    page = pages.open(operator_url(server, robot_id))
-    page.wait_for_selector("#lease-text:text('You have control')")
-    return page
-
-
 def test_hold_and_resume_keys_pause_the_running_primitive(pages, server, robot):
-    page = console_for(pages, server, robot)
+    page = open_console(pages, server, robot)
     page.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
     page.keyboard.press("Enter")
     wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH" and s["progress"] > 0.05, what="the approach under way")
@@ -46,7 +32,7 @@ def test_hold_and_resume_keys_pause_the_running_primitive(pages, server, robot):
 
 
 def test_auto_mode_counts_down_and_escape_vetoes(pages, server, robot):
-    page = console_for(pages, server, robot)
+    page = open_console(pages, server, robot)
     page.click("#mode-switch [data-mode='auto']")
     page.wait_for_selector("#mode-switch [data-mode='auto'][aria-checked='true']")
     page.wait_for_selector("#proposal-card.auto.pending", timeout=20_000)
@@ -59,7 +45,7 @@ def test_auto_mode_counts_down_and_escape_vetoes(pages, server, robot):
 
 
 def test_take_over_moves_the_lease_between_consoles(pages, server, robot):
-    first = console_for(pages, server, robot)
+    first = open_console(pages, server, robot)
     second = pages.open(operator_url(server, robot))
     second.wait_for_selector("#lease-text:text('Watching')")
     assert second.is_disabled("#approve") and second.is_disabled("#mode-switch [data-mode='auto']")
