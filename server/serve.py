@@ -22,6 +22,16 @@ from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
+# Run in the child: ask Linux for SIGTERM when the parent dies (PR_SET_PDEATHSIG = 1; kept across exec),
+# then become `handover-console ARGS`. Done in the child, not via preexec_fn, which is unsafe with threads.
+# argv[1] is the parent's pid: if it died before the prctl, exit at once.
+_DIE_WITH_PARENT = (
+    "import ctypes, os, signal, sys\n"
+    "try:\n    ctypes.CDLL('libc.so.6').prctl(1, signal.SIGTERM)\nexcept (OSError, AttributeError):\n    pass\n"
+    "if os.getppid() != int(sys.argv[1]):\n    sys.exit(0)\n"
+    "os.execv(sys.executable, [sys.executable, '-m', 'server.cli', *sys.argv[2:]])"
+)
+
 
 def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket() as s:
@@ -80,13 +90,14 @@ def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True
     """The server, one simulated Fetch + participant in a bridge subprocess, and the default model."""
     zenoh_port = free_port()
     settings = settings.model_copy(update={"zenoh_listen": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh_connect": []})
-    bridge_cmd = [sys.executable, "-m", "server.cli", "bridge", "--backend", "sim", "--robot", robot_id,
+    bridge_cmd = [sys.executable, "-c", _DIE_WITH_PARENT, str(os.getpid()), "bridge", "--backend", "sim", "--robot", robot_id,
                   "--connect", f"tcp/127.0.0.1:{zenoh_port}", "--log-level", "WARNING"]  # fmt: skip
     bridge: subprocess.Popen | None = None
 
     def ready(runtime) -> None:
         nonlocal bridge
-        bridge = subprocess.Popen(bridge_cmd, start_new_session=True)  # its own group: our Ctrl-C is ours to pass on
+        # Its own process group: our Ctrl-C is ours to pass on (and _DIE_WITH_PARENT covers our kill -9).
+        bridge = subprocess.Popen(bridge_cmd, start_new_session=True)
         urls = announce(runtime, out)
         out(f"    simulated robot {robot_id!r}: bridge pid {bridge.pid}. Ctrl-C stops everything.")
         if open_browser and Role.OPERATOR in urls:

@@ -52,3 +52,22 @@ def _zombie(pid: int) -> bool:
             return f.read().split()[2] == "Z"
     except OSError:
         return True
+
+
+def test_the_sim_bridge_does_not_outlive_a_killed_demo(tmp_path):
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "server.cli", "demo", "--port", "0", "--no-open", "--no-scene", "--db", str(tmp_path / "d.db")],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    lines: list[str] = []
+    threading.Thread(target=lambda: [lines.append(raw.decode(errors="replace")) for raw in proc.stdout], daemon=True).start()
+    try:
+        wait_until(lambda: "bridge pid" in "".join(lines) or proc.poll() is not None, 60, "the demo's bridge", poll=0.05)
+        bridge_pid = int(re.search(r"bridge pid (\d+)", "".join(lines)).group(1))
+        proc.kill()
+        proc.wait(10)
+        wait_until(lambda: _zombie(bridge_pid), 10, "the orphaned bridge to exit")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
