@@ -119,11 +119,14 @@ def _head_shape(nose: tuple[float, float, float], eyes: tuple[float, float, floa
 
 
 def _lean_shape() -> np.ndarray:
-    weights = {"shoulder": 0.08, "elbow": 0.06, "wrist": 0.03, "pinky": 0.03, "index": 0.03, "thumb": 0.03, "hip": 0.0}
+    """Leaning toward image +x: the head moves most, the hips not at all, the shoulders tilt."""
+    weights = {"shoulder": 0.07, "elbow": 0.05, "wrist": 0.03, "pinky": 0.03, "index": 0.03, "thumb": 0.03, "hip": 0.0}
     shape = np.zeros((NUM_KEYPOINTS, 3))
     for name, i in KEYPOINT_INDEX.items():
         part = name.split("_")[-1]
-        shape[i, 0] = 0.10 if i < HEAD.stop else weights.get(part, 0.0)
+        shape[i, 0] = 0.14 if i < HEAD.stop else weights.get(part, 0.0)
+    shape[KEYPOINT_INDEX["left_shoulder"], 1] = 0.04  # the shoulder on the leaning side drops
+    shape[KEYPOINT_INDEX["right_shoulder"], 1] = -0.04
     return shape
 
 

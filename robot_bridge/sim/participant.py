@@ -192,7 +192,8 @@ class Participant:
                 g[Ch.CRAFT], g[Ch.PITCH] = 1.0, -0.6
                 self._distract(t, g)
             elif t < start.cue_onset:
-                g[Ch.CRAFT], g[Ch.PITCH], g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.25, -0.15, 0.5 * s, 0.5 * lean
+                # Finishing the step: tools down, sitting back, leaning toward their side.
+                g[Ch.CRAFT], g[Ch.PITCH], g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.1, -0.25, 0.5 + 0.4 * s, 0.7 * lean
                 g[ext] = 0.12 if carrying else 0.0
             else:
                 g[Ch.CRAFT], g[Ch.PITCH], g[Ch.YAW] = 0.1, 0.1 + 0.35 * s, 0.75 * s
@@ -203,13 +204,15 @@ class Participant:
             g[lat] = g[ext] * plan.lateral
             return g
         g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.7 * s, lean
-        if self.engagement is Engagement.AWAITING:  # the robot is coming: they get the object ready
-            near = fetch.approach_fraction  # their head comes up as the robot gets close
-            g[Ch.YAW], g[Ch.PITCH], g[Ch.SIT_UP] = 0.3 * s * (1.0 - near), -0.35 + 0.5 * near, 0.3 * s
-            g[Ch.CRAFT] = 0.15
-            g[ext] = 0.2 if carrying else 0.0
-        if self.engagement in (Engagement.AWAITING, Engagement.AT_ROBOT) and t >= (plan.transfer.cue_onset or 1e18):
-            g[ext], g[Ch.PITCH] = 0.45 + 0.25 * s, 0.15  # offering: half way out
+        offering = t >= (plan.transfer.cue_onset or 1e18)
+        if self.engagement is Engagement.AWAITING and not offering:
+            # The robot is coming: both hands get the object (or the space for it) ready in front of
+            # them, eyes on it; as the robot gets close they look up at it.
+            near = fetch.approach_fraction
+            g[Ch.EXT_R] = g[Ch.EXT_L] = 0.3
+            g[Ch.YAW], g[Ch.PITCH], g[Ch.SIT_UP] = 0.3 * s * (1.0 - near), (-0.4 if near < 0.6 else 0.1), 0.3 * s
+        elif offering:
+            g[ext], g[Ch.PITCH] = 0.45 + 0.25 * s, 0.15  # offering: half way out, on their side
         if self.engagement is Engagement.TRANSFER:
             reach = fetch.arm_extension
             offer = 0.45 + 0.25 * s

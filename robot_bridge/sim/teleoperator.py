@@ -1,6 +1,6 @@
 """A scripted Wizard-of-Oz teleoperator: watches the participant like a person would and drives the robot.
 
-It notices a cue after a human reaction time (log-normal, median ~1.3 s),
+It notices a cue after a human reaction time (log-normal, median ~1.6 s),
 sometimes late, and is now and then fooled by a distractor that looks like a
 call for the robot. Its OTP choice comes from what it has learned about the
 participant (it starts out assuming MIDDLE, as the published teleoperator did)
@@ -29,7 +29,7 @@ _PRIMITIVE = {
 
 @dataclass(frozen=True)
 class TeleoperatorStyle:
-    reaction_median_s: float = 1.3
+    reaction_median_s: float = 1.6
     reaction_spread: float = 0.35  # sigma of the log-normal
     late_prob: float = 0.05  # misses a cue for a few seconds
     fooled_prob: float = 0.08  # takes a look toward the storage desk for a call
