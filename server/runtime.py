@@ -63,8 +63,11 @@ class ServerRuntime:
         setup = open_store(self.settings.database)  # applies migrations
         try:
             self.tokens = prepare_tokens(setup, self.settings, rotate=self.rotate_tokens)
-            setup.db.execute("UPDATE sessions SET ended_at = ? WHERE source = 'live' AND ended_at IS NULL", [time.time()])
-            setup.conn.commit()  # sessions of a previous (crashed) run end here
+            # Sessions a crashed run left open end at their last recorded step.
+            setup.db.execute(
+                "UPDATE sessions SET ended_at = coalesce((SELECT sessions.started_at + max(f.time_s) FROM frames f"
+                " WHERE f.session_id = sessions.id), started_at) WHERE source = 'live' AND ended_at IS NULL")
+            setup.conn.commit()
         finally:
             setup.close()
         self._reader = read_store(self.settings.database)
@@ -89,7 +92,10 @@ class ServerRuntime:
         for client in self.clients.values():
             _quietly(client.close)
         for live in self.lives.values():
+            session_id, time_s = live.session_id, live.session_time()
             live.unbind_session()
+            if session_id is not None:  # a clean shutdown ends the open sessions now
+                self.recorder.durable_future(lambda s, sid=session_id, t=time_s: rec.end_live_session(s, sid, t))
         if self.zenoh_session is not None:
             _quietly(self.zenoh_session.close)
         if self.scene is not None:

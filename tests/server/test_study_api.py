@@ -110,3 +110,13 @@ def test_export_command_writes_both_files(server, op, tmp_path):
                            str(server.settings.database)], cwd=REPO, capture_output=True, text=True)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert out.exists() and (tmp_path / "s.corrections.csv").read_text().startswith("session_id,time_s,")
+
+
+def test_a_clean_shutdown_ends_the_open_sessions(tmp_path):
+    server = InProcessServer(tmp_path)
+    sid = server.live.session_id
+    server.stop()
+    import sqlite3
+
+    with sqlite3.connect(server.settings.database) as conn:
+        assert conn.execute("SELECT ended_at IS NOT NULL FROM sessions WHERE id = ?", [sid]).fetchone() == (1,)
