@@ -39,8 +39,13 @@ async def websocket_endpoint(websocket: WebSocket, token: str | None = None, cli
     sender = asyncio.get_running_loop().create_task(_send_forever(websocket, client))
     try:
         while True:
-            text = await websocket.receive_text()
-            reply = await handle_client_message(runtime, role, cid, text)
+            message = await websocket.receive()
+            if message["type"] == "websocket.disconnect":
+                break
+            if message.get("text") is None:  # binary frames are not part of the API
+                reply = ResultMsg(request_id=None, ok=False, status=422, detail="send JSON text messages, not binary")
+            else:
+                reply = await handle_client_message(runtime, role, cid, message["text"])
             runtime.hub.send_to(client, reply)
     except WebSocketDisconnect:
         pass

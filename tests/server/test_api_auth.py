@@ -87,3 +87,21 @@ def test_websocket_messages_are_checked_against_the_role(server):
             else:
                 assert (reply["ok"], reply["status"], reply["request_id"]) == (False, 403, kind)
     assert len(server.link.sent) == sent_before  # nothing reached the robot
+
+
+def test_bad_websocket_messages_get_a_reason_and_the_socket_stays_open(server):
+    from websockets.sync.client import connect
+
+    with connect(f"ws://127.0.0.1:{server.runtime.port}/ws?token={TOKENS['operator']}&client_id=op9") as ws:
+        assert json.loads(ws.recv(timeout=5))["type"] == "snapshot"
+        for bad in (b"\x00\x01", "not json", json.dumps({"type": "approve"}), json.dumps({"type": "launch"})):
+            ws.send(bad)
+            reply = json.loads(ws.recv(timeout=5))
+            while reply["type"] != "result":
+                reply = json.loads(ws.recv(timeout=5))
+            assert (reply["ok"], reply["status"]) == (False, 422) and reply["detail"]
+        ws.send(json.dumps({"type": "ping", "id": 7, "client_time": 1.5}))
+        reply = json.loads(ws.recv(timeout=5))
+        while reply["type"] != "pong":
+            reply = json.loads(ws.recv(timeout=5))
+        assert (reply["id"], reply["client_time"]) == (7, 1.5)
