@@ -195,6 +195,20 @@ class ManualPrimitiveIn(_Model):
     otp: Otp | None = None  # required by APPROACH and REACH (MIDDLE if omitted)
 
 
+class PolicySettingsIn(_Model):
+    """Change the robot's decision rule live (recorded); omitted fields stay as they are."""
+
+    thresholds: dict[str, list[float]] | None = None  # classifier -> per-class thresholds in [0, 1]
+    vote_window_s: float | None = Field(None, gt=0, le=10)
+
+
+class PolicyView(_Model):
+    robot_id: str
+    model_version: str | None
+    thresholds: dict[str, list[float]]
+    vote_window_s: float
+
+
 class CommandView(_Model):
     command_id: str
     robot_id: str

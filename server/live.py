@@ -229,6 +229,36 @@ class LiveSession:
                                                                   {"from": previous.value, "to": mode.value, "by": client_id}))  # fmt: skip
         self._publish_robot()
 
+    def policy_view(self):
+        from server.api_models import PolicyView
+
+        thresholds = {k: list(v) for k, v in getattr(self.policy, "thresholds", {}).items()}
+        return PolicyView(robot_id=self.robot_id, model_version=self.model_version, thresholds=thresholds,
+                          vote_window_s=getattr(self.policy, "vote_window_s", 0.5))  # fmt: skip
+
+    async def set_policy(self, client_id: str, thresholds: dict[str, list[float]] | None, vote_window_s: float | None):
+        """New thresholds / vote window for this robot's runner; every later prediction records them."""
+        await self._command_rights(client_id)
+        try:
+            for classifier, values in (thresholds or {}).items():
+                if hasattr(self.policy, "set_thresholds"):
+                    self.policy.set_thresholds(classifier, values)
+                elif classifier in self.policy.thresholds and len(values) == len(self.policy.thresholds[classifier]):
+                    self.policy.thresholds[classifier] = tuple(values)
+                else:
+                    raise ValueError(f"no classifier {classifier!r} with {len(values)} classes")
+            if vote_window_s is not None:
+                if hasattr(self.policy, "set_vote_window"):
+                    self.policy.set_vote_window(vote_window_s)
+                else:
+                    self.policy.vote_window_s = vote_window_s
+        except ValueError as exc:
+            raise ActionError(422, str(exc)) from None
+        view = self.policy_view()
+        await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "policy",
+                                                              {**view.model_dump(), "by": client_id}))  # fmt: skip
+        return view
+
     async def estop_now(self, client_id: str) -> ActionResult:
         """Any operator client, no lease: latch first, then record durably, then send."""
         self.estop.request(client_id)

@@ -3,7 +3,9 @@
 from fastapi import APIRouter
 
 from robot_bridge.primitives import Control
-from server.api_models import ActionResult, ControlIn, LeaseIn, LeaseView, ManualPrimitiveIn, ModeIn, RobotView
+from server.api_models import (
+    ActionResult, ControlIn, LeaseIn, LeaseView, ManualPrimitiveIn, ModeIn, PolicySettingsIn, PolicyView, RobotView,
+)  # fmt: skip
 from server.deps import AnyRole, Operator, RobotId, RuntimeDep
 
 router = APIRouter(prefix="/robots", tags=["robots"])
@@ -24,6 +26,16 @@ async def set_mode(robot_id: RobotId, body: ModeIn, runtime: RuntimeDep, princip
     live = runtime.live(robot_id)
     await live.set_mode(principal.client_id, body.mode)
     return live.view()
+
+
+@router.get("/{robot_id}/policy", response_model=PolicyView)
+async def get_policy(robot_id: RobotId, runtime: RuntimeDep, principal: AnyRole) -> PolicyView:
+    return runtime.live(robot_id).policy_view()
+
+
+@router.put("/{robot_id}/policy", response_model=PolicyView)
+async def set_policy(robot_id: RobotId, body: PolicySettingsIn, runtime: RuntimeDep, principal: Operator) -> PolicyView:
+    return await runtime.live(robot_id).set_policy(principal.client_id, body.thresholds, body.vote_window_s)
 
 
 @router.post("/{robot_id}/lease", response_model=LeaseView)

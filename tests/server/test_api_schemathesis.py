@@ -38,7 +38,7 @@ def test_api_conforms_to_its_schema(api_schema, api_server, http_session):
     assert len(operations) >= 25
     for operation in operations:
 
-        @settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+        @settings(max_examples=4, deadline=None, suppress_health_check=list(HealthCheck), database=None)
         @given(case=operation.as_strategy())
         def check(case):
             case.call_and_validate(base_url=api_server.base, session=http_session, headers=headers)

@@ -237,3 +237,18 @@ def test_a_robot_reporting_a_latched_estop_latches_the_server_too(rig):
 
     asyncio.run(reset())
     assert rig.link.names() == ["RESET"]
+
+
+def test_thresholds_change_live_and_are_recorded_with_each_prediction(rig):
+    async def scenario():
+        view = await rig.live.set_policy("tab1", {"episode_start": [0.95, 0.05]}, 0.3)
+        with pytest.raises(ActionError) as err:
+            await rig.live.set_policy("tab1", {"otp": [0.5]}, None)
+        return view, err.value
+
+    view, error = asyncio.run(scenario())
+    assert view.thresholds["episode_start"] == [0.95, 0.05] and view.vote_window_s == 0.3 and error.status == 422
+    rig.feed(6, **AT_STORAGE)  # go 0.9 no longer beats 0.95: no proposal
+    assert rig.live.proposal is None
+    assert rows(rig, "SELECT DISTINCT thresholds FROM predictions WHERE classifier = 'episode_start'") == [("[0.95,0.05]",)]
+    assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'policy'") == [(1,)]
