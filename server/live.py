@@ -21,15 +21,17 @@ import numpy as np
 
 from policy.fact_schema import Otp
 from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, Control, DecisionPoint, Primitive
-from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, PrimitiveCommand, ProgressEvent, RobotState
+from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, ProgressEvent, RobotState
 from server import live_record as rec
 from server.api_models import (
-    ActionResult, CommandMsg, CommandView, DecisionMsg, Mode, PoseMsg, PredictionMsg, PredictionView, ProposalMsg,
+    ActionResult, DecisionMsg, Mode, PoseMsg, PredictionMsg, PredictionView, ProposalMsg,
     ProposalStatus, ProposalView, RobotMsg, RobotStateMsg, RobotView,
 )  # fmt: skip
+from server.command_log import CommandLog
 from server.control import ActionError, EstopLatch, Lease
 from server.live_episodes import STEP_S, decision_point
 from server.live_views import decision_view, prediction_view, state_view
+from server.policy_port import apply_policy_settings
 from server.session_log import SessionLog
 from server.store import as_json
 
@@ -67,8 +69,7 @@ class LiveSession:
         self.running_command: str | None = None
         self.last_prediction: PredictionView | None = None
         self.last_prediction_at: float | None = None
-        self.last_command: CommandView | None = None
-        self.commands: dict[str, CommandView] = {}
+        self.commands = CommandLog(robot_id, link, recorder, hub.publish)
         self.cooldown_until = 0.0
         self.session_id: int | None = None
         self.session_started_at = 0.0
@@ -77,7 +78,6 @@ class LiveSession:
         self._last_pose_t = -math.inf
         self._sent_state_at = self._sent_pose_at = 0.0
         self._auto_task: asyncio.Task | None = None
-        self._command_sent_at = 0.0
         self.published: list[tuple[Command, bool]] = []  # (command, e-stop latched when sent), last 100: for tests
 
     # ------------------------------------------------------------ session binding
@@ -129,7 +129,7 @@ class LiveSession:
         p = self.proposal
         if p and p.status == ProposalStatus.PENDING and point != p.decision_point:
             self._resolve_proposal(ProposalStatus.SUPERSEDED)
-        elif point is not None and self.running_command and now - self._command_sent_at > RUNNING_GRACE_S:
+        elif point is not None and self.running_command and now - self.commands.sent_at > RUNNING_GRACE_S:
             # The robot is idle at a decision point again: the primitive ended even if its DONE event was lost.
             self.running_command = None
             if p and p.status == ProposalStatus.APPROVED:
@@ -158,16 +158,9 @@ class LiveSession:
             self._policy_step(frame, now)
 
     def on_ack(self, ack: CommandAck) -> None:
-        view = self.commands.get(ack.command_id)
+        view = self.commands.on_ack(ack)
         if view is None:
-            return  # another server's command
-        view = view.model_copy(update={"acked": ack.accepted, "ack_reason": ack.reason.value if ack.reason else None})
-        self.commands[ack.command_id] = view
-        if self.last_command and self.last_command.command_id == ack.command_id:
-            self.last_command = view
-        self.recorder.telemetry(rec.INSERT_ACK, (ack.command_id, self.robot_id, time.time(), int(ack.accepted),
-                                                 (ack.reason.value + ": " + ack.detail) if ack.reason else ack.detail, ack.received_at))  # fmt: skip
-        self.hub.publish(CommandMsg(command=view))
+            return
         if view.name == Control.ESTOP.value and ack.accepted:
             self.estop.confirm()
             self._publish_robot()
@@ -240,18 +233,7 @@ class LiveSession:
         """New thresholds / vote window for this robot's runner; every later prediction records them."""
         await self._command_rights(client_id)
         try:
-            for classifier, values in (thresholds or {}).items():
-                if hasattr(self.policy, "set_thresholds"):
-                    self.policy.set_thresholds(classifier, values)
-                elif classifier in self.policy.thresholds and len(values) == len(self.policy.thresholds[classifier]):
-                    self.policy.thresholds[classifier] = tuple(values)
-                else:
-                    raise ValueError(f"no classifier {classifier!r} with {len(values)} classes")
-            if vote_window_s is not None:
-                if hasattr(self.policy, "set_vote_window"):
-                    self.policy.set_vote_window(vote_window_s)
-                else:
-                    self.policy.vote_window_s = vote_window_s
+            apply_policy_settings(self.policy, thresholds, vote_window_s)
         except ValueError as exc:
             raise ActionError(422, str(exc)) from None
         view = self.policy_view()
@@ -458,43 +440,34 @@ class LiveSession:
             raise ActionError(409, f"robot {self.robot_id} is not alive (no liveliness token)")
         if decision.executed_primitive is None:
             decision.executed_primitive = action.value
-        command = self.link.make_command(action, otp)
         proposal_id = decision.proposal_id if proposal_status is not None else None
-        now = time.time()
 
-        def write(store):
-            decision_id = rec.insert_decision(store, decision, now)
-            rec.insert_command(store, command, self.robot_id, self.session_id, decision_id)
+        def extra_writes(store, command: Command, now: float) -> None:
             if proposal_id:
                 store.conn.execute(rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id])
             if event:
-                rec.insert_event(store, self.session_id, self.robot_id, decision.time_s, event[0], {**event[1], "command_id": command.command_id})
-            return decision_id
+                rec.insert_event(store, self.session_id, self.robot_id, decision.time_s, event[0],
+                                 {**event[1], "command_id": command.command_id})  # fmt: skip
 
-        decision_id = await self.recorder.durable(write)
-        if self.estop.latched and not safety:  # an e-stop arrived while we were writing
-            self.record_event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
+        def still_allowed(command: Command) -> bool:  # an e-stop may have arrived while we were writing
+            if self.estop.latched and not safety:
+                self.record_event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
+                return False
+            self.published = (self.published + [(command, self.estop.latched and not safety)])[-100:]
+            return True
+
+        command, decision_id, now, sent = await self.commands.record_then_send(
+            action, otp, decision, self.session_id, extra_writes, still_allowed)  # fmt: skip
+        if not sent:
             raise ActionError(409, f"robot {self.robot_id} was e-stopped: command withheld")
-        self.link.publish(command)
-        self._command_sent_at = time.time()
-        self.published = (self.published + [(command, self.estop.latched and not safety)])[-100:]
-        view = CommandView(
-            command_id=command.command_id, robot_id=self.robot_id, kind=command.type,
-            name=command.primitive.value if isinstance(command, PrimitiveCommand) else command.control.value,
-            otp=otp.value if otp else None, issued_at=command.issued_at, acked=None,
-        )  # fmt: skip
-        self.commands[command.command_id] = self.last_command = view
-        if len(self.commands) > 500:
-            self.commands.pop(next(iter(self.commands)))
         if proposal_status is not None and self.proposal is not None and self.proposal.id == decision.proposal_id:
             self.proposal = self.proposal.model_copy(update={"status": proposal_status, "resolved_at": now})
             self.hub.publish(ProposalMsg(proposal=self.proposal))
             if proposal_status != ProposalStatus.APPROVED:
                 self.proposal = None
-        self.hub.publish(CommandMsg(command=view))
         self._publish_decision(decision, decision_id, now)
         self._publish_robot()
-        return ActionResult(decision_id=decision_id, command_id=command.command_id, detail=f"sent {view.name}")
+        return ActionResult(decision_id=decision_id, command_id=command.command_id, detail=f"sent {action.value}")
 
     # ------------------------------------------------------------ record and views
 
@@ -518,5 +491,6 @@ class LiveSession:
     def view(self) -> RobotView:
         return RobotView(
             robot_id=self.robot_id, alive=self.alive, mode=self.mode, lease=self.lease.view(), estop=self.estop.view(),
-            session_id=self.session_id, state=state_view(self.state, self.state_received_at), proposal=self.proposal, last_command=self.last_command,
+            session_id=self.session_id, state=state_view(self.state, self.state_received_at), proposal=self.proposal,
+            last_command=self.commands.last,
         )  # fmt: skip

@@ -24,6 +24,18 @@ class PolicyLike(Protocol):
 
     def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep: ...
 
+    def set_thresholds(self, classifier: str, thresholds) -> None: ...
+
+    def set_vote_window(self, seconds: float) -> None: ...
+
+
+def apply_policy_settings(policy: PolicyLike, thresholds: dict[str, list[float]] | None, vote_window_s: float | None) -> None:
+    """Raises ValueError naming the classifier or value that does not fit."""
+    for classifier, values in (thresholds or {}).items():
+        policy.set_thresholds(classifier, values)
+    if vote_window_s is not None:
+        policy.set_vote_window(vote_window_s)
+
 
 class ConstantPolicy:
     """Says "go" with probability `go_p` and picks `otp` at every decision point."""
@@ -36,6 +48,15 @@ class ConstantPolicy:
             "episode_start": (0.6, 0.4), "transfer_start": (0.6, 0.4), "transfer_complete": (0.6, 0.4),
             "otp": (0.4, 0.5, 0.1),
         }  # fmt: skip
+
+    def set_thresholds(self, classifier: str, thresholds) -> None:
+        values = tuple(float(t) for t in thresholds)
+        if classifier not in self.thresholds or len(values) != len(self.thresholds[classifier]):
+            raise ValueError(f"{classifier!r}: expected one of {sorted(self.thresholds)} with as many thresholds as classes")
+        self.thresholds[classifier] = values
+
+    def set_vote_window(self, seconds: float) -> None:
+        self.vote_window_s = float(seconds)
 
     def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep:
         point = decision_point_name(decision_point)
