@@ -58,15 +58,15 @@ class FifthScores:
 class PersonalisationResult:
     sessions: list[str]
     preset: str
-    config: PersonaliseConfig
+    configs: dict[str, PersonaliseConfig]  # label -> adaptation settings
     generic: FifthScores
-    personalised: FifthScores
+    personalised: dict[str, FifthScores]  # label -> scores
     per_participant: dict[str, dict[str, list[float | None]]]
     adapt_seconds: list[float]
     seconds: float = 0.0
 
-    def gain_last_three(self) -> float | None:
-        g, p = self.generic.percent[2:], self.personalised.percent[2:]
+    def gain_last_three(self, label: str) -> float | None:
+        g, p = self.generic.percent[2:], self.personalised[label].percent[2:]
         pairs = [(a, b) for a, b in zip(g, p) if a is not None and b is not None]
         return float(np.mean([b - a for a, b in pairs])) if pairs else None
 
@@ -74,14 +74,14 @@ class PersonalisationResult:
         return {
             "sessions": self.sessions,
             "preset": self.preset,
-            "personalisation": self.config.as_dict(),
+            "personalisation": {label: c.as_dict() for label, c in self.configs.items()},
             "otp_accuracy_by_fifth_pct": {
                 "generic": self.generic.percent,
-                "personalised": self.personalised.percent,
+                **{f"personalised ({label})": s.percent for label, s in self.personalised.items()},
                 "paper_generic": list(PAPER_GENERIC_BY_FIFTH),
             },
             "samples_by_fifth": self.generic.total,
-            "gain_last_three_fifths_points": self.gain_last_three(),
+            "gain_last_three_fifths_points": {label: self.gain_last_three(label) for label in self.personalised},
             "per_participant": self.per_participant,
             "adapt_seconds": {"median": float(np.median(self.adapt_seconds)) if self.adapt_seconds else None,
                               "max": float(np.max(self.adapt_seconds)) if self.adapt_seconds else None},
@@ -98,22 +98,26 @@ def _predict(model, x: np.ndarray) -> np.ndarray:
 def evaluate_personalisation(
     logs: Sequence[DecisionLog],
     preset: TrainPreset,
-    config: PersonaliseConfig = PersonaliseConfig(),
+    configs: dict[str, PersonaliseConfig] | None = None,
     folds: int = NUM_FOLDS,
     seed: int = 0,
     rules: LabelRules = LabelRules(quality_weight={}),
     progress: bool = True,
     threads: int | None = None,
 ) -> PersonalisationResult:
-    """Run the protocol above on one session per participant (file order = fold order)."""
+    """Run the protocol above on one session per participant (file order = fold order).
+
+    Each entry of `configs` is scored on the same generic models (default: method "both").
+    """
+    configs = configs or {"both": PersonaliseConfig()}
     started = time.perf_counter()
     set_threads(threads)
     fold_of = participant_fold_of_session(len(logs), folds)
-    generic, personal = FifthScores(), FifthScores()
+    generic, personal = FifthScores(), {label: FifthScores() for label in configs}
     per_participant: dict[str, dict[str, list[float | None]]] = {}
     adapt_seconds: list[float] = []
     classes = len(classes_of("otp"))
-    bar = tqdm(total=len(logs), desc=f"personalisation ({preset.name}, {config.method})", unit="participant",
+    bar = tqdm(total=len(logs), desc=f"personalisation ({preset.name}, {', '.join(configs)})", unit="participant",
                disable=not progress)  # fmt: skip
     for fold in range(folds):
         train_logs = [log for log, f in zip(logs, fold_of) if f != fold]
@@ -123,7 +127,7 @@ def evaluate_personalisation(
         for log, f in zip(logs, fold_of):
             if f != fold:
                 continue
-            g_scores, p_scores = FifthScores(), FifthScores()
+            g_scores, p_scores = FifthScores(), {label: FifthScores() for label in configs}
             test = build_labels([log], "otp", rules)
             fifth_map = fifth_of_episodes(log.session.episode)
             fifth = np.array([fifth_map[int(e)] for e in test.samples.episode], np.int64)
@@ -134,21 +138,24 @@ def evaluate_personalisation(
                 if len(at) == 0:
                     continue
                 x_test, y_test = windows(pose, test.samples.take(at)), test.samples.label[at].astype(np.int64)
-                predicted = _predict(base, x_test)
+                generic_predicted = _predict(base, x_test)
                 for scores in (generic, g_scores):
-                    scores.add(n, predicted, y_test)
-                if n > 0 and first_episode[n] is not None:
-                    data = adaptation_set([log], "otp", [first_episode[n]], config, rules)
-                    model, info = adapt_model(copy.deepcopy(base), data, config)
-                    adapt_seconds.append(float(info.get("seconds", 0.0)))
-                    predicted = _predict(model, x_test)
-                for scores in (personal, p_scores):
-                    scores.add(n, predicted, y_test)
-            per_participant[log.name] = {"generic": g_scores.percent, "personalised": p_scores.percent}
+                    scores.add(n, generic_predicted, y_test)
+                for label, config in configs.items():
+                    predicted = generic_predicted
+                    if n > 0 and first_episode[n] is not None:
+                        data = adaptation_set([log], "otp", [first_episode[n]], config, rules)
+                        model, info = adapt_model(copy.deepcopy(base), data, config)
+                        adapt_seconds.append(float(info.get("seconds", 0.0)))
+                        predicted = _predict(model, x_test)
+                    for scores in (personal[label], p_scores[label]):
+                        scores.add(n, predicted, y_test)
+            per_participant[log.name] = {"generic": g_scores.percent,
+                                         **{label: sc.percent for label, sc in p_scores.items()}}  # fmt: skip
             bar.update()
     bar.close()
     return PersonalisationResult(
-        [log.name for log in logs], preset.name, config, generic, personal, per_participant, adapt_seconds,
+        [log.name for log in logs], preset.name, configs, generic, personal, per_participant, adapt_seconds,
         time.perf_counter() - started,
     )
 
@@ -161,12 +168,13 @@ def personalisation_markdown(result: PersonalisationResult, command: str = "") -
     lines = [head, "|---" * (NUM_FOLDS + 1) + "|"]
     lines.append("| paper, generic (published) | " + " | ".join(f"{v:.1f}" for v in PAPER_GENERIC_BY_FIFTH) + " |")
     lines.append("| generic (CV by participant) | " + " | ".join(cell(v) for v in result.generic.percent) + " |")
-    lines.append(f"| personalised ({result.config.method}) | " + " | ".join(cell(v) for v in result.personalised.percent) + " |")
+    for label, scores in result.personalised.items():
+        lines.append(f"| personalised ({label}) | " + " | ".join(cell(v) for v in scores.percent) + " |")
     lines.append("| OTP samples | " + " | ".join(str(t) for t in result.generic.total) + " |")
-    gain = result.gain_last_three()
+    gains = ", ".join(f"{label} {cell(result.gain_last_three(label))}" for label in result.personalised)
     lines += [
         "",
-        f"Mean gain on the last three fifths: {cell(gain)} points. {len(result.sessions)} participants, "
+        f"Mean gain over generic on the last three fifths (points): {gains}. {len(result.sessions)} participants, "
         f"preset `{result.preset}`, adaptation median {np.median(result.adapt_seconds) if result.adapt_seconds else 0:.1f} s "
         f"(max {max(result.adapt_seconds, default=0):.1f} s) per update, whole run {result.seconds:.0f} s.",
     ]

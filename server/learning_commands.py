@@ -55,7 +55,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("personalise-eval", help="OTP accuracy per fifth of episodes: generic vs personalised")
     p.add_argument("data", nargs="+", metavar="DATA", help="FACT files or folders, one per participant (file order = folds)")
     p.add_argument("--preset", choices=("fast", "paper"), default="fast")
-    p.add_argument("--method", choices=("finetune", "prior", "both"), default="both")
+    p.add_argument("--method", action="append", choices=("finetune", "prior", "both"),
+                   help="adaptation(s) to score on the same generic models (repeatable; default both)")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, metavar="FILE")
@@ -246,9 +247,10 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
     from policy.train import preset_named
 
     logs = _fact_logs("personalise-eval", args.data)
+    configs = {m: PersonaliseConfig(method=m, seed=args.seed) for m in (args.method or ["both"])}
     try:
         result = evaluate_personalisation(
-            logs, preset_named(args.preset), PersonaliseConfig(method=args.method, seed=args.seed), folds=args.folds,
+            logs, preset_named(args.preset), configs, folds=args.folds,
             seed=args.seed, progress=not args.quiet, threads=args.threads,
         )  # fmt: skip
     except ValueError as exc:
@@ -262,6 +264,6 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
         grouped_bars(args.plot, "OTP accuracy per fifth of each participant's episodes",
                      [f"fifth {n + 1}" for n in range(5)],
                      {"paper, generic": list(PAPER_GENERIC_BY_FIFTH), "generic": result.generic.percent,
-                      f"personalised ({args.method})": result.personalised.percent})  # fmt: skip
+                      **{f"personalised ({m})": s.percent for m, s in result.personalised.items()}})  # fmt: skip
     print(personalisation_markdown(result, _command_line()))
     return 0
