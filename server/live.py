@@ -78,7 +78,6 @@ class LiveSession:
         self._last_pose_t = -math.inf
         self._sent_state_at = self._sent_pose_at = 0.0
         self._auto_task: asyncio.Task | None = None
-        self.published: list[tuple[Command, bool]] = []  # (command, e-stop latched when sent), last 100: for tests
 
     # ------------------------------------------------------------ session binding
 
@@ -453,7 +452,6 @@ class LiveSession:
             if self.estop.latched and not safety:
                 self.record_event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
                 return False
-            self.published = (self.published + [(command, self.estop.latched and not safety)])[-100:]
             return True
 
         command, decision_id, now, sent = await self.commands.record_then_send(
