@@ -161,6 +161,7 @@ def test_robot_disappearing_mid_primitive(server, robot, ws):
     bridge.kill()
     ws.wait(lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == robot_id and not m["robot"]["alive"], timeout=5,
             what="the robot reported lost")
+    lost_at = time.time()
     r = server.post(f"/api/robots/{robot_id}/control", {"control": "RESUME"})
     assert r.status_code == 409 and "not alive" in r.json()["detail"]
     health = server.http.get("/api/health").json()
@@ -169,6 +170,16 @@ def test_robot_disappearing_mid_primitive(server, robot, ws):
     lost = wait_until(lambda: db_rows(server, "SELECT details FROM events WHERE robot_id = ? AND kind = 'robot_lost'",
                                       [robot_id]), 3, "robot_lost recorded")  # fmt: skip
     assert '"running_primitive":"APPROACH"' in lost[0][0]
+    back = SimBridge(robot_id, server.zenoh_endpoint)  # the robot restarts: same id, fresh sim
+    try:
+        ws.wait(lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == robot_id and m["robot"]["alive"]
+                and m["_received"] > lost_at, timeout=20, what="the robot found again")  # fmt: skip
+        r = server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "APPROACH", "otp": "LEFT"})
+        assert r.status_code == 200, r.text
+        ws.wait(lambda m: m["type"] == "command" and m["command"]["command_id"] == r.json()["command_id"]
+                and m["command"]["acked"], what="the restarted robot accepting a command")  # fmt: skip
+    finally:
+        back.stop()
 
 
 def test_websocket_refuses_foreign_origins_and_bad_tokens(server):
