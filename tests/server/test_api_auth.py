@@ -105,3 +105,10 @@ def test_bad_websocket_messages_get_a_reason_and_the_socket_stays_open(server):
         while reply["type"] != "pong":
             reply = json.loads(ws.recv(timeout=5))
         assert (reply["id"], reply["client_time"]) == (7, 1.5)
+
+
+def test_the_console_pages_are_served_without_a_token(server, http):
+    for page in ("/", "/observer.html"):
+        r = http.get(page)
+        assert r.status_code == 200 and "text/html" in r.headers["content-type"], page
+    assert http.get("/openapi.json").json()["info"]["title"] == "handover-console"
