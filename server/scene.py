@@ -132,7 +132,7 @@ class LabScene:
             "/lab/participant/keypoints", np.zeros((NUM_KEYPOINTS, 3)), (200, 200, 200),
             point_size=0.035, point_shape="circle", visible=False,
         )  # fmt: skip
-        self._apply_robot({})
+        self._apply_robot({}, track=False)  # a placeholder pose until the robot reports
         self._place_camera()
 
         self._stop = threading.Event()
@@ -239,7 +239,7 @@ class LabScene:
         self.server.initial_camera.look_at = (middle[0] - 0.55, middle[1], 0.75)
         self.server.initial_camera.position = (middle[0] - 0.75, middle[1] - 3.1, 2.0)
 
-    def _apply_robot(self, state: Any) -> None:
+    def _apply_robot(self, state: Any, track: bool = True) -> None:
         x = float(_field(state, "base_x", self.layout.storage_stop[0]))
         y = float(_field(state, "base_y", self.layout.storage_stop[1]))
         theta = float(_field(state, "base_theta", self.layout.storage_stop[2]))
@@ -257,7 +257,8 @@ class LabScene:
         self._goal.position = tuple(goal[:3])
         self._goal.wxyz = tuple(quat_wxyz_from_xyzw(goal[3:]))
         self._status.text = self._status_text(state)
-        self._extend_path(np.array([x, y, 0.02]))
+        if track:
+            self._extend_path(np.array([x, y, 0.02]))
 
     @staticmethod
     def _status_text(state: Any) -> str:

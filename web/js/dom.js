@@ -75,10 +75,10 @@ export const LABELS = {
 };
 
 // A one-line text for an annotation, as shown in episode lists.
-export function annotationSummary(annotation) {
+export function annotationSummary(annotation, { quality = true } = {}) {
   if (!annotation) return "not labelled";
   const parts = [];
-  if (annotation.quality) parts.push(LABELS.quality[annotation.quality] || annotation.quality);
+  if (quality && annotation.quality) parts.push(LABELS.quality[annotation.quality] || annotation.quality);
   if (annotation.handover_type) parts.push(LABELS.type[annotation.handover_type] || annotation.handover_type);
   for (const e of annotation.errors || []) parts.push(LABELS.errors[e] || e);
   return parts.join(" · ") || "not labelled";

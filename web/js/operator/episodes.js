@@ -25,7 +25,7 @@ export function renderEpisodes(ctx) {
     seen.set(key, revision);
     const label = h("td", { class: "observer" },
       annotation && annotation.quality ? h("span", { class: `badge ${annotation.quality}` }, annotation.quality) : null,
-      " ", annotationSummary(annotation),
+      " ", annotation && annotation.quality ? annotationSummary(annotation, { quality: false }) : annotationSummary(annotation),
       annotation && annotation.notes ? h("div", { class: "muted" }, `“${annotation.notes}”`) : null);
     return h("tr", { class: (episode.end_time_s == null ? "running" : "") + (fresh ? " fresh" : ""), dataset: { episode: episode.number } },
       h("td", {}, episode.number),
