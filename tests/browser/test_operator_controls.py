@@ -62,3 +62,18 @@ def test_take_over_moves_the_lease_between_consoles(pages, server, robot):
     second.wait_for_selector("#estop-banner", state="hidden")
     kinds = [r["kind"] for r in query(server, "SELECT kind FROM events WHERE robot_id = ? ORDER BY id", (robot,))]
     assert "lease" in kinds and "estop" in kinds
+
+
+def test_an_estop_that_cannot_reach_the_server_says_so_and_can_be_pressed_again(pages, server, robot):
+    page = open_console(pages, server, robot)
+    page.route("**/estop", lambda route: route.abort("connectionrefused"))  # the network fails
+    page.click("#estop")
+    page.wait_for_selector("#estop-text:text('DID NOT REACH THE SERVER')")
+    assert "robot's own emergency stop" in page.inner_text("#estop-text")
+    assert not server.robot(robot)["estop"]["latched"]
+    page.unroute("**/estop")
+    page.click("#estop")
+    page.wait_for_selector("#estop-text:text('robot confirmed')", timeout=10_000)
+    page.click("#estop-reset")
+    page.click("#estop-reset-confirm")
+    page.wait_for_selector("#estop-banner", state="hidden")

@@ -22,7 +22,8 @@ const ctx = {
   selectedOtp: null,
   manualOtp: "MIDDLE",
   shownProposalId: null,
-  estopRequested: false,
+  estopRequested: false, // pressed, not yet latched on the server
+  estopFailed: null, // why the last press did not reach the server
   annotationRevisions: new Map(),
   // Live proposals -> on screen, for bench/bench_dom_latency.py and the browser tests.
   proposalsShown: [],
@@ -98,7 +99,11 @@ function onMessage(message) {
     maybeTakeFreeLease();
   }
   if (URGENT.has(kind)) {
-    if (kind === "robot" || kind === "snapshot") ctx.estopRequested = false;
+    const robot = ctx.state.robots.get(ctx.robotId);
+    if (robot && robot.estop && robot.estop.latched) {
+      ctx.estopRequested = false;
+      ctx.estopFailed = null;
+    }
     renderAll();
     if (kind === "proposal" && message.proposal.status === "pending") timeProposal(message, receivedAt);
   } else scheduleRender();
@@ -118,11 +123,18 @@ function currentProposal() {
 }
 
 const handlers = {
-  estop() {
+  async estop() {
     if (!ctx.robotId) return;
     ctx.estopRequested = true;
+    ctx.estopFailed = null;
     renderEstop(ctx);
-    actions.estop();
+    const failure = await actions.estop();
+    if (failure) {
+      ctx.estopRequested = false;
+      ctx.estopFailed = failure;
+      notify(`E-STOP NOT SENT: ${failure}`, "error");
+    }
+    renderEstop(ctx);
   },
   approve() {
     const proposal = currentProposal();

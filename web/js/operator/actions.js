@@ -38,9 +38,15 @@ export function createActions(ctx, notify) {
       const body = needsOtp ? { primitive, otp } : { primitive };
       return run(`Manual ${LABELS.primitive[primitive]}${needsOtp ? " → " + otp : ""}`, () => api("POST", `${robotPath()}/primitive`, body));
     },
-    estop() {
+    async estop() {
       // No lease needed and no confirmation: it must work from any operator tab at once.
-      return run("E-stop sent", () => api("POST", `${robotPath()}/estop`), { quiet: true });
+      // Resolves to null when sent, else to the reason it was not (the page says so loudly).
+      try {
+        await api("POST", `${robotPath()}/estop`);
+        return null;
+      } catch (err) {
+        return err.detail || err.message;
+      }
     },
     estopReset() {
       return run("E-stop reset", () => api("POST", `${robotPath()}/estop/reset`));

@@ -68,16 +68,18 @@ export function renderEstop(ctx) {
   const estop = robot && robot.estop;
   const banner = $("#estop-banner");
   const latched = Boolean(estop && estop.latched);
-  banner.hidden = !latched && !ctx.estopRequested;
+  banner.hidden = !latched && !ctx.estopRequested && !ctx.estopFailed;
   if (banner.hidden) {
     $("#estop-confirm").hidden = true;
     $("#estop-reset").hidden = false;
     return;
   }
   const confirmed = latched && estop.robot_confirmed;
-  setClass(banner, "pending", !confirmed);
+  setClass(banner, "pending", !confirmed && !ctx.estopFailed);
   let text;
-  if (confirmed) {
+  if (ctx.estopFailed && !latched) {
+    text = `E-STOP DID NOT REACH THE SERVER (${ctx.estopFailed}): press again, or use the robot's own emergency stop`;
+  } else if (confirmed) {
     const lag = estop.requested_at && estop.confirmed_at ? ` (${Math.round((estop.confirmed_at - estop.requested_at) * 1000)} ms)` : "";
     text = `E-STOPPED · robot confirmed at ${wallTime(estop.confirmed_at)}${lag}`;
   } else if (latched) {
