@@ -17,6 +17,7 @@ from pathlib import Path
 
 import httpx
 
+from server.serve import stop_process
 from tests.integration.bridge_rig import REPO, STARTUP_TIMEOUT_S, Collector, free_port, wait_until
 
 TOKENS = {"operator": "op-secret-token", "observer": "obs-secret-token", "viewer": "view-secret-token"}
@@ -85,13 +86,7 @@ class ServerProcess:
 
     def stop(self) -> None:
         self.http.close()
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
+        stop_process(self.proc, timeout=10)
 
 
 class SimBridge:
@@ -110,12 +105,7 @@ class SimBridge:
             self.proc.wait()
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                self.kill()
+        stop_process(self.proc)
 
 
 class WsClient:

@@ -18,13 +18,19 @@ from tests.integration.bridge_rig import REPO, wait_until
 pytestmark = pytest.mark.integration
 
 
-def test_demo_prints_urls_runs_a_sim_robot_and_stops_on_ctrl_c(tmp_path):
+def start_demo(db) -> tuple[subprocess.Popen, list[str]]:
+    """`handover-console demo` in a subprocess; its output lines are collected as they come."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "demo", "--port", "0", "--no-open", "--no-scene", "--db", str(tmp_path / "demo.db")],
+        [sys.executable, "-m", "server.cli", "demo", "--port", "0", "--no-open", "--no-scene", "--db", str(db)],
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(raw.decode(errors="replace")) for raw in proc.stdout], daemon=True).start()
+    return proc, lines
+
+
+def test_demo_prints_urls_runs_a_sim_robot_and_stops_on_ctrl_c(tmp_path):
+    proc, lines = start_demo(tmp_path / "demo.db")
     try:
         text = lambda: "".join(lines)  # noqa: E731
         wait_until(lambda: "bridge pid" in text() or proc.poll() is not None, 60, "the demo's URLs", poll=0.05)
@@ -55,12 +61,7 @@ def _zombie(pid: int) -> bool:
 
 
 def test_the_sim_bridge_does_not_outlive_a_killed_demo(tmp_path):
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "demo", "--port", "0", "--no-open", "--no-scene", "--db", str(tmp_path / "d.db")],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(raw.decode(errors="replace")) for raw in proc.stdout], daemon=True).start()
+    proc, lines = start_demo(tmp_path / "d.db")
     try:
         wait_until(lambda: "bridge pid" in "".join(lines) or proc.poll() is not None, 60, "the demo's bridge", poll=0.05)
         bridge_pid = int(re.search(r"bridge pid (\d+)", "".join(lines)).group(1))
