@@ -71,8 +71,9 @@ def serve(settings: Settings, rotate_tokens: bool = False, on_ready: Callable[[o
     runtime = ServerRuntime(settings, rotate_tokens=rotate_tokens)
     runtime.port = sock.getsockname()[1]
     app = create_app(settings, runtime=runtime)
+    # No access log: login URLs and WebSocket URLs carry tokens. No WS compression: on a LAN it costs more than it saves.
     config = uvicorn.Config(app, log_level=settings.log_level.lower(), lifespan="on", ws_ping_interval=None,
-                            ws_per_message_deflate=False)  # loopback/LAN: compression costs more than it saves
+                            ws_per_message_deflate=False, access_log=False)
     server = uvicorn.Server(config)
 
     async def main() -> None:
