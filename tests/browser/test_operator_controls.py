@@ -77,3 +77,17 @@ def test_an_estop_that_cannot_reach_the_server_says_so_and_can_be_pressed_again(
     page.click("#estop-reset")
     page.click("#estop-reset-confirm")
     page.wait_for_selector("#estop-banner", state="hidden")
+
+
+def test_teleop_manual_primitive_by_key_runs_with_the_chosen_otp(pages, server, robot):
+    page = open_console(pages, server, robot)
+    page.click("#mode-switch [data-mode='teleop']")
+    page.wait_for_selector("#proposal-primitive:text('Teleop: you command')")
+    page.keyboard.press("3")
+    assert page.get_attribute("#manual-otp [data-otp='RIGHT']", "aria-checked") == "true"
+    page.keyboard.press("a")  # manual approach
+    state = wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH", what="the manual approach")
+    assert state["otp"] == "RIGHT"
+    decision = query(server, "SELECT action, executed_primitive, executed_otp FROM decisions WHERE session_id = ? ORDER BY id DESC LIMIT 1",
+                     (server.robot(robot)["session_id"],))[0]  # fmt: skip
+    assert tuple(decision) == ("manual", "APPROACH", "RIGHT")

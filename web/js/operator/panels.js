@@ -93,8 +93,10 @@ export function renderEstop(ctx) {
 
 export function renderProposal(ctx) {
   const robot = ctx.state.robots.get(ctx.robotId);
-  const proposal = robot && robot.proposal;
   const pending = pendingProposal(ctx.state, ctx.robotId);
+  const teleop = Boolean(robot && robot.mode === "teleop");
+  // In teleop the operator commands; an old proposal's outcome would only distract.
+  const proposal = teleop && !pending ? null : robot && robot.proposal;
   const card = $("#proposal-card");
   setClass(card, "pending", Boolean(pending));
   setClass(card, "auto", Boolean(pending && pending.mode === "auto"));
@@ -102,7 +104,8 @@ export function renderProposal(ctx) {
     ctx.shownProposalId = proposal.id;
     ctx.selectedOtp = proposal.otp;
   }
-  setText($("#proposal-primitive"), proposal ? LABELS.primitive[proposal.primitive] || proposal.primitive : "no proposal");
+  const idleText = teleop ? "Teleop: you command (manual buttons)" : "no proposal";
+  setText($("#proposal-primitive"), proposal ? LABELS.primitive[proposal.primitive] || proposal.primitive : idleText);
   setText($("#proposal-point"), proposal ? LABELS.decisionPoint[proposal.decision_point] || proposal.decision_point : "");
   setText($("#proposal-otp"), proposal && proposal.otp ? proposal.otp : "–");
   setText($("#proposal-confidence"), proposal ? pct(proposal.confidence) : "–");
