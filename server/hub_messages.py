@@ -6,11 +6,11 @@ from server import study
 from server.api_models import AnnotationIn, AnnotationMsg, AnnotationView, Role, SessionMsg, SessionView, SnapshotMsg
 
 
-def snapshot(runtime, role: Role, client_id: str) -> SnapshotMsg:
+def snapshot(runtime, role: Role, client_id: str, host: str | None = None) -> SnapshotMsg:
     active = runtime.read(lambda s: study.sessions(s, active_only=True))
     ids = [s.id for s in active]
     return SnapshotMsg(
-        role=role, client_id=client_id, config=runtime.config_view(),
+        role=role, client_id=client_id, config=runtime.config_view(host),
         robots=[live.view() for _, live in sorted(runtime.lives.items())], sessions=active,
         episodes=runtime.read(lambda s: study.episodes(s, ids)), annotations=runtime.read(lambda s: study.latest_annotations(s, ids)),
     )  # fmt: skip

@@ -271,7 +271,8 @@ class ServerRuntime:
         started = self.read(lambda s: s.db.execute("SELECT started_at FROM sessions WHERE id = ?", [session_id]).fetchone())
         return max(0.0, time.time() - started[0]) if started else 0.0
 
-    def config_view(self):
+    def config_view(self, host: str | None = None):
+        """`host`: how the browser reached us, so the 3D view's URL works from its side (not 0.0.0.0)."""
         from server.api_models import ConfigView
 
         first = next(iter(self.lives.values()), None)
@@ -280,7 +281,7 @@ class ServerRuntime:
             thresholds = {c: list(self.policies.bundle.thresholds(c)) for c in self.policies.bundle.classifiers}
         scene_url = None
         if self.scene is not None:
-            scene_url = f"http://{self.settings.host}:{self.scene.port}/"
+            scene_url = f"http://{host or self.settings.host}:{self.scene.port}/"
         return ConfigView(
             grace_period_s=self.settings.grace_period_s, proposal_expiry_s=self.settings.proposal_expiry_s,
             max_prediction_age_s=self.settings.max_prediction_age_s, thresholds=thresholds,

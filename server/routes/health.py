@@ -1,6 +1,6 @@
 """Health (no token), who am I, the live configuration, model versions."""
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from server.api_models import ConfigView, ErrorView, HealthView, MeView, ModelView
 from server.deps import AnyRole, RuntimeDep
@@ -20,8 +20,8 @@ async def me(principal: AnyRole) -> MeView:
 
 
 @router.get("/config", response_model=ConfigView, responses=AUTH_ERRORS)
-async def config(runtime: RuntimeDep, principal: AnyRole) -> ConfigView:
-    return runtime.config_view()
+async def config(request: Request, runtime: RuntimeDep, principal: AnyRole) -> ConfigView:
+    return runtime.config_view(request.url.hostname)
 
 
 @router.get("/models", response_model=list[ModelView], responses=AUTH_ERRORS)

@@ -35,7 +35,7 @@ async def websocket_endpoint(websocket: WebSocket, token: str | None = None, cli
         return
     cid = client_id_or_default(client_id, role)
     client = runtime.hub.add(cid, role)
-    runtime.hub.send_to(client, snapshot(runtime, role, cid))
+    runtime.hub.send_to(client, snapshot(runtime, role, cid, websocket.url.hostname))
     sender = asyncio.get_running_loop().create_task(_send_forever(websocket, client))
     try:
         while True:
