@@ -98,6 +98,7 @@ class LabScene:
         self.server = viser.ViserServer(host=host, port=port, label="handover-console lab", verbose=False)
         self.port = self.server.get_port()
         self.host = host
+        self.robot_id: str | None = None  # the robot shown (see update_robot)
         self._lock = threading.Lock()
         self._pending: dict[str, Any] = {}
         self._period = 1.0 / max_rate_hz
@@ -142,16 +143,35 @@ class LabScene:
     # ------------------------------------------------------------- public API
 
     def update_robot(self, state: Any) -> None:
-        """Newest robot state (RobotState, BackendState or a dict with the FACT robot fields)."""
-        self._set_pending("robot", state)
+        """Newest robot state (RobotState, BackendState or a dict with the FACT robot fields).
 
-    def update_participant(self, pose: Any) -> None:
+        The view shows one robot: the first `robot_id` it sees (or the one given to `follow`);
+        states of other robots are ignored.
+        """
+        robot_id = _field(state, "robot_id")
+        if robot_id is not None and self.robot_id is None:
+            self.robot_id = str(robot_id)
+        if self._ours(robot_id):
+            self._set_pending("robot", state)
+
+    def update_participant(self, pose: Any, robot_id: str | None = None) -> None:
         """Newest pose: (25, 4) keypoints (x, y, z in [-1, 1], confidence) or 100 values; None hides it."""
-        self._set_pending("participant", pose)
+        if self._ours(robot_id):
+            self._set_pending("participant", pose)
 
-    def update_otp(self, probabilities: Mapping[Any, float] | None, predicted: Any | None) -> None:
+    def update_otp(self, probabilities: Mapping[Any, float] | None, predicted: Any | None, robot_id: str | None = None) -> None:
         """OTP estimate: targets sized by probability, the predicted one highlighted."""
-        self._set_pending("otp", (probabilities, predicted))
+        if self._ours(robot_id):
+            self._set_pending("otp", (probabilities, predicted))
+
+    def follow(self, robot_id: str) -> None:
+        """Show this robot from now on (its next state moves the Fetch there)."""
+        self.robot_id = robot_id
+        self._path.clear()  # deque.clear is atomic; the flusher only appends
+
+    def _ours(self, robot_id: Any) -> bool:
+        # Updates without a robot id are taken as the followed robot's (one robot per server).
+        return robot_id is None or self.robot_id is None or str(robot_id) == self.robot_id
 
     def flush(self) -> None:
         """Apply whatever is pending now (the flusher thread does this on its own)."""

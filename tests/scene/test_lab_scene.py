@@ -119,3 +119,17 @@ def test_arm_solution_reaches_every_otp_with_fetch_link_lengths(otp: str) -> Non
     assert np.linalg.norm(arm.wrist - arm.elbow) == pytest.approx(FOREARM, abs=1e-3)
     assert np.linalg.norm(arm.gripper - arm.wrist) == pytest.approx(WRIST_TO_GRIPPER, abs=1e-6)
     assert arm.elbow[2] >= arm.shoulder[2] - 1e-6  # elbow up, as the Fetch reaches
+
+
+def test_the_view_follows_one_robot_and_ignores_the_others(scene: LabScene) -> None:
+    scene.update_robot({**_state(0), "robot_id": "fetch1"})
+    scene.flush()
+    where = tuple(scene._robot.position)
+    scene.update_robot({**_state(0), "robot_id": "fetch2", "base_x": -9.0})
+    scene.update_otp({"LEFT": 1.0}, "LEFT", robot_id="fetch2")
+    scene.flush()
+    assert tuple(scene._robot.position) == where and not scene._otp_label.visible
+    scene.follow("fetch2")
+    scene.update_robot({**_state(0), "robot_id": "fetch2", "base_x": -2.0})
+    scene.flush()
+    assert scene._robot.position[0] == pytest.approx(-2.0)
