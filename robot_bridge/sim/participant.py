@@ -196,8 +196,8 @@ class Participant:
                 g[Ch.CRAFT], g[Ch.PITCH], g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.1, -0.25, 0.5 + 0.4 * s, 0.7 * lean
                 g[ext] = 0.12 if carrying else 0.0
             else:
-                g[Ch.CRAFT], g[Ch.PITCH], g[Ch.YAW] = 0.1, 0.1 + 0.35 * s, 0.75 * s
-                g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.7 * s, lean
+                g[Ch.CRAFT], g[Ch.PITCH], g[Ch.YAW] = 0.1, 0.15 + 0.3 * s, 0.4 + 0.45 * s
+                g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.4 + 0.4 * s, lean
                 g[ext] = 0.12 if carrying else 0.0
                 if plan.start_form == "raise" and self._raising(t - start.cue_onset, t - start.ready):
                     g[raise_] = 0.6 + 0.4 * s
@@ -256,8 +256,8 @@ class Participant:
     def _apply_distractor(d: Distractor, g: np.ndarray) -> None:
         a = d.amplitude
         g[Ch.CRAFT] = 0.3
-        if d.kind == "look_around":
-            g[Ch.PITCH], g[Ch.YAW] = 0.3 * a, (0.7 if d.toward_storage else -0.7) * a
+        if d.kind == "look_around":  # a glance while the hands keep working
+            g[Ch.CRAFT], g[Ch.PITCH], g[Ch.YAW] = 0.8, 0.3 * a, (0.7 if d.toward_storage else -0.7) * a
         elif d.kind == "scratch":
             g[Ch[f"SCRATCH_{d.hand}"]], g[Ch.PITCH] = a, 0.0
         elif d.kind == "drink":

@@ -25,7 +25,7 @@ class ParticipantProfile:
     index: int
     code: str  # file-name style id, e.g. "p01"
     handedness: str  # "right" | "left"
-    cue_strength: float  # 0..1 amplitude of their signals (low = subtle cues)
+    cue_strength: float  # 0..1 amplitude of their signals (most 0.65-1: clear; a fifth 0.35-0.65: subtle)
     cue_lead_s: float  # the visible cue starts this long before they are ready (cue latency)
     prep_s: float  # crafting winds down this long before they want the robot
     raise_prob: float  # share of episode-start cues that include a raised hand (else a look only)
@@ -58,9 +58,9 @@ class ParticipantProfile:
             index=index,
             code=f"p{index + 1:02d}",
             handedness="right" if right_handed else "left",
-            cue_strength=float(rng.uniform(0.45, 1.0)),
+            cue_strength=float(rng.uniform(0.65, 1.0) if rng.random() < 0.8 else rng.uniform(0.35, 0.65)),
             cue_lead_s=float(rng.uniform(0.8, 2.3)),
-            prep_s=float(rng.uniform(4.5, 6.5)),
+            prep_s=float(rng.uniform(5.5, 7.5)),
             raise_prob=float(rng.uniform(0.15, 0.85)),
             work_mean_s=float(rng.uniform(80.0, 130.0)),
             transfer_delay_s=float(rng.uniform(-1.5, 1.0)),

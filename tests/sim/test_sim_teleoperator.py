@@ -20,7 +20,7 @@ def _session(minutes: float, style: TeleoperatorStyle | None = None, **changes) 
 
 
 def test_reacts_to_cues_after_a_human_reaction_time():
-    w = _session(10, TeleoperatorStyle(late_prob=0.0, fooled_prob=0.0))
+    w = _session(15, TeleoperatorStyle(late_prob=0.0, fooled_prob=0.0))
     plans = [p for p in w.participant.plans if p.complete.action is not None]
     assert len(plans) >= 4
     delays = [d.action - d.cue_onset for p in plans for d in (p.start, p.transfer, p.complete)]
@@ -30,7 +30,7 @@ def test_reacts_to_cues_after_a_human_reaction_time():
 
 
 def test_learns_a_participant_who_always_wants_robot_left():
-    w = _session(14, TeleoperatorStyle(otp_error_prob=0.0), pref_start=0.9, pref_final=0.9)
+    w = _session(20, TeleoperatorStyle(otp_error_prob=0.0), pref_start=0.9, pref_final=0.9)
     used = [o.otp_used for o in w.outcomes]
     assert len(used) >= 5
     assert all(o is Otp.LEFT for o in used)  # the offered hand shows the side clearly at the reach
