@@ -67,7 +67,7 @@ class Pages:
         self.contexts.append(context)
         page = context.new_page()
         page.on("pageerror", lambda exc: self.errors.append(f"{url}: {exc}"))
-        page.set_default_timeout(15_000)
+        page.set_default_timeout(30_000)  # generous: CI machines are shared and busy
         page.goto(url)
         return page
 

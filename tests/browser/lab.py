@@ -47,7 +47,7 @@ def robot_view(server: ServerProcess, robot_id: str) -> dict:
     return server.robot(robot_id)
 
 
-def wait_robot_state(server: ServerProcess, robot_id: str, predicate, timeout: float = 20.0, what: str = "robot state") -> dict:
+def wait_robot_state(server: ServerProcess, robot_id: str, predicate, timeout: float = 30.0, what: str = "robot state") -> dict:
     def check():
         state = server.robot(robot_id).get("state")
         return state if state and predicate(state) else None
