@@ -28,8 +28,15 @@ def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
     console.select_option("#condition", "assist")
     console.click("#session-form button[type=submit]")
     console.wait_for_selector("#hdr-participant:text('P07')")
-    console.click("#stage-buttons [data-stage='Assembly']")
+    console.click("#stage-next")  # Preparation
+    console.wait_for_selector("#hdr-stage:text('Preparation')")
+    console.click("#stage-buttons [data-stage='Questionnaire']")
+    console.wait_for_selector("#hdr-stage:text('Questionnaire')")
+    console.wait_for_selector("#stage-next:text('Next: Assembly')")
+    console.click("#stage-next")
     console.wait_for_selector("#hdr-stage:text('Assembly')")
+    stages = [r["name"] for r in query(server, "SELECT name FROM stages WHERE session_id = ? ORDER BY id", (server.robot(ROBOT)["session_id"],))]
+    assert stages == ["Preparation", "Questionnaire", "Assembly"]
     session_id = server.robot(ROBOT)["session_id"]
 
     # An episode starts when the approved approach sets off.

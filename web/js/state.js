@@ -129,7 +129,9 @@ export function applyMessage(state, msg) {
     }
     case "proposal": {
       const proposal = msg.proposal;
+      state.proposals.delete(proposal.id); // re-insert: the Map stays ordered oldest -> newest
       state.proposals.set(proposal.id, proposal);
+      if (state.proposals.size > MAX_LIST) state.proposals.delete(state.proposals.keys().next().value);
       const robot = state.robots.get(proposal.robot_id);
       // The card shows the newest pending proposal, or the last one with its outcome.
       if (robot && (proposal.status === "pending" || !robot.proposal || robot.proposal.id === proposal.id)) {

@@ -4,6 +4,15 @@ import { $, annotationSummary, clock, h, replaceChildren, seconds, setText } fro
 import { annotationOf, episodesOfSession, sessionOfRobot, sessionTime } from "../state.js";
 
 const MAX_ROWS = 60;
+const TASK_STAGES = ["Preparation", "Assembly", "Painting"];
+
+// The task stage after the last one begun (a questionnaire pause sits between tasks).
+export function nextStage(session) {
+  const tasks = (session ? session.stages : []).filter((s) => s.kind === "task" && TASK_STAGES.includes(s.name));
+  if (!tasks.length) return TASK_STAGES[0];
+  const i = TASK_STAGES.indexOf(tasks[tasks.length - 1].name);
+  return i + 1 < TASK_STAGES.length ? TASK_STAGES[i + 1] : null;
+}
 
 export function renderEpisodes(ctx) {
   const session = sessionOfRobot(ctx.state, ctx.robotId);
@@ -57,6 +66,10 @@ export function renderSession(ctx) {
     button.disabled = !operator;
   }
   $("#session-end").disabled = !operator;
+  const next = nextStage(session);
+  const nextButton = $("#stage-next");
+  setText(nextButton, next ? `Next: ${next}` : "Last stage");
+  nextButton.disabled = !operator || !next;
 }
 
 // Session form and stage buttons; "End session" asks once more on the button itself.
@@ -73,6 +86,11 @@ export function wireSession(ctx, actions) {
       if (session) actions.setStage(session.id, button.dataset.stage);
     });
   }
+  $("#stage-next").addEventListener("click", () => {
+    const session = sessionOfRobot(ctx.state, ctx.robotId);
+    const next = nextStage(session);
+    if (session && next) actions.setStage(session.id, next);
+  });
   const end = $("#session-end");
   let armedUntil = 0;
   end.addEventListener("click", () => {
