@@ -99,6 +99,7 @@ class LabScene:
         self.port = self.server.get_port()
         self.host = host
         self.robot_id: str | None = None  # the robot shown (see update_robot)
+        self._last_robot_key: tuple | None = None
         self._lock = threading.Lock()
         self._pending: dict[str, Any] = {}
         self._period = 1.0 / max_rate_hz
@@ -272,11 +273,17 @@ class LabScene:
         if len(gripper) != 7 or len(goal) != 7:
             raise ValueError("gripper and handover_goal need 7 values (x, y, z, qx, qy, qz, qw)")
         lift = _field(state, "torso_lift", None)
+        status = self._status_text(state)
+        # A robot waiting at a desk sends the same pose for minutes: skip re-solving the arm.
+        key = (x, y, theta, gripper, goal, lift, status)
+        if key == self._last_robot_key:
+            return
+        self._last_robot_key = key
         arm = solve_arm(gripper, np.array(goal[:3]), torso_lift=lift if lift is not None else 0.10)  # type: ignore[arg-type]
         self.fetch.update(arm)
         self._goal.position = tuple(goal[:3])
         self._goal.wxyz = tuple(quat_wxyz_from_xyzw(goal[3:]))
-        self._status.text = self._status_text(state)
+        self._status.text = status
         if track:
             self._extend_path(np.array([x, y, 0.02]))
 
