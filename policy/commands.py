@@ -20,7 +20,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.add_argument("--preset", choices=("fast", "paper"), default="fast")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--parent", metavar="VERSION", help="version id of the bundle this one derives from")
-    train.add_argument("--cv-json", type=Path, metavar="FILE", help="a `cv --json` report to record in the manifest")
+    train.add_argument(
+        "--cv-json", type=Path, action="append", metavar="FILE",
+        help="`cv --json` report(s) to record in the manifest (repeatable, merged); read when the bundle is "
+        "written, so the CV may still be running while training starts",
+    )
     train.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     train.add_argument("--quiet", action="store_true", help="no progress bars")
     train.set_defaults(func=run_train)
@@ -62,23 +66,44 @@ def run_train(args: argparse.Namespace) -> int:
 
     if args.out.exists() and any(args.out.iterdir()):
         raise _error("train", f"{args.out} already exists and is not empty (bundles are immutable; pick a new folder)")
-    cv_metrics = None
-    if args.cv_json is not None:
-        try:
-            cv_metrics = json.loads(args.cv_json.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise _error("train", f"--cv-json {args.cv_json}: {exc}") from None
+    for path in args.cv_json or []:
+        if not path.parent.is_dir():
+            raise _error("train", f"--cv-json {path}: folder {path.parent} does not exist")
     data = _load("train", args.data, args.quiet)
     try:
         bundle = train_bundle(
             data, args.out, preset_named(args.preset), args.seed,
-            parent_version=args.parent, cv_metrics=cv_metrics, command=_command_line(), progress=not args.quiet,
+            parent_version=args.parent, cv_metrics=lambda: _read_cv_reports(args.cv_json), command=_command_line(),
+            progress=not args.quiet,
             threads=args.threads,
         )
     except (BundleError, ValueError) as exc:
         raise _error("train", str(exc)) from None
     print(f"wrote model bundle {bundle.version} to {args.out}")
     return 0
+
+
+def _read_cv_reports(paths: list[Path] | None, wait_s: float = 3600.0) -> dict | None:
+    """Merge the CV reports, waiting (with a message) for any that a running `cv` has not written yet."""
+    import time
+
+    from policy.report import merge_reports
+
+    if not paths:
+        return None
+    deadline = time.monotonic() + wait_s
+    for path in paths:
+        if not path.exists():
+            print(f"training done; waiting for CV report {path}", file=sys.stderr)
+            while not path.exists():
+                if time.monotonic() > deadline:
+                    raise _error("train", f"--cv-json {path}: not written within {wait_s:.0f} s")
+                time.sleep(5)
+            time.sleep(2)  # let the writer finish the file
+    try:
+        return merge_reports([json.loads(p.read_text()) for p in paths])
+    except (OSError, json.JSONDecodeError, ValueError) as exc:
+        raise _error("train", f"--cv-json: {exc}") from None
 
 
 def run_cv(args: argparse.Namespace) -> int:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -22,7 +22,7 @@ def train_bundle(
     *,
     classifiers: Sequence[str] = CLASSIFIERS,
     parent_version: str | None = None,
-    cv_metrics: dict | None = None,
+    cv_metrics: dict | Callable[[], dict | None] | None = None,
     command: str | None = None,
     progress: bool = True,
     threads: int | None = None,
@@ -51,6 +51,6 @@ def train_bundle(
         training_samples=samples,
         epochs=epochs,
         parent_version=parent_version,
-        cv_metrics=cv_metrics,
+        cv_metrics=cv_metrics() if callable(cv_metrics) else cv_metrics,
         command=command,
     )

@@ -71,6 +71,19 @@ def report_json(results: Sequence[CvResult]) -> dict:
     return out
 
 
+def merge_reports(reports: Sequence[dict]) -> dict:
+    """One report from several `report_json` outputs of the same data and preset (e.g. one per scheme)."""
+    if not reports:
+        raise ValueError("no CV reports to merge")
+    merged = json.loads(json.dumps(reports[0]))
+    for other in reports[1:]:
+        if other.get("data_fingerprint") != merged.get("data_fingerprint") or other.get("preset") != merged.get("preset"):
+            raise ValueError("CV reports disagree on data fingerprint or preset; they cannot be merged")
+        for key in CLASSIFIERS + ("otp_by_episode_fifth", "seconds"):
+            merged.setdefault(key, {}).update(other.get(key, {}))
+    return merged
+
+
 def report_markdown(results: Sequence[CvResult], command: str | None = None) -> str:
     by_scheme = {r.scheme: r for r in results}
     schemes = [s for s in SCHEME_ORDER if s in by_scheme]
