@@ -15,6 +15,7 @@ import logging
 import math
 import time
 import uuid
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -78,6 +79,7 @@ class LiveSession:
         self._last_pose_t = -math.inf
         self._sent_state_at = self._sent_pose_at = 0.0
         self._auto_task: asyncio.Task | None = None
+        self._claimed: set[str] = set()  # proposals whose command is being recorded and sent
 
     # ------------------------------------------------------------ session binding
 
@@ -290,12 +292,12 @@ class LiveSession:
         """Stop the policy: a pending proposal is vetoed; a running one is held."""
         await self._command_rights(client_id)
         p = self.proposal
-        if p is not None and p.status == ProposalStatus.PENDING:
+        if p is not None and p.status == ProposalStatus.PENDING and p.id not in self._claimed:
             decision_id = await self._resolve_durably(p, ProposalStatus.VETOED, self._decision(client_id, "veto", p))
             self.cooldown_until = time.time() + self.settings.reject_cooldown_s
             return ActionResult(decision_id=decision_id, detail="vetoed before execution")
         moving = self.state is not None and self.state.primitive is not None and not self.state.held
-        if p is None and not moving:
+        if p is None and not moving and self.running_command is None:
             raise ActionError(409, f"robot {self.robot_id}: nothing to veto (no proposal, no running primitive)")
         result = await self._issue(Control.HOLD, None, self._decision(client_id, "veto", p),
                                    proposal_status=ProposalStatus.VETOED if p else None)  # fmt: skip
@@ -357,6 +359,8 @@ class LiveSession:
             raise ActionError(409, f"proposal {proposal_id} is not the current proposal of robot {self.robot_id}")
         if p.status != ProposalStatus.PENDING:
             raise ActionError(409, f"proposal {proposal_id} is {p.status.value}, not pending")
+        if p.id in self._claimed:
+            raise ActionError(409, f"proposal {proposal_id} is already being executed")
         return p
 
     async def _auto_execute(self, proposal_id: str) -> None:
@@ -378,7 +382,24 @@ class LiveSession:
         if self.state is None or decision_point(self.state) != p.decision_point:
             raise ActionError(409, f"robot {self.robot_id} is no longer at {p.decision_point.value}")
         decision = self._decision(actor, action, p, p.primitive, otp)
-        result = await self._issue(p.primitive, otp, decision, proposal_status=ProposalStatus.APPROVED)
+        if p.id in self._claimed:
+            raise ActionError(409, f"proposal {p.id} is already being executed")
+        auto = actor == "policy"
+
+        def still_current() -> str | None:  # others may act while the decision is being written
+            q = self.proposal
+            if q is None or q.id != p.id or q.status != ProposalStatus.PENDING:
+                return f"proposal {p.id} was resolved meanwhile"
+            if auto and self.mode != Mode.AUTO:
+                return f"mode changed to {self.mode.value} before the auto execution"
+            return None
+
+        self._claimed.add(p.id)  # from here a veto holds the primitive instead of cancelling the proposal
+        try:
+            result = await self._issue(p.primitive, otp, decision, proposal_status=ProposalStatus.APPROVED,
+                                       guard=still_current)  # fmt: skip
+        finally:
+            self._claimed.discard(p.id)
         self.running_command = result.command_id
         return result
 
@@ -400,14 +421,14 @@ class LiveSession:
 
     async def _resolve_durably(self, p: ProposalView, status: ProposalStatus, decision: rec.DecisionRow) -> int | None:
         now = time.time()
+        if self.proposal is not None and self.proposal.id == p.id:
+            self.proposal = None  # at once: nothing may execute it while the decision is written
 
         def write(store):
             store.conn.execute(rec.UPDATE_PROPOSAL, [status.value, now, p.id])
             return rec.insert_decision(store, decision, now)
 
         decision_id = await self.recorder.durable(write) if self.session_id is not None else None
-        if self.proposal is not None and self.proposal.id == p.id:
-            self.proposal = None
         self.hub.publish(ProposalMsg(proposal=p.model_copy(update={"status": status, "resolved_at": now})))
         self._publish_decision(decision, decision_id, now)
         self._publish_robot()
@@ -431,7 +452,9 @@ class LiveSession:
         )  # fmt: skip
 
     async def _issue(self, action: Primitive | Control, otp: Otp | None, decision: rec.DecisionRow,
-                     proposal_status: ProposalStatus | None = None, event: tuple[str, dict] | None = None) -> ActionResult:  # fmt: skip
+                     proposal_status: ProposalStatus | None = None, event: tuple[str, dict] | None = None,
+                     guard: Callable[[], str | None] | None = None) -> ActionResult:  # fmt: skip
+        """Record, then send - unless the e-stop latched or `guard` gives a reason while the record was written."""
         safety = action in (Control.ESTOP, Control.RESET)
         if self.estop.latched and not safety:
             raise ActionError(409, f"robot {self.robot_id} is e-stopped: reset the e-stop first")
@@ -448,16 +471,20 @@ class LiveSession:
                 rec.insert_event(store, self.session_id, self.robot_id, decision.time_s, event[0],
                                  {**event[1], "command_id": command.command_id})  # fmt: skip
 
-        def still_allowed(command: Command) -> bool:  # an e-stop may have arrived while we were writing
-            if self.estop.latched and not safety:
-                self.record_event("command_withheld", {"command_id": command.command_id, "reason": "e-stop latched"})
+        withheld: list[str] = []
+
+        def still_allowed(command: Command) -> bool:  # an e-stop, veto or mode switch may have come meanwhile
+            reason = "e-stop latched" if self.estop.latched and not safety else (guard() if guard else None)
+            if reason:
+                withheld.append(reason)
+                self.record_event("command_withheld", {"command_id": command.command_id, "reason": reason})
                 return False
             return True
 
         command, decision_id, now, sent = await self.commands.record_then_send(
             action, otp, decision, self.session_id, extra_writes, still_allowed)  # fmt: skip
         if not sent:
-            raise ActionError(409, f"robot {self.robot_id} was e-stopped: command withheld")
+            raise ActionError(409, f"robot {self.robot_id}: command withheld ({withheld[0]})")
         if proposal_status is not None and self.proposal is not None and self.proposal.id == decision.proposal_id:
             self.proposal = self.proposal.model_copy(update={"status": proposal_status, "resolved_at": now})
             self.hub.publish(ProposalMsg(proposal=self.proposal))

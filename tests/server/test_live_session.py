@@ -252,3 +252,41 @@ def test_thresholds_change_live_and_are_recorded_with_each_prediction(rig):
     assert rig.live.proposal is None
     assert rows(rig, "SELECT DISTINCT thresholds FROM predictions WHERE classifier = 'episode_start'") == [("[0.95,0.05]",)]
     assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'policy'") == [(1,)]
+
+
+def test_concurrent_actions_while_a_command_is_being_written(rig):
+    """A veto during the auto execution's durable write holds the primitive; a double press sends once;
+    a mode switch during the write withholds the command."""
+
+    async def auto_execution_in_flight():
+        rig.feed(6, **AT_STORAGE)
+        p = rig.live.proposal
+        task = asyncio.create_task(rig.live._execute(p, "policy", "auto_execute", p.otp))
+        await asyncio.sleep(0)  # now waiting for its durable write
+        return task
+
+    async def scenario():
+        rig.live.mode = Mode.AUTO
+        task = await auto_execution_in_flight()
+        await rig.live.veto("tab1")
+        await task
+        assert rig.link.names() == ["APPROACH", "HOLD"]
+        rig.live.running_command = None
+        rig.feed(1, **AT_STORAGE)
+        rig.live.mode = Mode.ASSIST
+        rig.feed(6, **AT_STORAGE)
+        q = rig.live.proposal
+        both = await asyncio.gather(rig.live.approve("tab1", q.id), rig.live.approve("tab1", q.id), return_exceptions=True)
+        assert sum(isinstance(r, ActionError) for r in both) == 1 and rig.link.names()[-1] == "APPROACH"
+        rig.live.running_command = rig.live.proposal = None
+        rig.live.mode = Mode.AUTO
+        task = await auto_execution_in_flight()
+        await rig.live.set_mode("tab1", Mode.TELEOP)
+        with pytest.raises(ActionError) as err:
+            await task
+        return err.value
+
+    error = asyncio.run(scenario())
+    assert "withheld" in error.detail
+    assert rig.link.names() == ["APPROACH", "HOLD", "APPROACH"]
+    assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'command_withheld'") == [(1,)]

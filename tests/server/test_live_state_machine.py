@@ -92,7 +92,7 @@ class LiveSessionMachine(RuleBasedStateMachine):
     @rule(later=st.floats(0.0, 1.0))
     def time_passes(self, later):
         self.live.tick(time.time() + later)
-        self._run(asyncio.sleep(0.001))  # let an auto execution task run
+        self._run(asyncio.sleep(0))  # an auto execution starts and waits on its write: later rules interleave with it
 
     # ------------------------------------------------------------ operators
 
