@@ -118,11 +118,12 @@ def test_estop_is_confirmed_by_the_robot_fast_and_latches(server, robot, ws):
     assert r.status_code == 200, r.text
     command_id = r.json()["command_id"]
     ack = ws.wait(lambda m: m["type"] == "command" and m["command"]["command_id"] == command_id and m["command"]["acked"],
-                  timeout=2, what="the robot's e-stop acknowledgement")
+                  timeout=3, what="the robot's e-stop acknowledgement")
     latency = ack["_received"] - start
     print(f"BENCH estop_api_to_ack_ms {latency * 1000:.1f} ms")
-    assert latency < 0.5
-    assert server.robot(robot_id)["estop"] == {**server.robot(robot_id)["estop"], "latched": True, "robot_confirmed": True}
+    assert latency < 0.5, f"e-stop took {latency:.3f} s from the API call to the robot's ack"
+    estop = server.robot(robot_id)["estop"]
+    assert (estop["latched"], estop["robot_confirmed"], estop["by"]) == (True, True, "another-tab"), estop
     refused = server.post(f"/api/robots/{robot_id}/control", {"control": "RESUME"})
     assert refused.status_code == 409 and "e-stopped" in refused.json()["detail"]
     assert server.post(f"/api/robots/{robot_id}/estop/reset").status_code == 200
