@@ -73,7 +73,12 @@ def sample_lab(rng: np.random.Generator) -> LabLayout:
 
 
 class SimWorld:
-    """One simulated session. `auto_storage_exchange`: the experimenter's AP4 runs by itself after a retract."""
+    """One simulated session.
+
+    `auto_storage_exchange`: the experimenter's AP4 starts by itself when a retract
+    ends (as in the published system); with False the robot waits at the storage
+    desk for an explicit STORAGE_EXCHANGE.
+    """
 
     def __init__(self, profile: ParticipantProfile, seed: int, auto_storage_exchange: bool = True):
         self.profile = profile
@@ -102,8 +107,6 @@ class SimWorld:
             raise SimRefusal(f"{fetch.running.primitive.value} is still {what}: hold, reverse or let it finish first")
         if fetch.phase not in _ALLOWED[primitive]:
             raise SimRefusal(f"{primitive.value} needs the robot {_WHERE[primitive]}; it is {fetch.phase.value}")
-        if primitive is Primitive.STORAGE_EXCHANGE and self.auto_storage_exchange:
-            raise SimRefusal("the experimenter runs STORAGE_EXCHANGE by itself in this world")
         if otp is not None and primitive in (Primitive.APPROACH, Primitive.REACH):
             self.otp = otp
         exchange = None
