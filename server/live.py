@@ -80,6 +80,7 @@ class LiveSession:
         self._sent_state_at = self._sent_pose_at = 0.0
         self._auto_task: asyncio.Task | None = None
         self._claimed: set[str] = set()  # proposals whose command is being recorded and sent
+        self._reset_robot_time = 0.0  # robot clock when it accepted our last RESET
 
     # ------------------------------------------------------------ session binding
 
@@ -119,7 +120,8 @@ class LiveSession:
     def on_state(self, state: RobotState) -> None:
         now = time.time()
         self.state, self.state_received_at = state, now
-        if state.estopped and not (self.estop.latched and self.estop.robot_confirmed):
+        stale = state.stamp <= self._reset_robot_time  # sent before the robot handled our RESET
+        if state.estopped and not stale and not (self.estop.latched and self.estop.robot_confirmed):
             if not self.estop.latched:  # e-stopped before we knew (server restart, another server): latch too
                 self.estop.request("robot")
                 self._resolve_proposal(ProposalStatus.SUPERSEDED)
@@ -167,6 +169,7 @@ class LiveSession:
             self._publish_robot()
         elif view.name == Control.RESET.value and ack.accepted:
             self.estop.clear()
+            self._reset_robot_time = ack.received_at
             self.record_event("estop_reset", {"command_id": ack.command_id})
             self._publish_robot()
         elif not ack.accepted:

@@ -12,7 +12,7 @@ from policy.fact_schema import BaseStatus, Otp, Status
 from robot_bridge.primitives import Control, DecisionPoint, Primitive
 from server.api_models import Mode, ProposalStatus
 from server.control import ActionError
-from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, HOLDING_OUT, Rig, make_settings
+from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, HOLDING_OUT, Rig, make_settings, state
 
 
 @pytest.fixture
@@ -290,3 +290,18 @@ def test_concurrent_actions_while_a_command_is_being_written(rig):
     assert "withheld" in error.detail
     assert rig.link.names() == ["APPROACH", "HOLD", "APPROACH"]
     assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'command_withheld'") == [(1,)]
+
+
+def test_a_state_sent_before_the_reset_does_not_latch_again(rig):
+    async def scenario():
+        await rig.live.estop_now("tab1")
+        rig.link.ack()
+        before_reset = time.time()
+        await rig.live.reset_estop("tab1")
+        rig.link.ack()  # the robot handled RESET (its clock: now)
+        assert not rig.live.estop.latched
+        old = state(99, estopped=True, **AT_STORAGE).model_copy(update={"stamp": before_reset})
+        rig.live.on_state(old)  # published before the RESET, delivered after its ack
+        assert not rig.live.estop.latched
+
+    asyncio.run(scenario())
