@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
@@ -186,3 +187,25 @@ def test_estop_halts_and_latches_until_reset():
     assert w.robot().base_x == x  # reset alone does not move the robot
     w.resume()
     run_until(w, lambda: w.phase is Phase.AT_PARTICIPANT, limit_s=10)
+
+
+def test_random_commands_never_break_the_world():
+    """Whatever an operator sends, in any order, only SimRefusal comes back and the robot stays in the lab."""
+    rng = np.random.default_rng(11)
+    w = world()
+    actions = [*(lambda p=p: w.start_primitive(p, Otp(rng.choice([o.value for o in Otp]))) for p in Primitive),
+               w.hold, w.resume, w.reverse, w.stop, w.reset]
+    refused, xs = 0, []
+    for _ in range(3000):
+        if rng.random() < 0.15:
+            try:
+                actions[int(rng.integers(len(actions)))]()
+            except SimRefusal:
+                refused += 1
+        w.step(float(rng.choice([0.02, 0.1, 0.5])))
+        r = w.robot()
+        assert -2.5 < r.base_x <= 0.0 and 0.0 <= r.progress <= 1.0
+        assert 0.25 <= r.gripper[0] <= 0.9
+        assert w.pose().shape == (25, 4)
+        xs.append(r.base_x)
+    assert refused > 0 and max(xs) - min(xs) > 0.5  # some commands were refused, others moved it
