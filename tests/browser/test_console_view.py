@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from tests.browser.lab import operator_url, start_robot, start_server, wait_robot_state
+from tests.browser.lab import open_console, start_robot, start_server, wait_robot_state
 from tests.integration.bridge_rig import wait_until
 
 ROBOT = "b-viewed"
@@ -65,8 +65,11 @@ def shot_until_rendered(page, selector: str, timeout: float = 60.0) -> np.ndarra
 
 
 def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot_dir):
-    console = pages.open(operator_url(server, ROBOT))
-    console.wait_for_selector("#lease-text:text('You have control')")
+    console = open_console(pages, server, ROBOT)
+    console.fill("#participant-code", "P07")
+    console.click("#session-form button[type=submit]")
+    console.wait_for_selector("#hdr-participant:text('P07')")
+    console.click("#stage-buttons [data-stage='Assembly']")
     console.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
     console.wait_for_function("document.querySelector('#scene').src.startsWith('http')")
     dismiss_viser_notice(console.frame_locator("#scene"))
@@ -90,9 +93,15 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     assert changed.mean() > 0.002, f"only {changed.mean():.4%} of the view changed when the robot moved"
     bright = (at_storage.min(axis=2) > 165) & (at_storage.max(axis=2) - at_storage.min(axis=2) < 30)
     assert (bright & changed).sum() > 150, "no white Fetch body where the robot was"
+    # The observer's label arrives in the episode list (posted as the observer page would).
+    session_id = server.robot(ROBOT)["session_id"]
+    label = {"quality": "GOOD", "handover_type": "ROBOT TO HUMAN", "notes": "smooth approach"}
+    assert server.post(f"/api/sessions/{session_id}/episodes/0/annotations", label, role="observer").status_code == 201
+    console.wait_for_selector("#episode-rows tr[data-episode='0'] .badge.GOOD")
+    console.keyboard.press("1")  # the operator is about to change the reach to LEFT
     console.screenshot(path=str(screenshot_dir / "console.png"), full_page=True)
 
-    console.keyboard.press("Enter")  # reach, at the proposed OTP
+    console.keyboard.press("Enter")  # reach, at LEFT
     wait_robot_state(server, ROBOT, lambda s: s["arm_status"] == "REACHING" and s["progress"] > 0.6, timeout=30, what="the arm reaching")
     time.sleep(1.0)
     reaching = shot_until_rendered(console, "#scene")
