@@ -264,6 +264,7 @@ def run_session(
                 elif go and operator is not None and operator.pending is None:
                     operator.propose(point, otp, t)
                     actions["proposals"] += 1
+                    latched_go = None  # a remembered call makes one proposal; a "not now" is not re-asked
         if operator is not None:
             answer = operator.step(t, point)
             if answer is not None:
