@@ -26,9 +26,14 @@ VIEWPORT = {"width": 1600, "height": 1000}
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     here = Path(__file__).parent
-    for item in items:
-        if here in Path(item.fspath).parents:
-            item.add_marker(pytest.mark.browser)
+    in_browser = [here in Path(item.fspath).parents for item in items]
+    browser_items = [item for item, is_browser in zip(items, in_browser) if is_browser]
+    for item in browser_items:
+        item.add_marker(pytest.mark.browser)
+    # Sync Playwright keeps an asyncio loop running on the main thread until the
+    # session-scoped browser closes; any later test calling asyncio.run() would
+    # fail, so the browser tests run last.
+    items[:] = [item for item, is_browser in zip(items, in_browser) if not is_browser] + browser_items
 
 
 def _skip_reason() -> str | None:
