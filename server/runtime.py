@@ -132,7 +132,9 @@ class ServerRuntime:
             log.warning("3D scene not available (server/scene.py missing)")
             return
         try:
-            self.scene = LabScene(host=self.settings.host, port=self.settings.scene_port)
+            self.scene = LabScene(
+                host=self.settings.host, port=self.settings.scene_port, urdf_path=self.settings.scene_urdf_path
+            )
         except Exception:
             log.exception("3D scene failed to start; continuing without it")
 

@@ -70,6 +70,7 @@ class Settings(BaseModel):
     ws_pose_hz: float = Field(15.0, ge=1, le=60)
     scene_enabled: bool = True
     scene_port: int = Field(0, ge=0, le=65535)
+    scene_urdf_path: Path | None = None  # a Fetch URDF (e.g. ROS fetch_description) for real meshes; needs yourdfpy
     log_level: str = "INFO"
 
     @field_validator("zenoh_connect", "zenoh_listen")
