@@ -269,8 +269,14 @@ def fact_csv_bytes(session: FactSession, header: HeaderStyle | str = HeaderStyle
     term = session.line_terminator
     if len(session) == 0:
         return (header_line + term).encode()
-    rows = pc.binary_join_element_wise(*columns, ",").to_pylist()
-    return (header_line + term + term.join(rows) + term).encode()
+    # Join each row and append its line terminator in Arrow; the string array's
+    # value buffer is then the file body, with no Python string per row.
+    joined = pc.binary_join_element_wise(*columns, ",")
+    rows = pc.binary_join_element_wise(joined, pa.scalar(term), "")
+    offset_type = np.int64 if pa.types.is_large_string(rows.type) else np.int32
+    offsets = np.frombuffer(rows.buffers()[1], offset_type)[rows.offset : rows.offset + len(rows) + 1]
+    body = memoryview(rows.buffers()[2])[offsets[0] : offsets[-1]]
+    return (header_line + term).encode() + bytes(body)
 
 
 def _text_columns(session: FactSession) -> list[pa.Array]:
