@@ -9,7 +9,9 @@ from tests.browser.lab import moved_since, open_console, operator_url, query, st
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    server = start_server(tmp_path_factory.mktemp("controls"), grace_period_s=6.0)
+    # A long grace period and reject cooldown: on a slow machine the auto proposal must
+    # not execute before the veto lands, nor be replaced before the page shows "vetoed".
+    server = start_server(tmp_path_factory.mktemp("controls"), grace_period_s=10.0, reject_cooldown_s=5.0)
     yield server
     server.stop()
 
