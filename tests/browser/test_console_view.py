@@ -58,6 +58,13 @@ def shot(page, selector: str) -> np.ndarray:
     return pixels(page.screenshot(clip=box, timeout=30_000))
 
 
+def pixel_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pixels that differ between two shots of the view, over the area both cover
+    (the view's box can shift by a few pixels when the panels below it reflow)."""
+    h, w = min(a.shape[0], b.shape[0]), min(a.shape[1], b.shape[1])
+    return np.abs(a[:h, :w] - b[:h, :w]).sum(axis=2) > 60
+
+
 def shot_until_rendered(page, selector: str, timeout: float = 60.0) -> np.ndarray:
     images = []
     wait_until(lambda: is_rendered(images.append(shot(page, selector)) or images[-1]), timeout, "a rendered 3D view", poll=0.5)
@@ -89,9 +96,10 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
 
     # The robot drove ~1.5 m: pixels changed where it was and where it is now, and the
     # changed area holds the Fetch's white shell (bright, unsaturated pixels).
-    changed = np.abs(at_storage - at_participant).sum(axis=2) > 60
+    changed = pixel_change(at_storage, at_participant)
     assert changed.mean() > 0.002, f"only {changed.mean():.4%} of the view changed when the robot moved"
-    bright = (at_storage.min(axis=2) > 165) & (at_storage.max(axis=2) - at_storage.min(axis=2) < 30)
+    shell = at_storage[: changed.shape[0], : changed.shape[1]]
+    bright = (shell.min(axis=2) > 165) & (shell.max(axis=2) - shell.min(axis=2) < 30)
     assert (bright & changed).sum() > 150, "no white Fetch body where the robot was"
     # The observer's label arrives in the episode list (posted as the observer page would).
     session_id = server.robot(ROBOT)["session_id"]
@@ -105,7 +113,7 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     wait_robot_state(server, ROBOT, lambda s: s["arm_status"] == "REACHING" and s["progress"] > 0.6, timeout=30, what="the arm reaching")
     time.sleep(1.0)
     reaching = shot_until_rendered(console, "#scene")
-    arm_moved = np.abs(reaching - at_participant).sum(axis=2) > 60
+    arm_moved = pixel_change(reaching, at_participant)
     assert arm_moved.mean() > 0.0005, "the arm did not move in the view"
     PIL.fromarray(reaching.astype(np.uint8)).save(screenshot_dir / "scene.png")
 
