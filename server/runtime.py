@@ -141,15 +141,18 @@ class ServerRuntime:
             log.exception("3D scene failed to start; continuing without it")
 
     def _register_model(self) -> None:
+        from server.training_data import register_model
+
         assert self.policies is not None
-        version, path = self.policies.model_version, str(self.policies.model_path or "")
-        manifest = self.policies.bundle.manifest.model_dump_json() if self.policies.bundle is not None else "{}"
-        fingerprint = ""
-        if self.policies.bundle is not None:
-            fingerprint = str(self.policies.bundle.manifest.training_data.get("fingerprint", ""))
+        bundle = self.policies.bundle
+        if bundle is not None:
+            registered = self.recorder.durable_future(lambda store: register_model(store, bundle))
+            registered.add_done_callback(_log_failure("registering the start-up model"))
+            return
+        # The scripted policy has no bundle, but its predictions still name a version.
         self.recorder.telemetry(
-            "INSERT OR IGNORE INTO models (version, path, fingerprint, manifest, created_at) VALUES (?, ?, ?, ?, ?)",
-            (version, path, fingerprint, manifest, time.time()),
+            "INSERT OR IGNORE INTO models (version, path, fingerprint, manifest, created_at) VALUES (?, '', '', '{}', ?)",
+            (self.policies.model_version, time.time()),
         )
 
     # ------------------------------------------------------------ robots
@@ -326,3 +329,13 @@ def _quietly(fn: Callable[[], object]) -> None:
         fn()
     except Exception:
         log.debug("cleanup step failed", exc_info=True)
+
+
+def _log_failure(what: str) -> Callable[[object], None]:
+    """A Future callback that logs the future's exception, so a failed background write is never silent."""
+
+    def check(future) -> None:
+        if future.exception() is not None:
+            log.error("%s failed: %s", what, future.exception())
+
+    return check
