@@ -1,4 +1,4 @@
-"""`handover-console train` and `handover-console cv`: thin layers over policy.fit and policy.cv."""
+"""`handover-console train`, `cv` and `cv-compare`: thin layers over policy.fit, policy.cv and policy.report_compare."""
 
 from __future__ import annotations
 
@@ -48,6 +48,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cv.add_argument("--report", type=Path, metavar="FILE.md")
     cv.add_argument("--quiet", action="store_true", help="no progress bars")
     cv.set_defaults(func=run_cv)
+
+    compare = subparsers.add_parser("cv-compare", help="how close one preset's CV accuracy is to another's, fold by fold")
+    compare.add_argument("reports", nargs="+", type=Path, metavar="REPORT.json", help="`cv --json` files (any schemes)")
+    compare.add_argument("--reference", default="paper", help="the preset the others are compared to (default: paper)")
+    compare.add_argument("--out", type=Path, metavar="FILE.md", help="also write the table here")
+    compare.set_defaults(func=run_cv_compare)
 
 
 def _load(command: str, data: list[str], quiet: bool):
@@ -139,4 +145,23 @@ def run_cv(args: argparse.Namespace) -> int:
         raise _error("cv", str(exc)) from None
     write_reports(results, args.json, args.report, _command_line())
     print(report_markdown(results, _command_line()))
+    return 0
+
+
+def run_cv_compare(args: argparse.Namespace) -> int:
+    from policy.report_compare import CompareError, compare_markdown
+
+    reports = []
+    for path in args.reports:
+        try:
+            reports.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise _error("cv-compare", f"{path}: {exc}") from None
+    try:
+        table = compare_markdown(reports, args.reference)
+    except (CompareError, ValueError) as exc:
+        raise _error("cv-compare", str(exc)) from None
+    if args.out:
+        args.out.write_text(table)
+    print(table, end="")
     return 0
