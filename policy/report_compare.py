@@ -45,6 +45,11 @@ def _mean(values: Sequence[float]) -> float:
     return sum(values) / len(values)
 
 
+def _baseline_note(report: dict) -> str:
+    fitted = any("baseline" in entry for c in CLASSIFIERS for entry in report.get(c, {}).values())
+    return " (baseline fitted too)" if fitted else ""
+
+
 def compare_markdown(reports: Sequence[dict], reference: str) -> str:
     """Each other preset against `reference`: means over the folds both ran, paired per-fold differences, epochs."""
     by_preset = group_by_preset(reports)
@@ -93,7 +98,9 @@ def compare_markdown(reports: Sequence[dict], reference: str) -> str:
             compared += 1
     if not compared:
         raise CompareError("the reports share no classifier, scheme and fold to compare")
-    seconds = [f"`{p}` " + ", ".join(f"{s} CV {v:.0f} s" for s, v in sorted(by_preset[p].get("seconds", {}).items()))
+    seconds = [f"`{p}`{_baseline_note(by_preset[p])} "
+               + ", ".join(f"{s} CV {v:.0f} s" for s, v in sorted(by_preset[p].get("seconds", {}).items()))
                for p in [reference] + others]  # fmt: skip
-    lines += ["", "Wall time per scheme: " + "; ".join(seconds) + "."]
+    lines += ["", "Wall time per scheme, as each run recorded it (it moves with the machine's load): "
+              + "; ".join(seconds) + "."]  # fmt: skip
     return "\n".join(lines) + "\n"

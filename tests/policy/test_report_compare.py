@@ -88,3 +88,17 @@ def test_command_writes_the_table_and_names_a_bad_file(tmp_path, capsys):
     broken.write_text("{not json")
     with pytest.raises(SystemExit, match="broken.json"):
         main(["cv-compare", str(broken), str(paper)])
+
+
+def test_committed_cv_reports_reproduce_the_documented_comparison():
+    """docs/cv holds the CV reports behind docs/POLICY.md; the fast-vs-paper table there is cv-compare's output."""
+    from pathlib import Path
+
+    docs = Path(__file__).resolve().parents[2] / "docs"
+    names = ["paper_participant", "paper_episode", "fast_participant", "fast_episode"]
+    reports = [json.loads((docs / "cv" / f"{name}.json").read_text()) for name in names]
+    table = compare_markdown(reports, "paper")
+    assert table == (docs / "cv" / "fast_vs_paper.md").read_text()
+    policy = (docs / "POLICY.md").read_text()
+    rows = [line for line in table.splitlines() if line.startswith("| `")]
+    assert len(rows) == 8 and all(row in policy for row in rows)
