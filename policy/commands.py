@@ -44,8 +44,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="stacked: train all folds' fits (of all schemes asked for) together in one lockstep stack, each as it "
         "would train alone; separate: fold by fold; auto (default): stacked for small-batch presets such as paper",
     )
-    cv.add_argument("--json", type=Path, metavar="FILE")
-    cv.add_argument("--report", type=Path, metavar="FILE.md")
+    cv.add_argument("--json", type=Path, metavar="FILE", help="figures as JSON (while running: FILE.partial.json, fits done so far)")
+    cv.add_argument("--report", type=Path, metavar="FILE.md", help="Markdown report (while running: FILE.partial.md)")
     cv.add_argument("--quiet", action="store_true", help="no progress bars")
     cv.set_defaults(func=run_cv)
 
@@ -117,8 +117,14 @@ def _read_cv_reports(paths: list[Path] | None, wait_s: float = 3600.0) -> dict |
         raise _error("train", f"--cv-json: {exc}") from None
 
 
+def _partial_path(path: Path | None) -> Path | None:
+    """Where an unfinished run keeps its figures so far: FILE.partial.json next to FILE.json."""
+    return None if path is None else path.with_name(f"{path.stem}.partial{path.suffix}")
+
+
 def run_cv(args: argparse.Namespace) -> int:
     from policy.cv import cross_validate_schemes
+    from policy.folds import NUM_FOLDS
     from policy.labels import CLASSIFIERS
     from policy.report import report_markdown, write_reports
     from policy.train import preset_named
@@ -133,17 +139,34 @@ def run_cv(args: argparse.Namespace) -> int:
             raise _error("cv", f"--fold must be 1-5, got {args.fold}")
         folds = [f - 1 for f in args.fold]
     schemes = ["episode", "participant"] if args.by == "both" else [args.by]
+    for path in (args.json, args.report):
+        if path is not None and not path.parent.is_dir():
+            raise _error("cv", f"{path}: folder {path.parent} does not exist")
     data = _load("cv", args.data, args.quiet)
+    partial_json, partial_report = _partial_path(args.json), _partial_path(args.report)
+    total_fits = len(schemes) * len(classifiers) * (len(folds) if folds else NUM_FOLDS)
+
+    def save_partial(results) -> None:
+        done = sum(len(score.fold_accuracies) for r in results for score in r.scores.values())
+        try:
+            write_reports(results, partial_json, partial_report, _command_line(), partial=f"{done} of {total_fits} fits done")
+        except OSError as exc:  # the run itself goes on; only the safety copy is missing
+            print(f"handover-console cv: warning: could not write the partial report: {exc}", file=sys.stderr)
+
     try:
         results = cross_validate_schemes(
             data, schemes, preset_named(args.preset), args.seed, baseline=args.baseline,
             classifiers=classifiers, folds=folds, progress=not args.quiet,
             otp_oversampling=not args.no_otp_oversampling, threads=args.threads,
             stacked={"auto": None, "stacked": True, "separate": False}[args.trainer],
+            on_partial=save_partial if args.json or args.report else None,
         )
     except ValueError as exc:
         raise _error("cv", str(exc)) from None
     write_reports(results, args.json, args.report, _command_line())
+    for path in (partial_json, partial_report):
+        if path is not None:
+            path.unlink(missing_ok=True)
     print(report_markdown(results, _command_line()))
     return 0
 

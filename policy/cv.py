@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Iterator, Sequence
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -25,6 +25,7 @@ from policy.train import TrainedClassifier, TrainPreset, train_classifier, use_a
 
 @dataclass
 class ClassifierScore:
+    folds: list[int] = field(default_factory=list)  # 0-based, in the order of the lists below
     fold_accuracies: list[float] = field(default_factory=list)
     fold_test_sizes: list[int] = field(default_factory=list)
     fold_epochs: list[int] = field(default_factory=list)
@@ -81,20 +82,27 @@ def cross_validate_schemes(
     otp_oversampling: bool = True,
     threads: int | None = None,
     stacked: bool | None = None,
+    on_partial: Callable[[list[CvResult]], None] | None = None,
 ) -> list[CvResult]:
     """One CV per scheme. `stacked` (default: for small-batch presets such as `paper`, see
     policy.stacked) trains every fit of every scheme together in one lockstep stack, each fit
-    as `train_classifier` would train it alone; otherwise fold by fold."""
+    as `train_classifier` would train it alone; otherwise fold by fold. `on_partial(results)`
+    gets the figures of the fits finished so far each time one finishes (stacked runs last
+    hours; a crash then keeps what was done)."""
     folds_run = list(range(NUM_FOLDS)) if folds is None else sorted(set(folds))
     use_all_cores(threads)
     started = time.perf_counter()
-    results = [
-        CvResult(
-            Scheme(scheme), preset, seed, data.fingerprint, list(data.names), folds_run,
-            {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS, otp_oversampling,
-        )
-        for scheme in schemes
-    ]
+
+    def new_results() -> list[CvResult]:
+        return [
+            CvResult(
+                Scheme(scheme), preset, seed, data.fingerprint, list(data.names), folds_run,
+                {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS, otp_oversampling,
+            )
+            for scheme in schemes
+        ]  # fmt: skip
+
+    results = new_results()
     jobs = [(r, c, f) for r in results for c in classifiers for f in folds_run]
     names = "+".join(r.scheme.value for r in results)
     if prefers_stacking(preset) if stacked is None else stacked:
@@ -114,13 +122,28 @@ def cross_validate_schemes(
                 prepared.append(fold_data)
                 yield job
 
+        done: dict[int, TrainedClassifier] = {}
+        scheme_row = {id(r): row for row, r in enumerate(results)}
+
+        def fit_done(index: int, trained: TrainedClassifier) -> None:
+            done[index] = trained
+            if on_partial is None or len(done) == len(jobs):
+                return
+            partial = new_results()  # re-scored in job order, so the lists keep the fold order
+            for i in sorted(done):
+                _score_fold(data, prepared[i], done[i], False, partial[scheme_row[id(jobs[i][0])]])
+            for result in partial:
+                result.seconds = time.perf_counter() - started
+            on_partial(partial)
+
         desc = f"CV by {names} ({preset.name}): {len(jobs)} fits stacked"
-        trained_all = train_stacked(stack_jobs(), preset, progress=progress, desc=desc)
+        trained_all = train_stacked(stack_jobs(), preset, progress=progress, desc=desc, on_done=fit_done)
         for (result, _, _), fold_data, trained in zip(jobs, prepared, trained_all):
             _score_fold(data, fold_data, trained, baseline, result)
         for result in results:  # the shared wall time of all schemes
             result.seconds = time.perf_counter() - started
     else:
+        finished = 0
         for result in results:
             scheme_started = time.perf_counter()
             bar = tqdm([j for j in jobs if j[0] is result], desc=f"CV by {result.scheme.value} ({preset.name})", unit="fold", disable=not progress)
@@ -129,7 +152,10 @@ def cross_validate_schemes(
                 fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, otp_oversampling)
                 trained = train_classifier(fold_data.x_train, fold_data.y_train, fold_data.num_classes, preset, seed=seed + fold)
                 _score_fold(data, fold_data, trained, baseline, result)
-            result.seconds = time.perf_counter() - scheme_started
+                result.seconds = time.perf_counter() - scheme_started
+                finished += 1
+                if on_partial is not None and finished < len(jobs):
+                    on_partial(results)
     return results
 
 
@@ -167,6 +193,7 @@ def _score_fold(data: PolicyData, fold_data: FoldData, trained: TrainedClassifie
     x_train, y_train, x_test, y_test = fold_data.x_train, fold_data.y_train, fold_data.x_test, fold_data.y_test
     predicted = trained.predict(x_test) if len(x_test) else np.zeros(0, np.int64)
     score = result.scores[fold_data.classifier]
+    score.folds.append(fold_data.fold)
     score.fold_accuracies.append(_accuracy(predicted, y_test))
     score.fold_test_sizes.append(len(y_test))
     score.fold_epochs.append(trained.epochs)

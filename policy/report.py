@@ -48,7 +48,7 @@ def report_json(results: Sequence[CvResult]) -> dict:
             entry = {
                 "mean_accuracy": s.mean_accuracy,
                 "fold_accuracies": s.fold_accuracies,
-                "folds": r.folds_run,
+                "folds": s.folds,
                 "fold_test_sizes": s.fold_test_sizes,
                 "fold_epochs": s.fold_epochs,
                 "fold_train_seconds": s.fold_seconds,
@@ -126,14 +126,31 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
     for s in schemes:
         r = by_scheme[s]
         for classifier, score in r.scores.items():
-            folds = ", ".join(f"{f + 1}: {_pct(a)}" for f, a in zip(r.folds_run, score.fold_accuracies))
+            folds = ", ".join(f"{f + 1}: {_pct(a)}" for f, a in zip(score.folds, score.fold_accuracies))
             lines.append(f"- {s.value} CV, `{classifier}`: {folds}")
     lines += ["", "Wall time: " + ", ".join(f"{s.value} CV {by_scheme[s].seconds:.0f} s" for s in schemes) + "."]
     return "\n".join(lines) + "\n"
 
 
-def write_reports(results: Sequence[CvResult], json_path: Path | None, markdown_path: Path | None, command: str | None) -> None:
+def write_reports(
+    results: Sequence[CvResult], json_path: Path | None, markdown_path: Path | None, command: str | None,
+    partial: str | None = None,
+) -> None:  # fmt: skip
+    """Write the reports; `partial` (e.g. "3 of 20 fits done") marks a report of an unfinished run."""
     if json_path is not None:
-        Path(json_path).write_text(json.dumps(report_json(results), indent=2) + "\n")
+        report = report_json(results)
+        if partial is not None:
+            report["partial"] = partial
+        _replace(Path(json_path), json.dumps(report, indent=2) + "\n")
     if markdown_path is not None:
-        Path(markdown_path).write_text(report_markdown(results, command))
+        text = report_markdown(results, command)
+        if partial is not None:
+            text = f"**Partial report of an unfinished run: {partial}.**\n\n" + text
+        _replace(Path(markdown_path), text)
+
+
+def _replace(path: Path, text: str) -> None:
+    """Write via a temporary file and rename, so a reader never sees half a report."""
+    scratch = path.with_name(path.name + ".tmp")
+    scratch.write_text(text)
+    scratch.replace(path)

@@ -78,12 +78,17 @@ class _Fit:
 
 
 def train_stacked(
-    jobs: Iterable[StackJob], preset: TrainPreset, progress: bool = False, desc: str = "stacked training"
+    jobs: Iterable[StackJob],
+    preset: TrainPreset,
+    progress: bool = False,
+    desc: str = "stacked training",
+    on_done: Callable[[int, TrainedClassifier], None] | None = None,
 ) -> list[TrainedClassifier]:
     """Train every job as `train_classifier(job.windows, job.labels, job.num_classes, preset, job.seed)` would.
 
     `jobs` is read once, in order; the trainer keeps its own copy of each training set, so a
-    generator of jobs lets the caller's copies go as soon as each is read.
+    generator of jobs lets the caller's copies go as soon as each is read. `on_done(i, trained)`
+    is called as the i-th job's fit finishes (fits finish in any order), e.g. to save partial results.
     """
     started = time.perf_counter()
     device = training_device()
@@ -106,13 +111,17 @@ def train_stacked(
     x_all = torch.from_numpy(np.concatenate([p[0] for p in parts])).to(device)
     y_all = torch.from_numpy(np.concatenate([p[1] for p in parts])).to(device)
     del parts
-    trainer = _LockstepTrainer(fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started)
+    trainer = _LockstepTrainer(fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started, on_done)
     trainer.run(progress, desc)
     return [f.result for f in fits]  # type: ignore[misc]
 
 
 class _LockstepTrainer:
-    def __init__(self, fits: list[_Fit], stack: StackedCNN, preset: TrainPreset, x_all: torch.Tensor, y_all: torch.Tensor, started: float):
+    def __init__(
+        self, fits: list[_Fit], stack: StackedCNN, preset: TrainPreset, x_all: torch.Tensor, y_all: torch.Tensor,
+        started: float, on_done: Callable[[int, TrainedClassifier], None] | None = None,
+    ):  # fmt: skip
+        self.all_fits, self.on_done = list(fits), on_done
         self.fits, self.stack, self.preset = list(fits), stack, preset
         self.x_all, self.y_all, self.started = x_all, y_all, started
         self.device = x_all.device
@@ -140,6 +149,9 @@ class _LockstepTrainer:
                     if progress:
                         bar.write(f"{f.name}: done after {f.epoch} epochs (best validation loss {f.best_loss:.4f} at epoch {f.best_epoch})")
                 self._drop(finished)
+                if self.on_done is not None:
+                    for f in finished:
+                        self.on_done(self.all_fits.index(f), f.result)  # type: ignore[arg-type]
                 bar.total = bar.n + self._steps_left()
             # The total is an upper bound (no further early stopping), so the bar's ETA is one too.
             epochs = [f.epoch for f in self.fits]

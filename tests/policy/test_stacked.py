@@ -167,3 +167,63 @@ def test_train_bundle_with_the_stacked_trainer_matches_fit_by_fit_training(tmp_p
         # rounding grows during training (train_classifier with HandoverCNN.reference_forward
         # instead of forward differs from train_classifier as much: ~1e-4 here, ~1e-2 at lr 1e-4).
         assert np.allclose(stacked, alone, atol=1e-3, rtol=0), classifier
+
+
+def test_on_done_reports_each_fit_as_it_finishes():
+    jobs = [StackJob(*_cue_data(200, 2, seed), num_classes=2, seed=seed) for seed in range(3)]
+    preset = TrainPreset("uneven", learning_rate=3e-3, batch_size=8, max_epochs=3, patience=1)
+    seen: list[int] = []
+    train_stacked(jobs, preset, on_done=lambda index, trained: seen.append(index))
+    assert sorted(seen) == [0, 1, 2]
+
+
+@pytest.mark.parametrize("trainer", ["stacked", "separate"])
+def test_partial_reports_keep_finished_fits_and_go_when_the_run_ends(trainer):
+    data = PolicyData.from_sessions(make_sessions(5, episodes=2))
+    preset = TrainPreset("small-batch", learning_rate=3e-3, batch_size=8, max_epochs=2, patience=2)
+    snapshots = []
+
+    def keep(results):
+        snapshots.append({c: (list(s.folds), list(s.fold_accuracies)) for c, s in results[0].scores.items()})
+
+    final = cross_validate(data, "participant", preset, classifiers=["transfer_start", "otp"], folds=[0, 3],
+                           progress=False, threads=1, stacked=trainer == "stacked", on_partial=keep)  # fmt: skip
+    assert len(snapshots) == 3  # after each of the 4 fits but the last
+    done = [sum(len(folds) for folds, _ in snap.values()) for snap in snapshots]
+    assert done == [1, 2, 3]
+    for snap in snapshots:  # a partial figure is the final figure of that fit, listed in fold order
+        for classifier, (folds, accuracies) in snap.items():
+            assert folds == sorted(folds)
+            final_by_fold = dict(zip(final.scores[classifier].folds, final.scores[classifier].fold_accuracies))
+            assert all(final_by_fold[f] == a for f, a in zip(folds, accuracies))
+
+
+def test_cv_command_writes_partial_reports_beside_the_final_ones_and_removes_them(tmp_path, monkeypatch):
+    import policy.report
+    from policy.fact_csv import write_fact_csv
+    from server.cli import main
+
+    for session in make_sessions(5, episodes=2):
+        write_fact_csv(session, tmp_path / f"{session.name}.csv")
+    out, report = tmp_path / "out" / "cv.json", tmp_path / "out" / "cv.md"
+    args = ["cv", str(tmp_path), "--by", "participant", "--classifier", "transfer_complete", "--fold", "1", "--fold", "2",
+            "--trainer", "stacked", "--quiet", "--threads", "1", "--json", str(out), "--report", str(report)]  # fmt: skip
+    with pytest.raises(SystemExit, match="folder .*out does not exist"):
+        main(args)  # refused before any training
+    out.parent.mkdir()
+    written = []
+    real_write = policy.report.write_reports
+
+    def spy(results, json_path, markdown_path, command, partial=None):
+        real_write(results, json_path, markdown_path, command, partial)
+        if partial is not None:
+            written.append((json.loads(json_path.read_text()), markdown_path.read_text()))
+
+    monkeypatch.setattr(policy.report, "write_reports", spy)
+    assert main(args) == 0
+    assert len(written) == 1
+    partial_json, partial_md = written[0]
+    assert partial_json["partial"] == "1 of 2 fits done" and len(partial_json["transfer_complete"]["participant"]["folds"]) == 1
+    assert partial_md.startswith("**Partial report of an unfinished run: 1 of 2 fits done.**")
+    assert sorted(p.name for p in out.parent.iterdir()) == ["cv.json", "cv.md"]
+    assert "partial" not in json.loads(out.read_text())
