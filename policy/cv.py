@@ -122,24 +122,26 @@ def cross_validate_schemes(
                 prepared.append(fold_data)
                 yield job
 
-        done: dict[int, TrainedClassifier] = {}
+        done: dict[int, tuple[TrainedClassifier, np.ndarray]] = {}  # job index: (fit, its test predictions)
         scheme_row = {id(r): row for row, r in enumerate(results)}
 
         def fit_done(index: int, trained: TrainedClassifier) -> None:
-            done[index] = trained
-            if on_partial is None or len(done) == len(jobs):
+            if on_partial is None:
                 return
-            partial = new_results()  # re-scored in job order, so the lists keep the fold order
+            done[index] = (trained, _predict_test(prepared[index], trained))
+            if len(done) == len(jobs):
+                return
+            partial = new_results()  # rebuilt in job order, so the lists keep the fold order
             for i in sorted(done):
-                _score_fold(data, prepared[i], done[i], False, partial[scheme_row[id(jobs[i][0])]])
+                _score_fold(data, prepared[i], done[i][0], False, partial[scheme_row[id(jobs[i][0])]], done[i][1])
             for result in partial:
                 result.seconds = time.perf_counter() - started
             on_partial(partial)
 
         desc = f"CV by {names} ({preset.name}): {len(jobs)} fits stacked"
         trained_all = train_stacked(stack_jobs(), preset, progress=progress, desc=desc, on_done=fit_done)
-        for (result, _, _), fold_data, trained in zip(jobs, prepared, trained_all):
-            _score_fold(data, fold_data, trained, baseline, result)
+        for i, ((result, _, _), fold_data, trained) in enumerate(zip(jobs, prepared, trained_all)):
+            _score_fold(data, fold_data, trained, baseline, result, done[i][1] if i in done else None)
         for result in results:  # the shared wall time of all schemes
             result.seconds = time.perf_counter() - started
     else:
@@ -189,9 +191,16 @@ def prepare_fold(
     return FoldData(classifier, fold, len(classes_of(classifier)), x_train, y_train, x_test, y_test, test)
 
 
-def _score_fold(data: PolicyData, fold_data: FoldData, trained: TrainedClassifier, baseline: bool, result: CvResult) -> None:
+def _predict_test(fold_data: FoldData, trained: TrainedClassifier) -> np.ndarray:
+    return trained.predict(fold_data.x_test) if len(fold_data.x_test) else np.zeros(0, np.int64)
+
+
+def _score_fold(
+    data: PolicyData, fold_data: FoldData, trained: TrainedClassifier, baseline: bool, result: CvResult,
+    predicted: np.ndarray | None = None,
+) -> None:  # fmt: skip
     x_train, y_train, x_test, y_test = fold_data.x_train, fold_data.y_train, fold_data.x_test, fold_data.y_test
-    predicted = trained.predict(x_test) if len(x_test) else np.zeros(0, np.int64)
+    predicted = _predict_test(fold_data, trained) if predicted is None else predicted
     score = result.scores[fold_data.classifier]
     score.folds.append(fold_data.fold)
     score.fold_accuracies.append(_accuracy(predicted, y_test))
