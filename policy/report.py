@@ -42,9 +42,9 @@ def report_json(results: Sequence[CvResult]) -> dict:
     for classifier in CLASSIFIERS:
         per_scheme = {}
         for r in results:
-            if classifier not in r.scores:
+            s = r.scores.get(classifier)
+            if s is None or not s.folds:  # not asked for, or (partial report) no fold finished yet
                 continue
-            s = r.scores[classifier]
             entry = {
                 "mean_accuracy": s.mean_accuracy,
                 "fold_accuracies": s.fold_accuracies,
@@ -126,6 +126,8 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
     for s in schemes:
         r = by_scheme[s]
         for classifier, score in r.scores.items():
+            if not score.folds:
+                continue
             folds = ", ".join(f"{f + 1}: {_pct(a)}" for f, a in zip(score.folds, score.fold_accuracies))
             lines.append(f"- {s.value} CV, `{classifier}`: {folds}")
     lines += ["", "Wall time: " + ", ".join(f"{s.value} CV {by_scheme[s].seconds:.0f} s" for s in schemes) + "."]

@@ -16,6 +16,7 @@ import torch
 from policy.cv import cross_validate
 from policy.dataset import PolicyData
 from policy.model import HandoverCNN
+from policy.report import report_json
 from policy.stacked import StackJob, prefers_stacking, train_stacked
 from policy.stacked_model import StackedCNN, forward, per_model_loss
 from policy.train import TrainPreset, preset_named, train_classifier
@@ -185,6 +186,7 @@ def test_partial_reports_keep_finished_fits_and_go_when_the_run_ends(trainer):
 
     def keep(results):
         snapshots.append({c: (list(s.folds), list(s.fold_accuracies)) for c, s in results[0].scores.items()})
+        json.dumps(report_json(results), allow_nan=False)  # a classifier with no finished fold is left out, not NaN
 
     final = cross_validate(data, "participant", preset, classifiers=["transfer_start", "otp"], folds=[0, 3],
                            progress=False, threads=1, stacked=trainer == "stacked", on_partial=keep)  # fmt: skip
