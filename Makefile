@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast bench browser-deps clean help
+.PHONY: demo test test-fast lint bench browser-deps clean help
 
 help:
 	@echo "make demo   - set up .venv and run the server with a simulated Fetch and participant"
@@ -25,7 +25,11 @@ demo: $(STAMP)
 browser-deps:
 	@bash scripts/install-chromium.sh
 
-test: $(STAMP) browser-deps
+lint: $(STAMP)
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/ruff check .
+
+test: $(STAMP) browser-deps lint
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP)

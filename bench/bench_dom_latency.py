@@ -27,15 +27,31 @@ import uuid
 from pathlib import Path
 
 import numpy as np
-from fastapi import FastAPI, WebSocket, WebSocketDisconnect  # module level: FastAPI resolves the annotations here
+from fastapi import (
+    FastAPI,
+    WebSocket,
+    WebSocketDisconnect,
+)  # module level: FastAPI resolves the annotations here
 from fastapi.staticfiles import StaticFiles
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from server.api_models import (  # noqa: E402
-    ClassifierView, ConfigView, EstopView, LeaseView, PoseMsg, PredictionMsg, PredictionView, ProposalMsg, ProposalView,
-    PongMsg, RobotStateMsg, RobotStateView, RobotView, SnapshotMsg,
+    ClassifierView,
+    ConfigView,
+    EstopView,
+    LeaseView,
+    PongMsg,
+    PoseMsg,
+    PredictionMsg,
+    PredictionView,
+    ProposalMsg,
+    ProposalView,
+    RobotStateMsg,
+    RobotStateView,
+    RobotView,
+    SnapshotMsg,
 )  # fmt: skip
 
 ROBOT = "bench"
@@ -85,12 +101,24 @@ def build_app(web_dir: Path, scene_url: str | None, tick_s: float, count: int, d
         async def send(message) -> None:
             nonlocal seq
             seq += 1
-            await websocket.send_text(message.model_copy(update={"seq": seq, "server_time": time.time()}).model_dump_json())
+            await websocket.send_text(
+                message.model_copy(update={"seq": seq, "server_time": time.time()}).model_dump_json()
+            )
 
         robot = RobotView(robot_id=ROBOT, alive=True, mode="assist", lease=LeaseView(holder=client_id, since=time.time()),
                           estop=EstopView(latched=False, robot_confirmed=False, requested_at=None, confirmed_at=None, by=None),
                           session_id=None, state=robot_state(0, 0.0), proposal=None, last_command=None)  # fmt: skip
-        await send(SnapshotMsg(role="operator", client_id=client_id, config=config, robots=[robot], sessions=[], episodes=[], annotations=[]))
+        await send(
+            SnapshotMsg(
+                role="operator",
+                client_id=client_id,
+                config=config,
+                robots=[robot],
+                sessions=[],
+                episodes=[],
+                annotations=[],
+            )
+        )
 
         async def pings() -> None:
             while True:
@@ -154,7 +182,9 @@ def main() -> int:
     done = threading.Event()
     port = free_port()
     app = build_app(REPO / "web", scene.url if scene else None, args.period / 2, args.proposals, done)
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_ping_interval=None))
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", ws_ping_interval=None)
+    )
     thread = threading.Thread(target=server.run, daemon=True)
     thread.start()
     while not server.started:

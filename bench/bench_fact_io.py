@@ -38,7 +38,9 @@ def one_hour_session(rows: int) -> FactSession:
     session.time = np.array([0.1 * i for i in range(rows)])
     session.episode = np.arange(rows) // 1200
     session.categories[:] = rng.integers(0, 3, session.categories.shape)
-    session.numeric[:] = rng.uniform(-1, 1, session.numeric.shape)  # full 17-digit floats, like the real files
+    session.numeric[:] = rng.uniform(
+        -1, 1, session.numeric.shape
+    )  # full 17-digit floats, like the real files
     session.pose[:50] = 0.0
     return session
 
@@ -80,7 +82,19 @@ def python_csv_write(session: FactSession, path: Path) -> None:
     with open(path, "w", newline="") as f:
         writer = csv.writer(f, quotechar="|")
         for i, row in enumerate(session.numeric.tolist()):
-            writer.writerow([int(session.episode[i]), session.time[i], "TO PARTICIPANT", "N/A", "N/A", "STATIONARY", "STATIONARY", "MIDDLE", *row])
+            writer.writerow(
+                [
+                    int(session.episode[i]),
+                    session.time[i],
+                    "TO PARTICIPANT",
+                    "N/A",
+                    "N/A",
+                    "STATIONARY",
+                    "STATIONARY",
+                    "MIDDLE",
+                    *row,
+                ]
+            )
 
 
 def main() -> None:
@@ -95,7 +109,9 @@ def main() -> None:
         csv_path = tmp / "p1_2022-07-25.csv"
         write_fact_csv(session, csv_path)
         size_mb = csv_path.stat().st_size / 1e6
-        print(f"# {args.rows} rows, {size_mb:.1f} MB CSV, {runs} runs each, load average {os.getloadavg()[0]:.2f}")
+        print(
+            f"# {args.rows} rows, {size_mb:.1f} MB CSV, {runs} runs each, load average {os.getloadavg()[0]:.2f}"
+        )
         report("fact_csv_read", lambda: read_fact_csv(csv_path), runs)
         report("fact_csv_write", lambda: write_fact_csv(session, tmp / "w.csv"), runs)
         counter = iter(range(100))
@@ -114,7 +130,9 @@ def main() -> None:
         db_mb = (tmp / "export.db").stat().st_size / 1e6
         print(f"BENCH fact_db_size_36k {db_mb:.1f} MB")
         print(f"BENCH python_csv_read_baseline {median_seconds(lambda: python_csv_read(csv_path), 1):.3f} s")
-        print(f"BENCH python_csv_write_baseline {median_seconds(lambda: python_csv_write(session, tmp / 'py.csv'), 1):.3f} s")
+        print(
+            f"BENCH python_csv_write_baseline {median_seconds(lambda: python_csv_write(session, tmp / 'py.csv'), 1):.3f} s"
+        )
         print(f"# load average at the end {os.getloadavg()[0]:.2f}")
 
 

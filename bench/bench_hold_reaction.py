@@ -59,8 +59,23 @@ def run_server(endpoint: str) -> int:
 
 def one_trial(sig: int, reason: HoldReason) -> float:
     endpoint = free_endpoint()
-    bridge = subprocess.Popen([sys.executable, "-m", "server.cli", "bridge", "--backend", "sim", "--robot", "bench",
-                               "--listen", endpoint, "--log-level", "ERROR"], cwd=REPO)
+    bridge = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "bridge",
+            "--backend",
+            "sim",
+            "--robot",
+            "bench",
+            "--listen",
+            endpoint,
+            "--log-level",
+            "ERROR",
+        ],
+        cwd=REPO,
+    )
     session = session_to(endpoint)
     watcher = RobotClient(session, "bench", server_id="bench-watcher")
     held: list = []
@@ -76,15 +91,22 @@ def one_trial(sig: int, reason: HoldReason) -> float:
     watcher.on_state(lambda state: first_state.set())
     if not first_state.wait(30):  # the watcher must be linked to the robot before the trial starts
         raise RuntimeError("no robot state")
-    server = subprocess.Popen([sys.executable, __file__, "--role", "server", "--endpoint", endpoint], cwd=REPO,
-                              stdout=subprocess.PIPE, text=True)
+    server = subprocess.Popen(
+        [sys.executable, __file__, "--role", "server", "--endpoint", endpoint],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = server.stdout.readline().strip()
         if line != "MOVING":
             raise RuntimeError(f"server role said {line!r}")
         time.sleep(1.0)  # robot under way
         if held:  # a heartbeat came late on a busy machine: the robot already held (safe, but no sample)
-            print(f"spurious hold before the signal ({held[0].hold_reason.value}); trial skipped", file=sys.stderr)
+            print(
+                f"spurious hold before the signal ({held[0].hold_reason.value}); trial skipped",
+                file=sys.stderr,
+            )
             return float("nan")
         signalled_at = time.time()
         os.kill(server.pid, sig)
@@ -110,8 +132,10 @@ def main() -> int:
     args = parser.parse_args()
     if args.role == "server":
         return run_server(args.endpoint)
-    for name, sig, reason in (("sigkill", signal.SIGKILL, HoldReason.SERVER_LOST),
-                              ("sigstop", signal.SIGSTOP, HoldReason.HEARTBEAT_STALE)):
+    for name, sig, reason in (
+        ("sigkill", signal.SIGKILL, HoldReason.SERVER_LOST),
+        ("sigstop", signal.SIGSTOP, HoldReason.HEARTBEAT_STALE),
+    ):
         times = np.array([one_trial(sig, reason) for _ in range(args.trials)]) * 1000
         times = times[~np.isnan(times)]
         print(f"BENCH hold_after_server_{name}_trials {len(times)} trials")

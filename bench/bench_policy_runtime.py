@@ -30,7 +30,9 @@ def _bundle(path: Path | None) -> PolicyBundle:
     if (default_bundle_path() / "manifest.json").is_file():
         return load_bundle(default_bundle_path())
     # Latency does not depend on the weights: an untrained bundle is as good for timing.
-    classifiers = {n: (HandoverCNN(len(classes_of(n))).weights(), np.zeros(100), np.ones(100)) for n in CLASSIFIERS}
+    classifiers = {
+        n: (HandoverCNN(len(classes_of(n))).weights(), np.zeros(100), np.ones(100)) for n in CLASSIFIERS
+    }
     folder = Path(tempfile.mkdtemp()) / "bundle"
     return save_bundle(folder, classifiers, preset={"name": "untrained"}, seed=0, training_data={})
 
@@ -50,7 +52,7 @@ class Timer:
         self.wall: list[float] = []
         self.cpu: list[float] = []
 
-    def __enter__(self) -> "Timer":
+    def __enter__(self) -> Timer:
         self._w, self._c = time.perf_counter(), time.thread_time()
         return self
 
@@ -106,7 +108,10 @@ def main() -> None:
     torch.set_num_threads(1)
     bundle = _bundle(args.bundle)
     print(f"# bundle {bundle.version}, {args.steps} steps, 1 torch thread")
-    for point, label in (("START_EPISODE", "start_episode_2clf"), ("TRANSFER_COMPLETE", "transfer_complete_1clf")):
+    for point, label in (
+        ("START_EPISODE", "start_episode_2clf"),
+        ("TRANSFER_COMPLETE", "transfer_complete_1clf"),
+    ):
         bench_single(bundle, args.steps, point).report(f"policy_step_1robot_{label}")
     bench_batched(bundle, args.steps // 5, 16).report("policy_step_16robots_batched")
     bench_torch_forward(bundle, args.steps // 5).report("torch_forward_1clf_inference_mode")

@@ -24,25 +24,31 @@ import dataclasses
 import time
 
 from policy.cv import cross_validate, prepare_fold
-from policy.folds import Scheme
-from policy.stacked import StackJob, prefers_stacking, train_stacked
-from policy.train import train_classifier, use_all_cores
 from policy.dataset import PolicyData
-from policy.folds import NUM_FOLDS
+from policy.folds import NUM_FOLDS, Scheme
 from policy.labels import CLASSIFIERS
-from policy.train import preset_named
+from policy.stacked import StackJob, prefers_stacking, train_stacked
+from policy.train import preset_named, train_classifier, use_all_cores
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("data", nargs="+")
     parser.add_argument("--preset", choices=("fast", "paper"), default="fast")
-    parser.add_argument("--folds", type=int, default=NUM_FOLDS, help="run only the first N folds and extrapolate")
-    parser.add_argument("--max-epochs", type=int, help="cap the epochs of every fit and extrapolate per epoch")
+    parser.add_argument(
+        "--folds", type=int, default=NUM_FOLDS, help="run only the first N folds and extrapolate"
+    )
+    parser.add_argument(
+        "--max-epochs", type=int, help="cap the epochs of every fit and extrapolate per epoch"
+    )
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--classifier", action="append", choices=CLASSIFIERS, help="only these (default: all four)")
+    parser.add_argument(
+        "--classifier", action="append", choices=CLASSIFIERS, help="only these (default: all four)"
+    )
     parser.add_argument("--trainer", choices=("auto", "stacked", "separate"), default="auto")
-    parser.add_argument("--compare-epochs", type=int, metavar="E", help="stacked vs separate, E epochs per fit (see above)")
+    parser.add_argument(
+        "--compare-epochs", type=int, metavar="E", help="stacked vs separate, E epochs per fit (see above)"
+    )
     args = parser.parse_args()
     preset = preset_named(args.preset)
     if args.max_epochs:
@@ -55,17 +61,27 @@ def main() -> None:
     classifiers = args.classifier or list(CLASSIFIERS)
     stacked = {"auto": prefers_stacking(preset), "stacked": True, "separate": False}[args.trainer]
     result = cross_validate(
-        data, "participant", preset, folds=range(args.folds), threads=args.threads, classifiers=classifiers,
-        progress=True, stacked=stacked,
+        data,
+        "participant",
+        preset,
+        folds=range(args.folds),
+        threads=args.threads,
+        classifiers=classifiers,
+        progress=True,
+        stacked=stacked,
     )
     wall = time.perf_counter() - started
     scale = NUM_FOLDS / args.folds
     name = f"policy_cv_participant_{args.preset}"
-    print(f"# {len(data.names)} sessions, fingerprint {data.fingerprint}, {args.folds} fold(s) run, {args.threads} thread(s)")
+    print(
+        f"# {len(data.names)} sessions, fingerprint {data.fingerprint}, {args.folds} fold(s) run, {args.threads} thread(s)"
+    )
     if stacked:  # the fits shared one stack: per-fit seconds are not separable, the wall time is the figure
         capped = f"_{args.max_epochs}_epochs" if args.max_epochs else ""
         extrapolated = "" if args.folds == NUM_FOLDS else "_extrapolated"
-        print(f"BENCH {name}_stacked_full_cv{capped}_wall_seconds{extrapolated} {wall * NUM_FOLDS / args.folds:.0f} s")
+        print(
+            f"BENCH {name}_stacked_full_cv{capped}_wall_seconds{extrapolated} {wall * NUM_FOLDS / args.folds:.0f} s"
+        )
         for classifier in classifiers:
             score = result.scores[classifier]
             print(f"# {classifier}: epochs per fold {score.fold_epochs}, accuracy {score.fold_accuracies}")
@@ -82,7 +98,9 @@ def main() -> None:
         suffix += "_" + "_".join(classifiers)
     if args.max_epochs:
         for epochs in (21, preset_named(args.preset).max_epochs):
-            print(f"BENCH {name}_full_cv_{epochs}_epochs_seconds{suffix} {per_epoch * epochs * NUM_FOLDS:.0f} s")
+            print(
+                f"BENCH {name}_full_cv_{epochs}_epochs_seconds{suffix} {per_epoch * epochs * NUM_FOLDS:.0f} s"
+            )
     else:
         print(f"BENCH {name}_full_cv_wall_seconds{suffix} {wall * scale:.0f} s")
 
@@ -101,10 +119,14 @@ def compare_stacked_with_separate(data: PolicyData, preset_name: str, epochs: in
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     name = f"policy_train_{preset_name}"
     model_epochs = sum(r.epochs for r in stacked)
-    print(f"# {len(jobs)} fits (participant CV, 4 classifiers x 5 folds), {epochs} epoch(s) each, {threads} thread(s)")
+    print(
+        f"# {len(jobs)} fits (participant CV, 4 classifiers x 5 folds), {epochs} epoch(s) each, {threads} thread(s)"
+    )
     print(f"BENCH {name}_stacked_{len(jobs)}fits_wall_seconds {wall:.1f} s")
     print(f"BENCH {name}_stacked_{len(jobs)}fits_cpu_seconds {cpu:.1f} s")
-    print(f"BENCH {name}_stacked_seconds_per_epoch_per_fit {wall / model_epochs:.2f} s (cpu {cpu / model_epochs:.2f} s)")
+    print(
+        f"BENCH {name}_stacked_seconds_per_epoch_per_fit {wall / model_epochs:.2f} s (cpu {cpu / model_epochs:.2f} s)"
+    )
     separate_wall: list[float] = []
     separate_cpu: list[float] = []
     for classifier in CLASSIFIERS:
@@ -120,7 +142,10 @@ def compare_stacked_with_separate(data: PolicyData, preset_name: str, epochs: in
     # Each classifier has 5 of the 20 fits, so the plain mean over classifiers is the per-fit mean.
     mean_wall, mean_cpu = sum(separate_wall) / len(separate_wall), sum(separate_cpu) / len(separate_cpu)
     print(f"BENCH {name}_separate_seconds_per_epoch_per_fit {mean_wall:.2f} s (cpu {mean_cpu:.2f} s)")
-    print(f"BENCH {name}_stacked_speedup {mean_wall * model_epochs / wall:.1f} x (cpu {mean_cpu * model_epochs / cpu:.1f} x)")
+    print(
+        f"BENCH {name}_stacked_speedup {mean_wall * model_epochs / wall:.1f} x (cpu {mean_cpu * model_epochs / cpu:.1f} x)"
+    )
+
 
 if __name__ == "__main__":
     main()

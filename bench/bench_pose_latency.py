@@ -52,8 +52,23 @@ def main() -> int:
 
     robot_ep = f"tcp/127.0.0.1:{free_port()}"
     bridge = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "bridge", "--backend", "sim", "--robot", "bench", "--listen", robot_ep,
-         "--rate", str(args.rate), "--log-level", "WARNING"], cwd=REPO,
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "bridge",
+            "--backend",
+            "sim",
+            "--robot",
+            "bench",
+            "--listen",
+            robot_ep,
+            "--rate",
+            str(args.rate),
+            "--log-level",
+            "WARNING",
+        ],
+        cwd=REPO,
     )
     session = open_session(LinkConfig(connect=(robot_ep,), listen=(f"tcp/127.0.0.1:{free_port()}",)))
     client = RobotClient(session, "bench", server_id="bench-server")

@@ -54,7 +54,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--participants", type=int, default=2)
     parser.add_argument("--minutes", type=float, default=20.0)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads of the job (the server's default: 1)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads of the job (the server's default: 1)"
+    )
     args = parser.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-retrain-"))
     files = synthesize(args.participants, args.minutes, tmp / "synth", seed=3, progress=False)
@@ -65,7 +67,9 @@ def main() -> None:
     runner = PolicyRunner(load_bundle(default_bundle_path()), "bench")
     idle = _steps(runner, None, 2000)
 
-    job = RetrainJob("bench", RetrainIn(), default_bundle_path().name, default_bundle_path(), tmp / "models" / "new")
+    job = RetrainJob(
+        "bench", RetrainIn(), default_bundle_path().name, default_bundle_path(), tmp / "models" / "new"
+    )
     result: dict = {}
     stop = threading.Event()
 

@@ -48,11 +48,13 @@ def drain_client(url: str, stop: threading.Event) -> None:
     import websockets
 
     async def run() -> None:
-        async with websockets.connect(url.replace("http", "ws"), subprotocols=["viser-v1.1.1"], max_size=None) as ws:
+        async with websockets.connect(
+            url.replace("http", "ws"), subprotocols=["viser-v1.1.1"], max_size=None
+        ) as ws:
             while not stop.is_set():
                 try:
                     await asyncio.wait_for(ws.recv(), 0.2)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
 
     try:
@@ -82,7 +84,9 @@ def main() -> int:
             t0 = time.perf_counter()
             scene.update_robot(state(i))
             scene.update_participant(pose)
-            scene.update_otp(dict(zip(("LEFT", "MIDDLE", "RIGHT"), p)), ("LEFT", "MIDDLE", "RIGHT")[int(np.argmax(p))])
+            scene.update_otp(
+                dict(zip(("LEFT", "MIDDLE", "RIGHT"), p)), ("LEFT", "MIDDLE", "RIGHT")[int(np.argmax(p))]
+            )
             scene.flush()
             times.append(time.perf_counter() - t0)
             if i in (999, args.steps - 1):

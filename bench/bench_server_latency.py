@@ -24,7 +24,6 @@ import numpy as np  # noqa: E402
 
 from tests.integration.server_rig import TOKENS, ServerProcess, SimBridge  # noqa: E402
 
-
 WARMUP_S = 3.0  # first WebSocket messages, lazy imports, Zenoh routes settling
 
 
@@ -68,7 +67,9 @@ async def _operator(server, seconds: float) -> tuple[list, list, list]:
 def run(robots: int, seconds: float, policy: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         extra = {}
-        if policy == "eager":  # the real numpy runtime on an untrained bundle biased to "go": realistic compute
+        if (
+            policy == "eager"
+        ):  # the real numpy runtime on an untrained bundle biased to "go": realistic compute
             from tests.learning.bundles import eager_bundle
 
             extra = {"policy": "bundle", "model_path": str(eager_bundle(Path(tmp) / "eager"))}
@@ -86,21 +87,33 @@ def run(robots: int, seconds: float, policy: str) -> dict:
                 b.stop()
             server.stop()
     ms = lambda values: np.array(values) * 1000  # noqa: E731
-    return {"proposals": ms(proposals), "predictions": ms(predictions), "proposals_sent": ms(in_server), "rss": rss}
+    return {
+        "proposals": ms(proposals),
+        "predictions": ms(predictions),
+        "proposals_sent": ms(in_server),
+        "rss": rss,
+    }
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=15.0)
     parser.add_argument("--robots", type=int, nargs="+", default=[1, 8])
-    parser.add_argument("--policy", default="constant", choices=("constant", "eager", "bundle"),
-                        help="constant: always proposes; eager: the real runtime on an untrained go-biased bundle")
+    parser.add_argument(
+        "--policy",
+        default="constant",
+        choices=("constant", "eager", "bundle"),
+        help="constant: always proposes; eager: the real runtime on an untrained go-biased bundle",
+    )
     args = parser.parse_args()
     for n in args.robots:
         r = run(n, args.seconds, args.policy)
         print(f"# {n} robot(s), policy {args.policy}")
-        labels = {"proposals": "frame_to_proposal", "predictions": "frame_to_prediction",
-                  "proposals_sent": "frame_to_proposal_sent_by_server"}  # the last: server_time stamp, no client lag
+        labels = {
+            "proposals": "frame_to_proposal",
+            "predictions": "frame_to_prediction",
+            "proposals_sent": "frame_to_proposal_sent_by_server",
+        }  # the last: server_time stamp, no client lag
         for what, label in labels.items():
             values = r[what]
             if len(values) == 0:

@@ -28,39 +28,56 @@ from robot_bridge.primitives import Control, Primitive  # noqa: E402
 def main() -> int:
     parser = argparse.ArgumentParser(description="watch and command one robot over the Zenoh link")
     parser.add_argument("--connect", required=True, help="the bridge's endpoint, e.g. tcp/127.0.0.1:7447")
-    parser.add_argument("--listen", default="tcp/127.0.0.1:0", help="this peer's endpoint (default: any free port)")
+    parser.add_argument(
+        "--listen", default="tcp/127.0.0.1:0", help="this peer's endpoint (default: any free port)"
+    )
     parser.add_argument("--robot", default="fetch1")
     parser.add_argument("--zenoh-config", type=Path, help="Zenoh JSON5 file for a secured link")
     args = parser.parse_args()
 
-    session = open_session(LinkConfig(connect=(args.connect,), listen=(args.listen,), config_file=args.zenoh_config))
+    session = open_session(
+        LinkConfig(connect=(args.connect,), listen=(args.listen,), config_file=args.zenoh_config)
+    )
     client = RobotClient(session, args.robot, server_id="example-client")
     up = threading.Event()
     latest: dict = {}
     client.on_robot_liveliness(lambda alive: up.set() if alive else print("robot gone"))
     client.on_state(lambda state: latest.update(state=state))
     client.on_pose(lambda frame: latest.update(pose=frame))
-    client.on_event(lambda event: print(f"event  {event.kind.value:9} {event.primitive and event.primitive.value}"
-                                        f" progress {event.progress:.2f} {event.hold_reason.value if event.hold_reason else ''}"))
+    client.on_event(
+        lambda event: print(
+            f"event  {event.kind.value:9} {event.primitive and event.primitive.value}"
+            f" progress {event.progress:.2f} {event.hold_reason.value if event.hold_reason else ''}"
+        )
+    )
     if not up.wait(10):
         print(f"no robot {args.robot!r} at {args.connect} (wrong endpoint, or credentials refused?)")
         return 1
     info = client.query_info()
-    print(f"robot  {info.robot_id}: {info.backend} backend, protocol v{info.protocol_version}, "
-          f"{info.pose_rate_hz:.0f} Hz pose frames")
+    print(
+        f"robot  {info.robot_id}: {info.backend} backend, protocol v{info.protocol_version}, "
+        f"{info.pose_rate_hz:.0f} Hz pose frames"
+    )
     client.attach()
 
     def show(note: str) -> None:
         s, f = latest.get("state"), latest.get("pose")
         if s is not None:
             nose = f.keypoints[0, :3].round(2).tolist() if f is not None and f.detected else None
-            print(f"state  {note:8} t={s.t:6.1f} {s.status and s.status.value:22} base_x={s.base_x:+.2f} "
-                  f"held={s.held} nose={nose}")
+            print(
+                f"state  {note:8} t={s.t:6.1f} {s.status and s.status.value:22} base_x={s.base_x:+.2f} "
+                f"held={s.held} nose={nose}"
+            )
 
-    for action, otp, wait_s in ((Primitive.APPROACH, Otp.MIDDLE, 2.0), (Control.HOLD, None, 1.0),
-                                (Control.RESUME, None, 4.5)):
+    for action, otp, wait_s in (
+        (Primitive.APPROACH, Otp.MIDDLE, 2.0),
+        (Control.HOLD, None, 1.0),
+        (Control.RESUME, None, 4.5),
+    ):
         ack = client.send_and_wait(action, otp=otp)
-        print(f"ack    {action.value:9} accepted={ack.accepted if ack else None} {ack.detail if ack else 'no ack'}")
+        print(
+            f"ack    {action.value:9} accepted={ack.accepted if ack else None} {ack.detail if ack else 'no ack'}"
+        )
         time.sleep(wait_s)
         show(action.value)
     client.close()

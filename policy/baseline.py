@@ -25,8 +25,13 @@ class LogisticBaseline:
 
     @classmethod
     def fit(
-        cls, windows: np.ndarray, labels: np.ndarray, num_classes: int, l2: float = 1e-4, iterations: int = 200
-    ) -> "LogisticBaseline":
+        cls,
+        windows: np.ndarray,
+        labels: np.ndarray,
+        num_classes: int,
+        l2: float = 1e-4,
+        iterations: int = 200,
+    ) -> LogisticBaseline:
         flat = windows.reshape(len(windows), -1).astype(np.float64)
         mean, std = flat.mean(axis=0), np.maximum(flat.std(axis=0), STD_FLOOR)
         x = torch.from_numpy(((flat - mean) / std).astype(np.float32))

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-from datetime import datetime, timezone
+from collections.abc import Mapping
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
@@ -81,16 +82,23 @@ class BundleManifest(BaseModel):
 class PolicyBundle:
     """A loaded, checked bundle: numpy models for the runtime, torch models for fine-tuning."""
 
-    def __init__(self, manifest: BundleManifest, weights: dict[str, dict[str, np.ndarray]], path: Path | None):
+    def __init__(
+        self, manifest: BundleManifest, weights: dict[str, dict[str, np.ndarray]], path: Path | None
+    ):
         self.manifest, self.weights, self.path = manifest, weights, path
         self.numpy_models: dict[str, NumpyHandoverCNN] = {}
         for name, entry in manifest.classifiers.items():
             try:
                 self.numpy_models[name] = NumpyHandoverCNN(
-                    weights[name], np.array(entry.input_mean), np.array(entry.input_std), manifest.window_steps
+                    weights[name],
+                    np.array(entry.input_mean),
+                    np.array(entry.input_std),
+                    manifest.window_steps,
                 )
             except (KeyError, ValueError) as exc:
-                raise BundleError(f"{path}: weights of classifier {name!r} do not fit HandoverCNN ({exc})") from exc
+                raise BundleError(
+                    f"{path}: weights of classifier {name!r} do not fit HandoverCNN ({exc})"
+                ) from exc
 
     @property
     def version(self) -> str:
@@ -108,7 +116,10 @@ class PolicyBundle:
 
         entry = self.manifest.classifiers[classifier]
         return HandoverCNN.from_weights(
-            self.weights[classifier], np.array(entry.input_mean), np.array(entry.input_std), self.manifest.window_steps
+            self.weights[classifier],
+            np.array(entry.input_mean),
+            np.array(entry.input_std),
+            self.manifest.window_steps,
         )
 
 
@@ -149,14 +160,18 @@ def save_bundle(
     """Write a new bundle; `classifiers[name] = (weights, input_mean, input_std)`. Refuses an existing bundle."""
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
-        raise BundleError(f"{out}: already exists and is not empty; bundle versions are immutable, choose a new folder")
+        raise BundleError(
+            f"{out}: already exists and is not empty; bundle versions are immutable, choose a new folder"
+        )
     thresholds = {**DEFAULT_THRESHOLDS, **(thresholds or {})}
-    weights = {name: {k: np.asarray(v, np.float32) for k, v in w.items()} for name, (w, _, _) in classifiers.items()}
+    weights = {
+        name: {k: np.asarray(v, np.float32) for k, v in w.items()} for name, (w, _, _) in classifiers.items()
+    }
     fields = {
         "format_version": BUNDLE_FORMAT,
         "version_id": "",
         "parent_version": parent_version,
-        "created_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "created_at": datetime.now(UTC).isoformat(timespec="seconds"),
         "architecture": Architecture().as_dict(),
         "preset": preset,
         "seed": seed,
@@ -198,19 +213,27 @@ def _check_compatible(manifest: BundleManifest, where: Path) -> None:
     if manifest.format_version != BUNDLE_FORMAT:
         problems.append(f"bundle format {manifest.format_version}, this code reads format {BUNDLE_FORMAT}")
     if manifest.architecture != Architecture().as_dict():
-        problems.append(f"architecture {manifest.architecture} differs from this code's {Architecture().as_dict()}")
+        problems.append(
+            f"architecture {manifest.architecture} differs from this code's {Architecture().as_dict()}"
+        )
     if manifest.window_steps != WINDOW_STEPS:
         problems.append(f"window of {manifest.window_steps} steps, this code uses {WINDOW_STEPS}")
     if manifest.keypoint_order != list(KEYPOINT_NAMES) or manifest.keypoint_fields != list(KEYPOINT_FIELDS):
-        problems.append("keypoint order differs from policy/keypoints.py (features would be read in the wrong places)")
+        problems.append(
+            "keypoint order differs from policy/keypoints.py (features would be read in the wrong places)"
+        )
     for name, entry in manifest.classifiers.items():
         if name not in CLASSIFIERS:
             problems.append(f"unknown classifier {name!r}")
             continue
         if entry.classes != list(classes_of(name)):
-            problems.append(f"classifier {name!r} has classes {entry.classes}, expected {list(classes_of(name))}")
+            problems.append(
+                f"classifier {name!r} has classes {entry.classes}, expected {list(classes_of(name))}"
+            )
         if len(entry.thresholds) != len(entry.classes):
-            problems.append(f"classifier {name!r} has {len(entry.thresholds)} thresholds for {len(entry.classes)} classes")
+            problems.append(
+                f"classifier {name!r} has {len(entry.thresholds)} thresholds for {len(entry.classes)} classes"
+            )
         if len(entry.input_mean) != len(entry.input_std) or len(entry.input_mean) != Architecture().features:
             problems.append(f"classifier {name!r} normalisation stats have the wrong length")
     if problems:
@@ -239,9 +262,15 @@ def load_bundle(path: str | Path) -> PolicyBundle:
         classifier, _, name = key.partition("/")
         weights.setdefault(classifier, {})[name] = array
     if set(weights) != set(manifest.classifiers):
-        raise BundleError(f"{where}: weights hold classifiers {sorted(weights)}, manifest lists {sorted(manifest.classifiers)}")
+        raise BundleError(
+            f"{where}: weights hold classifiers {sorted(weights)}, manifest lists {sorted(manifest.classifiers)}"
+        )
     if weights_digest(weights) != manifest.weights_digest:
-        raise BundleError(f"{where}: weights do not match the manifest's digest (bundle modified after creation?)")
+        raise BundleError(
+            f"{where}: weights do not match the manifest's digest (bundle modified after creation?)"
+        )
     if _version_id(manifest.model_dump()) != manifest.version_id:
-        raise BundleError(f"{where}: manifest content does not match version id {manifest.version_id} (edited by hand?)")
+        raise BundleError(
+            f"{where}: manifest content does not match version id {manifest.version_id} (edited by hand?)"
+        )
     return PolicyBundle(manifest, weights, where)

@@ -16,12 +16,17 @@ def _error(command: str, message: str) -> SystemExit:
 def register(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="train the four policy classifiers into a new model bundle")
     train.add_argument("data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them")
-    train.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)")
+    train.add_argument(
+        "--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)"
+    )
     train.add_argument("--preset", choices=("fast", "paper"), default="fast")
     train.add_argument("--seed", type=int, default=0)
     train.add_argument("--parent", metavar="VERSION", help="version id of the bundle this one derives from")
     train.add_argument(
-        "--cv-json", type=Path, action="append", metavar="FILE",
+        "--cv-json",
+        type=Path,
+        action="append",
+        metavar="FILE",
         help="`cv --json` report(s) to record in the manifest (repeatable, merged); read when the bundle is "
         "written, so the CV may still be running while training starts",
     )
@@ -30,28 +35,53 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     train.set_defaults(func=run_train)
 
     cv = subparsers.add_parser("cv", help="5-fold cross-validation of the policy classifiers")
-    cv.add_argument("data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them (file order = fold order)")
+    cv.add_argument(
+        "data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them (file order = fold order)"
+    )
     cv.add_argument("--by", choices=("participant", "episode", "both"), default="both")
     cv.add_argument("--preset", choices=("fast", "paper"), default="fast")
     cv.add_argument("--seed", type=int, default=0)
     cv.add_argument("--baseline", action="store_true", help="also fit the logistic-regression baseline")
-    cv.add_argument("--classifier", action="append", metavar="NAME", help="only these classifiers (repeatable)")
-    cv.add_argument("--fold", action="append", type=int, metavar="N", help="only test these folds, 1-5 (repeatable)")
-    cv.add_argument("--no-otp-oversampling", action="store_true", help="ablation: train OTP without the published augmentation")
+    cv.add_argument(
+        "--classifier", action="append", metavar="NAME", help="only these classifiers (repeatable)"
+    )
+    cv.add_argument(
+        "--fold", action="append", type=int, metavar="N", help="only test these folds, 1-5 (repeatable)"
+    )
+    cv.add_argument(
+        "--no-otp-oversampling",
+        action="store_true",
+        help="ablation: train OTP without the published augmentation",
+    )
     cv.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     cv.add_argument(
-        "--trainer", choices=("auto", "stacked", "separate"), default="auto",
+        "--trainer",
+        choices=("auto", "stacked", "separate"),
+        default="auto",
         help="stacked: train all folds' fits (of all schemes asked for) together in one lockstep stack, each as it "
         "would train alone; separate: fold by fold; auto (default): stacked for small-batch presets such as paper",
     )
-    cv.add_argument("--json", type=Path, metavar="FILE", help="figures as JSON (while running: FILE.partial.json, fits done so far)")
-    cv.add_argument("--report", type=Path, metavar="FILE.md", help="Markdown report (while running: FILE.partial.md)")
+    cv.add_argument(
+        "--json",
+        type=Path,
+        metavar="FILE",
+        help="figures as JSON (while running: FILE.partial.json, fits done so far)",
+    )
+    cv.add_argument(
+        "--report", type=Path, metavar="FILE.md", help="Markdown report (while running: FILE.partial.md)"
+    )
     cv.add_argument("--quiet", action="store_true", help="no progress bars")
     cv.set_defaults(func=run_cv)
 
-    compare = subparsers.add_parser("cv-compare", help="how close one preset's CV accuracy is to another's, fold by fold")
-    compare.add_argument("reports", nargs="+", type=Path, metavar="REPORT.json", help="`cv --json` files (any schemes)")
-    compare.add_argument("--reference", default="paper", help="the preset the others are compared to (default: paper)")
+    compare = subparsers.add_parser(
+        "cv-compare", help="how close one preset's CV accuracy is to another's, fold by fold"
+    )
+    compare.add_argument(
+        "reports", nargs="+", type=Path, metavar="REPORT.json", help="`cv --json` files (any schemes)"
+    )
+    compare.add_argument(
+        "--reference", default="paper", help="the preset the others are compared to (default: paper)"
+    )
     compare.add_argument("--out", type=Path, metavar="FILE.md", help="also write the table here")
     compare.set_defaults(func=run_cv_compare)
 
@@ -76,15 +106,22 @@ def run_train(args: argparse.Namespace) -> int:
     from policy.train import preset_named
 
     if args.out.exists() and any(args.out.iterdir()):
-        raise _error("train", f"{args.out} already exists and is not empty (bundles are immutable; pick a new folder)")
+        raise _error(
+            "train", f"{args.out} already exists and is not empty (bundles are immutable; pick a new folder)"
+        )
     for path in args.cv_json or []:
         if not path.parent.is_dir():
             raise _error("train", f"--cv-json {path}: folder {path.parent} does not exist")
     data = _load("train", args.data, args.quiet)
     try:
         bundle = train_bundle(
-            data, args.out, preset_named(args.preset), args.seed,
-            parent_version=args.parent, cv_metrics=lambda: _read_cv_reports(args.cv_json), command=_command_line(),
+            data,
+            args.out,
+            preset_named(args.preset),
+            args.seed,
+            parent_version=args.parent,
+            cv_metrics=lambda: _read_cv_reports(args.cv_json),
+            command=_command_line(),
             progress=not args.quiet,
             threads=args.threads,
         )
@@ -149,15 +186,28 @@ def run_cv(args: argparse.Namespace) -> int:
     def save_partial(results) -> None:
         done = sum(len(score.fold_accuracies) for r in results for score in r.scores.values())
         try:
-            write_reports(results, partial_json, partial_report, _command_line(), partial=f"{done} of {total_fits} fits done")
+            write_reports(
+                results,
+                partial_json,
+                partial_report,
+                _command_line(),
+                partial=f"{done} of {total_fits} fits done",
+            )
         except OSError as exc:  # the run itself goes on; only the safety copy is missing
             print(f"handover-console cv: warning: could not write the partial report: {exc}", file=sys.stderr)
 
     try:
         results = cross_validate_schemes(
-            data, schemes, preset_named(args.preset), args.seed, baseline=args.baseline,
-            classifiers=classifiers, folds=folds, progress=not args.quiet,
-            otp_oversampling=not args.no_otp_oversampling, threads=args.threads,
+            data,
+            schemes,
+            preset_named(args.preset),
+            args.seed,
+            baseline=args.baseline,
+            classifiers=classifiers,
+            folds=folds,
+            progress=not args.quiet,
+            otp_oversampling=not args.no_otp_oversampling,
+            threads=args.threads,
             stacked={"auto": None, "stacked": True, "separate": False}[args.trainer],
             on_partial=save_partial if args.json or args.report else None,
         )

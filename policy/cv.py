@@ -9,8 +9,8 @@ fold (normalisation, Gaussian draws, mirror images) reaches training.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Iterator, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -64,7 +64,9 @@ def _accuracy(predicted: np.ndarray, labels: np.ndarray) -> float:
     return float(np.mean(predicted == labels)) if len(labels) else float("nan")
 
 
-def cross_validate(data: PolicyData, scheme: Scheme | str, preset: TrainPreset, seed: int = 0, **options) -> CvResult:
+def cross_validate(
+    data: PolicyData, scheme: Scheme | str, preset: TrainPreset, seed: int = 0, **options
+) -> CvResult:
     """The CV of one scheme; `options` are `cross_validate_schemes`' (`folds` restricts which folds
     are tested, e.g. one fold for a timing estimate)."""
     return cross_validate_schemes(data, [scheme], preset, seed, **options)[0]
@@ -110,11 +112,19 @@ def cross_validate_schemes(
 
         def stack_jobs() -> Iterator[StackJob]:
             # One at a time, so only the stack's own copy of each training set stays in memory.
-            bar = tqdm(jobs, desc=f"CV by {names} ({preset.name}): preparing folds", unit="fold", disable=not progress)
+            bar = tqdm(
+                jobs,
+                desc=f"CV by {names} ({preset.name}): preparing folds",
+                unit="fold",
+                disable=not progress,
+            )
             for result, classifier, fold in bar:
                 fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, otp_oversampling)
                 job = StackJob(
-                    fold_data.x_train, fold_data.y_train, fold_data.num_classes, seed + fold,
+                    fold_data.x_train,
+                    fold_data.y_train,
+                    fold_data.num_classes,
+                    seed + fold,
                     name=f"{result.scheme.value} CV, {classifier}, fold {fold + 1}",
                 )
                 if not baseline:  # the baseline is fitted after training, on the same training set
@@ -133,7 +143,9 @@ def cross_validate_schemes(
                 return
             partial = new_results()  # rebuilt in job order, so the lists keep the fold order
             for i in sorted(done):
-                _score_fold(data, prepared[i], done[i][0], False, partial[scheme_row[id(jobs[i][0])]], done[i][1])
+                _score_fold(
+                    data, prepared[i], done[i][0], False, partial[scheme_row[id(jobs[i][0])]], done[i][1]
+                )
             for result in partial:
                 result.seconds = time.perf_counter() - started
             on_partial(partial)
@@ -148,11 +160,18 @@ def cross_validate_schemes(
         finished = 0
         for result in results:
             scheme_started = time.perf_counter()
-            bar = tqdm([j for j in jobs if j[0] is result], desc=f"CV by {result.scheme.value} ({preset.name})", unit="fold", disable=not progress)
+            bar = tqdm(
+                [j for j in jobs if j[0] is result],
+                desc=f"CV by {result.scheme.value} ({preset.name})",
+                unit="fold",
+                disable=not progress,
+            )
             for _, classifier, fold in bar:
                 bar.set_postfix_str(f"{classifier} fold {fold + 1}")
                 fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, otp_oversampling)
-                trained = train_classifier(fold_data.x_train, fold_data.y_train, fold_data.num_classes, preset, seed=seed + fold)
+                trained = train_classifier(
+                    fold_data.x_train, fold_data.y_train, fold_data.num_classes, preset, seed=seed + fold
+                )
                 _score_fold(data, fold_data, trained, baseline, result)
                 result.seconds = time.perf_counter() - scheme_started
                 finished += 1
@@ -161,7 +180,9 @@ def cross_validate_schemes(
     return results
 
 
-def fold_split(data: PolicyData, classifier: str, scheme: Scheme | str, fold: int) -> tuple[SampleSet, SampleSet]:
+def fold_split(
+    data: PolicyData, classifier: str, scheme: Scheme | str, fold: int
+) -> tuple[SampleSet, SampleSet]:
     """Training and test samples of one fold (before balancing and over-sampling)."""
     samples = data.samples[classifier]
     fold_ids = fold_of(samples, scheme, data.session_episodes)
@@ -199,7 +220,12 @@ def _score_fold(
     data: PolicyData, fold_data: FoldData, trained: TrainedClassifier, baseline: bool, result: CvResult,
     predicted: np.ndarray | None = None,
 ) -> None:  # fmt: skip
-    x_train, y_train, x_test, y_test = fold_data.x_train, fold_data.y_train, fold_data.x_test, fold_data.y_test
+    x_train, y_train, x_test, y_test = (
+        fold_data.x_train,
+        fold_data.y_train,
+        fold_data.x_test,
+        fold_data.y_test,
+    )
     predicted = _predict_test(fold_data, trained) if predicted is None else predicted
     score = result.scores[fold_data.classifier]
     score.folds.append(fold_data.fold)
@@ -209,7 +235,9 @@ def _score_fold(
     score.fold_seconds.append(trained.seconds)
     if baseline and x_train is not None and y_train is not None:
         fitted = LogisticBaseline.fit(x_train, y_train, fold_data.num_classes)
-        score.baseline_fold_accuracies.append(_accuracy(fitted.predict(x_test), y_test) if len(x_test) else float("nan"))
+        score.baseline_fold_accuracies.append(
+            _accuracy(fitted.predict(x_test), y_test) if len(x_test) else float("nan")
+        )
     if fold_data.classifier == "otp" and len(y_test):
         # OTP test sets are not resampled, so the windows line up with the test samples.
         fifth = episode_fifth(fold_data.test, data.session_episodes)

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -67,14 +67,14 @@ class PolicyData:
         return combined_fingerprint(self.session_fingerprints)
 
     @classmethod
-    def from_sessions(cls, sessions: Iterable[FactSession]) -> "PolicyData":
+    def from_sessions(cls, sessions: Iterable[FactSession]) -> PolicyData:
         data = cls([], [], [], {c: SampleSet.concat([]) for c in CLASSIFIERS}, [])
         for session in sessions:
             data.add(session)
         return data
 
     @classmethod
-    def load(cls, paths: Sequence[str | Path], progress: bool = True) -> "PolicyData":
+    def load(cls, paths: Sequence[str | Path], progress: bool = True) -> PolicyData:
         from policy.fact_csv import read_fact_csv
 
         files = resolve_data_paths(paths)
@@ -94,7 +94,12 @@ class PolicyData:
             self.samples[classifier] = SampleSet.concat([self.samples[classifier], new])
 
     def arrays(
-        self, classifier: str, samples: SampleSet, rng: np.random.Generator, training: bool, oversample: bool = True
+        self,
+        classifier: str,
+        samples: SampleSet,
+        rng: np.random.Generator,
+        training: bool,
+        oversample: bool = True,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Windows and labels ready for a classifier: timing sets balanced; OTP over-sampled only when training."""
         if classifier != "otp":

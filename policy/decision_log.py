@@ -10,8 +10,8 @@ Times are session seconds, as in FACT's `time (s)`.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
 
 import numpy as np
 

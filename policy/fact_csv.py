@@ -163,7 +163,9 @@ def _check_header(header_line: str, source: str) -> None:
     names = [canonical_name(n) for n in names]
     for i, (got, want) in enumerate(zip(names, COLUMNS)):
         if got != want:
-            raise FactFormatError(source, f"header field {i + 1} is {got!r}, expected {want!r}", line=1, column=got)
+            raise FactFormatError(
+                source, f"header field {i + 1} is {got!r}, expected {want!r}", line=1, column=got
+            )
     if len(names) != NUM_COLUMNS:
         raise FactFormatError(source, f"header has {len(names)} column names, expected {NUM_COLUMNS}", line=1)
 
@@ -220,7 +222,9 @@ def _explain_bad_rows(piece: memoryview, source: str, first_line: int) -> None:
     for row in reader:
         if row and len(row) != NUM_COLUMNS:
             raise FactFormatError(
-                source, f"expected {NUM_COLUMNS} fields, found {len(row)}", line=first_line + reader.line_num - 1
+                source,
+                f"expected {NUM_COLUMNS} fields, found {len(row)}",
+                line=first_line + reader.line_num - 1,
             )
 
 
@@ -243,7 +247,9 @@ def _parse_categorical(column: pa.ChunkedArray, col_name: str, enum: type) -> np
         row = pc.indices_nonzero(unknown)[0].as_py()
         bad = column[row].as_py()
         raise _BadCell(
-            f"unknown {col_name} value {bad!r} (expected one of {', '.join(texts + [MISSING_TEXT])})", row, col_name
+            f"unknown {col_name} value {bad!r} (expected one of {', '.join(texts + [MISSING_TEXT])})",
+            row,
+            col_name,
         )
     out = codes.to_numpy().astype(np.int8)
     out[out == len(texts)] = -1

@@ -19,7 +19,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from policy.fact_schema import CATEGORICAL_COLUMNS, CLEAN_HEADER_LINE, FIRST_NUMERIC, MISSING_TEXT, QUIRKY_HEADER_LINE
+from policy.fact_schema import (
+    CATEGORICAL_COLUMNS,
+    CLEAN_HEADER_LINE,
+    FIRST_NUMERIC,
+    MISSING_TEXT,
+    QUIRKY_HEADER_LINE,
+)
 from policy.fact_session import FactSession
 from policy.float_text import format_floats, format_ints, replace_cells, string_buffers
 
@@ -38,7 +44,9 @@ class HeaderStyle(str, Enum):
 CHUNK_ROWS = 4000
 
 
-def write_fact_csv(session: FactSession, path: str | Path, header: HeaderStyle | str = HeaderStyle.QUIRKY) -> None:
+def write_fact_csv(
+    session: FactSession, path: str | Path, header: HeaderStyle | str = HeaderStyle.QUIRKY
+) -> None:
     write_fact_chunks(session.row_chunks(CHUNK_ROWS), path, header)
 
 

@@ -25,7 +25,7 @@ class FactEnum(str, Enum):
         return list(type(self)).index(self)
 
     @classmethod
-    def from_code(cls, code: int) -> "FactEnum | None":
+    def from_code(cls, code: int) -> FactEnum | None:
         return None if code < 0 else list(cls)[code]
 
 
@@ -91,7 +91,18 @@ CATEGORICAL_COLUMNS: tuple[tuple[str, type[FactEnum]], ...] = (
     ("handover status", Otp),
 )
 
-_EMOTIONS = ("neutral", "happy", "sad", "surprise", "fear", "disgust", "anger", "contempt", "valence", "arousal")
+_EMOTIONS = (
+    "neutral",
+    "happy",
+    "sad",
+    "surprise",
+    "fear",
+    "disgust",
+    "anger",
+    "contempt",
+    "valence",
+    "arousal",
+)
 
 
 def _pose_columns(fields: tuple[str, ...]) -> list[str]:

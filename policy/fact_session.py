@@ -55,7 +55,7 @@ class FactSession:
         return len(self.episode)
 
     @classmethod
-    def empty(cls, name: str, rows: int) -> "FactSession":
+    def empty(cls, name: str, rows: int) -> FactSession:
         """A session of `rows` steps, all values zero and categoricals N/A."""
         return cls(
             name=name,
@@ -66,7 +66,7 @@ class FactSession:
         )
 
     @classmethod
-    def concat(cls, parts: list["FactSession"]) -> "FactSession":
+    def concat(cls, parts: list[FactSession]) -> FactSession:
         """Consecutive chunks as one session; name, header and line ending from the first."""
         verbatim: dict[tuple[int, int], str] = {}
         first = 0
@@ -82,7 +82,7 @@ class FactSession:
             verbatim=verbatim,
         )
 
-    def row_slice(self, start: int, stop: int) -> "FactSession":
+    def row_slice(self, start: int, stop: int) -> FactSession:
         """Rows [start, stop) as a session of their own (array views; verbatim rows renumbered)."""
         verbatim = {(row - start, j): text for (row, j), text in self.verbatim.items() if start <= row < stop}
         return replace(
@@ -94,7 +94,7 @@ class FactSession:
             verbatim=verbatim,
         )
 
-    def row_chunks(self, rows: int) -> Iterator["FactSession"]:
+    def row_chunks(self, rows: int) -> Iterator[FactSession]:
         """Consecutive row slices of at most `rows` rows; one empty chunk for an empty session."""
         for start in range(0, max(len(self), 1), rows):
             yield self.row_slice(start, start + rows)

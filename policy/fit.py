@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -46,10 +46,17 @@ def train_bundle(
         sets[classifier] = (x, y, len(classes_of(classifier)), seed + i)
     if prefers_stacking(preset) if stacked is None else stacked:
         jobs = [StackJob(x, y, n, s) for x, y, n, s in sets.values()]
-        results = dict(zip(sets, train_stacked(jobs, preset, progress=progress, desc=f"training ({preset.name}, stacked)")))
+        results = dict(
+            zip(
+                sets,
+                train_stacked(jobs, preset, progress=progress, desc=f"training ({preset.name}, stacked)"),
+            )
+        )
     else:
         results = {}
-        for classifier in tqdm(sets, desc=f"training ({preset.name})", unit="classifier", disable=not progress):
+        for classifier in tqdm(
+            sets, desc=f"training ({preset.name})", unit="classifier", disable=not progress
+        ):
             x, y, n, s = sets[classifier]
             results[classifier] = train_classifier(x, y, n, preset, seed=s)
     trained = {c: (r.model.weights(), r.mean, r.std) for c, r in results.items()}

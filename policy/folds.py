@@ -9,8 +9,8 @@ Both return one fold number per sample, so train = fold != n, test = fold == n.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from enum import Enum
-from typing import Sequence
 
 import numpy as np
 
@@ -27,14 +27,18 @@ class Scheme(str, Enum):
 def participant_fold_of_session(num_sessions: int, folds: int = NUM_FOLDS) -> np.ndarray:
     """Fold of each session: contiguous groups in file order (sizes differ by at most one)."""
     if num_sessions < folds:
-        raise ValueError(f"cross-validation by participant needs at least {folds} sessions, got {num_sessions}")
+        raise ValueError(
+            f"cross-validation by participant needs at least {folds} sessions, got {num_sessions}"
+        )
     fold = np.empty(num_sessions, np.int64)
     for n, group in enumerate(np.array_split(np.arange(num_sessions), folds)):
         fold[group] = n
     return fold
 
 
-def episode_fifth(samples: SampleSet, session_episodes: Sequence[np.ndarray], folds: int = NUM_FOLDS) -> np.ndarray:
+def episode_fifth(
+    samples: SampleSet, session_episodes: Sequence[np.ndarray], folds: int = NUM_FOLDS
+) -> np.ndarray:
     """For each sample, which n-th fifth of its session's episodes it belongs to (0..folds-1).
 
     `session_episodes[i]` lists session i's episode numbers (e.g. `np.unique(session.episode)`),

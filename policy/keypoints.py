@@ -55,9 +55,7 @@ def _mirror_partner(name: str) -> str:
 
 # MIRROR_PERMUTATION[i] is the keypoint that takes keypoint i's place in a
 # left/right mirror image (the nose maps to itself).
-MIRROR_PERMUTATION: tuple[int, ...] = tuple(
-    KEYPOINT_INDEX[_mirror_partner(name)] for name in KEYPOINT_NAMES
-)
+MIRROR_PERMUTATION: tuple[int, ...] = tuple(KEYPOINT_INDEX[_mirror_partner(name)] for name in KEYPOINT_NAMES)
 
 # Bones for drawing the skeleton (pairs of keypoint indices).
 SKELETON_BONES: tuple[tuple[int, int], ...] = tuple(

@@ -16,8 +16,8 @@ applied to training windows (cv.py), never to a test fold.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -63,7 +63,9 @@ def _became(codes: np.ndarray, value: int) -> np.ndarray:
 def key_times(session: FactSession) -> KeyTimes:
     status = session.codes("status")
     arm = session.codes("arm status")
-    at_participant = status != Status.OPERATOR_HANDOVER.code  # reaches/tucks at storage are the experimenter's
+    at_participant = (
+        status != Status.OPERATOR_HANDOVER.code
+    )  # reaches/tucks at storage are the experimenter's
     reach = _became(arm, ArmStatus.REACHING.code)
     tuck = _became(arm, ArmStatus.TUCKING.code)
     return KeyTimes(
@@ -85,14 +87,16 @@ class SampleSet:
     def __len__(self) -> int:
         return len(self.row)
 
-    def take(self, index: np.ndarray) -> "SampleSet":
+    def take(self, index: np.ndarray) -> SampleSet:
         return SampleSet(self.session[index], self.row[index], self.label[index], self.episode[index])
 
     @staticmethod
-    def concat(parts: Sequence["SampleSet"]) -> "SampleSet":
+    def concat(parts: Sequence[SampleSet]) -> SampleSet:
         if not parts:
             return SampleSet(*(np.zeros(0, t) for t in (np.int32, np.int32, np.int8, np.int64)))
-        return SampleSet(*(np.concatenate([getattr(p, f) for p in parts]) for f in ("session", "row", "label", "episode")))
+        return SampleSet(
+            *(np.concatenate([getattr(p, f) for p in parts]) for f in ("session", "row", "label", "episode"))
+        )
 
     def counts(self, num_classes: int) -> list[int]:
         return np.bincount(self.label, minlength=num_classes).tolist()
@@ -124,7 +128,11 @@ def session_samples(session: FactSession, session_index: int, classifier: str) -
         # The label is the OTP in force at the key row: what the operator chose for that primitive.
         # A row's own value can lag behind (it still shows the previous episode's OTP before an
         # episode start in the FACT-style logs), which would teach the network stale targets.
-        key_rows = starts[np.minimum(np.searchsorted(starts, rows, side="right"), len(starts) - 1)] if len(starts) else rows
+        key_rows = (
+            starts[np.minimum(np.searchsorted(starts, rows, side="right"), len(starts) - 1)]
+            if len(starts)
+            else rows
+        )
         labels = otp[key_rows]
         rows, labels, key_rows = rows[labels >= 0], labels[labels >= 0], key_rows[labels >= 0]
         episodes = session.episode[key_rows]
@@ -175,7 +183,11 @@ def windows(poses: Sequence[np.ndarray], samples: SampleSet) -> np.ndarray:
 
 # Feature-level permutation: feature 4*i + f comes from keypoint MIRROR_PERMUTATION[i], field f.
 _MIRROR_FEATURES = np.array(
-    [VALUES_PER_KEYPOINT * MIRROR_PERMUTATION[i] + f for i in range(NUM_KEYPOINTS) for f in range(VALUES_PER_KEYPOINT)]
+    [
+        VALUES_PER_KEYPOINT * MIRROR_PERMUTATION[i] + f
+        for i in range(NUM_KEYPOINTS)
+        for f in range(VALUES_PER_KEYPOINT)
+    ]
 )
 _X_FEATURES = np.arange(0, POSE_DIM, VALUES_PER_KEYPOINT)
 
@@ -191,7 +203,9 @@ def mirror_windows(w: np.ndarray) -> np.ndarray:
     return out
 
 
-def oversample_otp(w: np.ndarray, labels: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def oversample_otp(
+    w: np.ndarray, labels: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """The published OTP augmentation of a TRAINING set.
 
     LEFT is doubled with samples drawn from a per-feature Gaussian (mean and

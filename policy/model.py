@@ -15,7 +15,14 @@ from torch import nn
 
 from policy.keypoints import POSE_DIM
 from policy.network_numpy import (  # noqa: F401  (re-exported: the network's public names live here too)
-    BN_EPS, CONV_FILTERS, DENSE_UNITS, KERNEL_SIZE, STD_FLOOR, Architecture, NumpyHandoverCNN, normalisation_stats,
+    BN_EPS,
+    CONV_FILTERS,
+    DENSE_UNITS,
+    KERNEL_SIZE,
+    STD_FLOOR,
+    Architecture,
+    NumpyHandoverCNN,
+    normalisation_stats,
     softmax,
 )  # fmt: skip
 
@@ -79,12 +86,16 @@ class HandoverCNN(nn.Module):
     @classmethod
     def from_weights(
         cls, weights: dict[str, np.ndarray], mean: np.ndarray, std: np.ndarray, window: int
-    ) -> "HandoverCNN":
+    ) -> HandoverCNN:
         num_classes = int(weights["out.weight"].shape[0])
         model = cls(num_classes, window)
         state = {k: torch.from_numpy(np.asarray(v)) for k, v in weights.items()}
         missing, unexpected = model.load_state_dict(state, strict=False)
-        missing = [k for k in missing if k not in ("input_mean", "input_std") and not k.endswith("num_batches_tracked")]
+        missing = [
+            k
+            for k in missing
+            if k not in ("input_mean", "input_std") and not k.endswith("num_batches_tracked")
+        ]
         if missing or unexpected:
             raise ValueError(f"weights do not fit HandoverCNN: missing {missing}, unexpected {unexpected}")
         model.set_normalisation(mean, std)

@@ -69,7 +69,14 @@ class NumpyHandoverCNN:
             matrix = np.ascontiguousarray(w.transpose(2, 1, 0).reshape(-1, w.shape[0]), np.float32)
             scale = weights[f"{bn}.weight"] / np.sqrt(weights[f"{bn}.running_var"] + BN_EPS)
             shift = weights[f"{bn}.bias"] - weights[f"{bn}.running_mean"] * scale
-            self.layers.append((matrix, weights[f"{conv}.bias"].astype(np.float32), scale.astype(np.float32), shift.astype(np.float32)))
+            self.layers.append(
+                (
+                    matrix,
+                    weights[f"{conv}.bias"].astype(np.float32),
+                    scale.astype(np.float32),
+                    shift.astype(np.float32),
+                )
+            )
         dense = weights["dense.weight"]  # (8, channels*window) in torch's (channel, time) flatten order
         channels = CONV_FILTERS[-1]
         # Reorder to (time, channel) flatten order, which is how the numpy activations are laid out.
@@ -88,7 +95,9 @@ class NumpyHandoverCNN:
         for matrix, bias, scale, shift in self.layers:
             padded = np.zeros((batch, steps + 2, h.shape[2]), np.float32)
             padded[:, 1:-1] = h
-            cols = np.concatenate([padded[:, 0:steps], padded[:, 1 : steps + 1], padded[:, 2 : steps + 2]], axis=2)
+            cols = np.concatenate(
+                [padded[:, 0:steps], padded[:, 1 : steps + 1], padded[:, 2 : steps + 2]], axis=2
+            )
             h = cols @ matrix
             h += bias
             np.maximum(h, 0.0, out=h)

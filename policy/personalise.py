@@ -20,9 +20,9 @@ whose training data names the participant, the sessions and the episodes used.
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -54,7 +54,9 @@ class PersonaliseConfig:
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
-            raise ValueError(f"unknown personalisation method {self.method!r}; expected one of {', '.join(METHODS)}")
+            raise ValueError(
+                f"unknown personalisation method {self.method!r}; expected one of {', '.join(METHODS)}"
+            )
         for name in self.classifiers:
             classes_of(name)
 
@@ -80,7 +82,10 @@ class AdaptationSet:
 
 
 def adaptation_set(
-    logs: Sequence[DecisionLog], classifier: str, before_episode: Sequence[int | None], config: PersonaliseConfig,
+    logs: Sequence[DecisionLog],
+    classifier: str,
+    before_episode: Sequence[int | None],
+    config: PersonaliseConfig,
     rules: LabelRules = LabelRules(),
 ) -> AdaptationSet:
     """The participant's samples from episodes before `before_episode[i]` of log i (None: all of it).
@@ -102,7 +107,9 @@ def adaptation_set(
     _, dense_rank = np.unique(rank, return_inverse=True)
     w = recency_weights(dense_rank.astype(np.float64), config.recency_half_life) * chosen.weight
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
-    return AdaptationSet(windows(poses, samples), samples.label.astype(np.int64), w, int(len(np.unique(rank))))
+    return AdaptationSet(
+        windows(poses, samples), samples.label.astype(np.int64), w, int(len(np.unique(rank)))
+    )
 
 
 def _probabilities(model: HandoverCNN, x: np.ndarray) -> np.ndarray:
@@ -111,7 +118,9 @@ def _probabilities(model: HandoverCNN, x: np.ndarray) -> np.ndarray:
         return torch.softmax(model(torch.from_numpy(x)), -1).numpy()
 
 
-def finetune(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> tuple[HandoverCNN, int, float]:
+def finetune(
+    model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig
+) -> tuple[HandoverCNN, int, float]:
     """Bounded fine-tuning in place; returns (model, epochs run, seconds)."""
     started = time.perf_counter()
     torch.manual_seed(config.seed)
@@ -123,7 +132,7 @@ def finetune(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig)
     loss_fn = nn.CrossEntropyLoss(reduction="none")
     generator = torch.Generator().manual_seed(config.seed)
     epochs = 0
-    for epochs in range(1, config.max_epochs + 1):
+    for epochs in range(1, config.max_epochs + 1):  # noqa: B007 (the count is returned)
         model.eval()  # batch norm keeps the base statistics: a few hundred samples cannot re-estimate them
         order = torch.randperm(len(x), generator=generator)
         for start in range(0, len(order), config.batch_size):
@@ -159,7 +168,9 @@ def adapt_classifier(
     return adapt_model(base.torch_model(classifier), data, config)
 
 
-def adapt_model(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> tuple[HandoverCNN, dict]:
+def adapt_model(
+    model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig
+) -> tuple[HandoverCNN, dict]:
     """Adapt `model` (modified in place) to the participant's samples; returns it and what was done."""
     torch.set_num_threads(max(1, config.threads))
     info: dict = {"samples": int(len(data.y)), "episodes": data.episodes}

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import copy
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -132,7 +132,9 @@ def evaluate_personalisation(
             fifth_map = fifth_of_episodes(log.session.episode)
             fifth = np.array([fifth_map[int(e)] for e in test.samples.episode], np.int64)
             pose = [np.ascontiguousarray(log.session.pose, np.float32)]
-            first_episode = {n: min((e for e, q in fifth_map.items() if q == n), default=None) for n in range(NUM_FOLDS)}
+            first_episode = {
+                n: min((e for e, q in fifth_map.items() if q == n), default=None) for n in range(NUM_FOLDS)
+            }
             for n in range(NUM_FOLDS):
                 at = np.flatnonzero(fifth == n)
                 if len(at) == 0:
@@ -155,7 +157,13 @@ def evaluate_personalisation(
             bar.update()
     bar.close()
     return PersonalisationResult(
-        [log.name for log in logs], preset.name, configs, generic, personal, per_participant, adapt_seconds,
+        [log.name for log in logs],
+        preset.name,
+        configs,
+        generic,
+        personal,
+        per_participant,
+        adapt_seconds,
         time.perf_counter() - started,
     )
 
@@ -166,8 +174,12 @@ def personalisation_markdown(result: PersonalisationResult, command: str = "") -
 
     head = "| model | " + " | ".join(f"{n + 1}. fifth" for n in range(NUM_FOLDS)) + " |"
     lines = [head, "|---" * (NUM_FOLDS + 1) + "|"]
-    lines.append("| paper, generic (published) | " + " | ".join(f"{v:.1f}" for v in PAPER_GENERIC_BY_FIFTH) + " |")
-    lines.append("| generic (CV by participant) | " + " | ".join(cell(v) for v in result.generic.percent) + " |")
+    lines.append(
+        "| paper, generic (published) | " + " | ".join(f"{v:.1f}" for v in PAPER_GENERIC_BY_FIFTH) + " |"
+    )
+    lines.append(
+        "| generic (CV by participant) | " + " | ".join(cell(v) for v in result.generic.percent) + " |"
+    )
     for label, scores in result.personalised.items():
         lines.append(f"| personalised ({label}) | " + " | ".join(cell(v) for v in scores.percent) + " |")
     lines.append("| OTP samples | " + " | ".join(str(t) for t in result.generic.total) + " |")

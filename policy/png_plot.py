@@ -6,8 +6,8 @@ when a chart is drawn.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 WIDTH, HEIGHT = 720, 400
 MARGIN = {"left": 60, "right": 20, "top": 40, "bottom": 60}
@@ -39,8 +39,12 @@ def _frame(draw, font, y_min: float, y_max: float, y_label: str, ticks: int = 5)
 
 
 def grouped_bars(
-    path: str | Path, title: str, groups: Sequence[str], series: dict[str, Sequence[float | None]],
-    y_label: str = "%", y_max: float = 100.0,
+    path: str | Path,
+    title: str,
+    groups: Sequence[str],
+    series: dict[str, Sequence[float | None]],
+    y_label: str = "%",
+    y_max: float = 100.0,
 ) -> Path:
     """One cluster per group, one bar per series (None = no bar)."""
     image, draw, font = _canvas(title)
@@ -79,7 +83,7 @@ def histograms(
     left, top, right, bottom = _frame(draw, font, 0.0, y_max, "% of decisions")
     width = (right - left) / (len(edges) - 1)
     bar = width * 0.85 / max(len(shares), 1)
-    for s, (name, share) in enumerate(shares.items()):
+    for s, share in enumerate(shares.values()):
         for b, value in enumerate(share):
             x0 = left + b * width + s * bar
             y = bottom - (bottom - top) * value / y_max

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 from policy.cv import CvResult
 from policy.folds import Scheme
@@ -62,7 +62,9 @@ def report_json(results: Sequence[CvResult]) -> dict:
             per_scheme[r.scheme.value] = entry
         if per_scheme:
             out[classifier] = per_scheme
-    out["otp_by_episode_fifth"] = {r.scheme.value: r.otp_by_episode_fifth for r in results if "otp" in r.scores}
+    out["otp_by_episode_fifth"] = {
+        r.scheme.value: r.otp_by_episode_fifth for r in results if "otp" in r.scores
+    }
     out["seconds"] = {r.scheme.value: r.seconds for r in results}
     out["paper"] = {
         "accuracy_percent": {c: {"episode": e, "participant": p} for c, (e, p) in PAPER_ACCURACY.items()},
@@ -77,7 +79,9 @@ def merge_reports(reports: Sequence[dict]) -> dict:
         raise ValueError("no CV reports to merge")
     merged = json.loads(json.dumps(reports[0]))
     for other in reports[1:]:
-        if other.get("data_fingerprint") != merged.get("data_fingerprint") or other.get("preset") != merged.get("preset"):
+        if other.get("data_fingerprint") != merged.get("data_fingerprint") or other.get(
+            "preset"
+        ) != merged.get("preset"):
             raise ValueError("CV reports disagree on data fingerprint or preset; they cannot be merged")
         for key in CLASSIFIERS + ("otp_by_episode_fifth", "seconds"):
             merged.setdefault(key, {}).update(other.get(key, {}))
@@ -101,15 +105,26 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
     if has_baseline:
         header += [f"logistic, {s.value} CV" for s in schemes]
     header += [f"paper, {s.value} CV" for s in schemes]
-    lines += ["", "Mean accuracy (%) over the folds:", "", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += [
+        "",
+        "Mean accuracy (%) over the folds:",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
     for classifier in CLASSIFIERS:
         if not any(classifier in by_scheme[s].scores for s in schemes):
             continue
         row = [f"`{classifier}`"]
-        row += [_pct(by_scheme[s].scores[classifier].mean_accuracy) if classifier in by_scheme[s].scores else "-" for s in schemes]
+        row += [
+            _pct(by_scheme[s].scores[classifier].mean_accuracy) if classifier in by_scheme[s].scores else "-"
+            for s in schemes
+        ]
         if has_baseline:
             row += [
-                _pct(by_scheme[s].scores[classifier].baseline_mean_accuracy) if classifier in by_scheme[s].scores else "-"
+                _pct(by_scheme[s].scores[classifier].baseline_mean_accuracy)
+                if classifier in by_scheme[s].scores
+                else "-"
                 for s in schemes
             ]
         paper = PAPER_ACCURACY[classifier]
@@ -121,7 +136,9 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
         lines += ["| | 1st | 2nd | 3rd | 4th | 5th |", "|---|---|---|---|---|---|"]
         lines.append("| paper (episode CV) | " + " | ".join(f"{v:.1f}" for v in PAPER_OTP_BY_FIFTH) + " |")
         for r in otp_runs:
-            lines.append(f"| CNN, {r.scheme.value} CV | " + " | ".join(_pct(v) for v in r.otp_by_episode_fifth) + " |")
+            lines.append(
+                f"| CNN, {r.scheme.value} CV | " + " | ".join(_pct(v) for v in r.otp_by_episode_fifth) + " |"
+            )
     lines += ["", "Per-fold accuracy (%) of the CNN:", ""]
     for s in schemes:
         r = by_scheme[s]
@@ -130,7 +147,10 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
                 continue
             folds = ", ".join(f"{f + 1}: {_pct(a)}" for f, a in zip(score.folds, score.fold_accuracies))
             lines.append(f"- {s.value} CV, `{classifier}`: {folds}")
-    lines += ["", "Wall time: " + ", ".join(f"{s.value} CV {by_scheme[s].seconds:.0f} s" for s in schemes) + "."]
+    lines += [
+        "",
+        "Wall time: " + ", ".join(f"{s.value} CV {by_scheme[s].seconds:.0f} s" for s in schemes) + ".",
+    ]
     return "\n".join(lines) + "\n"
 
 

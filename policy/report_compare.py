@@ -8,7 +8,7 @@ is paired fold by fold.
 from __future__ import annotations
 
 from collections import defaultdict
-from typing import Sequence
+from collections.abc import Sequence
 
 from policy.labels import CLASSIFIERS
 from policy.report import SCHEME_ORDER, merge_reports
@@ -25,15 +25,23 @@ def group_by_preset(reports: Sequence[dict]) -> dict[str, dict]:
         if "preset" not in report or "data_fingerprint" not in report:
             raise CompareError("not a `cv --json` report (no preset or data_fingerprint)")
         # An ablation run is its own group, never merged into the published recipe's figures.
-        label = report["preset"] if report.get("otp_oversampling", True) else f"{report['preset']}-no-otp-oversampling"
+        label = (
+            report["preset"]
+            if report.get("otp_oversampling", True)
+            else f"{report['preset']}-no-otp-oversampling"
+        )
         grouped[label].append(report)
     merged = {preset: merge_reports(group) for preset, group in grouped.items()}
     fingerprints = {r["data_fingerprint"] for r in merged.values()}
     if len(fingerprints) > 1:
-        raise CompareError(f"the reports come from different data (fingerprints {', '.join(sorted(fingerprints))})")
+        raise CompareError(
+            f"the reports come from different data (fingerprints {', '.join(sorted(fingerprints))})"
+        )
     seeds = {r.get("seed") for r in merged.values()}
     if len(seeds) > 1:
-        raise CompareError(f"the reports use different seeds ({', '.join(map(str, sorted(seeds)))}); folds would not pair")
+        raise CompareError(
+            f"the reports use different seeds ({', '.join(map(str, sorted(seeds)))}); folds would not pair"
+        )
     return merged
 
 
@@ -54,12 +62,17 @@ def compare_markdown(reports: Sequence[dict], reference: str) -> str:
     """Each other preset against `reference`: means over the folds both ran, paired per-fold differences, epochs."""
     by_preset = group_by_preset(reports)
     if reference not in by_preset:
-        raise CompareError(f"no report for the reference preset {reference!r} (have: {', '.join(sorted(by_preset))})")
+        raise CompareError(
+            f"no report for the reference preset {reference!r} (have: {', '.join(sorted(by_preset))})"
+        )
     others = [p for p in sorted(by_preset) if p != reference]
     if not others:
         raise CompareError(f"only preset {reference!r} given; pass the reports of at least one other preset")
     ref = by_preset[reference]
-    lines = [f"Accuracy (%) against preset `{reference}` on the same folds (data `{ref['data_fingerprint']}`):", ""]
+    lines = [
+        f"Accuracy (%) against preset `{reference}` on the same folds (data `{ref['data_fingerprint']}`):",
+        "",
+    ]
     header = ["classifier", "CV", f"`{reference}`"]
     for other in others:
         header += [f"`{other}`", f"`{other}` - `{reference}`", "per-fold difference, min / max"]
@@ -91,7 +104,11 @@ def compare_markdown(reports: Sequence[dict], reference: str) -> str:
             for preset in [reference] + others:
                 entry = by_preset[preset].get(classifier, {}).get(scheme.value, {})
                 epochs = dict(zip(entry.get("folds", []), entry.get("fold_epochs", [])))
-                row.append(f"{_mean([epochs[f] for f in folds]):.0f}" if epochs and all(f in epochs for f in folds) else "-")
+                row.append(
+                    f"{_mean([epochs[f] for f in folds]):.0f}"
+                    if epochs and all(f in epochs for f in folds)
+                    else "-"
+                )
             if len(folds) < 5:
                 row[1] += f" (fold{'s' if len(folds) > 1 else ''} {', '.join(str(f + 1) for f in folds)})"
             lines.append("| " + " | ".join(row) + " |")

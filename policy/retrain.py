@@ -19,10 +19,10 @@ probability 0.5), so the published trainer (`policy.train`) is used unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from enum import IntEnum
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 from tqdm import tqdm
@@ -60,7 +60,9 @@ class Source(IntEnum):
 
 @dataclass(frozen=True)
 class LabelRules:
-    quality_weight: Mapping[str, float] = field(default_factory=lambda: {"GOOD": 1.0, "NEUTRAL": 1.0, "BAD": 0.0})
+    quality_weight: Mapping[str, float] = field(
+        default_factory=lambda: {"GOOD": 1.0, "NEUTRAL": 1.0, "BAD": 0.0}
+    )
     unlabelled_weight: float = 1.0
     correction_weight: float = 2.0  # each explicit operator correction counts this many times
     negative_actions: tuple[str, ...] = ("reject", "veto")
@@ -85,11 +87,11 @@ class LabelledSet:
     def __len__(self) -> int:
         return len(self.samples)
 
-    def take(self, index: np.ndarray) -> "LabelledSet":
+    def take(self, index: np.ndarray) -> LabelledSet:
         return LabelledSet(self.samples.take(index), self.weight[index], self.source[index])
 
     @staticmethod
-    def concat(parts: Sequence["LabelledSet"]) -> "LabelledSet":
+    def concat(parts: Sequence[LabelledSet]) -> LabelledSet:
         return LabelledSet(
             SampleSet.concat([p.samples for p in parts]),
             np.concatenate([p.weight for p in parts]) if parts else np.zeros(0),
@@ -115,7 +117,9 @@ def _rows_up_to(end: int, steps: int) -> np.ndarray:
     return np.arange(max(end - steps + 1, WINDOW_STEPS - 1), end + 1)
 
 
-def _corrections(log: DecisionLog, index: int, classifier: str, rules: LabelRules) -> tuple[list[SampleSet], list[Source], np.ndarray]:
+def _corrections(
+    log: DecisionLog, index: int, classifier: str, rules: LabelRules
+) -> tuple[list[SampleSet], list[Source], np.ndarray]:
     """Samples the operator's explicit actions imply for `classifier`, and executed rows they override."""
     s = log.session
     parts: list[SampleSet] = []
@@ -166,28 +170,44 @@ def episode_weights(log: DecisionLog, episodes: np.ndarray, rules: LabelRules) -
     for i, e in enumerate(episodes.tolist()):
         if e not in cache:
             quality = log.quality_of(e)
-            cache[e] = rules.unlabelled_weight if quality is None else float(rules.quality_weight.get(quality, 1.0))
+            cache[e] = (
+                rules.unlabelled_weight if quality is None else float(rules.quality_weight.get(quality, 1.0))
+            )
         out[i] = cache[e]
     return out
 
 
-def session_labels(log: DecisionLog, index: int, classifier: str, rules: LabelRules = LabelRules()) -> LabelledSet:
+def session_labels(
+    log: DecisionLog, index: int, classifier: str, rules: LabelRules = LabelRules()
+) -> LabelledSet:
     """All weighted samples of one classifier from one log (timing negatives not yet down-sampled)."""
     classes_of(classifier)  # raises on an unknown name
     executed = session_samples(log.session, index, classifier)
     parts, sources, overridden = _corrections(log, index, classifier, rules)
     keep = ~overridden[executed.row]
     executed = executed.take(np.flatnonzero(keep))
-    sets = [LabelledSet(executed, episode_weights(log, executed.episode, rules), np.full(len(executed), Source.EXECUTED, np.int8))]
+    sets = [
+        LabelledSet(
+            executed,
+            episode_weights(log, executed.episode, rules),
+            np.full(len(executed), Source.EXECUTED, np.int8),
+        )
+    ]
     for part, source in zip(parts, sources):
-        sets.append(LabelledSet(part, np.full(len(part), rules.correction_weight), np.full(len(part), source, np.int8)))
+        sets.append(
+            LabelledSet(
+                part, np.full(len(part), rules.correction_weight), np.full(len(part), source, np.int8)
+            )
+        )
     merged = LabelledSet.concat(sets)
     # A row labelled by two corrections (e.g. two rejections 0.2 s apart) counts once: the later one wins.
     _, last = np.unique(merged.samples.row[::-1], return_index=True)
     return merged.take(np.sort(len(merged) - 1 - last))
 
 
-def build_labels(logs: Sequence[DecisionLog], classifier: str, rules: LabelRules = LabelRules()) -> LabelledSet:
+def build_labels(
+    logs: Sequence[DecisionLog], classifier: str, rules: LabelRules = LabelRules()
+) -> LabelledSet:
     return LabelledSet.concat([session_labels(log, i, classifier, rules) for i, log in enumerate(logs)])
 
 
@@ -235,7 +255,9 @@ class RetrainProgress:
     @property
     def fraction(self) -> float:
         """Share of the work done (early stopping jumps ahead to the next classifier)."""
-        return min(1.0, (self.classifier_index + self.epoch / max(self.max_epochs, 1)) / max(self.classifiers, 1))
+        return min(
+            1.0, (self.classifier_index + self.epoch / max(self.max_epochs, 1)) / max(self.classifiers, 1)
+        )
 
 
 def _epoch_reporter(on_progress, classifier: str, index: int, max_epochs: int):
@@ -284,7 +306,9 @@ def retrain_bundle(
         raise ValueError("no sessions to learn from")
     set_threads(threads)
     trained, samples, epochs, counts = {}, {}, {}, {}
-    for i, classifier in enumerate(tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)):
+    for i, classifier in enumerate(
+        tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)
+    ):
         rng = np.random.default_rng([seed, 77, i])
         labelled = build_labels(logs, classifier, rules)
         x, y = training_arrays(logs, labelled, classifier, rng)
@@ -294,7 +318,9 @@ def retrain_bundle(
                 f"{list(classes_of(classifier))}; do they contain whole episodes?"
             )
         epoch_done = _epoch_reporter(on_progress, classifier, i, preset.max_epochs)
-        result = train_classifier(x, y, len(classes_of(classifier)), preset, seed=seed + i, progress=epoch_done)
+        result = train_classifier(
+            x, y, len(classes_of(classifier)), preset, seed=seed + i, progress=epoch_done
+        )
         trained[classifier] = (result.model.weights(), result.mean, result.std)
         samples[classifier], epochs[classifier], counts[classifier] = len(y), result.epochs, labelled.counts()
     parent_thresholds = {c: parent.thresholds(c) for c in parent.classifiers} if parent else None

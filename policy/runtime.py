@@ -24,12 +24,12 @@ has refilled.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numpy as np
 
-from policy.bundle import DEFAULT_VOTE_WINDOW_S, PolicyBundle
+from policy.bundle import PolicyBundle
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
 
@@ -119,7 +119,9 @@ def decision_point_name(decision_point: object) -> str | None:
         return None
     name = str(getattr(decision_point, "value", decision_point))
     if name not in DECISION_CLASSIFIERS:
-        raise ValueError(f"unknown decision point {name!r}; expected one of {', '.join(DECISION_CLASSIFIERS)}")
+        raise ValueError(
+            f"unknown decision point {name!r}; expected one of {', '.join(DECISION_CLASSIFIERS)}"
+        )
     return name
 
 
@@ -195,7 +197,9 @@ class PolicyRunner:
         pending = self.prepare(frame, timestamp, decision_point)
         if pending.window is not None:
             for name in pending.classifiers:
-                pending.probabilities[name] = self.bundle.numpy_models[name].probabilities(pending.window[None])[0]
+                pending.probabilities[name] = self.bundle.numpy_models[name].probabilities(
+                    pending.window[None]
+                )[0]
         return self.complete(pending)
 
     def prepare(self, frame, timestamp: float, decision_point: object = None) -> _Pending:
@@ -205,7 +209,9 @@ class PolicyRunner:
             raise FrameRejected(self.robot_id, f"timestamp {timestamp} is not finite")
         gap = 0.0 if self._last_timestamp is None else timestamp - self._last_timestamp
         if gap < 0:
-            raise FrameRejected(self.robot_id, f"timestamp {timestamp} is before the previous frame's {self._last_timestamp}")
+            raise FrameRejected(
+                self.robot_id, f"timestamp {timestamp} is before the previous frame's {self._last_timestamp}"
+            )
         pose, missing = self._clean(frame)  # may refuse; nothing has changed state before this line
         note = ""
         if gap > self.max_gap_s:
@@ -292,7 +298,9 @@ class BatchedPolicy:
             self.runners[robot_id] = PolicyRunner(self.bundle, robot_id)
         return self.runners[robot_id]
 
-    def step(self, frames: Mapping[str, tuple[object, float, object]]) -> dict[str, PolicyStep | FrameRejected]:
+    def step(
+        self, frames: Mapping[str, tuple[object, float, object]]
+    ) -> dict[str, PolicyStep | FrameRejected]:
         """frames[robot_id] = (frame, timestamp, decision_point); a refused frame is returned, not raised."""
         results: dict[str, PolicyStep | FrameRejected] = {}
         pending: dict[str, _Pending] = {}
@@ -302,7 +310,9 @@ class BatchedPolicy:
             try:
                 p = runner.prepare(frame, timestamp, point)
             except (FrameRejected, ValueError) as exc:
-                results[robot_id] = exc if isinstance(exc, FrameRejected) else FrameRejected(robot_id, str(exc))
+                results[robot_id] = (
+                    exc if isinstance(exc, FrameRejected) else FrameRejected(robot_id, str(exc))
+                )
                 continue
             pending[robot_id] = p
             if p.window is not None:

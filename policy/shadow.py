@@ -20,8 +20,8 @@ the operator turned down.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -31,7 +31,6 @@ from policy.decision_log import (
     START_EPISODE,
     START_TRANSFER,
     TIMING_CLASSIFIER_OF,
-    TRANSFER_COMPLETE,
     DecisionLog,
 )
 from policy.fact_schema import ArmStatus, BaseStatus, Otp
@@ -156,7 +155,9 @@ def _replay(runner: PolicyRunner, log: DecisionLog, points: np.ndarray) -> tuple
     return go, otp
 
 
-def _extend_points(session: FactSession, points: np.ndarray, slack_rows: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+def _extend_points(
+    session: FactSession, points: np.ndarray, slack_rows: int
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     keys = key_times(session)
     key_rows = {point: keys.of(TIMING_CLASSIFIER_OF[point]) for point in DECISION_POINTS}
     extended = points.copy()
@@ -209,7 +210,9 @@ def shadow_evaluate(
     late_slack_s: float = DEFAULT_LATE_SLACK_S,
 ) -> ShadowReport:
     if tolerance_s <= 0 or late_slack_s < tolerance_s:
-        raise ValueError(f"need tolerance > 0 and late slack >= tolerance, got {tolerance_s} and {late_slack_s}")
+        raise ValueError(
+            f"need tolerance > 0 and late slack >= tolerance, got {tolerance_s} and {late_slack_s}"
+        )
     points = {p: PointSummary() for p in DECISION_POINTS}
     confusion = np.zeros((3, 3), np.int64)
     all_results: list[DecisionResult] = []
@@ -235,7 +238,9 @@ def shadow_evaluate(
         for point, repeated in rejections:
             points[point].rejected_replayed += 1
             points[point].rejected_repeated += int(repeated)
-    return ShadowReport(bundle.version, [log.name for log in logs], tolerance_s, points, confusion, all_results)
+    return ShadowReport(
+        bundle.version, [log.name for log in logs], tolerance_s, points, confusion, all_results
+    )
 
 
 def shadow_markdown(report: ShadowReport) -> str:
@@ -258,7 +263,11 @@ def shadow_markdown(report: ShadowReport) -> str:
             f"{pct(p.percent(p.late))} | {pct(p.percent(p.missed))} | {err} | {rej} |"
         )
     agreement = report.otp_agreement
-    lines += ["", f"OTP agreement: {pct(None if agreement is None else 100 * agreement)} % (rows: operator, columns: policy)", ""]
+    lines += [
+        "",
+        f"OTP agreement: {pct(None if agreement is None else 100 * agreement)} % (rows: operator, columns: policy)",
+        "",
+    ]
     lines += ["| operator \\ policy | " + " | ".join(OTP_CLASSES) + " |", "|---|---|---|---|"]
     for i, name in enumerate(OTP_CLASSES):
         lines.append(f"| {name} | " + " | ".join(str(int(v)) for v in report.otp_confusion[i]) + " |")

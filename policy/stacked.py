@@ -23,8 +23,8 @@ sum in another order; tests/policy/test_stacked.py bounds the difference).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 import numpy as np
 import torch
@@ -63,7 +63,9 @@ class _Fit:
     y_val: torch.Tensor
     generator: torch.Generator
     batches: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.int64))  # (full batches, size)
-    tail: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # last short batch (>= 2 samples or empty)
+    tail: np.ndarray = field(
+        default_factory=lambda: np.zeros(0, np.int64)
+    )  # last short batch (>= 2 samples or empty)
     position: int = 0  # next batch of the epoch; len(batches) = the tail
     epoch: int = 0
     best_loss: float = float("inf")
@@ -102,7 +104,19 @@ def train_stacked(
         x_val = torch.from_numpy(x[start.val_idx]).to(device)
         y_val = torch.from_numpy(y[start.val_idx]).to(device)
         name = job.name or f"fit {len(fits) + 1}"
-        fits.append(_Fit(job.progress, name, start.mean, start.std, offset, len(start.train_idx), x_val, y_val, start.generator))
+        fits.append(
+            _Fit(
+                job.progress,
+                name,
+                start.mean,
+                start.std,
+                offset,
+                len(start.train_idx),
+                x_val,
+                y_val,
+                start.generator,
+            )
+        )
         models.append(start.model)
         offset += len(start.train_idx)
         del job, x, y
@@ -111,7 +125,9 @@ def train_stacked(
     x_all = torch.from_numpy(np.concatenate([p[0] for p in parts])).to(device)
     y_all = torch.from_numpy(np.concatenate([p[1] for p in parts])).to(device)
     del parts
-    trainer = _LockstepTrainer(fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started, on_done)
+    trainer = _LockstepTrainer(
+        fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started, on_done
+    )
     trainer.run(progress, desc)
     return [f.result for f in fits]  # type: ignore[misc]
 
@@ -135,7 +151,14 @@ class _LockstepTrainer:
             self._start_epoch(f)
 
     def run(self, progress: bool, desc: str) -> None:
-        bar = tqdm(total=self._steps_left(), desc=desc, unit="step", disable=not progress, mininterval=2.0, unit_scale=True)
+        bar = tqdm(
+            total=self._steps_left(),
+            desc=desc,
+            unit="step",
+            disable=not progress,
+            mininterval=2.0,
+            unit_scale=True,
+        )
         while self.fits:
             self._step()
             self.steps += 1
@@ -147,7 +170,9 @@ class _LockstepTrainer:
             if finished:
                 for f in finished:  # a line per fit, so a long run's log shows what is done
                     if progress:
-                        bar.write(f"{f.name}: done after {f.epoch} epochs (best validation loss {f.best_loss:.4f} at epoch {f.best_epoch})")
+                        bar.write(
+                            f"{f.name}: done after {f.epoch} epochs (best validation loss {f.best_loss:.4f} at epoch {f.best_epoch})"
+                        )
                 self._drop(finished)
                 if self.on_done is not None:
                     for f in finished:
@@ -156,7 +181,9 @@ class _LockstepTrainer:
             # The total is an upper bound (no further early stopping), so the bar's ETA is one too.
             epochs = [f.epoch for f in self.fits]
             if epochs:
-                bar.set_postfix_str(f"{len(self.fits)} fits training, epochs {min(epochs)}-{max(epochs)}", refresh=False)
+                bar.set_postfix_str(
+                    f"{len(self.fits)} fits training, epochs {min(epochs)}-{max(epochs)}", refresh=False
+                )
         bar.close()
 
     def _steps_left(self) -> int:
@@ -196,7 +223,12 @@ class _LockstepTrainer:
         for size, rows in groups.items():
             rows_t = torch.as_tensor(rows, dtype=torch.long, device=self.device)
             params, buffers = self.stack.gathered(rows_t)
-            index = np.stack([self.fits[r].tail if at_tail[r] else self.fits[r].batches[self.fits[r].position] for r in rows])
+            index = np.stack(
+                [
+                    self.fits[r].tail if at_tail[r] else self.fits[r].batches[self.fits[r].position]
+                    for r in rows
+                ]
+            )
             losses = self._losses(params, buffers, index)
             with torch.no_grad():  # the forward updated the copies' running stats
                 for name, value in buffers.items():
@@ -207,7 +239,9 @@ class _LockstepTrainer:
 
     def _losses(self, params: dict, buffers: dict, index: np.ndarray) -> torch.Tensor:
         index_t = torch.from_numpy(index).to(self.device)
-        return per_model_loss(forward(params, buffers, self.x_all[index_t], training=True), self.y_all[index_t])
+        return per_model_loss(
+            forward(params, buffers, self.x_all[index_t], training=True), self.y_all[index_t]
+        )
 
     def _record(self, rows: list[int] | None, losses: torch.Tensor, size: int) -> None:
         added = losses.detach().double() * size
@@ -234,7 +268,9 @@ class _LockstepTrainer:
             stop = True
         if stop:
             model = self.stack.model(row, f.best, f.best_steps if f.best is not None else self.steps)
-            f.result = TrainedClassifier(model, f.mean, f.std, f.epoch, f.best_loss, time.perf_counter() - self.started)
+            f.result = TrainedClassifier(
+                model, f.mean, f.std, f.epoch, f.best_loss, time.perf_counter() - self.started
+            )
             return True
         self._start_epoch(f)
         return False
@@ -246,7 +282,9 @@ class _LockstepTrainer:
             for start in range(0, len(f.x_val), VALIDATION_CHUNK):
                 x = f.x_val[start : start + VALIDATION_CHUNK]
                 logits = forward(params, buffers, x.unsqueeze(0), training=False)
-                total += float(per_model_loss(logits, f.y_val[start : start + VALIDATION_CHUNK].unsqueeze(0))[0]) * len(x)
+                total += float(
+                    per_model_loss(logits, f.y_val[start : start + VALIDATION_CHUNK].unsqueeze(0))[0]
+                ) * len(x)
         return total / len(f.x_val)
 
     def _drop(self, finished: list[_Fit]) -> None:

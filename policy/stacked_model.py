@@ -20,7 +20,7 @@ is unchanged:
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import torch
 from torch import nn
@@ -39,7 +39,13 @@ class StackedCNN:
     update. Parameter tensors are stored parameter-major, each one contiguous (K, ...).
     """
 
-    def __init__(self, params: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor], num_classes: list[int], window: int):
+    def __init__(
+        self,
+        params: dict[str, torch.Tensor],
+        buffers: dict[str, torch.Tensor],
+        num_classes: list[int],
+        window: int,
+    ):
         device = next(iter(params.values())).device
         total = sum(v.numel() for v in params.values())
         self.flat = torch.empty(total, device=device, requires_grad=True)
@@ -51,7 +57,9 @@ class StackedCNN:
                 n = value.numel()
                 self.flat[offset : offset + n] = value.reshape(-1)
                 view = self.flat.detach()[offset : offset + n].view(value.shape).requires_grad_()
-                view.grad = self.flat.grad[offset : offset + n].view(value.shape)  # backward adds into it in place
+                view.grad = self.flat.grad[offset : offset + n].view(
+                    value.shape
+                )  # backward adds into it in place
                 self.params[name] = view
                 offset += n
         self.buffers, self.num_classes, self.window = buffers, num_classes, window
@@ -76,7 +84,7 @@ class StackedCNN:
         return torch.cat(parts)
 
     @classmethod
-    def from_models(cls, models: Sequence[HandoverCNN], device: torch.device) -> "StackedCNN":
+    def from_models(cls, models: Sequence[HandoverCNN], device: torch.device) -> StackedCNN:
         window = models[0].window
         if any(m.window != window for m in models):
             raise ValueError("all stacked models must have the same window")
@@ -86,7 +94,7 @@ class StackedCNN:
         buffers = {k: torch.stack([b[k] for _, b in per_model]).to(device) for k in per_model[0][1]}
         return cls(params, buffers, [m.num_classes for m in models], window)
 
-    def select(self, rows: Sequence[int]) -> "StackedCNN":
+    def select(self, rows: Sequence[int]) -> StackedCNN:
         """A new stack of the given rows (a new flat tensor; see `carry_adam_state`)."""
         index = torch.as_tensor(list(rows), dtype=torch.long, device=self.flat.device)
         params = {k: v.detach()[index] for k, v in self.params.items()}
@@ -95,10 +103,14 @@ class StackedCNN:
 
     def gathered(self, rows: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """Some rows' parameters (differentiable gathers) and buffer copies, for a forward of a sub-stack."""
-        return {k: v[rows] for k, v in self.params.items()}, {k: v[rows].clone() for k, v in self.buffers.items()}
+        return {k: v[rows] for k, v in self.params.items()}, {
+            k: v[rows].clone() for k, v in self.buffers.items()
+        }
 
     def row_view(self, row: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        return {k: v[row : row + 1] for k, v in self.params.items()}, {k: v[row : row + 1] for k, v in self.buffers.items()}
+        return {k: v[row : row + 1] for k, v in self.params.items()}, {
+            k: v[row : row + 1] for k, v in self.buffers.items()
+        }
 
     def snapshot(self, row: int) -> dict[str, torch.Tensor]:
         return {k: v[row].detach().clone() for k, v in (*self.params.items(), *self.buffers.items())}
@@ -109,21 +121,37 @@ class StackedCNN:
         return _unstacked(values, self.num_classes[row], self.window, steps)
 
 
-def forward(params: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor], x: torch.Tensor, training: bool) -> torch.Tensor:
+def forward(
+    params: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor], x: torch.Tensor, training: bool
+) -> torch.Tensor:
     """(K, batch, window, 100) windows -> (K, batch, classes) logits; training mode updates `buffers`' running stats."""
     models, batch, steps = x.shape[0], x.shape[1], x.shape[2]
     h = (x - buffers["input_mean"]) / buffers["input_std"]
     for i, channels in enumerate(CONV_FILTERS):
         padded = nn.functional.pad(h, (0, 0, 1, 1))
         cols = torch.cat([padded[:, :, k : k + steps] for k in range(KERNEL_SIZE)], dim=3)
-        h = torch.relu(torch.baddbmm(params[f"conv{i}.bias"], cols.reshape(models, batch * steps, -1), params[f"conv{i}.weight"]))
+        h = torch.relu(
+            torch.baddbmm(
+                params[f"conv{i}.bias"], cols.reshape(models, batch * steps, -1), params[f"conv{i}.weight"]
+            )
+        )
         # (rows, K * channels): torch's batch norm then keeps every model's statistics to its own batch.
         flat = h.transpose(0, 1).reshape(batch * steps, models * channels)
         flat = nn.functional.batch_norm(
-            flat, buffers[f"bn{i}.running_mean"].view(-1), buffers[f"bn{i}.running_var"].view(-1),
-            params[f"bn{i}.weight"].reshape(-1), params[f"bn{i}.bias"].reshape(-1), training, BN_MOMENTUM, BN_EPS,
+            flat,
+            buffers[f"bn{i}.running_mean"].view(-1),
+            buffers[f"bn{i}.running_var"].view(-1),
+            params[f"bn{i}.weight"].reshape(-1),
+            params[f"bn{i}.bias"].reshape(-1),
+            training,
+            BN_MOMENTUM,
+            BN_EPS,
         )
-        h = flat.view(batch * steps, models, channels).transpose(0, 1).reshape(models, batch, steps * channels)
+        h = (
+            flat.view(batch * steps, models, channels)
+            .transpose(0, 1)
+            .reshape(models, batch, steps * channels)
+        )
         if i + 1 < len(CONV_FILTERS):
             h = h.view(models, batch, steps, channels)
     # h is flattened in (time, channel) order; the stacked dense weights are stored in that order.
@@ -134,17 +162,27 @@ def forward(params: dict[str, torch.Tensor], buffers: dict[str, torch.Tensor], x
 def per_model_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     """(K,) mean cross-entropy of each model over its own batch (what nn.CrossEntropyLoss gives one model)."""
     models, batch, width = logits.shape
-    losses = nn.functional.cross_entropy(logits.reshape(models * batch, width), labels.reshape(-1), reduction="none")
+    losses = nn.functional.cross_entropy(
+        logits.reshape(models * batch, width), labels.reshape(-1), reduction="none"
+    )
     return losses.view(models, batch).mean(dim=1)
 
 
-def carry_adam_state(old: torch.optim.Adam, old_stack: StackedCNN, new: torch.optim.Adam, new_stack: StackedCNN, rows: Sequence[int]) -> None:
+def carry_adam_state(
+    old: torch.optim.Adam,
+    old_stack: StackedCNN,
+    new: torch.optim.Adam,
+    new_stack: StackedCNN,
+    rows: Sequence[int],
+) -> None:
     """Copy the kept rows' Adam moments (and the shared step count) to the optimiser of `old_stack.select(rows)`."""
     state = old.state.get(old_stack.flat)
     if not state:
         return
     index = torch.as_tensor(list(rows), dtype=torch.long, device=old_stack.flat.device)
-    new.state[new_stack.flat] = {k: (v.clone() if k == "step" else old_stack.relayout(v, index)) for k, v in state.items()}
+    new.state[new_stack.flat] = {
+        k: (v.clone() if k == "step" else old_stack.relayout(v, index)) for k, v in state.items()
+    }
 
 
 def _stackable(model: HandoverCNN, width: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
@@ -152,11 +190,14 @@ def _stackable(model: HandoverCNN, width: int) -> tuple[dict[str, torch.Tensor],
     state = {k: v.detach().float() for k, v in model.state_dict().items()}
     params: dict[str, torch.Tensor] = {}
     buffers: dict[str, torch.Tensor] = {
-        "input_mean": state["input_mean"].view(1, 1, -1), "input_std": state["input_std"].view(1, 1, -1),
+        "input_mean": state["input_mean"].view(1, 1, -1),
+        "input_std": state["input_std"].view(1, 1, -1),
     }
     for i in range(len(CONV_FILTERS)):
         conv, bn = f"convs.{3 * i}", f"convs.{3 * i + 2}"
-        w = state[f"{conv}.weight"]  # (out, in, k) -> (k * in, out): row k*in + c, as HandoverCNN.forward's im2col
+        w = state[
+            f"{conv}.weight"
+        ]  # (out, in, k) -> (k * in, out): row k*in + c, as HandoverCNN.forward's im2col
         params[f"conv{i}.weight"] = w.permute(2, 1, 0).reshape(-1, w.shape[0]).clone()
         params[f"conv{i}.bias"] = state[f"{conv}.bias"].view(1, -1).clone()
         params[f"bn{i}.weight"] = state[f"{bn}.weight"].clone()
@@ -165,7 +206,9 @@ def _stackable(model: HandoverCNN, width: int) -> tuple[dict[str, torch.Tensor],
         buffers[f"bn{i}.running_var"] = state[f"{bn}.running_var"].clone()
     dense = state["dense.weight"]  # (8, channels * window) in (channel, time) order -> (window * channels, 8)
     channels = CONV_FILTERS[-1]
-    params["dense.weight"] = dense.view(-1, channels, model.window).permute(2, 1, 0).reshape(-1, dense.shape[0]).clone()
+    params["dense.weight"] = (
+        dense.view(-1, channels, model.window).permute(2, 1, 0).reshape(-1, dense.shape[0]).clone()
+    )
     params["dense.bias"] = state["dense.bias"].view(1, -1).clone()
     pad = width - model.num_classes
     params["out.weight"] = nn.functional.pad(state["out.weight"].t(), (0, pad)).contiguous()
@@ -179,7 +222,8 @@ def _stackable(model: HandoverCNN, width: int) -> tuple[dict[str, torch.Tensor],
 def _unstacked(values: dict[str, torch.Tensor], num_classes: int, window: int, steps: int) -> HandoverCNN:
     model = HandoverCNN(num_classes, window)
     state: dict[str, torch.Tensor] = {
-        "input_mean": values["input_mean"].reshape(-1), "input_std": values["input_std"].reshape(-1),
+        "input_mean": values["input_mean"].reshape(-1),
+        "input_std": values["input_std"].reshape(-1),
     }
     in_channels = model.features
     for i, out_channels in enumerate(CONV_FILTERS):
@@ -188,11 +232,16 @@ def _unstacked(values: dict[str, torch.Tensor], num_classes: int, window: int, s
         state[f"{conv}.weight"] = w.permute(2, 1, 0).contiguous()
         state[f"{conv}.bias"] = values[f"conv{i}.bias"].reshape(-1)
         state[f"{bn}.weight"], state[f"{bn}.bias"] = values[f"bn{i}.weight"], values[f"bn{i}.bias"]
-        state[f"{bn}.running_mean"], state[f"{bn}.running_var"] = values[f"bn{i}.running_mean"], values[f"bn{i}.running_var"]
+        state[f"{bn}.running_mean"], state[f"{bn}.running_var"] = (
+            values[f"bn{i}.running_mean"],
+            values[f"bn{i}.running_var"],
+        )
         state[f"{bn}.num_batches_tracked"] = torch.tensor(steps, dtype=torch.long)
         in_channels = out_channels
     dense = values["dense.weight"]  # (window * channels, 8)
-    state["dense.weight"] = dense.view(window, in_channels, -1).permute(2, 1, 0).reshape(dense.shape[1], -1).contiguous()
+    state["dense.weight"] = (
+        dense.view(window, in_channels, -1).permute(2, 1, 0).reshape(dense.shape[1], -1).contiguous()
+    )
     state["dense.bias"] = values["dense.bias"].reshape(-1)
     state["out.weight"] = values["out.weight"][:, :num_classes].t().contiguous()
     state["out.bias"] = values["out.bias"].reshape(-1)[:num_classes]

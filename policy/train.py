@@ -92,7 +92,9 @@ class FitStart:
     generator: torch.Generator  # draws each epoch's batch order
 
 
-def start_fit(windows: np.ndarray, labels: np.ndarray, num_classes: int, preset: TrainPreset, seed: int) -> FitStart:
+def start_fit(
+    windows: np.ndarray, labels: np.ndarray, num_classes: int, preset: TrainPreset, seed: int
+) -> FitStart:
     if len(windows) != len(labels):
         raise ValueError(f"{len(windows)} windows but {len(labels)} labels")
     if len(windows) < 2:
@@ -164,5 +166,7 @@ def _evaluate_loss(model: HandoverCNN, x: torch.Tensor, y: torch.Tensor, loss_fn
     total = 0.0
     with torch.inference_mode():
         for start in range(0, len(x), 4096):
-            total += float(loss_fn(model(x[start : start + 4096]), y[start : start + 4096])) * len(x[start : start + 4096])
+            total += float(loss_fn(model(x[start : start + 4096]), y[start : start + 4096])) * len(
+                x[start : start + 4096]
+            )
     return total / len(x)

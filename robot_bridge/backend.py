@@ -107,7 +107,7 @@ class RobotBackend(abc.ABC):
         a recording overrides this to report every recorded step since the last call."""
         return [(self.state(), self.pose())]
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 (optional hook, not abstract)
         """Release hardware or files; the default has nothing to release."""
 
 
@@ -130,7 +130,9 @@ class FakeBackend(RobotBackend):
             raise BackendRefusal(self.refuse[primitive])
         self.calls.append(f"execute {primitive.value} {otp.value if otp else '-'}")
         self._direction = 1.0
-        self._state = replace(self._state, primitive=primitive, otp=otp or self._state.otp, progress=0.0, held=False)
+        self._state = replace(
+            self._state, primitive=primitive, otp=otp or self._state.otp, progress=0.0, held=False
+        )
 
     def hold(self) -> None:
         self.calls.append("hold")

@@ -70,8 +70,12 @@ class Bridge:
     def __init__(self, config: BridgeConfig, backend: RobotBackend):
         self.config = config
         self.backend = backend
-        self.runtime = RobotRuntime(backend, config.robot_id, emit_event=self._publish_event,
-                                    heartbeat_timeout_s=config.heartbeat_timeout_s)
+        self.runtime = RobotRuntime(
+            backend,
+            config.robot_id,
+            emit_event=self._publish_event,
+            heartbeat_timeout_s=config.heartbeat_timeout_s,
+        )
         self._session = None
         self._entities: list = []
         self._event_pub = None
@@ -93,12 +97,16 @@ class Bridge:
         drop, block = zenoh.CongestionControl.DROP, zenoh.CongestionControl.BLOCK
         stream = block if self.backend.lossless_stream else drop
         high = zenoh.Priority.INTERACTIVE_HIGH
-        self._pose_pub = session.declare_publisher(pose_key(rid), express=True, congestion_control=stream,
-                                                   priority=zenoh.Priority.DATA_HIGH)
+        self._pose_pub = session.declare_publisher(
+            pose_key(rid), express=True, congestion_control=stream, priority=zenoh.Priority.DATA_HIGH
+        )
         self._state_pub = session.declare_publisher(state_key(rid), congestion_control=stream, priority=high)
-        self._ack_pub = session.declare_publisher(ack_key(rid), express=True, congestion_control=block, priority=high)
-        self._event_pub = session.declare_publisher(event_key(rid), express=True, congestion_control=drop,
-                                                    priority=high)
+        self._ack_pub = session.declare_publisher(
+            ack_key(rid), express=True, congestion_control=block, priority=high
+        )
+        self._event_pub = session.declare_publisher(
+            event_key(rid), express=True, congestion_control=drop, priority=high
+        )
         liveliness = session.liveliness()
         # Zenoh ids are hex; the start time orders two bridges that claim the same robot id.
         self.instance = f"{time.time_ns()}-{session.zid()}"
@@ -107,7 +115,10 @@ class Bridge:
             liveliness.declare_token(bridge_instance_key(rid, self.instance)),
         ]
         self._entities += [
-            self._pose_pub, self._state_pub, self._ack_pub, self._event_pub,
+            self._pose_pub,
+            self._state_pub,
+            self._ack_pub,
+            self._event_pub,
             session.declare_subscriber(command_key(rid), self._on_command),
             session.declare_subscriber(heartbeat_key(rid), self._on_heartbeat),
             session.declare_queryable(info_key(rid), self._on_info_query),
@@ -140,7 +151,7 @@ class Bridge:
                 return
             # A backend bug must stop neither the safety loop nor the state stream (the server should
             # see the robot is there but stuck); it is logged, though not 50 times a second.
-            for step in (lambda: self.runtime.tick((now - last) * self.config.speed), self._publish_if_due):
+            for step in (lambda: self.runtime.tick((now - last) * self.config.speed), self._publish_if_due):  # noqa: B023 (called at once)
                 try:
                     step()
                 except Exception:
@@ -213,11 +224,15 @@ class Bridge:
         if sample.kind != zenoh.SampleKind.PUT or other == self.instance:
             return
         if _started_ns(other) < _started_ns(self.instance):
-            log.error("robot %s is already served by bridge %s: this bridge stops", self.config.robot_id, other)
+            log.error(
+                "robot %s is already served by bridge %s: this bridge stops", self.config.robot_id, other
+            )
             self.duplicate_of = other
             self._stop.set()
         else:
-            log.error("a second bridge (%s) claims robot %s; it will stop itself", other, self.config.robot_id)
+            log.error(
+                "a second bridge (%s) claims robot %s; it will stop itself", other, self.config.robot_id
+            )
 
     def _on_info_query(self, query) -> None:
         try:

@@ -65,7 +65,9 @@ class RobotClient:
         import zenoh
 
         self._cmd_pub = session.declare_publisher(
-            command_key(robot_id), express=True, congestion_control=zenoh.CongestionControl.BLOCK,
+            command_key(robot_id),
+            express=True,
+            congestion_control=zenoh.CongestionControl.BLOCK,
             priority=zenoh.Priority.INTERACTIVE_HIGH,
         )
         self._hb_pub = session.declare_publisher(heartbeat_key(robot_id), express=True)
@@ -82,19 +84,26 @@ class RobotClient:
         loop that makes the decisions (e.g. an asyncio task), so that if that loop hangs the
         heartbeats stop and the robot holds, even though this process is still alive.
         """
-        self._entities.append(self.session.liveliness().declare_token(controller_alive_key(self.robot_id, self.server_id)))
+        self._entities.append(
+            self.session.liveliness().declare_token(controller_alive_key(self.robot_id, self.server_id))
+        )
         if heartbeat_period_s is None:
             return
         self._heartbeat_stop.clear()
         self._heartbeat_thread = threading.Thread(
-            target=self._heartbeat_loop, args=(heartbeat_period_s,), name=f"heartbeat-{self.robot_id}", daemon=True
+            target=self._heartbeat_loop,
+            args=(heartbeat_period_s,),
+            name=f"heartbeat-{self.robot_id}",
+            daemon=True,
         )
         self._heartbeat_thread.start()
 
     def beat(self) -> None:
         """Send one heartbeat now."""
         self._beats += 1
-        beat = Heartbeat(sender=self.server_id, seq=self._beats, sent_at=time.time(), protocol_version=PROTOCOL_VERSION)
+        beat = Heartbeat(
+            sender=self.server_id, seq=self._beats, sent_at=time.time(), protocol_version=PROTOCOL_VERSION
+        )
         try:
             self._hb_pub.put(beat.to_bytes())
         except Exception:
@@ -126,7 +135,9 @@ class RobotClient:
             callback(sample.kind == zenoh.SampleKind.PUT)
 
         self._entities.append(
-            self.session.liveliness().declare_subscriber(robot_alive_key(self.robot_id), on_sample, history=True)
+            self.session.liveliness().declare_subscriber(
+                robot_alive_key(self.robot_id), on_sample, history=True
+            )
         )
 
     def _subscribe_json(self, key: str, cls: type, callback: Callable) -> None:
@@ -156,25 +167,35 @@ class RobotClient:
 
     # ------------------------------------------------------------ commands
 
-    def send(self, action: Primitive | Control, otp: Otp | None = None, ttl_s: float = MAX_COMMAND_AGE_S) -> Command:
+    def send(
+        self, action: Primitive | Control, otp: Otp | None = None, ttl_s: float = MAX_COMMAND_AGE_S
+    ) -> Command:
         """Stamp and publish a command; its ack arrives through `on_ack`."""
         command = self.make_command(action, otp, ttl_s)
         self.publish(command)
         return command
 
-    def make_command(self, action: Primitive | Control, otp: Otp | None = None, ttl_s: float = MAX_COMMAND_AGE_S) -> Command:
+    def make_command(
+        self, action: Primitive | Control, otp: Otp | None = None, ttl_s: float = MAX_COMMAND_AGE_S
+    ) -> Command:
         """A command with a fresh id and the next sequence number, stamped now."""
         with self._seq_lock:
             self._seq += 1
             seq = self._seq
-        return new_command(action, sender=self.server_id, seq=seq, command_id=uuid.uuid4().hex, otp=otp, ttl_s=ttl_s)
+        return new_command(
+            action, sender=self.server_id, seq=seq, command_id=uuid.uuid4().hex, otp=otp, ttl_s=ttl_s
+        )
 
     def publish(self, command: Command) -> None:
         """Publish a prepared command as is (tests use it to send stale or reordered ones)."""
         self._cmd_pub.put(command.to_bytes())
 
     def send_and_wait(
-        self, action: Primitive | Control, otp: Otp | None = None, timeout: float = 1.0, ttl_s: float = MAX_COMMAND_AGE_S
+        self,
+        action: Primitive | Control,
+        otp: Otp | None = None,
+        timeout: float = 1.0,
+        ttl_s: float = MAX_COMMAND_AGE_S,
     ) -> CommandAck | None:
         """Send and block until the robot acknowledges (None on timeout). Not on the event loop."""
         return self.publish_and_wait(self.make_command(action, otp, ttl_s), timeout)

@@ -12,22 +12,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="run the robot side: a simulated or replayed Fetch on the Zenoh link",
         description="Publish pose frames and robot state for one robot and execute the server's commands.",
     )
-    p.add_argument("--backend", choices=("sim", "replay"), default="sim",
-                   help="sim: simulated Fetch + participant (default); replay: play a FACT CSV (--file)")
+    p.add_argument(
+        "--backend",
+        choices=("sim", "replay"),
+        default="sim",
+        help="sim: simulated Fetch + participant (default); replay: play a FACT CSV (--file)",
+    )
     p.add_argument("--robot", required=True, metavar="ID", help="robot id, e.g. fetch1 (a key chunk: no '/')")
-    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
-    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7448")
-    p.add_argument("--rate", type=float, default=30.0, metavar="HZ", help="pose frame and state rate (default 30)")
+    p.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447"
+    )
+    p.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7448"
+    )
+    p.add_argument(
+        "--rate", type=float, default=30.0, metavar="HZ", help="pose frame and state rate (default 30)"
+    )
     p.add_argument("--file", type=Path, metavar="CSV", help="FACT CSV to play (replay backend)")
     p.add_argument("--autoplay", action="store_true", help="replay: play at once (default: wait for RESUME)")
-    p.add_argument("--speed", type=float, default=1.0, metavar="X", help="time scale (replay 10 = 10x real time)")
+    p.add_argument(
+        "--speed", type=float, default=1.0, metavar="X", help="time scale (replay 10 = 10x real time)"
+    )
     p.add_argument("--seed", type=int, default=0, help="simulator seed")
     p.add_argument("--participant", type=int, default=0, metavar="N", help="simulated participant index")
     p.add_argument("--pose-dtype", choices=("float64", "float32"), default="float64")
-    p.add_argument("--heartbeat-timeout", type=float, default=None, metavar="S",
-                   help="hold a moving robot after this much server silence (default 0.3, at most 0.48)")
+    p.add_argument(
+        "--heartbeat-timeout",
+        type=float,
+        default=None,
+        metavar="S",
+        help="hold a moving robot after this much server silence (default 0.3, at most 0.48)",
+    )
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="Zenoh JSON5 config (TLS, usrpwd, ACL)")
-    p.add_argument("--log-level", default="INFO", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR"))
+    p.add_argument(
+        "--log-level", default="INFO", type=str.upper, choices=("DEBUG", "INFO", "WARNING", "ERROR")
+    )
     p.set_defaults(func=run_bridge_command)
 
 
@@ -42,13 +61,22 @@ def run_bridge_command(args: argparse.Namespace) -> int:
     if not args.connect and not args.listen:
         raise SystemExit("handover-console bridge: error: give --connect ENDPOINT and/or --listen ENDPOINT")
     try:
-        link = LinkConfig(connect=tuple(args.connect), listen=tuple(args.listen), config_file=args.zenoh_config)
+        link = LinkConfig(
+            connect=tuple(args.connect), listen=tuple(args.listen), config_file=args.zenoh_config
+        )
         timeout = {} if args.heartbeat_timeout is None else {"heartbeat_timeout_s": args.heartbeat_timeout}
-        config = BridgeConfig(robot_id=args.robot, link=link, rate_hz=args.rate, pose_dtype=args.pose_dtype,
-                              speed=args.speed, **timeout)
+        config = BridgeConfig(
+            robot_id=args.robot,
+            link=link,
+            rate_hz=args.rate,
+            pose_dtype=args.pose_dtype,
+            speed=args.speed,
+            **timeout,
+        )
         robot_prefix(args.robot)  # validates the id
-        backend = build_backend(args.backend, seed=args.seed, participant=args.participant, file=args.file,
-                                autoplay=args.autoplay)
+        backend = build_backend(
+            args.backend, seed=args.seed, participant=args.participant, file=args.file, autoplay=args.autoplay
+        )
         run_bridge(config, backend)
     except (LinkConfigError, DuplicateRobotError, ValueError, OSError) as exc:
         raise SystemExit(f"handover-console bridge: error: {exc}") from None

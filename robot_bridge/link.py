@@ -40,7 +40,9 @@ class LinkConfig:
             raise LinkConfigError(f"link mode {self.mode!r}: expected peer, client or router")
         for endpoint in (*self.connect, *self.listen):
             if "/" not in endpoint:
-                raise LinkConfigError(f"endpoint {endpoint!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447")
+                raise LinkConfigError(
+                    f"endpoint {endpoint!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447"
+                )
         if self.config_file is not None and not Path(self.config_file).is_file():
             raise LinkConfigError(f"Zenoh config file {str(self.config_file)!r} does not exist")
 
@@ -79,7 +81,9 @@ def open_session(link: LinkConfig):
     except LinkConfigError:
         raise
     except Exception as exc:
-        raise LinkConfigError(f"cannot open Zenoh session (listen {list(link.listen)}, connect {list(link.connect)}): {exc}") from exc
+        raise LinkConfigError(
+            f"cannot open Zenoh session (listen {list(link.listen)}, connect {list(link.connect)}): {exc}"
+        ) from exc
 
 
 def to_loop(loop: asyncio.AbstractEventLoop, handler: Callable[[T], None]) -> Callable[[T], None]:

@@ -13,7 +13,7 @@ import struct
 import time
 from dataclasses import dataclass
 from enum import Enum
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
@@ -284,10 +284,8 @@ class RobotInfo(_Message):
     counters: BridgeCounters
 
 
-ServerMessage = Annotated[Union[PrimitiveCommand, ControlCommand, Heartbeat], Field(discriminator="type")]
-RobotMessage = Annotated[
-    Union[RobotState, CommandAck, ProgressEvent, RobotInfo], Field(discriminator="type")
-]
+ServerMessage = Annotated[PrimitiveCommand | ControlCommand | Heartbeat, Field(discriminator="type")]
+RobotMessage = Annotated[RobotState | CommandAck | ProgressEvent | RobotInfo, Field(discriminator="type")]
 Command = PrimitiveCommand | ControlCommand
 
 _SERVER_ADAPTER: TypeAdapter[ServerMessage] = TypeAdapter(ServerMessage)
@@ -347,7 +345,9 @@ POSE_HEADER_SIZE = POSE_HEADER.size  # 32
 POSE_DTYPE_CODES = {1: np.dtype("<f4"), 2: np.dtype("<f8")}
 POSE_FLAG_DETECTED = 0x01  # a participant was detected; otherwise the values are zeros
 POSE_VALUES = NUM_KEYPOINTS * VALUES_PER_KEYPOINT
-POSE_FRAME_SIZES = {code: POSE_HEADER_SIZE + POSE_VALUES * dt.itemsize for code, dt in POSE_DTYPE_CODES.items()}
+POSE_FRAME_SIZES = {
+    code: POSE_HEADER_SIZE + POSE_VALUES * dt.itemsize for code, dt in POSE_DTYPE_CODES.items()
+}
 
 assert POSE_HEADER_SIZE == 32
 
@@ -375,19 +375,31 @@ class PoseFrame:
             raise ValueError(f"pose keypoints have shape {values.shape}, expected (25, 4)")
         flags = POSE_FLAG_DETECTED if self.detected else 0
         header = POSE_HEADER.pack(
-            POSE_MAGIC, PROTOCOL_VERSION, code, NUM_KEYPOINTS, VALUES_PER_KEYPOINT, flags, self.seq, self.stamp, self.t
+            POSE_MAGIC,
+            PROTOCOL_VERSION,
+            code,
+            NUM_KEYPOINTS,
+            VALUES_PER_KEYPOINT,
+            flags,
+            self.seq,
+            self.stamp,
+            self.t,
         )
         return header + values.tobytes(order="C")
 
     @classmethod
-    def from_bytes(cls, payload: bytes) -> "PoseFrame":
+    def from_bytes(cls, payload: bytes) -> PoseFrame:
         if len(payload) < POSE_HEADER_SIZE:
-            raise ProtocolError(f"pose frame: {len(payload)} bytes, shorter than the {POSE_HEADER_SIZE}-byte header")
+            raise ProtocolError(
+                f"pose frame: {len(payload)} bytes, shorter than the {POSE_HEADER_SIZE}-byte header"
+            )
         magic, version, code, keypoints, per_kp, flags, seq, stamp, t = POSE_HEADER.unpack_from(payload)
         if magic != POSE_MAGIC:
             raise ProtocolError(f"pose frame: magic {magic!r}, expected {POSE_MAGIC!r}")
         if version != PROTOCOL_VERSION:
-            raise ProtocolError(f"pose frame: protocol version {version}, this side speaks {PROTOCOL_VERSION}")
+            raise ProtocolError(
+                f"pose frame: protocol version {version}, this side speaks {PROTOCOL_VERSION}"
+            )
         if code not in POSE_DTYPE_CODES:
             raise ProtocolError(f"pose frame: dtype code {code}, expected 1 (float32) or 2 (float64)")
         if (keypoints, per_kp) != (NUM_KEYPOINTS, VALUES_PER_KEYPOINT):
@@ -395,7 +407,13 @@ class PoseFrame:
         if len(payload) != POSE_FRAME_SIZES[code]:
             raise ProtocolError(f"pose frame: {len(payload)} bytes, expected {POSE_FRAME_SIZES[code]}")
         values = np.frombuffer(payload, POSE_DTYPE_CODES[code], offset=POSE_HEADER_SIZE)
-        return cls(seq, stamp, t, values.astype(np.float64).reshape(NUM_KEYPOINTS, VALUES_PER_KEYPOINT), bool(flags & 1))
+        return cls(
+            seq,
+            stamp,
+            t,
+            values.astype(np.float64).reshape(NUM_KEYPOINTS, VALUES_PER_KEYPOINT),
+            bool(flags & 1),
+        )
 
 
 # Every message class: docs/PROTOCOL.md must describe each one (tests check it).

@@ -24,7 +24,12 @@ from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
 from robot_bridge.primitives import Control, Primitive
 
 _ROBOT_COLUMNS = (
-    "base (linear)", "base (angular)", "arm (linear)", "base (x)", "base (y)", "base (theta)",
+    "base (linear)",
+    "base (angular)",
+    "arm (linear)",
+    "base (x)",
+    "base (y)",
+    "base (theta)",
 )
 _GRIPPER = tuple(f"gripper ({a})" for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))
 _GOAL = tuple(f"handover_goal ({a})" for a in ("x", "y", "z", "qx", "qy", "qz", "qw"))
@@ -45,12 +50,10 @@ class ReplayBackend(RobotBackend):
         self._row = 0
         self._reported = -1  # last row handed out by `samples`
         self._paused = not autoplay
-        self._cols = {
-            name: session.values(name) for name in (*_ROBOT_COLUMNS, *_GRIPPER, *_GOAL)
-        }
+        self._cols = {name: session.values(name) for name in (*_ROBOT_COLUMNS, *_GRIPPER, *_GOAL)}
 
     @classmethod
-    def from_file(cls, path: str | Path, autoplay: bool = False) -> "ReplayBackend":
+    def from_file(cls, path: str | Path, autoplay: bool = False) -> ReplayBackend:
         return cls(read_fact_csv(path), autoplay=autoplay)
 
     @property
@@ -62,7 +65,9 @@ class ReplayBackend(RobotBackend):
         return self._row == len(self.session) - 1
 
     def execute(self, primitive: Primitive, otp: Otp | None) -> None:
-        raise BackendRefusal("replay plays a recorded session; it cannot execute primitives", unsupported=True)
+        raise BackendRefusal(
+            "replay plays a recorded session; it cannot execute primitives", unsupported=True
+        )
 
     def hold(self) -> None:
         self._paused = True

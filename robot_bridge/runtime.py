@@ -104,20 +104,31 @@ class RobotRuntime:
                 self._counts["refused"] += 1
                 log.info("refused %s %s: %s", command.type, command.command_id, refusal.detail)
                 return CommandAck(
-                    robot_id=self.robot_id, command_id=command.command_id, seq=command.seq, accepted=False,
-                    reason=refusal.reason, detail=refusal.detail, received_at=now,
+                    robot_id=self.robot_id,
+                    command_id=command.command_id,
+                    seq=command.seq,
+                    accepted=False,
+                    reason=refusal.reason,
+                    detail=refusal.detail,
+                    received_at=now,
                 )
             self._counts["accepted"] += 1
             self._last_contact = self._mono()
             return CommandAck(
-                robot_id=self.robot_id, command_id=command.command_id, seq=command.seq, accepted=True, received_at=now
+                robot_id=self.robot_id,
+                command_id=command.command_id,
+                seq=command.seq,
+                accepted=True,
+                received_at=now,
             )
 
     def handle_heartbeat(self, heartbeat: Heartbeat) -> bool:
         """Counts a heartbeat as contact unless it speaks another protocol version."""
         with self._lock:
             if heartbeat.protocol_version != PROTOCOL_VERSION:
-                self.note_malformed("heartbeat", f"protocol version {heartbeat.protocol_version} != {PROTOCOL_VERSION}")
+                self.note_malformed(
+                    "heartbeat", f"protocol version {heartbeat.protocol_version} != {PROTOCOL_VERSION}"
+                )
                 return False
             self._counts["heartbeats"] += 1
             self._last_contact = self._mono()
@@ -144,7 +155,10 @@ class RobotRuntime:
             if now - self._malformed_logged_at >= MALFORMED_LOG_INTERVAL_S:
                 log.warning(
                     "ignored %d malformed payload(s) (total %d); latest on %s: %s",
-                    self._malformed_unlogged, self._counts["malformed"], where, problem[:200],
+                    self._malformed_unlogged,
+                    self._counts["malformed"],
+                    where,
+                    problem[:200],
                 )
                 self._malformed_logged_at, self._malformed_unlogged = now, 0
 
@@ -158,7 +172,11 @@ class RobotRuntime:
                 self._safety_hold(HoldReason.HEARTBEAT_STALE)
             self.backend.step(dt)
             after = self.backend.state()
-            if before.primitive is not None and after.primitive is not before.primitive and not self._estopped:
+            if (
+                before.primitive is not None
+                and after.primitive is not before.primitive
+                and not self._estopped
+            ):
                 self._event(EventKind.DONE, after, primitive=before.primitive, progress=1.0)
                 self._command_id = None
             if after.primitive is not None and after.primitive is not before.primitive:
@@ -187,12 +205,28 @@ class RobotRuntime:
     def _state_message(self, s: BackendState) -> RobotState:
         self._state_seq += 1
         return RobotState(
-            robot_id=self.robot_id, seq=self._state_seq, stamp=self._clock(), t=s.t, episode=s.episode,
-            status=s.status, arm_status=s.arm_status, base_status=s.base_status, otp=s.otp,
-            base_linear=s.base_linear, base_angular=s.base_angular, arm_linear=s.arm_linear,
-            base_x=s.base_x, base_y=s.base_y, base_theta=s.base_theta, gripper=s.gripper,
-            handover_goal=s.handover_goal, primitive=s.primitive, progress=min(1.0, max(0.0, s.progress)),
-            held=s.held, hold_reason=self._hold_reason if s.held else None, estopped=self._estopped,
+            robot_id=self.robot_id,
+            seq=self._state_seq,
+            stamp=self._clock(),
+            t=s.t,
+            episode=s.episode,
+            status=s.status,
+            arm_status=s.arm_status,
+            base_status=s.base_status,
+            otp=s.otp,
+            base_linear=s.base_linear,
+            base_angular=s.base_angular,
+            arm_linear=s.arm_linear,
+            base_x=s.base_x,
+            base_y=s.base_y,
+            base_theta=s.base_theta,
+            gripper=s.gripper,
+            handover_goal=s.handover_goal,
+            primitive=s.primitive,
+            progress=min(1.0, max(0.0, s.progress)),
+            held=s.held,
+            hold_reason=self._hold_reason if s.held else None,
+            estopped=self._estopped,
             controllers=len(self._controllers),
         )
 
@@ -209,9 +243,15 @@ class RobotRuntime:
 
     def info(self, pose_rate_hz: float, pose_dtype: str) -> RobotInfo:
         return RobotInfo(
-            robot_id=self.robot_id, protocol_version=PROTOCOL_VERSION, backend=self.backend.name,
-            primitives=self.backend.primitives, controls=self.backend.controls, pose_rate_hz=pose_rate_hz,
-            pose_dtype=pose_dtype, heartbeat_timeout_s=self._heartbeat_timeout_s, counters=self.counters(),
+            robot_id=self.robot_id,
+            protocol_version=PROTOCOL_VERSION,
+            backend=self.backend.name,
+            primitives=self.backend.primitives,
+            controls=self.backend.controls,
+            pose_rate_hz=pose_rate_hz,
+            pose_dtype=pose_dtype,
+            heartbeat_timeout_s=self._heartbeat_timeout_s,
+            counters=self.counters(),
         )
 
     # ------------------------------------------------------------ internals
@@ -231,7 +271,8 @@ class RobotRuntime:
             raise _Refused(RefusalReason.EXPIRED, f"expired {now - command.expires_at:.3f} s ago")
         if now - command.issued_at > MAX_COMMAND_AGE_S:
             raise _Refused(
-                RefusalReason.EXPIRED, f"issued {now - command.issued_at:.3f} s ago (limit {MAX_COMMAND_AGE_S} s)"
+                RefusalReason.EXPIRED,
+                f"issued {now - command.issued_at:.3f} s ago (limit {MAX_COMMAND_AGE_S} s)",
             )
         last = self._last_seq.get(command.sender)
         if last is not None and command.seq <= last:
@@ -280,11 +321,18 @@ class RobotRuntime:
         self._hold_reason = reason
         self._event(EventKind.HELD, self.backend.state(), hold_reason=reason)
 
-    def _event(self, kind: EventKind, state: BackendState, primitive=None, progress=None, hold_reason=None) -> None:
+    def _event(
+        self, kind: EventKind, state: BackendState, primitive=None, progress=None, hold_reason=None
+    ) -> None:
         event = ProgressEvent(
-            robot_id=self.robot_id, kind=kind, primitive=primitive or state.primitive, command_id=self._command_id,
+            robot_id=self.robot_id,
+            kind=kind,
+            primitive=primitive or state.primitive,
+            command_id=self._command_id,
             progress=min(1.0, max(0.0, state.progress if progress is None else progress)),
-            hold_reason=hold_reason, stamp=self._clock(), t=state.t,
+            hold_reason=hold_reason,
+            stamp=self._clock(),
+            t=state.t,
         )
         try:
             self._emit(event)

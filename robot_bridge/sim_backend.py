@@ -28,7 +28,7 @@ class SimBackend(RobotBackend):
         self._refusal = SimRefusal
 
     @classmethod
-    def create(cls, seed: int = 0, participant: int = 0) -> "SimBackend":
+    def create(cls, seed: int = 0, participant: int = 0) -> SimBackend:
         from robot_bridge.sim.participant import ParticipantProfile
         from robot_bridge.sim.world import SimWorld
 
@@ -68,11 +68,23 @@ class SimBackend(RobotBackend):
     def state(self) -> BackendState:
         r = self.world.robot()
         return BackendState(
-            t=float(self.world.t), episode=r.episode, status=r.status, arm_status=r.arm_status,
-            base_status=r.base_status, otp=r.otp, base_linear=r.base_linear, base_angular=r.base_angular,
-            arm_linear=r.arm_linear, base_x=r.base_x, base_y=r.base_y, base_theta=r.base_theta,
-            gripper=tuple(r.gripper), handover_goal=tuple(r.handover_goal), primitive=r.primitive,
-            progress=float(r.progress), held=bool(r.held),
+            t=float(self.world.t),
+            episode=r.episode,
+            status=r.status,
+            arm_status=r.arm_status,
+            base_status=r.base_status,
+            otp=r.otp,
+            base_linear=r.base_linear,
+            base_angular=r.base_angular,
+            arm_linear=r.arm_linear,
+            base_x=r.base_x,
+            base_y=r.base_y,
+            base_theta=r.base_theta,
+            gripper=tuple(r.gripper),
+            handover_goal=tuple(r.handover_goal),
+            primitive=r.primitive,
+            progress=float(r.progress),
+            held=bool(r.held),
         )
 
     def pose(self) -> np.ndarray | None:

@@ -16,7 +16,9 @@ from server.settings import Settings
 from server.store import StoreError
 
 
-def create_app(settings: Settings, rotate_tokens: bool = False, runtime: ServerRuntime | None = None) -> FastAPI:
+def create_app(
+    settings: Settings, rotate_tokens: bool = False, runtime: ServerRuntime | None = None
+) -> FastAPI:
     runtime = runtime or ServerRuntime(settings, rotate_tokens=rotate_tokens)
 
     @asynccontextmanager

@@ -53,7 +53,9 @@ def prepare_tokens(store: Store, settings: Settings, rotate: bool = False) -> To
             if secret is not None:
                 _store_hash(store, role, hash_token(secret.get_secret_value()), "config")
         for role in Role:
-            have = store.db.execute("SELECT count(*) FROM auth_tokens WHERE role = ?", [role.value]).fetchone()[0]
+            have = store.db.execute(
+                "SELECT count(*) FROM auth_tokens WHERE role = ?", [role.value]
+            ).fetchone()[0]
             if not have:
                 token = secrets.token_urlsafe(24)
                 _store_hash(store, role, hash_token(token), "generated")

@@ -61,7 +61,9 @@ class CommandLog:
         view = self.views.get(ack.command_id)
         if view is None:
             return None  # another server's command
-        view = view.model_copy(update={"acked": ack.accepted, "ack_reason": ack.reason.value if ack.reason else None})
+        view = view.model_copy(
+            update={"acked": ack.accepted, "ack_reason": ack.reason.value if ack.reason else None}
+        )
         self.views[ack.command_id] = view
         if self.last and self.last.command_id == ack.command_id:
             self.last = view

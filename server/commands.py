@@ -19,13 +19,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("session", type=int, metavar="SESSION")
     p.add_argument("--out", required=True, metavar="FILE.csv")
     p.add_argument("--db", default=DEFAULT_DB)
-    p.add_argument("--clean-header", action="store_true", help="148 plain column names instead of the published quirky header")
-    p.add_argument("--corrections", metavar="FILE.csv", help="corrections file (default: <out stem>.corrections.csv)")
+    p.add_argument(
+        "--clean-header",
+        action="store_true",
+        help="148 plain column names instead of the published quirky header",
+    )
+    p.add_argument(
+        "--corrections", metavar="FILE.csv", help="corrections file (default: <out stem>.corrections.csv)"
+    )
     p.set_defaults(func=_export)
 
-    p = subparsers.add_parser("serve", help="run the console server (settings: --config TOML and HANDOVER_* variables)")
+    p = subparsers.add_parser(
+        "serve", help="run the console server (settings: --config TOML and HANDOVER_* variables)"
+    )
     _server_options(p)
-    p.add_argument("--new-tokens", action="store_true", help="replace the generated role tokens and print new login URLs")
+    p.add_argument(
+        "--new-tokens", action="store_true", help="replace the generated role tokens and print new login URLs"
+    )
     p.set_defaults(func=_serve)
 
     p = subparsers.add_parser("demo", help="server + a simulated Fetch and participant + the default model")
@@ -95,7 +105,9 @@ def _demo(args: argparse.Namespace) -> int:
         from policy.bundle import default_bundle_path
 
         if not default_bundle_path().is_dir():
-            print(f"note: no default model at {default_bundle_path()}; the demo proposes with the constant policy")
+            print(
+                f"note: no default model at {default_bundle_path()}; the demo proposes with the constant policy"
+            )
             extra["policy"] = "constant"
     settings = _settings_from(args, **extra)
     return _run(args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open))
@@ -115,7 +127,9 @@ def _import(args: argparse.Namespace) -> int:
             failed += 1
             print(f"not imported: {exc}")
             continue
-        rows = store.db.execute("SELECT count(*) FROM frames WHERE session_id = ?", [session_id]).fetchone()[0]
+        rows = store.db.execute("SELECT count(*) FROM frames WHERE session_id = ?", [session_id]).fetchone()[
+            0
+        ]
         print(f"imported {path} as session {session_id} ({rows} rows)")
     if failed:
         raise SystemExit(f"handover-console import: error: {failed} of {len(args.files)} files not imported")

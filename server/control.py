@@ -34,7 +34,9 @@ class Lease:
                 self.holder, self.since = client_id, time.time()
             return None
         if not take_over:
-            raise ActionError(409, f"robot {robot_id} is commanded by client {self.holder}; take over explicitly")
+            raise ActionError(
+                409, f"robot {robot_id} is commanded by client {self.holder}; take over explicitly"
+            )
         self.previous, self.holder, self.since = self.holder, client_id, time.time()
         return self.previous
 
@@ -45,7 +47,9 @@ class Lease:
 
     def check(self, client_id: str, robot_id: str) -> None:
         if self.holder != client_id:
-            raise ActionError(409, f"robot {robot_id} is commanded by client {self.holder}; take over explicitly")
+            raise ActionError(
+                409, f"robot {robot_id} is commanded by client {self.holder}; take over explicitly"
+            )
 
     def view(self) -> LeaseView:
         return LeaseView(holder=self.holder, since=self.since, previous_holder=self.previous)

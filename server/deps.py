@@ -38,7 +38,9 @@ def client_id_or_default(client_id: str | None, role: Role) -> str:
 def _principal(
     runtime: RuntimeDep,
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
-    x_client_id: Annotated[str | None, Header(description="The browser tab's id; the control lease belongs to it.")] = None,
+    x_client_id: Annotated[
+        str | None, Header(description="The browser tab's id; the control lease belongs to it.")
+    ] = None,
 ) -> Principal:
     token = credentials.credentials if credentials else None
     role = runtime.tokens.role_of(token)

@@ -18,7 +18,14 @@ import numpy as np
 
 from migrations.m001_study_record import ROBOT_STATE_COLUMNS
 from policy.episodes import summarise_episodes
-from policy.fact_csv import CHUNK_ROWS, THREADS, HeaderStyle, read_file_bytes, start_reading, write_fact_chunks
+from policy.fact_csv import (
+    CHUNK_ROWS,
+    THREADS,
+    HeaderStyle,
+    read_file_bytes,
+    start_reading,
+    write_fact_chunks,
+)
 from policy.fact_schema import CATEGORICAL_COLUMNS, MISSING_CODE, NUMERIC_INDEX, Quality
 from policy.fact_session import POSE_SLICE, FactSession
 from server.store import Store, StoreError
@@ -26,7 +33,17 @@ from server.store import Store, StoreError
 N_ROBOT = len(ROBOT_STATE_COLUMNS)  # numeric columns 8-27
 EMOTION_SLICE = slice(N_ROBOT, NUMERIC_INDEX["nose (x)"])  # columns 28-47
 CATEGORY_SQL = ("status", "handover_quality", "handover_type", "arm_status", "base_status", "handover_status")
-FRAME_COLUMNS = ("session_id", "step", "time_s", "episode", *CATEGORY_SQL, *ROBOT_STATE_COLUMNS, "emotion", "pose", "verbatim")
+FRAME_COLUMNS = (
+    "session_id",
+    "step",
+    "time_s",
+    "episode",
+    *CATEGORY_SQL,
+    *ROBOT_STATE_COLUMNS,
+    "emotion",
+    "pose",
+    "verbatim",
+)
 
 
 def participant_code_from_name(name: str) -> str:
@@ -59,7 +76,14 @@ def import_fact_file(store: Store, path: str | Path, participant_code: str | Non
             session_id = store.db.execute(
                 "INSERT INTO sessions (participant_id, condition, source, source_name, fact_header,"
                 " fact_line_terminator, started_at, ended_at) VALUES (?, 'imported', 'import', ?, ?, ?, ?, ?)",
-                [participant_id, source.name, source.header_line, source.line_terminator, time.time(), time.time()],
+                [
+                    participant_id,
+                    source.name,
+                    source.header_line,
+                    source.line_terminator,
+                    time.time(),
+                    time.time(),
+                ],
             ).lastrowid
             parts, step = [], 0
             for chunk in chunks:
@@ -69,7 +93,9 @@ def import_fact_file(store: Store, path: str | Path, participant_code: str | Non
             for first_step, chunk in parts:
                 chunk.session.verbatim = chunk.verbatim.result()
                 update_verbatim(store, session_id, chunk.session.verbatim, first_step)
-            insert_episode_summaries(store, session_id, FactSession.concat([chunk.session for _, chunk in parts]))
+            insert_episode_summaries(
+                store, session_id, FactSession.concat([chunk.session for _, chunk in parts])
+            )
     return session_id
 
 
@@ -80,7 +106,9 @@ def _verbatim_json(verbatim: dict[tuple[int, int], str]) -> dict[int, str]:
     return {row: json.dumps(cells, sort_keys=True) for row, cells in by_row.items()}
 
 
-def update_verbatim(store: Store, session_id: int, verbatim: dict[tuple[int, int], str], first_step: int = 0) -> None:
+def update_verbatim(
+    store: Store, session_id: int, verbatim: dict[tuple[int, int], str], first_step: int = 0
+) -> None:
     store.conn.executemany(
         "UPDATE frames SET verbatim = ? WHERE session_id = ? AND step = ?",
         [(text, session_id, first_step + row) for row, text in _verbatim_json(verbatim).items()],
@@ -166,7 +194,9 @@ def _session_from_frames(meta: dict, rows: list[tuple]) -> FactSession:
     session.numeric[:, :N_ROBOT] = np.array(cols[base : base + N_ROBOT], np.float64).T
     blob = base + N_ROBOT
     session.numeric[:, EMOTION_SLICE] = np.frombuffer(b"".join(cols[blob]), np.float64).reshape(len(rows), -1)
-    session.numeric[:, POSE_SLICE] = np.frombuffer(b"".join(cols[blob + 1]), np.float64).reshape(len(rows), -1)
+    session.numeric[:, POSE_SLICE] = np.frombuffer(b"".join(cols[blob + 1]), np.float64).reshape(
+        len(rows), -1
+    )
     for row, cells in enumerate(cols[blob + 2]):
         if cells:
             for col, text in json.loads(cells).items():

@@ -27,7 +27,9 @@ def ensure_swappable(live) -> None:
     """Raise HotSwapError unless `live`'s policy can take another model (checked before loading one)."""
     policy = live.policy
     if not hasattr(policy, "set_bundle") or not hasattr(policy, "bundle"):
-        raise HotSwapError(f"robot {live.robot_id!r} runs {type(policy).__name__}, which has no model to swap")
+        raise HotSwapError(
+            f"robot {live.robot_id!r} runs {type(policy).__name__}, which has no model to swap"
+        )
 
 
 def hot_swap(live, bundle: PolicyBundle, by: str | None = None) -> str:
@@ -40,10 +42,17 @@ def hot_swap(live, bundle: PolicyBundle, by: str | None = None) -> str:
     old = policy.bundle.version
     policy.set_bundle(bundle)
     live.model_version = bundle.version
-    details = {"robot_id": live.robot_id, "old_version": old, "new_version": bundle.version, "path": str(bundle.path)}
+    details = {
+        "robot_id": live.robot_id,
+        "old_version": old,
+        "new_version": bundle.version,
+        "path": str(bundle.path),
+    }
     if by is not None:
         details["by"] = by
-    live.recorder.telemetry(_EVENT_SQL, (live.session_id, live.robot_id, time.time(), live.session_time(), as_json(details)))
+    live.recorder.telemetry(
+        _EVENT_SQL, (live.session_id, live.robot_id, time.time(), live.session_time(), as_json(details))
+    )
     return old
 
 

@@ -3,7 +3,15 @@
 from __future__ import annotations
 
 from server import study
-from server.api_models import AnnotationIn, AnnotationMsg, AnnotationView, Role, SessionMsg, SessionView, SnapshotMsg
+from server.api_models import (
+    AnnotationIn,
+    AnnotationMsg,
+    AnnotationView,
+    Role,
+    SessionMsg,
+    SessionView,
+    SnapshotMsg,
+)
 
 
 def snapshot(runtime, role: Role, client_id: str, host: str | None = None) -> SnapshotMsg:
@@ -22,7 +30,11 @@ def announce_session(runtime, session_id: int) -> SessionView:
     return view
 
 
-async def announce_annotation(runtime, session_id: int, episode: int, update: AnnotationIn, author: str) -> AnnotationView:
-    view = await runtime.recorder.durable(lambda s: study.add_annotation(s, session_id, episode, update, author))
+async def announce_annotation(
+    runtime, session_id: int, episode: int, update: AnnotationIn, author: str
+) -> AnnotationView:
+    view = await runtime.recorder.durable(
+        lambda s: study.add_annotation(s, session_id, episode, update, author)
+    )
     runtime.hub.publish(AnnotationMsg(annotation=view))
     return view

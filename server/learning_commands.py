@@ -31,32 +31,65 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     if train is not None:
         _extend_train(train)
 
-    p = subparsers.add_parser("shadow", help="replay logged sessions through a model and compare with the operator")
+    p = subparsers.add_parser(
+        "shadow", help="replay logged sessions through a model and compare with the operator"
+    )
     p.add_argument("model", metavar="MODEL", help="bundle folder, or a version id registered in the database")
-    p.add_argument("--sessions", nargs="*", metavar="SEL", help="session ids, ranges (3-7) or participant codes")
-    p.add_argument("--files", nargs="*", default=[], metavar="FILE.csv", help="FACT files to replay (no database)")
+    p.add_argument(
+        "--sessions", nargs="*", metavar="SEL", help="session ids, ranges (3-7) or participant codes"
+    )
+    p.add_argument(
+        "--files", nargs="*", default=[], metavar="FILE.csv", help="FACT files to replay (no database)"
+    )
     p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB}, env HANDOVER_DB)")
-    p.add_argument("--tolerance", type=float, default=1.0, metavar="S", help="agreement window, seconds (default 1)")
+    p.add_argument(
+        "--tolerance", type=float, default=1.0, metavar="S", help="agreement window, seconds (default 1)"
+    )
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
-    p.add_argument("--plot", type=Path, metavar="FILE.png", help="histogram of timing errors per decision point")
+    p.add_argument(
+        "--plot", type=Path, metavar="FILE.png", help="histogram of timing errors per decision point"
+    )
     p.set_defaults(func=run_shadow)
 
-    p = subparsers.add_parser("personalise", help="adapt a model to one participant from their earlier episodes")
-    p.add_argument("--base", required=True, type=Path, metavar="MODEL_DIR", help="the generic bundle to start from")
-    p.add_argument("--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)")
+    p = subparsers.add_parser(
+        "personalise", help="adapt a model to one participant from their earlier episodes"
+    )
+    p.add_argument(
+        "--base", required=True, type=Path, metavar="MODEL_DIR", help="the generic bundle to start from"
+    )
+    p.add_argument(
+        "--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)"
+    )
     p.add_argument("--participant", required=True, metavar="CODE", help="participant code, e.g. p07")
-    p.add_argument("--files", nargs="*", default=[], metavar="FILE.csv", help="their FACT files (else: the database)")
+    p.add_argument(
+        "--files", nargs="*", default=[], metavar="FILE.csv", help="their FACT files (else: the database)"
+    )
     p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB})")
-    p.add_argument("--before-episode", type=int, metavar="N", help="use only episodes before N of the last session")
+    p.add_argument(
+        "--before-episode", type=int, metavar="N", help="use only episodes before N of the last session"
+    )
     p.add_argument("--method", choices=("finetune", "prior", "both"), default="both")
-    p.add_argument("--max-seconds", type=float, default=20.0, help="compute cap per classifier (default 20 s)")
+    p.add_argument(
+        "--max-seconds", type=float, default=20.0, help="compute cap per classifier (default 20 s)"
+    )
     p.set_defaults(func=run_personalise)
 
-    p = subparsers.add_parser("personalise-eval", help="OTP accuracy per fifth of episodes: generic vs personalised")
-    p.add_argument("data", nargs="+", metavar="DATA", help="FACT files or folders, one per participant (file order = folds)")
+    p = subparsers.add_parser(
+        "personalise-eval", help="OTP accuracy per fifth of episodes: generic vs personalised"
+    )
+    p.add_argument(
+        "data",
+        nargs="+",
+        metavar="DATA",
+        help="FACT files or folders, one per participant (file order = folds)",
+    )
     p.add_argument("--preset", choices=("fast", "paper"), default="fast")
-    p.add_argument("--method", action="append", choices=("finetune", "prior", "both"),
-                   help="adaptation(s) to score on the same generic models (repeatable; default both)")
+    p.add_argument(
+        "--method",
+        action="append",
+        choices=("finetune", "prior", "both"),
+        help="adaptation(s) to score on the same generic models (repeatable; default both)",
+    )
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, metavar="FILE")
@@ -71,11 +104,27 @@ def _extend_train(train: argparse.ArgumentParser) -> None:
         if action.dest == "data":  # DATA becomes optional: --from-db replaces it
             action.nargs, action.required = "*", False
     group = train.add_argument_group("training from the study record")
-    group.add_argument("--from-db", action="store_true", help="learn from the study database's sessions and decisions")
-    group.add_argument("--db", default=DEFAULT_DB, help=f"with --from-db: the database (default {DEFAULT_DB})")
-    group.add_argument("--sessions", nargs="*", metavar="SEL", help="with --from-db: session ids, ranges or participant codes")
-    group.add_argument("--base", type=Path, metavar="MODEL_DIR", help="with --from-db: parent bundle (its thresholds are kept)")
-    group.add_argument("--keep-bad", action="store_true", help="with --from-db: keep episodes the observer rated BAD")
+    group.add_argument(
+        "--from-db", action="store_true", help="learn from the study database's sessions and decisions"
+    )
+    group.add_argument(
+        "--db", default=DEFAULT_DB, help=f"with --from-db: the database (default {DEFAULT_DB})"
+    )
+    group.add_argument(
+        "--sessions",
+        nargs="*",
+        metavar="SEL",
+        help="with --from-db: session ids, ranges or participant codes",
+    )
+    group.add_argument(
+        "--base",
+        type=Path,
+        metavar="MODEL_DIR",
+        help="with --from-db: parent bundle (its thresholds are kept)",
+    )
+    group.add_argument(
+        "--keep-bad", action="store_true", help="with --from-db: keep episodes the observer rated BAD"
+    )
     if "--threads" not in train._option_string_actions:  # policy/commands.py may already offer it
         group.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     original = train.get_default("func")
@@ -100,7 +149,9 @@ def run_train_from_db(args: argparse.Namespace) -> int:
     if args.data:
         raise _error("train", "--from-db reads the database; do not also give DATA files")
     if args.out.exists() and any(args.out.iterdir()):
-        raise _error("train", f"{args.out} already exists and is not empty (bundles are immutable; pick a new folder)")
+        raise _error(
+            "train", f"{args.out} already exists and is not empty (bundles are immutable; pick a new folder)"
+        )
     if not Path(args.db).is_file():
         raise _error("train", f"no database at {args.db}")
     try:
@@ -110,11 +161,17 @@ def run_train_from_db(args: argparse.Namespace) -> int:
     store = open_store(args.db)
     try:
         logs = decision_logs(store, args.sessions)
-        rules = LabelRules(quality_weight={"GOOD": 1.0, "NEUTRAL": 1.0, "BAD": 1.0}) if args.keep_bad else LabelRules()
+        rules = (
+            LabelRules(quality_weight={"GOOD": 1.0, "NEUTRAL": 1.0, "BAD": 1.0})
+            if args.keep_bad
+            else LabelRules()
+        )
         summary = label_summary(logs, rules)
         print(f"learning from {len(logs)} session(s): {', '.join(log.name for log in logs)}")
         for classifier, counts in summary.items():
-            print(f"  {classifier:<18} {counts['sources']}  dropped by observer: {counts['dropped_by_observer']}")
+            print(
+                f"  {classifier:<18} {counts['sources']}  dropped by observer: {counts['dropped_by_observer']}"
+            )
         bundle = retrain_bundle(
             logs, args.out, preset_named(args.preset), parent=parent, rules=rules, seed=args.seed,
             command=_command_line(), progress=not args.quiet, threads=args.threads,
@@ -168,7 +225,9 @@ def run_shadow(args: argparse.Namespace) -> int:
         finally:
             store.close()
     try:
-        report = shadow_evaluate(bundle, logs, tolerance_s=args.tolerance, late_slack_s=max(3.0, args.tolerance))
+        report = shadow_evaluate(
+            bundle, logs, tolerance_s=args.tolerance, late_slack_s=max(3.0, args.tolerance)
+        )
     except ValueError as exc:
         raise _error("shadow", str(exc)) from None
     if args.json:
@@ -179,7 +238,13 @@ def run_shadow(args: argparse.Namespace) -> int:
 
         errors = {name: p.errors_s for name, p in report.points.items() if p.errors_s}
         bins = [x / 2 for x in range(-16, 9)]  # -8 .. +4 s in 0.5 s bins (clipped at the ends)
-        histograms(args.plot, f"Timing error, model {report.model_version} (policy - operator)", errors, bins, "seconds")
+        histograms(
+            args.plot,
+            f"Timing error, model {report.model_version} (policy - operator)",
+            errors,
+            bins,
+            "seconds",
+        )
     print(shadow_markdown(report))
     return 0
 
@@ -225,7 +290,9 @@ def run_personalise(args: argparse.Namespace) -> int:
         limits[-1] = args.before_episode
     try:
         config = PersonaliseConfig(method=args.method, max_seconds=args.max_seconds)
-        bundle = personalise_bundle(base, logs, args.out, args.participant, limits, config, command=_command_line())
+        bundle = personalise_bundle(
+            base, logs, args.out, args.participant, limits, config, command=_command_line()
+        )
         if store is not None:
             from server.training_data import register_model
 
@@ -243,7 +310,11 @@ def run_personalise(args: argparse.Namespace) -> int:
 
 def run_personalise_eval(args: argparse.Namespace) -> int:
     from policy.personalise import PersonaliseConfig
-    from policy.personalise_eval import PAPER_GENERIC_BY_FIFTH, evaluate_personalisation, personalisation_markdown
+    from policy.personalise_eval import (
+        PAPER_GENERIC_BY_FIFTH,
+        evaluate_personalisation,
+        personalisation_markdown,
+    )
     from policy.train import preset_named
 
     logs = _fact_logs("personalise-eval", args.data)

@@ -25,8 +25,18 @@ from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, Control, DecisionPoi
 from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, ProgressEvent, RobotState
 from server import live_record as rec
 from server.api_models import (
-    ActionResult, DecisionMsg, Mode, PoseMsg, PredictionMsg, PredictionView, ProposalMsg,
-    ProposalStatus, ProposalView, RobotMsg, RobotStateMsg, RobotView,
+    ActionResult,
+    DecisionMsg,
+    Mode,
+    PoseMsg,
+    PredictionMsg,
+    PredictionView,
+    ProposalMsg,
+    ProposalStatus,
+    ProposalView,
+    RobotMsg,
+    RobotStateMsg,
+    RobotView,
 )  # fmt: skip
 from server.command_log import CommandLog
 from server.control import ActionError, EstopLatch, Lease
@@ -135,17 +145,23 @@ class LiveSession(OperatorActions):
             # The robot is idle at a decision point again: the primitive ended even if its DONE event was lost.
             self.running_command = None
             if p and p.status == ProposalStatus.APPROVED:
-                self._resolve_proposal(ProposalStatus.EXECUTED if point != p.decision_point else ProposalStatus.SUPERSEDED)
+                self._resolve_proposal(
+                    ProposalStatus.EXECUTED if point != p.decision_point else ProposalStatus.SUPERSEDED
+                )
         if now - self._sent_state_at >= 1.0 / self.settings.ws_state_hz:
             self._sent_state_at = now
-            self.hub.publish(RobotStateMsg(robot_id=self.robot_id, state=state_view(self.state, self.state_received_at)))
+            self.hub.publish(
+                RobotStateMsg(robot_id=self.robot_id, state=state_view(self.state, self.state_received_at))
+            )
         self._scene("update_robot", state)
 
     def on_pose(self, frame: PoseFrame) -> None:
         now = time.time()
         self.pose = frame.keypoints
         if self.session_id is not None:
-            self.recorder.telemetry(rec.INSERT_POSE, (self.session_id, frame.seq, frame.stamp, now, frame.keypoints.tobytes()))
+            self.recorder.telemetry(
+                rec.INSERT_POSE, (self.session_id, frame.seq, frame.stamp, now, frame.keypoints.tobytes())
+            )
         if now - self._sent_pose_at >= 1.0 / self.settings.ws_pose_hz:
             self._sent_pose_at = now
             self.hub.publish(PoseMsg(robot_id=self.robot_id, frame_seq=frame.seq, stamp=frame.stamp,
@@ -172,7 +188,15 @@ class LiveSession(OperatorActions):
             self.record_event("estop_reset", {"command_id": ack.command_id})
             self._publish_robot()
         elif not ack.accepted:
-            self.record_event("fault", {"command_id": ack.command_id, "command": view.name, "refused": view.ack_reason, "detail": ack.detail})
+            self.record_event(
+                "fault",
+                {
+                    "command_id": ack.command_id,
+                    "command": view.name,
+                    "refused": view.ack_reason,
+                    "detail": ack.detail,
+                },
+            )
             if ack.command_id == self.running_command:
                 self.running_command = None
                 self._resolve_proposal(ProposalStatus.SUPERSEDED)
@@ -226,7 +250,11 @@ class LiveSession(OperatorActions):
             return
         primitive = PRIMITIVE_FOR_DECISION[point]
         timing = step.outputs[TIMING_CLASSIFIER[point]]
-        otp = Otp(step.otp) if primitive in NEEDS_OTP and step.otp else (Otp.MIDDLE if primitive in NEEDS_OTP else None)
+        otp = (
+            Otp(step.otp)
+            if primitive in NEEDS_OTP and step.otp
+            else (Otp.MIDDLE if primitive in NEEDS_OTP else None)
+        )
         self.proposal = ProposalView(
             id=uuid.uuid4().hex, robot_id=self.robot_id, session_id=self.session_id, decision_point=point,
             primitive=primitive, otp=otp, confidence=float(timing.probabilities[timing.classes.index("go")]),
@@ -244,7 +272,9 @@ class LiveSession(OperatorActions):
         self.hub.publish(ProposalMsg(proposal=p))
         self._publish_robot()
 
-    def _resolve_proposal(self, status: ProposalStatus, decision: str | None = None, actor: str = "server") -> None:
+    def _resolve_proposal(
+        self, status: ProposalStatus, decision: str | None = None, actor: str = "server"
+    ) -> None:
         """Non-durable status change (expiry, supersession, completion); the proposal stops being current."""
         p = self.proposal
         if p is None:
@@ -260,7 +290,9 @@ class LiveSession(OperatorActions):
         self.hub.publish(ProposalMsg(proposal=p))
         self._publish_robot()
 
-    async def _resolve_durably(self, p: ProposalView, status: ProposalStatus, decision: rec.DecisionRow) -> int | None:
+    async def _resolve_durably(
+        self, p: ProposalView, status: ProposalStatus, decision: rec.DecisionRow
+    ) -> int | None:
         now = time.time()
         if self.proposal is not None and self.proposal.id == p.id:
             self.proposal = None  # at once: nothing may execute it while the decision is written
@@ -281,9 +313,13 @@ class LiveSession(OperatorActions):
                   otp: Otp | None = None) -> rec.DecisionRow:  # fmt: skip
         now = time.time()
         details: dict[str, Any] = {"mode": self.mode.value}
-        if self.last_prediction is not None:  # what the policy thought at this moment: the correction's context
+        if (
+            self.last_prediction is not None
+        ):  # what the policy thought at this moment: the correction's context
             details["prediction"] = {c.name: c.probabilities for c in self.last_prediction.classifiers}
-            details["decision_point"] = self.last_prediction.decision_point.value if self.last_prediction.decision_point else None
+            details["decision_point"] = (
+                self.last_prediction.decision_point.value if self.last_prediction.decision_point else None
+            )
         return rec.DecisionRow(
             session_id=self.session_id, time_s=self.session_time(now), actor=actor, action=action,
             proposal_id=p.id if p else None, proposed_primitive=p.primitive.value if p else None,
@@ -326,19 +362,28 @@ class LiveSession(OperatorActions):
             action, otp, decision, self.session_id, extra_writes, still_allowed)  # fmt: skip
         if not sent:
             raise ActionError(409, f"robot {self.robot_id}: command withheld ({withheld[0]})")
-        if proposal_status is not None and self.proposal is not None and self.proposal.id == decision.proposal_id:
+        if (
+            proposal_status is not None
+            and self.proposal is not None
+            and self.proposal.id == decision.proposal_id
+        ):
             self.proposal = self.proposal.model_copy(update={"status": proposal_status, "resolved_at": now})
             self.hub.publish(ProposalMsg(proposal=self.proposal))
             if proposal_status != ProposalStatus.APPROVED:
                 self.proposal = None
         self._publish_decision(decision, decision_id, now)
         self._publish_robot()
-        return ActionResult(decision_id=decision_id, command_id=command.command_id, detail=f"sent {action.value}")
+        return ActionResult(
+            decision_id=decision_id, command_id=command.command_id, detail=f"sent {action.value}"
+        )
 
     # ------------------------------------------------------------ record and views
 
     def record_event(self, kind: str, details: dict) -> None:
-        self.recorder.telemetry(rec.INSERT_EVENT, (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)))
+        self.recorder.telemetry(
+            rec.INSERT_EVENT,
+            (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)),
+        )
 
     def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:
         self.hub.publish(DecisionMsg(decision=decision_view(d, decision_id, now)))

@@ -63,7 +63,9 @@ class OperatorActions:
         return PolicyView(robot_id=self.robot_id, model_version=self.model_version, thresholds=thresholds,
                           vote_window_s=getattr(self.policy, "vote_window_s", 0.5))  # fmt: skip
 
-    async def set_policy(self, client_id: str, thresholds: dict[str, list[float]] | None, vote_window_s: float | None):
+    async def set_policy(
+        self, client_id: str, thresholds: dict[str, list[float]] | None, vote_window_s: float | None
+    ):
         """New thresholds / vote window for this robot's runner; every later prediction records them."""
         await self._command_rights(client_id)
         try:
@@ -120,7 +122,9 @@ class OperatorActions:
         # (server/training_data.py) needs to know which decision point's classifier it belongs to.
         point = decision_point(self.state) if self.state is not None else None
         decision.details["decision_point"] = point.value if point is not None else None
-        result = await self._issue(primitive, otp, decision, proposal_status=ProposalStatus.SUPERSEDED if pending else None)
+        result = await self._issue(
+            primitive, otp, decision, proposal_status=ProposalStatus.SUPERSEDED if pending else None
+        )
         self.running_command = result.command_id
         return result
 
@@ -134,7 +138,9 @@ class OperatorActions:
     async def reject(self, client_id: str, proposal_id: str) -> ActionResult:
         await self._command_rights(client_id)
         p = self._pending(proposal_id)
-        decision_id = await self._resolve_durably(p, ProposalStatus.REJECTED, self._decision(client_id, "reject", p))
+        decision_id = await self._resolve_durably(
+            p, ProposalStatus.REJECTED, self._decision(client_id, "reject", p)
+        )
         self.cooldown_until = time.time() + self.settings.reject_cooldown_s
         return ActionResult(decision_id=decision_id, detail="rejected")
 
@@ -143,12 +149,16 @@ class OperatorActions:
         await self._command_rights(client_id)
         p = self.proposal
         if p is not None and p.status == ProposalStatus.PENDING and p.id not in self._claimed:
-            decision_id = await self._resolve_durably(p, ProposalStatus.VETOED, self._decision(client_id, "veto", p))
+            decision_id = await self._resolve_durably(
+                p, ProposalStatus.VETOED, self._decision(client_id, "veto", p)
+            )
             self.cooldown_until = time.time() + self.settings.reject_cooldown_s
             return ActionResult(decision_id=decision_id, detail="vetoed before execution")
         moving = self.state is not None and self.state.primitive is not None and not self.state.held
         if p is None and not moving and self.running_command is None:
-            raise ActionError(409, f"robot {self.robot_id}: nothing to veto (no proposal, no running primitive)")
+            raise ActionError(
+                409, f"robot {self.robot_id}: nothing to veto (no proposal, no running primitive)"
+            )
         result = await self._issue(Control.HOLD, None, self._decision(client_id, "veto", p),
                                    proposal_status=ProposalStatus.VETOED if p else None)  # fmt: skip
         self.running_command = None
@@ -159,7 +169,9 @@ class OperatorActions:
     def _pending(self, proposal_id: str) -> ProposalView:
         p = self.proposal
         if p is None or p.id != proposal_id:
-            raise ActionError(409, f"proposal {proposal_id} is not the current proposal of robot {self.robot_id}")
+            raise ActionError(
+                409, f"proposal {proposal_id} is not the current proposal of robot {self.robot_id}"
+            )
         if p.status != ProposalStatus.PENDING:
             raise ActionError(409, f"proposal {proposal_id} is {p.status.value}, not pending")
         if p.id in self._claimed:
@@ -173,7 +185,11 @@ class OperatorActions:
                 await self._execute(p, "policy", "auto_execute", p.otp)
         except ActionError as exc:
             log.info("auto execution of %s not done: %s", proposal_id, exc.detail)
-            if self.proposal is not None and self.proposal.id == proposal_id and self.proposal.status == ProposalStatus.PENDING:
+            if (
+                self.proposal is not None
+                and self.proposal.id == proposal_id
+                and self.proposal.status == ProposalStatus.PENDING
+            ):
                 self._resolve_proposal(ProposalStatus.SUPERSEDED, decision="auto_skipped", actor="policy")
         finally:
             self._auto_task = None
@@ -181,7 +197,10 @@ class OperatorActions:
     async def _execute(self, p: ProposalView, actor: str, action: str, otp: Otp | None) -> ActionResult:
         age = math.inf if self.last_prediction_at is None else time.time() - self.last_prediction_at
         if age > self.settings.max_prediction_age_s:
-            raise ActionError(409, f"the latest prediction is {age:.2f} s old (limit {self.settings.max_prediction_age_s} s): not sending")
+            raise ActionError(
+                409,
+                f"the latest prediction is {age:.2f} s old (limit {self.settings.max_prediction_age_s} s): not sending",
+            )
         if self.state is None or decision_point(self.state) != p.decision_point:
             raise ActionError(409, f"robot {self.robot_id} is no longer at {p.decision_point.value}")
         decision = self._decision(actor, action, p, p.primitive, otp)

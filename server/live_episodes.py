@@ -34,7 +34,10 @@ def decision_point(state: RobotState) -> DecisionPoint | None:
     """The decision the robot waits for, judged from its state alone (robust to restarts)."""
     if state.estopped or state.held or (state.primitive is not None and state.progress < 1.0):
         return None
-    if state.base_status not in (None, BaseStatus.STATIONARY) or state.arm_status not in (None, ArmStatus.STATIONARY):
+    if state.base_status not in (None, BaseStatus.STATIONARY) or state.arm_status not in (
+        None,
+        ArmStatus.STATIONARY,
+    ):
         return None  # still moving, e.g. between a primitive's end and the next state
     if state.status in AT_PARTICIPANT:
         extended = state.gripper[0] > EXTENDED_GRIPPER_X
@@ -47,7 +50,14 @@ def _text(value) -> str | None:
 
 
 def robot_values(state: RobotState) -> list[float]:
-    values = [state.base_linear, state.base_angular, state.arm_linear, state.base_x, state.base_y, state.base_theta]
+    values = [
+        state.base_linear,
+        state.base_angular,
+        state.arm_linear,
+        state.base_x,
+        state.base_y,
+        state.base_theta,
+    ]
     values += list(state.gripper) + list(state.handover_goal)
     assert len(values) == len(ROBOT_STATE_COLUMNS)
     return [float(v) for v in values]
@@ -61,11 +71,15 @@ class EpisodeTracker:
     started: bool = False
     start_time_s: float = 0.0
     _prev_base: BaseStatus | None = None
-    _rows: list[tuple[float, int, int, int, int]] = field(default_factory=list)  # time, status, arm, base, otp
+    _rows: list[tuple[float, int, int, int, int]] = field(
+        default_factory=list
+    )  # time, status, arm, base, otp
 
     def observe(self, time_s: float, state: RobotState) -> tuple[int | None, EpisodeSummary | None]:
         """Record one 0.1 s row; returns (number of an episode that just started, summary of the one that ended)."""
-        begun = state.base_status == BaseStatus.TO_PARTICIPANT and self._prev_base != BaseStatus.TO_PARTICIPANT
+        begun = (
+            state.base_status == BaseStatus.TO_PARTICIPANT and self._prev_base != BaseStatus.TO_PARTICIPANT
+        )
         self._prev_base = state.base_status
         finished = None
         started = None
@@ -75,7 +89,9 @@ class EpisodeTracker:
                 self.number += 1
             self.started, self.start_time_s, started = True, time_s, self.number
         code = lambda v: -1 if v is None else v.code  # noqa: E731
-        self._rows.append((time_s, code(state.status), code(state.arm_status), code(state.base_status), code(state.otp)))
+        self._rows.append(
+            (time_s, code(state.status), code(state.arm_status), code(state.base_status), code(state.otp))
+        )
         return started, finished
 
     def finish(self) -> EpisodeSummary | None:

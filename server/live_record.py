@@ -23,7 +23,9 @@ INSERT_PREDICTION = (
 )
 INSERT_POSE = "INSERT OR IGNORE INTO pose_frames (session_id, seq, robot_time, received_at, pose) VALUES (?, ?, ?, ?, ?)"
 INSERT_ACK = "INSERT INTO acks (command_id, robot_id, received_at, accepted, reason, robot_time) VALUES (?, ?, ?, ?, ?, ?)"
-INSERT_EVENT = "INSERT INTO events (session_id, robot_id, created_at, time_s, kind, details) VALUES (?, ?, ?, ?, ?, ?)"
+INSERT_EVENT = (
+    "INSERT INTO events (session_id, robot_id, created_at, time_s, kind, details) VALUES (?, ?, ?, ?, ?, ?)"
+)
 INSERT_EPISODE = "INSERT OR IGNORE INTO episodes (session_id, number, start_time_s) VALUES (?, ?, ?)"
 FINISH_EPISODE = (
     "UPDATE episodes SET end_time_s = ?, handover_type = ?, otp = ?, length_s = ?, pause_work_s = ?, pause_storage_s = ?"
@@ -58,7 +60,9 @@ def insert_decision(store: Store, d: DecisionRow, created_at: float) -> int | No
     return cur.lastrowid
 
 
-def insert_command(store: Store, command: Command, robot_id: str, session_id: int | None, decision_id: int | None) -> None:
+def insert_command(
+    store: Store, command: Command, robot_id: str, session_id: int | None, decision_id: int | None
+) -> None:
     if isinstance(command, PrimitiveCommand):
         kind, name, otp = "primitive", command.primitive.value, command.otp.value if command.otp else None
     else:
@@ -71,12 +75,20 @@ def insert_command(store: Store, command: Command, robot_id: str, session_id: in
     )  # fmt: skip
 
 
-def insert_event(store: Store, session_id: int | None, robot_id: str, time_s: float | None, kind: str, details: dict) -> None:
+def insert_event(
+    store: Store, session_id: int | None, robot_id: str, time_s: float | None, kind: str, details: dict
+) -> None:
     store.conn.execute(INSERT_EVENT, [session_id, robot_id, time.time(), time_s, kind, as_json(details)])
 
 
-def start_live_session(store: Store, robot_id: str, condition: str, participant_id: int | None, model_version: str | None,
-                       notes: str = "") -> tuple[int, float]:
+def start_live_session(
+    store: Store,
+    robot_id: str,
+    condition: str,
+    participant_id: int | None,
+    model_version: str | None,
+    notes: str = "",
+) -> tuple[int, float]:
     started = time.time()
     cur = store.conn.execute(
         "INSERT INTO sessions (participant_id, condition, robot_id, model_version, source, started_at, notes)"
@@ -87,5 +99,9 @@ def start_live_session(store: Store, robot_id: str, condition: str, participant_
 
 
 def end_live_session(store: Store, session_id: int, time_s: float) -> None:
-    store.conn.execute("UPDATE sessions SET ended_at = ? WHERE id = ? AND ended_at IS NULL", [time.time(), session_id])
-    store.conn.execute("UPDATE stages SET end_time_s = ? WHERE session_id = ? AND end_time_s IS NULL", [time_s, session_id])
+    store.conn.execute(
+        "UPDATE sessions SET ended_at = ? WHERE id = ? AND ended_at IS NULL", [time.time(), session_id]
+    )
+    store.conn.execute(
+        "UPDATE stages SET end_time_s = ? WHERE session_id = ? AND end_time_s IS NULL", [time_s, session_id]
+    )

@@ -27,10 +27,14 @@ def _sessions_of(manifest_text: str | None) -> list[str]:
     return [str(s) for s in sessions] if isinstance(sessions, list) else []
 
 
-def model_views(store: Store, robots_by_version: dict[str, list[str]], default_version: str | None) -> list[ModelView]:
+def model_views(
+    store: Store, robots_by_version: dict[str, list[str]], default_version: str | None
+) -> list[ModelView]:
     """Every registered version, oldest first, with the robots running it now."""
     out = []
-    for version, parent, path, fingerprint, created_at, manifest, code in store.db.execute(_MODELS_SQL).fetchall():
+    for version, parent, path, fingerprint, created_at, manifest, code in store.db.execute(
+        _MODELS_SQL
+    ).fetchall():
         robots = sorted(robots_by_version.get(version, []))
         default = version == default_version
         out.append(ModelView(
@@ -45,10 +49,16 @@ def registered_path(store: Store, version: str) -> Path:
     """The bundle folder of a registered version; 404 naming the known ones if it is not registered."""
     found = store.db.execute("SELECT path FROM models WHERE version = ?", [version]).fetchone()
     if found is None:
-        known = [v for (v,) in store.db.execute("SELECT version FROM models ORDER BY created_at DESC LIMIT 5")]
-        raise ActionError(404, f"no model version {version!r} is registered (newest: {', '.join(known) or 'none'})")
+        known = [
+            v for (v,) in store.db.execute("SELECT version FROM models ORDER BY created_at DESC LIMIT 5")
+        ]
+        raise ActionError(
+            404, f"no model version {version!r} is registered (newest: {', '.join(known) or 'none'})"
+        )
     if not found[0]:
-        raise ActionError(409, f"model version {version!r} is registered without a bundle folder (cannot be loaded)")
+        raise ActionError(
+            409, f"model version {version!r} is registered without a bundle folder (cannot be loaded)"
+        )
     return Path(found[0])
 
 

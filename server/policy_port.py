@@ -29,7 +29,9 @@ class PolicyLike(Protocol):
     def set_vote_window(self, seconds: float) -> None: ...
 
 
-def apply_policy_settings(policy: PolicyLike, thresholds: dict[str, list[float]] | None, vote_window_s: float | None) -> None:
+def apply_policy_settings(
+    policy: PolicyLike, thresholds: dict[str, list[float]] | None, vote_window_s: float | None
+) -> None:
     """Raises ValueError naming the classifier or value that does not fit."""
     for classifier, values in (thresholds or {}).items():
         policy.set_thresholds(classifier, values)
@@ -42,7 +44,9 @@ class ConstantPolicy:
 
     model_version = "constant-1"
 
-    def __init__(self, robot_id: str = "robot", go_p: float = 0.9, otp: str = "MIDDLE", vote_window_s: float = 0.5):
+    def __init__(
+        self, robot_id: str = "robot", go_p: float = 0.9, otp: str = "MIDDLE", vote_window_s: float = 0.5
+    ):
         self.robot_id, self.go_p, self.otp, self.vote_window_s = robot_id, go_p, otp, vote_window_s
         self.thresholds = {
             "episode_start": (0.6, 0.4), "transfer_start": (0.6, 0.4), "transfer_complete": (0.6, 0.4),
@@ -52,7 +56,9 @@ class ConstantPolicy:
     def set_thresholds(self, classifier: str, thresholds) -> None:
         values = tuple(float(t) for t in thresholds)
         if classifier not in self.thresholds or len(values) != len(self.thresholds[classifier]):
-            raise ValueError(f"{classifier!r}: expected one of {sorted(self.thresholds)} with as many thresholds as classes")
+            raise ValueError(
+                f"{classifier!r}: expected one of {sorted(self.thresholds)} with as many thresholds as classes"
+            )
         self.thresholds[classifier] = values
 
     def set_vote_window(self, seconds: float) -> None:
@@ -81,7 +87,13 @@ class ConstantPolicy:
 class PolicyFactory:
     """Makes one policy per robot from the settings (the bundle is loaded once, shared)."""
 
-    def __init__(self, kind: str, model_path: Path | None, thresholds: dict[str, list[float]], vote_window_s: float | None):
+    def __init__(
+        self,
+        kind: str,
+        model_path: Path | None,
+        thresholds: dict[str, list[float]],
+        vote_window_s: float | None,
+    ):
         self.kind, self._thresholds, self._vote_window_s = kind, thresholds, vote_window_s
         self.bundle = None
         self.model_path: Path | None = None

@@ -59,10 +59,12 @@ class Recorder:
         self.committed_batches = 0
         self._closed = False
 
-    def start(self) -> "Recorder":
+    def start(self) -> Recorder:
         store = open_store(self.path, durable=True)
         store.conn.isolation_level = None  # explicit BEGIN/COMMIT/SAVEPOINT below
-        self._thread = threading.Thread(target=self._run, args=(store,), name="study-record-writer", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(store,), name="study-record-writer", daemon=True
+        )
         self._thread.start()
         return self
 

@@ -109,14 +109,21 @@ class RetrainJobs:
     """The server's retraining jobs: start one (409 while another runs), look them up."""
 
     def __init__(self, database: Path, models_dir: Path, recorder, threads: int = 1):
-        self.database, self.models_dir, self.recorder, self.threads = Path(database), Path(models_dir), recorder, threads
+        self.database, self.models_dir, self.recorder, self.threads = (
+            Path(database),
+            Path(models_dir),
+            recorder,
+            threads,
+        )
         self.jobs: dict[str, RetrainJob] = {}
         self._tasks: set[asyncio.Task] = set()
 
     def get(self, job_id: str) -> RetrainJob:
         job = self.jobs.get(job_id)
         if job is None:
-            raise ActionError(404, f"no retraining job {job_id!r} (jobs are kept in memory until the server restarts)")
+            raise ActionError(
+                404, f"no retraining job {job_id!r} (jobs are kept in memory until the server restarts)"
+            )
         return job
 
     def active(self) -> RetrainJob | None:

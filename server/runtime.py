@@ -42,7 +42,9 @@ class ServerRuntime:
         self.server_id = settings.server_id or f"server-{uuid.uuid4().hex[:8]}"
         self.hub = Hub()
         self.recorder = Recorder(settings.database, settings.telemetry_flush_s)
-        self.retrain_jobs = RetrainJobs(settings.database, settings.resolved_models_dir(), self.recorder, settings.retrain_threads)
+        self.retrain_jobs = RetrainJobs(
+            settings.database, settings.resolved_models_dir(), self.recorder, settings.retrain_threads
+        )
         self.lives: dict[str, LiveSession] = {}
         self.clients: dict[str, object] = {}
         self.tokens = TokenBook()
@@ -68,7 +70,8 @@ class ServerRuntime:
             # Sessions a crashed run left open end at their last recorded step.
             setup.db.execute(
                 "UPDATE sessions SET ended_at = coalesce((SELECT sessions.started_at + max(f.time_s) FROM frames f"
-                " WHERE f.session_id = sessions.id), started_at) WHERE source = 'live' AND ended_at IS NULL")
+                " WHERE f.session_id = sessions.id), started_at) WHERE source = 'live' AND ended_at IS NULL"
+            )
             setup.conn.commit()
         finally:
             setup.close()
@@ -97,7 +100,9 @@ class ServerRuntime:
             session_id, time_s = live.session_id, live.session_time()
             live.unbind_session()
             if session_id is not None:  # a clean shutdown ends the open sessions now
-                self.recorder.durable_future(lambda s, sid=session_id, t=time_s: rec.end_live_session(s, sid, t))
+                self.recorder.durable_future(
+                    lambda s, sid=session_id, t=time_s: rec.end_live_session(s, sid, t)
+                )
         if self.zenoh_session is not None:
             _quietly(self.zenoh_session.close)
         if self.scene is not None:
@@ -135,7 +140,9 @@ class ServerRuntime:
             return
         try:
             self.scene = LabScene(
-                host=self.settings.host, port=self.settings.scene_port, urdf_path=self.settings.scene_urdf_path
+                host=self.settings.host,
+                port=self.settings.scene_port,
+                urdf_path=self.settings.scene_urdf_path,
             )
         except Exception:
             log.exception("3D scene failed to start; continuing without it")
@@ -203,13 +210,16 @@ class ServerRuntime:
         live.bind_session(found[0], found[1], found[2] if found[2] in {m.value for m in Mode} else None)
         return live
 
-    async def open_session(self, participant_code: str, condition: str, robot_id: str, notes: str = "") -> int:
+    async def open_session(
+        self, participant_code: str, condition: str, robot_id: str, notes: str = ""
+    ) -> int:
         """End the robot's open session, start a new one and record the robot's live data into it."""
         from server import study
 
         version = self._model_version_of(robot_id)
         session_id, started = await self.recorder.durable(
-            lambda s: study.open_session(s, participant_code, condition, robot_id, version, notes))
+            lambda s: study.open_session(s, participant_code, condition, robot_id, version, notes)
+        )
         live = self.lives.get(robot_id)
         if live is not None:
             live.unbind_session()
@@ -246,7 +256,9 @@ class ServerRuntime:
     def live(self, robot_id: str) -> LiveSession:
         live = self.lives.get(robot_id)
         if live is None:
-            raise ActionError(404, f"no robot {robot_id!r} (known: {', '.join(sorted(self.lives)) or 'none'})")
+            raise ActionError(
+                404, f"no robot {robot_id!r} (known: {', '.join(sorted(self.lives)) or 'none'})"
+            )
         return live
 
     async def _tick_forever(self) -> None:
@@ -290,7 +302,9 @@ class ServerRuntime:
         live = next((lv for lv in self.lives.values() if lv.session_id == session_id), None)
         if live is not None:
             return live.session_time()
-        started = self.read(lambda s: s.db.execute("SELECT started_at FROM sessions WHERE id = ?", [session_id]).fetchone())
+        started = self.read(
+            lambda s: s.db.execute("SELECT started_at FROM sessions WHERE id = ?", [session_id]).fetchone()
+        )
         return max(0.0, time.time() - started[0]) if started else 0.0
 
     def config_view(self, host: str | None = None):
@@ -300,7 +314,9 @@ class ServerRuntime:
         first = next(iter(self.lives.values()), None)
         thresholds = {k: list(v) for k, v in getattr(first.policy, "thresholds", {}).items()} if first else {}
         if not thresholds and self.policies and self.policies.bundle is not None:
-            thresholds = {c: list(self.policies.bundle.thresholds(c)) for c in self.policies.bundle.classifiers}
+            thresholds = {
+                c: list(self.policies.bundle.thresholds(c)) for c in self.policies.bundle.classifiers
+            }
         scene_url = None
         if self.scene is not None:
             scene_url = f"http://{host or self.settings.host}:{self.scene.port}/"

@@ -112,8 +112,12 @@ class LabScene:
         self._light(scene, rich_lighting)
         self._build_lab(scene)
         self._robot = scene.add_frame("/fetch", show_axes=False)
-        self.fetch, self.fetch_kind = build_fetch(self.server, "/fetch", Path(urdf_path) if urdf_path else None)
-        self._goal = scene.add_frame("/fetch/handover_goal", axes_length=0.12, axes_radius=0.008, origin_radius=0.02)
+        self.fetch, self.fetch_kind = build_fetch(
+            self.server, "/fetch", Path(urdf_path) if urdf_path else None
+        )
+        self._goal = scene.add_frame(
+            "/fetch/handover_goal", axes_length=0.12, axes_radius=0.008, origin_radius=0.02
+        )
         self._otp = {
             name: scene.add_icosphere(
                 f"/fetch/otp/{name}", radius=1.0, color=(120, 120, 130), subdivisions=2, opacity=0.85,
@@ -122,13 +126,19 @@ class LabScene:
             for name in OTP_NAMES
         }  # fmt: skip
         # One label, over the predicted target (three would overlap in most views).
-        self._otp_label = scene.add_label("/fetch/otp/label", "OTP", position=np.array(OTP_GOALS["MIDDLE"][0]) + (0, 0, 0.14), visible=False)  # type: ignore[index]
+        self._otp_label = scene.add_label(
+            "/fetch/otp/label", "OTP", position=np.array(OTP_GOALS["MIDDLE"][0]) + (0, 0, 0.14), visible=False
+        )  # type: ignore[index]
         self._status = scene.add_label("/fetch/status", "waiting for the robot", position=(0.0, 0.0, 1.75))
         self._path_lines = scene.add_line_segments(
             "/lab/base_path", np.zeros((PATH_POINTS - 1, 2, 3)), (70, 160, 255), thickness=0.015
         )
         self._bones = scene.add_line_segments(
-            "/lab/participant/bones", np.zeros((len(SKELETON_BONES), 2, 3)), (200, 200, 200), thickness=0.02, visible=False
+            "/lab/participant/bones",
+            np.zeros((len(SKELETON_BONES), 2, 3)),
+            (200, 200, 200),
+            thickness=0.02,
+            visible=False,
         )
         self._keypoints = scene.add_point_cloud(
             "/lab/participant/keypoints", np.zeros((NUM_KEYPOINTS, 3)), (200, 200, 200),
@@ -160,7 +170,9 @@ class LabScene:
         if self._ours(robot_id):
             self._set_pending("participant", pose)
 
-    def update_otp(self, probabilities: Mapping[Any, float] | None, predicted: Any | None, robot_id: str | None = None) -> None:
+    def update_otp(
+        self, probabilities: Mapping[Any, float] | None, predicted: Any | None, robot_id: str | None = None
+    ) -> None:
         """OTP estimate: targets sized by probability, the predicted one highlighted."""
         if self._ours(robot_id):
             self._set_pending("otp", (probabilities, predicted))
@@ -180,7 +192,9 @@ class LabScene:
             pending, self._pending = self._pending, {}
         for kind, value in pending.items():
             try:
-                {"robot": self._apply_robot, "participant": self._apply_participant, "otp": self._apply_otp}[kind](value)
+                {"robot": self._apply_robot, "participant": self._apply_participant, "otp": self._apply_otp}[
+                    kind
+                ](value)
             except (TypeError, ValueError, KeyError, IndexError) as exc:
                 # Bad data from one message must not stop the view for the rest of the session.
                 log.warning("3D view: ignored a bad %s update: %s", kind, exc)
@@ -198,7 +212,7 @@ class LabScene:
         self._flusher.join(timeout=2.0)
         self.server.stop()
 
-    def __enter__(self) -> "LabScene":
+    def __enter__(self) -> LabScene:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -225,13 +239,18 @@ class LabScene:
         scene.configure_default_lights(enabled=False)
         scene.add_light_ambient("/lights/ambient", intensity=1.2)
         scene.add_light_hemisphere("/lights/sky", intensity=1.5)
-        scene.add_light_directional("/lights/sun", intensity=2.0, position=(1.0, -2.0, 4.0), cast_shadow=False)
+        scene.add_light_directional(
+            "/lights/sun", intensity=2.0, position=(1.0, -2.0, 4.0), cast_shadow=False
+        )
 
     def _build_lab(self, scene: viser.SceneApi) -> None:
         lay = self.layout
         scene.add_grid("/lab/floor", width=8.0, height=6.0, cell_size=0.5, position=(-1.0, lay.work_stop[1], 0.0),
                        plane_color=(92, 98, 110), plane_opacity=1.0, cell_color=(120, 126, 138), section_color=(150, 158, 170))  # fmt: skip
-        for name, stop, colour in (("work_desk", lay.work_stop, (176, 132, 90)), ("storage_desk", lay.storage_stop, (120, 130, 150))):
+        for name, stop, colour in (
+            ("work_desk", lay.work_stop, (176, 132, 90)),
+            ("storage_desk", lay.storage_stop, (120, 130, 150)),
+        ):
             self._add_desk(scene, f"/lab/{name}", _along(stop, lay.desk_distance), stop[2], colour)
         seat = _along(lay.work_stop, lay.seat_distance)
         self._seat = (seat, lay.work_stop[2])
@@ -239,20 +258,43 @@ class LabScene:
                       wxyz=quat_yaw(lay.work_stop[2]))  # fmt: skip
         # The experimenter stands behind the storage desk: a plain figure, not tracked.
         person = _along(lay.storage_stop, lay.desk_distance + 0.7)
-        scene.add_cylinder("/lab/experimenter/body", radius=0.15, height=1.45, color=(90, 110, 150), position=(*person, 0.725))
-        scene.add_icosphere("/lab/experimenter/head", radius=0.12, color=(230, 200, 170), position=(*person, 1.6))
+        scene.add_cylinder(
+            "/lab/experimenter/body",
+            radius=0.15,
+            height=1.45,
+            color=(90, 110, 150),
+            position=(*person, 0.725),
+        )
+        scene.add_icosphere(
+            "/lab/experimenter/head", radius=0.12, color=(230, 200, 170), position=(*person, 1.6)
+        )
         scene.add_label("/lab/experimenter/label", "experimenter", position=(*person, 1.9))
         scene.add_label("/lab/participant/label", "participant", position=(*seat, 1.75))
 
-    def _add_desk(self, scene: viser.SceneApi, name: str, centre: np.ndarray, heading: float, colour: tuple[int, int, int]) -> None:
+    def _add_desk(
+        self,
+        scene: viser.SceneApi,
+        name: str,
+        centre: np.ndarray,
+        heading: float,
+        colour: tuple[int, int, int],
+    ) -> None:
         depth, width, height = self.layout.desk_size
         q = quat_yaw(heading)
-        scene.add_box(f"{name}/top", color=colour, dimensions=(depth, width, 0.04), position=(*centre, height - 0.02), wxyz=q)
+        scene.add_box(
+            f"{name}/top",
+            color=colour,
+            dimensions=(depth, width, 0.04),
+            position=(*centre, height - 0.02),
+            wxyz=q,
+        )
         c, s = math.cos(heading), math.sin(heading)
         for i, (dx, dy) in enumerate(((1, 1), (1, -1), (-1, 1), (-1, -1))):
             lx, ly = dx * (depth / 2 - 0.05), dy * (width / 2 - 0.05)
             pos = (centre[0] + c * lx - s * ly, centre[1] + s * lx + c * ly, (height - 0.04) / 2)
-            scene.add_box(f"{name}/leg{i}", color=(60, 60, 66), dimensions=(0.04, 0.04, height - 0.04), position=pos)
+            scene.add_box(
+                f"{name}/leg{i}", color=(60, 60, 66), dimensions=(0.04, 0.04, height - 0.04), position=pos
+            )
 
     def _place_camera(self) -> None:
         lay = self.layout
@@ -269,7 +311,9 @@ class LabScene:
         self._robot.position = (x, y, 0.0)
         self._robot.wxyz = tuple(quat_yaw(theta))
         gripper = tuple(_field(state, "gripper", None) or (0.30, 0.0, 0.90, 0.0, 0.0, 0.0, 1.0))
-        goal = tuple(_field(state, "handover_goal", None) or (*OTP_GOALS["MIDDLE"][0], *OTP_GOALS["MIDDLE"][1]))  # type: ignore[index]
+        goal = tuple(
+            _field(state, "handover_goal", None) or (*OTP_GOALS["MIDDLE"][0], *OTP_GOALS["MIDDLE"][1])
+        )  # type: ignore[index]
         if len(gripper) != 7 or len(goal) != 7:
             raise ValueError("gripper and handover_goal need 7 values (x, y, z, qx, qy, qz, qw)")
         lift = _field(state, "torso_lift", None)

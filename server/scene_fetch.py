@@ -160,9 +160,13 @@ class PrimitiveFetch:
         # Round base: white shell with a dark bumper band, like the real one.
         add.add_cylinder(f"{root}/base", radius=0.28, height=0.30, color=SHELL, position=(0, 0, 0.18))
         add.add_cylinder(f"{root}/bumper", radius=0.285, height=0.06, color=DARK, position=(0, 0, 0.06))
-        add.add_box(f"{root}/base_top", color=SILVER, dimensions=(0.30, 0.36, 0.04), position=(-0.05, 0, 0.35))
+        add.add_box(
+            f"{root}/base_top", color=SILVER, dimensions=(0.30, 0.36, 0.04), position=(-0.05, 0, 0.35)
+        )
         # Fixed torso column and the lift that slides in it.
-        add.add_box(f"{root}/torso_column", color=SILVER, dimensions=(0.22, 0.26, 0.72), position=(-0.09, 0, 0.72))
+        add.add_box(
+            f"{root}/torso_column", color=SILVER, dimensions=(0.22, 0.26, 0.72), position=(-0.09, 0, 0.72)
+        )
         self._lift = add.add_box(
             f"{root}/torso_lift", color=SHELL, dimensions=(0.24, 0.30, 0.30), position=(-0.07, 0, 0.90)
         )
@@ -172,7 +176,9 @@ class PrimitiveFetch:
         # Head: pan frame, tilt frame holding the shell and the camera visor.
         self._head = add.add_frame(f"{root}/head", show_axes=False)
         add.add_box(f"{root}/head/shell", color=SHELL, dimensions=(0.22, 0.30, 0.16), position=(-0.02, 0, 0))
-        add.add_box(f"{root}/head/visor", color=(20, 22, 28), dimensions=(0.03, 0.24, 0.07), position=(0.095, 0, 0.0))
+        add.add_box(
+            f"{root}/head/visor", color=(20, 22, 28), dimensions=(0.03, 0.24, 0.07), position=(0.095, 0, 0.0)
+        )
         for side, y in (("left", 0.06), ("right", -0.06)):
             add.add_cylinder(
                 f"{root}/head/camera_{side}",
@@ -185,7 +191,9 @@ class PrimitiveFetch:
         # Arm links as cylinders between solved points, joints as dark spheres.
         self._upper = add.add_cylinder(f"{root}/upper_arm", radius=0.055, height=UPPER_ARM, color=SHELL)
         self._fore = add.add_cylinder(f"{root}/forearm", radius=0.05, height=FOREARM, color=SHELL)
-        self._wrist_link = add.add_cylinder(f"{root}/wrist_link", radius=0.045, height=WRIST_TO_GRIPPER, color=SILVER)
+        self._wrist_link = add.add_cylinder(
+            f"{root}/wrist_link", radius=0.045, height=WRIST_TO_GRIPPER, color=SILVER
+        )
         self._joints = {
             name: add.add_icosphere(f"{root}/{name}_joint", radius=0.062, color=DARK, subdivisions=2)
             for name in ("shoulder", "elbow", "wrist")
@@ -194,7 +202,12 @@ class PrimitiveFetch:
         self._gripper = add.add_frame(f"{root}/gripper", show_axes=False)
         add.add_box(f"{root}/gripper/palm", color=DARK, dimensions=(0.06, 0.13, 0.07), position=(-0.05, 0, 0))
         for side, y in (("left", 0.045), ("right", -0.045)):
-            add.add_box(f"{root}/gripper/finger_{side}", color=ACCENT, dimensions=(0.07, 0.015, 0.05), position=(0.0, y, 0))
+            add.add_box(
+                f"{root}/gripper/finger_{side}",
+                color=ACCENT,
+                dimensions=(0.07, 0.015, 0.05),
+                position=(0.0, y, 0),
+            )
 
     @staticmethod
     def _span(handle: viser.CylinderHandle, a: np.ndarray, b: np.ndarray) -> None:
@@ -206,7 +219,9 @@ class PrimitiveFetch:
     def update(self, arm: ArmSolution) -> None:
         self._lift.position = (-0.07, 0.0, 0.90 + arm.torso_lift)
         pan_axis = SHOULDER_PAN_AXIS + np.array([0.0, 0.0, arm.torso_lift])
-        self._pan_link.position = tuple(pan_axis + np.array([0.04 * math.cos(arm.shoulder_pan), 0.04 * math.sin(arm.shoulder_pan), 0.0]))
+        self._pan_link.position = tuple(
+            pan_axis + np.array([0.04 * math.cos(arm.shoulder_pan), 0.04 * math.sin(arm.shoulder_pan), 0.0])
+        )
         self._pan_link.wxyz = tuple(quat_yaw(arm.shoulder_pan))
         tilt_axis = HEAD_PAN_AXIS + np.array([0.0, 0.0, arm.torso_lift]) + HEAD_TILT_OFFSET
         self._head.position = tuple(tilt_axis)

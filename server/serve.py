@@ -43,19 +43,25 @@ def announce(runtime, out=print) -> dict[Role, str]:
     """Print the server's address and the login URLs (like Jupyter's); returns the URLs."""
     base = f"http://{runtime.settings.host}:{runtime.port}"
     urls = login_urls(base, runtime.tokens.new_tokens)
-    out(f"handover-console {runtime.health()['server_version']} serving on {base}  (study record: {runtime.settings.database})")
+    out(
+        f"handover-console {runtime.health()['server_version']} serving on {base}  (study record: {runtime.settings.database})"
+    )
     if urls:
         for role, url in urls.items():
             out(f"    {role.value + ':':<10} {url}")
     else:
-        out("    tokens: those printed on first start (or set in the settings); rotate with `serve --new-tokens`")
+        out(
+            "    tokens: those printed on first start (or set in the settings); rotate with `serve --new-tokens`"
+        )
     if runtime.scene is not None:
         out(f"    3D view:   http://{runtime.settings.host}:{runtime.scene.port}/")
     sys.stdout.flush()
     return urls
 
 
-def serve(settings: Settings, rotate_tokens: bool = False, on_ready: Callable[[object], None] | None = None) -> None:
+def serve(
+    settings: Settings, rotate_tokens: bool = False, on_ready: Callable[[object], None] | None = None
+) -> None:
     """Run until SIGINT/SIGTERM; `on_ready(runtime)` runs once the server accepts connections."""
     import uvicorn
 
@@ -67,13 +73,21 @@ def serve(settings: Settings, rotate_tokens: bool = False, on_ready: Callable[[o
     try:
         sock.bind((settings.host, settings.port))
     except OSError as exc:
-        raise SystemExit(f"handover-console serve: error: cannot listen on {settings.host}:{settings.port}: {exc.strerror}") from None
+        raise SystemExit(
+            f"handover-console serve: error: cannot listen on {settings.host}:{settings.port}: {exc.strerror}"
+        ) from None
     runtime = ServerRuntime(settings, rotate_tokens=rotate_tokens)
     runtime.port = sock.getsockname()[1]
     app = create_app(settings, runtime=runtime)
     # No access log: login URLs and WebSocket URLs carry tokens. No WS compression: on a LAN it costs more than it saves.
-    config = uvicorn.Config(app, log_level=settings.log_level.lower(), lifespan="on", ws_ping_interval=None,
-                            ws_per_message_deflate=False, access_log=False)
+    config = uvicorn.Config(
+        app,
+        log_level=settings.log_level.lower(),
+        lifespan="on",
+        ws_ping_interval=None,
+        ws_per_message_deflate=False,
+        access_log=False,
+    )
     server = uvicorn.Server(config)
 
     async def main() -> None:
@@ -90,7 +104,9 @@ def serve(settings: Settings, rotate_tokens: bool = False, on_ready: Callable[[o
 def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True, out=print) -> None:
     """The server, one simulated Fetch + participant in a bridge subprocess, and the default model."""
     zenoh_port = free_port()
-    settings = settings.model_copy(update={"zenoh_listen": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh_connect": []})
+    settings = settings.model_copy(
+        update={"zenoh_listen": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh_connect": []}
+    )
     bridge_cmd = [sys.executable, "-c", _DIE_WITH_PARENT, str(os.getpid()), "bridge", "--backend", "sim", "--robot", robot_id,
                   "--connect", f"tcp/127.0.0.1:{zenoh_port}", "--log-level", "WARNING"]  # fmt: skip
     bridge: subprocess.Popen | None = None

@@ -65,14 +65,18 @@ class Settings(BaseModel):
     thresholds: dict[str, list[float]] = Field(default_factory=dict)  # override the bundle's, per classifier
     vote_window_s: float | None = Field(None, gt=0, le=10)
     models_dir: Path | None = None  # retrained bundles; None: `models/` next to the database
-    retrain_threads: int = Field(1, ge=1, le=64)  # torch threads of a retraining job (the live loop shares the CPU)
+    retrain_threads: int = Field(
+        1, ge=1, le=64
+    )  # torch threads of a retraining job (the live loop shares the CPU)
 
     # --- streaming and scene
     ws_state_hz: float = Field(15.0, ge=10, le=60)
     ws_pose_hz: float = Field(15.0, ge=1, le=60)
     scene_enabled: bool = True
     scene_port: int = Field(0, ge=0, le=65535)
-    scene_urdf_path: Path | None = None  # a Fetch URDF (e.g. ROS fetch_description) for real meshes; needs yourdfpy
+    scene_urdf_path: Path | None = (
+        None  # a Fetch URDF (e.g. ROS fetch_description) for real meshes; needs yourdfpy
+    )
     log_level: str = "INFO"
 
     @field_validator("zenoh_connect", "zenoh_listen")
@@ -80,7 +84,9 @@ class Settings(BaseModel):
     def _endpoints(cls, value: list[str]) -> list[str]:
         for endpoint in value:
             if "/" not in endpoint:
-                raise ValueError(f"endpoint {endpoint!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447")
+                raise ValueError(
+                    f"endpoint {endpoint!r}: expected <proto>/<address>, e.g. tcp/127.0.0.1:7447"
+                )
         return value
 
     def resolved_models_dir(self) -> Path:
@@ -88,7 +94,9 @@ class Settings(BaseModel):
 
     def own_origins(self, port: int | None = None) -> list[str]:
         port = self.port if port is None else port
-        hosts = {self.host, "127.0.0.1", "localhost"} if self.host in ("127.0.0.1", "localhost") else {self.host}
+        hosts = (
+            {self.host, "127.0.0.1", "localhost"} if self.host in ("127.0.0.1", "localhost") else {self.host}
+        )
         return sorted(f"http://{h}:{port}" for h in hosts)
 
 

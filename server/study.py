@@ -10,7 +10,14 @@ import json
 import time
 
 from server.api_models import (
-    AnnotationIn, AnnotationView, DecisionView, EpisodeView, ParticipantView, ProposalView, SessionView, StageName,
+    AnnotationIn,
+    AnnotationView,
+    DecisionView,
+    EpisodeView,
+    ParticipantView,
+    ProposalView,
+    SessionView,
+    StageName,
     StageView,
 )  # fmt: skip
 from server.control import ActionError
@@ -37,13 +44,18 @@ def _one(store: Store, sql: str, params: list, what: str) -> dict:
 
 
 def participants(store: Store) -> list[ParticipantView]:
-    return [ParticipantView(**r) for r in _rows(store, "SELECT id, code, notes, created_at FROM participants ORDER BY id", [])]
+    return [
+        ParticipantView(**r)
+        for r in _rows(store, "SELECT id, code, notes, created_at FROM participants ORDER BY id", [])
+    ]
 
 
 def create_participant(store: Store, code: str, notes: str) -> ParticipantView:
     if store.db.execute("SELECT 1 FROM participants WHERE code = ?", [code]).fetchone():
         raise ActionError(409, f"participant code {code!r} already exists")
-    store.conn.execute("INSERT INTO participants (code, notes, created_at) VALUES (?, ?, ?)", [code, notes, time.time()])
+    store.conn.execute(
+        "INSERT INTO participants (code, notes, created_at) VALUES (?, ?, ?)", [code, notes, time.time()]
+    )
     return participants_by_code(store, code)
 
 
@@ -80,8 +92,9 @@ def open_session(store: Store, participant_code: str, condition: str, robot_id: 
     from server import live_record as rec
 
     participant_id = ensure_participant(store, participant_code)
-    for (old_id, started) in store.db.execute(
-        "SELECT id, started_at FROM sessions WHERE robot_id = ? AND source = 'live' AND ended_at IS NULL", [robot_id]
+    for old_id, started in store.db.execute(
+        "SELECT id, started_at FROM sessions WHERE robot_id = ? AND source = 'live' AND ended_at IS NULL",
+        [robot_id],
     ).fetchall():
         rec.end_live_session(store, old_id, time.time() - started)
     return rec.start_live_session(store, robot_id, condition, participant_id, model_version, notes)
@@ -91,7 +104,9 @@ def advance_stage(store: Store, session_id: int, name: str, time_s: float) -> No
     meta = _one(store, "SELECT ended_at FROM sessions WHERE id = ?", [session_id], f"session {session_id}")
     if meta["ended_at"] is not None:
         raise ActionError(409, f"session {session_id} has ended")
-    store.conn.execute("UPDATE stages SET end_time_s = ? WHERE session_id = ? AND end_time_s IS NULL", [time_s, session_id])
+    store.conn.execute(
+        "UPDATE stages SET end_time_s = ? WHERE session_id = ? AND end_time_s IS NULL", [time_s, session_id]
+    )
     kind = "pause" if name in PAUSE_STAGES else "task"
     store.conn.execute("INSERT INTO stages (session_id, name, kind, start_time_s) VALUES (?, ?, ?, ?)",
                        [session_id, name, kind, time_s])  # fmt: skip
@@ -118,11 +133,17 @@ def latest_annotations(store: Store, session_ids: list[int]) -> list[AnnotationV
 
 def annotation_history(store: Store, session_id: int, episode: int) -> list[AnnotationView]:
     session_view(store, session_id)  # 404 for an unknown session
-    rows = _rows(store, "SELECT * FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision", [session_id, episode])
+    rows = _rows(
+        store,
+        "SELECT * FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision",
+        [session_id, episode],
+    )
     return [_annotation(r) for r in rows]
 
 
-def add_annotation(store: Store, session_id: int, episode: int, update: AnnotationIn, author: str) -> AnnotationView:
+def add_annotation(
+    store: Store, session_id: int, episode: int, update: AnnotationIn, author: str
+) -> AnnotationView:
     """Durable writer: a new revision = the latest one with the given fields replaced."""
     session_view(store, session_id)
     history = annotation_history(store, session_id, episode)

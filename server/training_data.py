@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import time
-from typing import Iterable, Sequence
+from collections.abc import Iterable, Sequence
 
 from policy.decision_log import DecisionLog, EpisodeLabel, LoggedDecision
 from server.fact_io import load_fact_session
@@ -28,10 +28,14 @@ def resolve_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]
 
     No selectors: every session that has frames, in id order.
     """
-    with_frames = [r["session_id"] for r in _rows(store, "SELECT DISTINCT session_id FROM frames ORDER BY session_id")]
+    with_frames = [
+        r["session_id"] for r in _rows(store, "SELECT DISTINCT session_id FROM frames ORDER BY session_id")
+    ]
     if not selectors:
         if not with_frames:
-            raise StoreError(f"{store.path}: no session has frames (import FACT files or record sessions first)")
+            raise StoreError(
+                f"{store.path}: no session has frames (import FACT files or record sessions first)"
+            )
         return with_frames
     chosen: list[int] = []
     for item in selectors:
@@ -130,7 +134,9 @@ def register_model(store: Store, bundle, participant_code: str | None = None) ->
         participant_id = found[0]["id"] if found else None
     parent = manifest.parent_version
     if parent and not _rows(store, "SELECT version FROM models WHERE version = ?", [parent]):
-        parent = None  # the parent was never registered here (e.g. the shipped default): keep it in the manifest
+        parent = (
+            None  # the parent was never registered here (e.g. the shipped default): keep it in the manifest
+        )
     store.db.execute(
         "INSERT OR IGNORE INTO models (version, parent, path, fingerprint, participant_id, manifest, created_at)"
         " VALUES (?, ?, ?, ?, ?, ?, ?)",

@@ -9,7 +9,9 @@ from policy.fact_schema import ArmStatus, BaseStatus, HandoverType, Otp, Quality
 from policy.fact_session import FactSession
 
 
-def make_fact_session(name: str = "p1_2022-07-25", rows: int = 300, episodes: int = 3, seed: int = 0) -> FactSession:
+def make_fact_session(
+    name: str = "p1_2022-07-25", rows: int = 300, episodes: int = 3, seed: int = 0
+) -> FactSession:
     """A plausible FACT session: episodes cycling through the phases, noisy pose, float64 values."""
     rng = np.random.default_rng(seed)
     session = FactSession.empty(name, rows)
@@ -32,7 +34,9 @@ def make_fact_session(name: str = "p1_2022-07-25", rows: int = 300, episodes: in
         session.categories[i] = [
             status.code,
             [Quality.GOOD.code, Quality.BAD.code, -1][ep % 3],
-            [HandoverType.ROBOT_TO_HUMAN.code, HandoverType.HUMAN_TO_ROBOT.code, HandoverType.BOTH.code][ep % 3],
+            [HandoverType.ROBOT_TO_HUMAN.code, HandoverType.HUMAN_TO_ROBOT.code, HandoverType.BOTH.code][
+                ep % 3
+            ],
             arm.code,
             base.code,
             [Otp.MIDDLE.code, Otp.LEFT.code, Otp.RIGHT.code][ep % 3],

@@ -76,7 +76,11 @@ _TEMPLATE = {
 TEMPLATE = np.array([_TEMPLATE[name] for name in KEYPOINT_INDEX], np.float64)
 
 HEAD = slice(0, 11)  # nose, eyes, ears, mouth: the first 11 keypoints
-assert all(i < 11 for n, i in KEYPOINT_INDEX.items() if n.split("_")[0] in ("nose", "mouth") or "eye" in n or "ear" in n)
+assert all(
+    i < 11
+    for n, i in KEYPOINT_INDEX.items()
+    if n.split("_")[0] in ("nose", "mouth") or "eye" in n or "ear" in n
+)
 _FINGERS = ("pinky", "index", "thumb")
 
 # How visible each keypoint usually is: the desk hides the hips, hands blur.
@@ -90,8 +94,12 @@ def _side(hand: str) -> tuple[str, float]:
     return ("right", -1.0) if hand == "R" else ("left", 1.0)
 
 
-def _arm_shape(hand: str, elbow: tuple[float, float, float], wrist: tuple[float, float, float],
-               finger_extra: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:
+def _arm_shape(
+    hand: str,
+    elbow: tuple[float, float, float],
+    wrist: tuple[float, float, float],
+    finger_extra: tuple[float, float, float] = (0.0, 0.0, 0.0),
+) -> np.ndarray:
     """Offsets moving one arm; x components are given for the LEFT hand and mirrored for the right."""
     prefix, sign = _side(hand)
     shape = np.zeros((NUM_KEYPOINTS, 3))
@@ -103,8 +111,12 @@ def _arm_shape(hand: str, elbow: tuple[float, float, float], wrist: tuple[float,
     return shape
 
 
-def _head_shape(nose: tuple[float, float, float], eyes: tuple[float, float, float],
-                ears: tuple[float, float, float], mouth: tuple[float, float, float]) -> np.ndarray:
+def _head_shape(
+    nose: tuple[float, float, float],
+    eyes: tuple[float, float, float],
+    ears: tuple[float, float, float],
+    mouth: tuple[float, float, float],
+) -> np.ndarray:
     shape = np.zeros((NUM_KEYPOINTS, 3))
     for name, i in KEYPOINT_INDEX.items():
         if name == "nose":
@@ -120,7 +132,15 @@ def _head_shape(nose: tuple[float, float, float], eyes: tuple[float, float, floa
 
 def _lean_shape() -> np.ndarray:
     """Leaning toward image +x: the head moves most, the hips not at all, the shoulders tilt."""
-    weights = {"shoulder": 0.07, "elbow": 0.05, "wrist": 0.03, "pinky": 0.03, "index": 0.03, "thumb": 0.03, "hip": 0.0}
+    weights = {
+        "shoulder": 0.07,
+        "elbow": 0.05,
+        "wrist": 0.03,
+        "pinky": 0.03,
+        "index": 0.03,
+        "thumb": 0.03,
+        "hip": 0.0,
+    }
     shape = np.zeros((NUM_KEYPOINTS, 3))
     for name, i in KEYPOINT_INDEX.items():
         part = name.split("_")[-1]
@@ -146,7 +166,12 @@ def _lateral_shape(hand: str) -> np.ndarray:
     """Per unit of lateral target: the extended hand moves toward the participant's right (image -x)."""
     prefix, _ = _side(hand)
     shape = np.zeros((NUM_KEYPOINTS, 3))
-    for part, dx in (("shoulder", -0.03), ("elbow", -0.22), ("wrist", -0.45), *((f, -0.47) for f in _FINGERS)):
+    for part, dx in (
+        ("shoulder", -0.03),
+        ("elbow", -0.22),
+        ("wrist", -0.45),
+        *((f, -0.47) for f in _FINGERS),
+    ):
         shape[KEYPOINT_INDEX[f"{prefix}_{part}"], 0] = dx
     return shape
 
@@ -155,25 +180,39 @@ def _grasp_shape(hand: str) -> np.ndarray:
     """Fingers curl toward the palm and the wrist turns a little."""
     prefix, sign = _side(hand)
     shape = np.zeros((NUM_KEYPOINTS, 3))
-    for finger, offset in (("index", (-0.03, 0.05, 0.03)), ("pinky", (-0.01, 0.04, 0.03)), ("thumb", (0.03, 0.02, 0.0))):
+    for finger, offset in (
+        ("index", (-0.03, 0.05, 0.03)),
+        ("pinky", (-0.01, 0.04, 0.03)),
+        ("thumb", (0.03, 0.02, 0.0)),
+    ):
         shape[KEYPOINT_INDEX[f"{prefix}_{finger}"]] = np.array(offset) * np.array([sign, 1.0, 1.0])
     return shape
 
 
 def _build_shapes() -> np.ndarray:
     shapes = np.zeros((NUM_CHANNELS, NUM_KEYPOINTS, 3))
-    shapes[Ch.PITCH] = _head_shape((0.0, -0.08, 0.02), (0.0, -0.07, 0.02), (0.0, -0.02, 0.0), (0.0, -0.06, 0.02))
+    shapes[Ch.PITCH] = _head_shape(
+        (0.0, -0.08, 0.02), (0.0, -0.07, 0.02), (0.0, -0.02, 0.0), (0.0, -0.06, 0.02)
+    )
     shapes[Ch.YAW] = _head_shape((0.07, 0.0, 0.0), (0.06, 0.0, 0.0), (0.02, 0.0, 0.03), (0.055, 0.0, 0.0))
     shapes[Ch.LEAN_X] = _lean_shape()
     shapes[Ch.SIT_UP] = _sit_up_shape()
     for hand in ("R", "L"):
-        shapes[Ch[f"RAISE_{hand}"]] = _arm_shape(hand, (0.06, -0.36, -0.05), (0.14, -0.85, -0.05), (0.0, -0.07, 0.0))
-        shapes[Ch[f"EXT_{hand}"]] = _arm_shape(hand, (-0.08, -0.10, -0.20), (-0.16, -0.17, -0.36), (0.0, -0.02, -0.06))
+        shapes[Ch[f"RAISE_{hand}"]] = _arm_shape(
+            hand, (0.06, -0.36, -0.05), (0.14, -0.85, -0.05), (0.0, -0.07, 0.0)
+        )
+        shapes[Ch[f"EXT_{hand}"]] = _arm_shape(
+            hand, (-0.08, -0.10, -0.20), (-0.16, -0.17, -0.36), (0.0, -0.02, -0.06)
+        )
         shapes[Ch[f"EXTLAT_{hand}"]] = _lateral_shape(hand)
         shapes[Ch[f"WITHDRAW_{hand}"]] = _arm_shape(hand, (-0.02, -0.05, 0.05), (-0.08, -0.25, 0.15))
-        shapes[Ch[f"SCRATCH_{hand}"]] = _arm_shape(hand, (0.12, -0.22, 0.0), (-0.04, -0.80, 0.05), (0.0, -0.05, 0.0))
+        shapes[Ch[f"SCRATCH_{hand}"]] = _arm_shape(
+            hand, (0.12, -0.22, 0.0), (-0.04, -0.80, 0.05), (0.0, -0.05, 0.0)
+        )
         shapes[Ch[f"DRINK_{hand}"]] = _arm_shape(hand, (0.0, -0.25, -0.15), (-0.13, -0.72, -0.20))
-        shapes[Ch[f"ASIDE_{hand}"]] = _arm_shape(hand, (0.20, 0.02, -0.05), (0.45, 0.05, -0.10), (0.04, 0.02, 0.0))
+        shapes[Ch[f"ASIDE_{hand}"]] = _arm_shape(
+            hand, (0.20, 0.02, -0.05), (0.45, 0.05, -0.10), (0.04, 0.02, 0.0)
+        )
         shapes[Ch[f"GRASP_{hand}"]] = _grasp_shape(hand)
     return shapes.reshape(NUM_CHANNELS, NUM_KEYPOINTS * 3)
 
@@ -208,8 +247,16 @@ class BodyRenderer:
     dropouts) is a function of it, so the same frame always renders the same way.
     """
 
-    def __init__(self, seed: int, scale: float, offset: tuple[float, float], jitter: float,
-                 craft_amplitude: float, dropout_rate: float, pose_rate_hz: float):
+    def __init__(
+        self,
+        seed: int,
+        scale: float,
+        offset: tuple[float, float],
+        jitter: float,
+        craft_amplitude: float,
+        dropout_rate: float,
+        pose_rate_hz: float,
+    ):
         self._scale = scale
         self._offset = np.array([offset[0], offset[1], 0.0])
         self._jitter = jitter

@@ -172,13 +172,31 @@ class KinematicFetch:
 
     # ------------------------------------------------------------ building primitives
 
-    def _seg(self, name: str, duration: float, status: Status, base_status: BaseStatus, arm_status: ArmStatus,
-             base_to: tuple[float, float, float] | None = None, grip_to: Pose7 | None = None,
-             base_from: tuple[float, float, float] | None = None, grip_from: Pose7 | None = None) -> Segment:
+    def _seg(
+        self,
+        name: str,
+        duration: float,
+        status: Status,
+        base_status: BaseStatus,
+        arm_status: ArmStatus,
+        base_to: tuple[float, float, float] | None = None,
+        grip_to: Pose7 | None = None,
+        base_from: tuple[float, float, float] | None = None,
+        grip_from: Pose7 | None = None,
+    ) -> Segment:
         b0 = base_from or self.base
         g0 = grip_from or self.gripper
-        return Segment(name, duration * self.lab.speed_factor, status, base_status, arm_status,
-                       b0, base_to or b0, g0, grip_to or g0)
+        return Segment(
+            name,
+            duration * self.lab.speed_factor,
+            status,
+            base_status,
+            arm_status,
+            b0,
+            base_to or b0,
+            g0,
+            grip_to or g0,
+        )
 
     def build(self, primitive: Primitive, otp: Otp, exchange_s: float | None) -> list[Segment]:
         """Segments of `primitive` from the current pose. `exchange_s`: experimenter time (None = skip)."""
@@ -190,38 +208,109 @@ class KinematicFetch:
         approach_s = NOMINAL_DURATION_S["approach"] * lab.distance / 1.45
         rotate_s = 4.6
         if primitive is Primitive.APPROACH:
-            return [self._seg("drive", approach_s, Status.TO_PARTICIPANT, BaseStatus.TO_PARTICIPANT,
-                              ArmStatus.STATIONARY, base_to=at_participant)]
+            return [
+                self._seg(
+                    "drive",
+                    approach_s,
+                    Status.TO_PARTICIPANT,
+                    BaseStatus.TO_PARTICIPANT,
+                    ArmStatus.STATIONARY,
+                    base_to=at_participant,
+                )
+            ]
         if primitive is Primitive.REACH:
             goal = otp_pose(otp)
             reach_s = NOMINAL_DURATION_S["reach"] * (math.dist(self.gripper[:3], goal[:3]) / 0.55) ** 0.15
-            return [self._seg("reach", reach_s, Status.PARTICIPANT_HANDOVER, BaseStatus.STATIONARY,
-                              ArmStatus.REACHING, grip_to=goal)]
+            return [
+                self._seg(
+                    "reach",
+                    reach_s,
+                    Status.PARTICIPANT_HANDOVER,
+                    BaseStatus.STATIONARY,
+                    ArmStatus.REACHING,
+                    grip_to=goal,
+                )
+            ]
         if primitive is Primitive.RETRACT:
             segments = []
             if self.gripper != TUCKED_POSE:
-                segments.append(self._seg("tuck", NOMINAL_DURATION_S["tuck"], Status.PARTICIPANT_HANDOVER,
-                                          BaseStatus.STATIONARY, ArmStatus.TUCKING, grip_to=TUCKED_POSE))
-            segments.append(self._seg("rotate", rotate_s, Status.ROTATE_TO_OPERATOR, BaseStatus.ROTATING,
-                                      ArmStatus.STATIONARY, base_from=self.base, base_to=facing_storage,
-                                      grip_from=TUCKED_POSE))
-            segments.append(self._seg("drive", approach_s, Status.TO_OPERATOR, BaseStatus.TO_OPERATOR,
-                                      ArmStatus.STATIONARY, base_from=facing_storage, base_to=at_desk,
-                                      grip_from=TUCKED_POSE))
+                segments.append(
+                    self._seg(
+                        "tuck",
+                        NOMINAL_DURATION_S["tuck"],
+                        Status.PARTICIPANT_HANDOVER,
+                        BaseStatus.STATIONARY,
+                        ArmStatus.TUCKING,
+                        grip_to=TUCKED_POSE,
+                    )
+                )
+            segments.append(
+                self._seg(
+                    "rotate",
+                    rotate_s,
+                    Status.ROTATE_TO_OPERATOR,
+                    BaseStatus.ROTATING,
+                    ArmStatus.STATIONARY,
+                    base_from=self.base,
+                    base_to=facing_storage,
+                    grip_from=TUCKED_POSE,
+                )
+            )
+            segments.append(
+                self._seg(
+                    "drive",
+                    approach_s,
+                    Status.TO_OPERATOR,
+                    BaseStatus.TO_OPERATOR,
+                    ArmStatus.STATIONARY,
+                    base_from=facing_storage,
+                    base_to=at_desk,
+                    grip_from=TUCKED_POSE,
+                )
+            )
             return segments
         # STORAGE_EXCHANGE: optional operator handover, then rotate back toward the participant.
         segments = []
         if exchange_s is not None:
             segments += [
-                self._seg("exchange_reach", 3.5, Status.OPERATOR_HANDOVER, BaseStatus.STATIONARY,
-                          ArmStatus.REACHING, grip_to=EXPERIMENTER_GOAL),
-                self._seg("exchange", exchange_s, Status.OPERATOR_HANDOVER, BaseStatus.STATIONARY,
-                          ArmStatus.STATIONARY, grip_from=EXPERIMENTER_GOAL),
-                self._seg("exchange_tuck", 3.5, Status.OPERATOR_HANDOVER, BaseStatus.STATIONARY,
-                          ArmStatus.TUCKING, grip_from=EXPERIMENTER_GOAL, grip_to=TUCKED_POSE),
+                self._seg(
+                    "exchange_reach",
+                    3.5,
+                    Status.OPERATOR_HANDOVER,
+                    BaseStatus.STATIONARY,
+                    ArmStatus.REACHING,
+                    grip_to=EXPERIMENTER_GOAL,
+                ),
+                self._seg(
+                    "exchange",
+                    exchange_s,
+                    Status.OPERATOR_HANDOVER,
+                    BaseStatus.STATIONARY,
+                    ArmStatus.STATIONARY,
+                    grip_from=EXPERIMENTER_GOAL,
+                ),
+                self._seg(
+                    "exchange_tuck",
+                    3.5,
+                    Status.OPERATOR_HANDOVER,
+                    BaseStatus.STATIONARY,
+                    ArmStatus.TUCKING,
+                    grip_from=EXPERIMENTER_GOAL,
+                    grip_to=TUCKED_POSE,
+                ),
             ]
-        segments.append(self._seg("rotate", rotate_s, Status.ROTATE_TO_PARTICIPANT, BaseStatus.ROTATING,
-                                  ArmStatus.STATIONARY, base_from=self.base, base_to=ready, grip_from=TUCKED_POSE))
+        segments.append(
+            self._seg(
+                "rotate",
+                rotate_s,
+                Status.ROTATE_TO_PARTICIPANT,
+                BaseStatus.ROTATING,
+                ArmStatus.STATIONARY,
+                base_from=self.base,
+                base_to=ready,
+                grip_from=TUCKED_POSE,
+            )
+        )
         return segments
 
     def start(self, primitive: Primitive, segments: list[Segment]) -> None:
@@ -296,7 +385,10 @@ class KinematicFetch:
         seg = run.segments[run.index]
         if run.direction > 0:
             return seg.status, seg.base_status, seg.arm_status
-        base = {BaseStatus.TO_PARTICIPANT: BaseStatus.TO_OPERATOR, BaseStatus.TO_OPERATOR: BaseStatus.TO_PARTICIPANT}
+        base = {
+            BaseStatus.TO_PARTICIPANT: BaseStatus.TO_OPERATOR,
+            BaseStatus.TO_OPERATOR: BaseStatus.TO_PARTICIPANT,
+        }
         arm = {ArmStatus.REACHING: ArmStatus.TUCKING, ArmStatus.TUCKING: ArmStatus.REACHING}
         return seg.status, base.get(seg.base_status, seg.base_status), arm.get(seg.arm_status, seg.arm_status)
 

@@ -39,8 +39,10 @@ class NoiseStream:
                 got = self._white(chunk)
             else:
                 k = len(self._kernel)
-                padded = np.concatenate([self._white(chunk - 1)[-(k - 1):], self._white(chunk)])
-                got = np.stack([np.convolve(padded[:, d], self._kernel, "valid") for d in range(self._dim)], axis=1)
+                padded = np.concatenate([self._white(chunk - 1)[-(k - 1) :], self._white(chunk)])
+                got = np.stack(
+                    [np.convolve(padded[:, d], self._kernel, "valid") for d in range(self._dim)], axis=1
+                )
             if len(self._cache) > 8:
                 self._cache.pop(next(iter(self._cache)))
             self._cache[chunk] = got

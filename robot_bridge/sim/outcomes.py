@@ -77,7 +77,11 @@ class EpisodePlan:
     aborted: bool = False  # the robot left without a transfer
 
     def decision(self, name: str) -> DecisionTruth:
-        return {"start_episode": self.start, "start_transfer": self.transfer, "transfer_complete": self.complete}[name]
+        return {
+            "start_episode": self.start,
+            "start_transfer": self.transfer,
+            "transfer_complete": self.complete,
+        }[name]
 
     def truth_dict(self) -> dict:
         out = asdict(self)

@@ -30,8 +30,10 @@ __all__ = ["Participant", "ParticipantProfile", "Distractor", "Engagement"]
 _TYPES = (HandoverType.ROBOT_TO_HUMAN, HandoverType.HUMAN_TO_ROBOT, HandoverType.BOTH)
 _TYPE_P = (0.45, 0.35, 0.20)
 # Per hand: extend, lateral, withdraw, raise channels.
-_HAND_CHANNELS = {h: (Ch[f"EXT_{h}"], Ch[f"EXTLAT_{h}"], Ch[f"WITHDRAW_{h}"], Ch[f"RAISE_{h}"], Ch[f"GRASP_{h}"])
-                  for h in ("R", "L")}
+_HAND_CHANNELS = {
+    h: (Ch[f"EXT_{h}"], Ch[f"EXTLAT_{h}"], Ch[f"WITHDRAW_{h}"], Ch[f"RAISE_{h}"], Ch[f"GRASP_{h}"])
+    for h in ("R", "L")
+}
 _DISTRACTORS = ("look_around", "scratch", "drink", "stretch", "aside")
 _DISTRACTOR_P = (0.30, 0.20, 0.15, 0.15, 0.20)
 
@@ -55,8 +57,14 @@ class Distractor:
     toward_storage: bool  # look_around only: looks like the call for the robot
 
     def as_dict(self) -> dict:
-        return {"start": round(self.start, 3), "duration": round(self.duration, 3), "kind": self.kind,
-                "hand": self.hand, "amplitude": round(self.amplitude, 3), "toward_storage": self.toward_storage}
+        return {
+            "start": round(self.start, 3),
+            "duration": round(self.duration, 3),
+            "kind": self.kind,
+            "hand": self.hand,
+            "amplitude": round(self.amplitude, 3),
+            "toward_storage": self.toward_storage,
+        }
 
 
 class Participant:
@@ -64,8 +72,15 @@ class Participant:
         self.profile = profile
         self._rng = np.random.default_rng([seed, 7])
         self._wander = NoiseStream(seed, 11, 1, smooth_frames=2.0)
-        self.body = BodyRenderer(seed, profile.body_scale, profile.body_offset, profile.jitter,
-                                 profile.craft_amplitude, profile.dropout_rate, profile.pose_rate_hz)
+        self.body = BodyRenderer(
+            seed,
+            profile.body_scale,
+            profile.body_offset,
+            profile.jitter,
+            profile.craft_amplitude,
+            profile.dropout_rate,
+            profile.pose_rate_hz,
+        )
         self.channels = np.zeros(NUM_CHANNELS)
         self.channels[Ch.CRAFT] = 1.0
         self.channels[Ch.PITCH] = -0.6
@@ -149,7 +164,11 @@ class Participant:
             plan.complete.ready = t + hold + float(rng.uniform(0.4, 1.1))
         elif kind == "cancelled" and primitive is Primitive.REACH and self.engagement is Engagement.TRANSFER:
             self.engagement = Engagement.AT_ROBOT
-        elif kind == "cancelled" and primitive is Primitive.APPROACH and self.engagement is not Engagement.CRAFTING:
+        elif (
+            kind == "cancelled"
+            and primitive is Primitive.APPROACH
+            and self.engagement is not Engagement.CRAFTING
+        ):
             plan.aborted = True
             self._finish_episode(t, retry=True)
 
@@ -210,7 +229,11 @@ class Participant:
             # them, eyes on it; as the robot gets close they look up at it.
             near = fetch.approach_fraction
             g[Ch.EXT_R] = g[Ch.EXT_L] = 0.3
-            g[Ch.YAW], g[Ch.PITCH], g[Ch.SIT_UP] = 0.3 * s * (1.0 - near), (-0.4 if near < 0.6 else 0.1), 0.3 * s
+            g[Ch.YAW], g[Ch.PITCH], g[Ch.SIT_UP] = (
+                0.3 * s * (1.0 - near),
+                (-0.4 if near < 0.6 else 0.1),
+                0.3 * s,
+            )
         elif offering:
             g[ext], g[Ch.PITCH] = 0.45 + 0.25 * s, 0.15  # offering: half way out, on their side
         if self.engagement is Engagement.TRANSFER:
@@ -246,9 +269,19 @@ class Participant:
         self._next_distractor = t + rng.exponential(60.0 / self.profile.distractor_rate_per_min)
         if t > self.plan.start.prep_onset - 4.0:
             return  # not right before a need: the cue would hide it
-        hand = self.profile.dominant_hand if rng.random() < 0.7 else ("L" if self.profile.dominant_hand == "R" else "R")
-        event = Distractor(t, float(rng.uniform(1.5, 4.0)), str(rng.choice(_DISTRACTORS, p=_DISTRACTOR_P)), hand,
-                           float(rng.uniform(0.6, 1.0)), bool(rng.random() < 0.5))
+        hand = (
+            self.profile.dominant_hand
+            if rng.random() < 0.7
+            else ("L" if self.profile.dominant_hand == "R" else "R")
+        )
+        event = Distractor(
+            t,
+            float(rng.uniform(1.5, 4.0)),
+            str(rng.choice(_DISTRACTORS, p=_DISTRACTOR_P)),
+            hand,
+            float(rng.uniform(0.6, 1.0)),
+            bool(rng.random() < 0.5),
+        )
         self.distractors.append(event)
         self._apply_distractor(event, g)
 
@@ -274,7 +307,9 @@ class Participant:
         plan = self.plan
         if self.engagement is Engagement.CRAFTING and t >= plan.start.cue_onset and t >= self._settle_until:
             return "start_episode", float(plan.start.cue_onset)
-        if self.engagement in (Engagement.AWAITING, Engagement.AT_ROBOT) and t >= (plan.transfer.cue_onset or 1e18):
+        if self.engagement in (Engagement.AWAITING, Engagement.AT_ROBOT) and t >= (
+            plan.transfer.cue_onset or 1e18
+        ):
             return "start_transfer", float(plan.transfer.cue_onset)
         onset = plan.complete.cue_onset
         if self.engagement is Engagement.TRANSFER and onset is not None and t >= onset:

@@ -46,7 +46,7 @@ class ParticipantProfile:
     smoothing_s: float  # time constant of their movements
 
     @classmethod
-    def sample(cls, rng: np.random.Generator, index: int) -> "ParticipantProfile":
+    def sample(cls, rng: np.random.Generator, index: int) -> ParticipantProfile:
         right_handed = rng.random() < 0.88
         if right_handed:
             drifts = rng.random() < 0.5
@@ -86,7 +86,9 @@ class ParticipantProfile:
     def preference_trend(self, t: float) -> float:
         """The drifting lateral preference at session time `t` (before per-episode noise)."""
         z = (t - self.pref_drift_mid_s) / self.pref_drift_tau_s
-        return self.pref_start + (self.pref_final - self.pref_start) / (1.0 + math.exp(-max(min(z, 50.0), -50.0)))
+        return self.pref_start + (self.pref_final - self.pref_start) / (
+            1.0 + math.exp(-max(min(z, 50.0), -50.0))
+        )
 
     def as_dict(self) -> dict:
         out = asdict(self)

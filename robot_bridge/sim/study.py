@@ -109,7 +109,9 @@ class SessionResult:
     episode_length_s: list[float]
     pause_work_s: list[float]
     pause_storage_s: list[float]
-    actions: dict[str, int] = field(default_factory=dict)  # proposals, approvals, rejections, manual, timeouts
+    actions: dict[str, int] = field(
+        default_factory=dict
+    )  # proposals, approvals, rejections, manual, timeouts
     versions: list[str] = field(default_factory=list)  # model versions used, in order (hot swaps)
     # Each episode start: robot set off minus the participant's ready time, s (negative = early), and
     # whether it set off before they even began to wind down (still crafting: a false alarm, not anticipation).
@@ -141,7 +143,9 @@ class _Recorder:
 
     def so_far(self) -> FactSession:
         s, n = self.session, self.n
-        return FactSession(s.name, s.episode[:n].copy(), s.time[:n].copy(), s.categories[:n].copy(), s.numeric[:n].copy())
+        return FactSession(
+            s.name, s.episode[:n].copy(), s.time[:n].copy(), s.categories[:n].copy(), s.numeric[:n].copy()
+        )
 
 
 class _AssistOperator:
@@ -189,7 +193,11 @@ class _AssistOperator:
             if cue_point != p:
                 return ("reject", p, None, shown)
             otp = self.believed_otp(p) if p != "TRANSFER_COMPLETE" else None
-            action = "change_otp" if otp is not None and proposed is not None and otp is not proposed else "approve"
+            action = (
+                "change_otp"
+                if otp is not None and proposed is not None and otp is not proposed
+                else "approve"
+            )
             return (action, p, otp if otp is not None else proposed, shown)
         if cue_point is not None and cue_point == point:
             since = self.cue_since.setdefault(cue_point, t)
@@ -212,7 +220,11 @@ def _observer_corrections(world: SimWorld, log_starts: list[tuple[float, str, in
     by_episode = {o.episode: o for o in world.outcomes}
     for t, point, episode in log_starts:
         outcome = by_episode.get(episode)
-        if outcome is not None and outcome.otp_used is not None and outcome.otp_used is not outcome.otp_preferred:
+        if (
+            outcome is not None
+            and outcome.otp_used is not None
+            and outcome.otp_used is not outcome.otp_preferred
+        ):
             out.append(LoggedDecision(time_s=t, action="change_otp", decision_point=point,
                                       executed_otp=outcome.otp_preferred.value))  # fmt: skip
     return out
@@ -230,7 +242,11 @@ def run_session(
     recorder = _Recorder(f"{profile.code}_study", rows)
     teleop = ScriptedTeleoperator(world, s) if config.condition == "teleop" else None
     runner = PolicyRunner(bundle, profile.code) if bundle is not None and teleop is None else None
-    operator = _AssistOperator(world, config, np.random.default_rng([s, 9])) if config.condition == "assist" else None
+    operator = (
+        _AssistOperator(world, config, np.random.default_rng([s, 9]))
+        if config.condition == "assist"
+        else None
+    )
     actions = {"proposals": 0, "approved": 0, "otp_changed": 0, "rejected": 0, "manual": 0, "timeouts": 0,
                "acted_on_latched_call": 0, "hot_swaps": 0}  # fmt: skip
     versions = [bundle.version] if runner is not None else ["teleoperator"]
@@ -261,7 +277,9 @@ def run_session(
             world.step(STEP_S)
             continue
         running = world.fetch.running
-        returning = running is not None and running.primitive in _RETURNING or world.phase is Phase.AT_STORAGE_DESK
+        returning = (
+            running is not None and running.primitive in _RETURNING or world.phase is Phase.AT_STORAGE_DESK
+        )
         point = _POINT_OF_PHASE.get(world.phase) if running is None else None
         if returning and not config.interruptible:
             returning_before = True  # the published loop: blind until back at storage
@@ -274,7 +292,9 @@ def run_session(
             if returning and step.ready and step.go:
                 latched_go = t
             if point is not None and step.ready:
-                go = step.go or (point == "START_EPISODE" and latched_go is not None and t - latched_go <= config.latch_s)
+                go = step.go or (
+                    point == "START_EPISODE" and latched_go is not None and t - latched_go <= config.latch_s
+                )
                 if go and not step.go:
                     actions["acted_on_latched_call"] += 1
                 otp = Otp(step.otp) if step.otp else None
@@ -314,7 +334,9 @@ def run_session(
         else:
             waiting_since = (None, t)
         if t >= next_adapt and runner is not None and personalise_config is not None:
-            adapted = _adapt(bundle, recorder, world, decisions, starts, operator is None, personalise_config, profile.code)
+            adapted = _adapt(
+                bundle, recorder, world, decisions, starts, operator is None, personalise_config, profile.code
+            )
             if adapted is not None:
                 runner.set_bundle(adapted)
                 versions.append(adapted.version)
@@ -324,11 +346,15 @@ def run_session(
     return _result(profile.code, config, world, recorder, actions, versions, time.perf_counter() - started)
 
 
-def _adapt(base, recorder, world, decisions, starts, auto, personalise_config, participant) -> PolicyBundle | None:
+def _adapt(
+    base, recorder, world, decisions, starts, auto, personalise_config, participant
+) -> PolicyBundle | None:
     from policy.personalise import personalise_bundle
 
     session = recorder.so_far()
-    corrections = _observer_corrections(world, starts) if auto else [d for d in decisions if d.action != "approve"]
+    corrections = (
+        _observer_corrections(world, starts) if auto else [d for d in decisions if d.action != "approve"]
+    )
     finished = {o.episode for o in world.outcomes}
     if len(finished) < 3:
         return None
@@ -341,7 +367,9 @@ def _adapt(base, recorder, world, decisions, starts, auto, personalise_config, p
 
 def _result(code, config, world, recorder, actions, versions, seconds) -> SessionResult:
     outcomes = world.outcomes
-    summaries = [e for e in summarise_episodes(recorder.so_far()) if e.number in {o.episode for o in outcomes}]
+    summaries = [
+        e for e in summarise_episodes(recorder.so_far()) if e.number in {o.episode for o in outcomes}
+    ]
     types: dict[str, int] = {}
     for o in outcomes:
         types[o.type.value] = types.get(o.type.value, 0) + 1

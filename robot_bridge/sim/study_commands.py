@@ -16,12 +16,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--participants", type=int, default=16, metavar="N")
     p.add_argument("--condition", choices=("auto", "assist", "teleop"), default="auto")
-    p.add_argument("--model", metavar="VERSION_OR_PATH", help="bundle folder (default: the shipped default bundle)")
+    p.add_argument(
+        "--model", metavar="VERSION_OR_PATH", help="bundle folder (default: the shipped default bundle)"
+    )
     p.add_argument("--minutes", type=float, default=60.0, help="session length (default 60)")
-    p.add_argument("--blind-retract", action="store_true",
-                   help="the published failure mode: the policy stops watching during the retract and return")
-    p.add_argument("--personalise-every", type=float, default=0.0, metavar="MIN",
-                   help="adapt the OTP classifier online every MIN minutes and hot-swap it (0: off)")
+    p.add_argument(
+        "--blind-retract",
+        action="store_true",
+        help="the published failure mode: the policy stops watching during the retract and return",
+    )
+    p.add_argument(
+        "--personalise-every",
+        type=float,
+        default=0.0,
+        metavar="MIN",
+        help="adapt the OTP classifier online every MIN minutes and hot-swap it (0: off)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", type=Path, metavar="FILE", help="also write per-session results as JSON")
@@ -61,12 +71,15 @@ def run_simstudy(args: argparse.Namespace) -> int:
                              personalise_every_min=args.personalise_every)  # fmt: skip
         model = _model_path(args.model, args.condition)
         started = time.perf_counter()
-        results = run_study(args.participants, model, config, args.seed, args.workers, progress=not args.quiet)
+        results = run_study(
+            args.participants, model, config, args.seed, args.workers, progress=not args.quiet
+        )
     except ValueError as exc:
         raise SystemExit(f"handover-console simstudy: error: {exc}") from None
     wall_s = time.perf_counter() - started
     label = args.label or f"{args.condition}" + (" blind retract" if args.blind_retract else "") + (
-        f" personalised/{args.personalise_every:g} min" if args.personalise_every else "")
+        f" personalised/{args.personalise_every:g} min" if args.personalise_every else ""
+    )
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"label": label, "model": str(model) if model else None,
@@ -86,6 +99,8 @@ def run_simstudy_table(args: argparse.Namespace) -> int:
             run = json.loads(path.read_text())
             rows.append((str(run["label"]), dict(run["summary"])))
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise SystemExit(f"handover-console simstudy-table: error: {path}: not a simstudy --json file ({exc})") from None
+            raise SystemExit(
+                f"handover-console simstudy-table: error: {path}: not a simstudy --json file ({exc})"
+            ) from None
     print(comparison_markdown(rows))
     return 0

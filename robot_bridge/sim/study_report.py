@@ -45,7 +45,11 @@ def _run(job: StudyJob) -> SessionResult:
 
 
 def run_study(
-    participants: int, model: str | Path | None, config: StudyConfig, seed: int = 0, workers: int = 2,
+    participants: int,
+    model: str | Path | None,
+    config: StudyConfig,
+    seed: int = 0,
+    workers: int = 2,
     progress: bool = True,
 ) -> list[SessionResult]:
     """Every participant's session (in parallel processes); results in participant order."""
@@ -54,10 +58,14 @@ def run_study(
     if config.condition != "teleop" and model is None:
         raise ValueError(f"condition {config.condition!r} needs a model")
     personalise = config.personalise_every_min > 0
-    jobs = [StudyJob(i, str(model) if model else None, config, seed, personalise) for i in range(participants)]
+    jobs = [
+        StudyJob(i, str(model) if model else None, config, seed, personalise) for i in range(participants)
+    ]
     from tqdm import tqdm
 
-    bar = tqdm(total=participants, desc=f"simstudy {config.condition}", unit="participant", disable=not progress)
+    bar = tqdm(
+        total=participants, desc=f"simstudy {config.condition}", unit="participant", disable=not progress
+    )
     results: list[SessionResult] = []
     try:
         if workers <= 1 or participants == 1:
@@ -109,10 +117,12 @@ def summary_row(results: list[SessionResult]) -> dict:
         "pause_work_s": _mean([v for r in results for v in r.pause_work_s]),
         "pause_storage_s": _mean([v for r in results for v in r.pause_storage_s]),
         "start_minus_ready_median_s": _median([v for r in results for v in r.start_minus_ready_s]),
-        "started_while_crafting_pct": _pct(sum(r.started_while_crafting for r in results),
-                                           sum(len(r.start_minus_ready_s) for r in results)),
-        "interrupted_at_pct": {name: _pct(sum(r.interruptions.get(name, 0) for r in results), episodes)
-                               for name in DECISIONS},
+        "started_while_crafting_pct": _pct(
+            sum(r.started_while_crafting for r in results), sum(len(r.start_minus_ready_s) for r in results)
+        ),
+        "interrupted_at_pct": {
+            name: _pct(sum(r.interruptions.get(name, 0) for r in results), episodes) for name in DECISIONS
+        },
         "actions": actions,
         "sim_seconds": float(sum(r.seconds for r in results)),
     }

@@ -33,6 +33,8 @@ _CODES = {(enum, member): i for _, enum in CATEGORICAL_COLUMNS for i, member in 
 
 def _code(member) -> int:
     return _CODES[type(member), member]
+
+
 _EMOTION_MEANS = np.array([-4.0, -22.0, -38.0, -35.0, -45.0, -48.0, -44.0, -42.0])
 
 
@@ -61,13 +63,20 @@ def simulate_session(index: int, minutes: float, seed: int) -> tuple[FactSession
         categories[i, 3] = _code(snap.arm_status)
         categories[i, 4] = _code(snap.base_status)
         categories[i, 5] = _code(snap.otp) if snap.otp is not None else -1
-        robot[i, :9] = (snap.base_linear, snap.base_angular, snap.arm_linear, snap.base_x, snap.base_y,
-                        snap.base_theta, *snap.gripper[:3])
+        robot[i, :9] = (
+            snap.base_linear,
+            snap.base_angular,
+            snap.arm_linear,
+            snap.base_x,
+            snap.base_y,
+            snap.base_theta,
+            *snap.gripper[:3],
+        )
         robot[i, 9:] = (*snap.gripper[3:], *snap.handover_goal)
         channels[i] = participant.channels  # rendered below in one go: same frames as world.pose()
         frames[i] = participant.camera_frame(world.t)
         world.step(STEP_S)
-    session.numeric[:, _ROBOT_FIRST:_ROBOT_FIRST + 20] = robot
+    session.numeric[:, _ROBOT_FIRST : _ROBOT_FIRST + 20] = robot
     session.pose[:] = participant.body.render_many(channels, frames).reshape(rows, -1)
     _label_episodes(session, world)
     _fill_emotions(session, np.random.default_rng([s, 5]))
@@ -109,8 +118,8 @@ def _fill_emotions(session: FactSession, rng: np.random.Generator) -> None:
         noise = _smooth_noise(rng, rows, 10, 30)
         first = _EMOTION_FIRST + 10 * camera
         scores = _EMOTION_MEANS + 6.0 * noise[:, :8]
-        session.numeric[:, first:first + 8] = np.clip(scores, -59.9, 0.0)
-        session.numeric[:, first + 8:first + 10] = np.clip(0.25 * noise[:, 8:], -1.0, 1.0)
+        session.numeric[:, first : first + 8] = np.clip(scores, -59.9, 0.0)
+        session.numeric[:, first + 8 : first + 10] = np.clip(0.25 * noise[:, 8:], -1.0, 1.0)
 
 
 def _write_one(job: tuple[int, float, int, str, str]) -> str:
@@ -123,8 +132,15 @@ def _write_one(job: tuple[int, float, int, str, str]) -> str:
     return str(path)
 
 
-def synthesize(participants: int = 20, minutes: float = 60, out_dir: str | Path = "synth", seed: int = 0,
-               header: str = "quirky", workers: int = 2, progress: bool = True) -> list[Path]:
+def synthesize(
+    participants: int = 20,
+    minutes: float = 60,
+    out_dir: str | Path = "synth",
+    seed: int = 0,
+    header: str = "quirky",
+    workers: int = 2,
+    progress: bool = True,
+) -> list[Path]:
     """Write `participants` FACT CSV files of `minutes` each (plus truth sidecars) into `out_dir`."""
     if participants < 1:
         raise ValueError(f"participants must be at least 1, got {participants}")

@@ -68,8 +68,12 @@ class RobotSnapshot:
 
 def sample_lab(rng: np.random.Generator) -> LabLayout:
     storage_x = float(rng.uniform(-0.55, -0.25))
-    return LabLayout(storage_x=storage_x, participant_x=storage_x - float(rng.uniform(1.35, 1.6)),
-                     y=float(rng.uniform(2.5, 4.0)), speed_factor=float(rng.uniform(0.97, 1.03)))
+    return LabLayout(
+        storage_x=storage_x,
+        participant_x=storage_x - float(rng.uniform(1.35, 1.6)),
+        y=float(rng.uniform(2.5, 4.0)),
+        speed_factor=float(rng.uniform(0.97, 1.03)),
+    )
 
 
 class SimWorld:
@@ -104,9 +108,13 @@ class SimWorld:
         fetch = self.fetch
         if fetch.running is not None:
             what = "held" if fetch.running.held else "running"
-            raise SimRefusal(f"{fetch.running.primitive.value} is still {what}: hold, reverse or let it finish first")
+            raise SimRefusal(
+                f"{fetch.running.primitive.value} is still {what}: hold, reverse or let it finish first"
+            )
         if fetch.phase not in _ALLOWED[primitive]:
-            raise SimRefusal(f"{primitive.value} needs the robot {_WHERE[primitive]}; it is {fetch.phase.value}")
+            raise SimRefusal(
+                f"{primitive.value} needs the robot {_WHERE[primitive]}; it is {fetch.phase.value}"
+            )
         if otp is not None and primitive in (Primitive.APPROACH, Primitive.REACH):
             self.otp = otp
         exchange = None
@@ -163,11 +171,17 @@ class SimWorld:
             return
         for event in self.fetch.step(dt):
             self.participant.on_robot_event(event.kind, event.primitive, self.t + dt)
-            if (event.kind == "done" and event.primitive is Primitive.RETRACT and self.auto_storage_exchange
-                    and not self.estopped):
+            if (
+                event.kind == "done"
+                and event.primitive is Primitive.RETRACT
+                and self.auto_storage_exchange
+                and not self.estopped
+            ):
                 exchange = self.experimenter.exchange_seconds(self._last_type, self.participant.plan.type)
-                self.fetch.start(Primitive.STORAGE_EXCHANGE, self.fetch.build(Primitive.STORAGE_EXCHANGE,
-                                                                               self.otp, exchange))
+                self.fetch.start(
+                    Primitive.STORAGE_EXCHANGE,
+                    self.fetch.build(Primitive.STORAGE_EXCHANGE, self.otp, exchange),
+                )
         self.t = round(self.t + dt, 9)  # keeps 0.1 s steps on clean decimals
         self.participant.step(self.t, dt, self.fetch)
 
@@ -180,10 +194,21 @@ class SimWorld:
         run = fetch.running
         x, y, theta = fetch.base
         return RobotSnapshot(
-            episode=self.episode, status=status, arm_status=arm_status, base_status=base_status, otp=self.otp,
-            base_linear=linear, base_angular=angular, arm_linear=arm, base_x=x, base_y=y, base_theta=theta,
-            gripper=fetch.gripper, handover_goal=otp_pose(self.otp),
-            primitive=run.primitive if run else None, progress=run.progress if run else 0.0,
+            episode=self.episode,
+            status=status,
+            arm_status=arm_status,
+            base_status=base_status,
+            otp=self.otp,
+            base_linear=linear,
+            base_angular=angular,
+            arm_linear=arm,
+            base_x=x,
+            base_y=y,
+            base_theta=theta,
+            gripper=fetch.gripper,
+            handover_goal=otp_pose(self.otp),
+            primitive=run.primitive if run else None,
+            progress=run.progress if run else 0.0,
             held=bool(run.held) if run else False,
         )
 
@@ -203,8 +228,14 @@ class SimWorld:
         """Hidden truth: profile, per-episode needs/cues/actions, outcomes, distractors, OTP preference."""
         out = self.participant.truth()
         out["seed"] = self.seed
-        out["lab"] = {"storage_x": self.fetch.lab.storage_x, "participant_x": self.fetch.lab.participant_x,
-                      "y": self.fetch.lab.y, "speed_factor": self.fetch.lab.speed_factor}
+        out["lab"] = {
+            "storage_x": self.fetch.lab.storage_x,
+            "participant_x": self.fetch.lab.participant_x,
+            "y": self.fetch.lab.y,
+            "speed_factor": self.fetch.lab.speed_factor,
+        }
         minutes = int(self.t // 60) + 1
-        out["preference_by_minute"] = [round(self.participant.lateral_preference(60.0 * m), 4) for m in range(minutes)]
+        out["preference_by_minute"] = [
+            round(self.participant.lateral_preference(60.0 * m), 4) for m in range(minutes)
+        ]
         return out

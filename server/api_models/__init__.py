@@ -12,31 +12,95 @@ import them from here: `from server.api_models import RobotView`.
 """
 
 from server.api_models.common import (  # noqa: F401
-    API_VERSION, Role, Mode, Condition, StageName, ProposalStatus, Quality, HandoverTypeLabel, ErrorCategory,
-    ManualControl, ErrorView, ActionResult,
+    API_VERSION,
+    ActionResult,
+    Condition,
+    ErrorCategory,
+    ErrorView,
+    HandoverTypeLabel,
+    ManualControl,
+    Mode,
+    ProposalStatus,
+    Quality,
+    Role,
+    StageName,
 )  # fmt: skip
 from server.api_models.health import (  # noqa: F401
-    RobotHealth, HealthView, MeView, ConfigView,
-)  # fmt: skip
-from server.api_models.study import (  # noqa: F401
-    ParticipantIn, ParticipantView, SessionIn, StageView, SessionView, StageIn, AnnotationIn, AnnotationView,
-    EpisodeView,
-)  # fmt: skip
-from server.api_models.proposals import (  # noqa: F401
-    ClassifierView, PredictionView, ProposalView, ApproveIn, DecisionView,
-)  # fmt: skip
-from server.api_models.robots import (  # noqa: F401
-    ModeIn, LeaseIn, LeaseView, ControlIn, ManualPrimitiveIn, PolicySettingsIn, PolicyView, CommandView,
-    RobotStateView, EstopView, RobotView,
+    ConfigView,
+    HealthView,
+    MeView,
+    RobotHealth,
 )  # fmt: skip
 from server.api_models.model_versions import (  # noqa: F401
-    ModelPathIn, ModelSwapIn, ModelVersionIn, ModelView, RetrainIn, RetrainJobView, RetrainState,
+    ModelPathIn,
+    ModelSwapIn,
+    ModelVersionIn,
+    ModelView,
+    RetrainIn,
+    RetrainJobView,
+    RetrainState,
 )  # fmt: skip
-from server.api_models.ws_server import (  # noqa: F401
-    SnapshotMsg, RobotMsg, RobotStateMsg, PoseMsg, PredictionMsg, ProposalMsg, DecisionMsg, CommandMsg, EpisodeMsg,
-    AnnotationMsg, SessionMsg, PongMsg, ResultMsg, ServerMessage, SERVER_ADAPTER,
+from server.api_models.proposals import (  # noqa: F401
+    ApproveIn,
+    ClassifierView,
+    DecisionView,
+    PredictionView,
+    ProposalView,
+)  # fmt: skip
+from server.api_models.robots import (  # noqa: F401
+    CommandView,
+    ControlIn,
+    EstopView,
+    LeaseIn,
+    LeaseView,
+    ManualPrimitiveIn,
+    ModeIn,
+    PolicySettingsIn,
+    PolicyView,
+    RobotStateView,
+    RobotView,
+)  # fmt: skip
+from server.api_models.study import (  # noqa: F401
+    AnnotationIn,
+    AnnotationView,
+    EpisodeView,
+    ParticipantIn,
+    ParticipantView,
+    SessionIn,
+    SessionView,
+    StageIn,
+    StageView,
 )  # fmt: skip
 from server.api_models.ws_client import (  # noqa: F401
-    PingMsg, ApproveMsg, RejectMsg, VetoMsg, ControlMsg, ManualMsg, EstopMsg, EstopResetMsg, SetModeMsg, LeaseMsg,
-    AnnotateMsg, ClientMessage, CLIENT_ADAPTER, CLIENT_MESSAGE_ROLES,
+    CLIENT_ADAPTER,
+    CLIENT_MESSAGE_ROLES,
+    AnnotateMsg,
+    ApproveMsg,
+    ClientMessage,
+    ControlMsg,
+    EstopMsg,
+    EstopResetMsg,
+    LeaseMsg,
+    ManualMsg,
+    PingMsg,
+    RejectMsg,
+    SetModeMsg,
+    VetoMsg,
+)  # fmt: skip
+from server.api_models.ws_server import (  # noqa: F401
+    SERVER_ADAPTER,
+    AnnotationMsg,
+    CommandMsg,
+    DecisionMsg,
+    EpisodeMsg,
+    PongMsg,
+    PoseMsg,
+    PredictionMsg,
+    ProposalMsg,
+    ResultMsg,
+    RobotMsg,
+    RobotStateMsg,
+    ServerMessage,
+    SessionMsg,
+    SnapshotMsg,
 )  # fmt: skip

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from enum import Enum
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field
 
@@ -16,7 +16,9 @@ class ModelView(_Model):
     path: str
     fingerprint: str
     participant: str | None = None  # participant code of a personalised version
-    sessions: list[str] = Field(default_factory=list)  # what it learned from (its manifest's training sessions)
+    sessions: list[str] = Field(
+        default_factory=list
+    )  # what it learned from (its manifest's training sessions)
     created_at: float
     robots: list[str] = Field(default_factory=list)  # robot ids running this version now
     default: bool = False  # the version a newly found robot starts with (the `model_path` setting)
@@ -35,7 +37,7 @@ class ModelPathIn(_Model):
     path: str = Field(min_length=1, max_length=1024)
 
 
-ModelSwapIn = Union[ModelVersionIn, ModelPathIn]  # exactly one of `version` or `path`
+ModelSwapIn = ModelVersionIn | ModelPathIn  # exactly one of `version` or `path`
 
 
 class RetrainIn(_Model):
@@ -47,7 +49,9 @@ class RetrainIn(_Model):
     correction_weight: float = Field(2.0, ge=0, le=10)  # how many times each operator correction counts
     preset: Literal["fast", "paper"] = "fast"
     max_epochs: int | None = Field(None, ge=1, le=100)  # cap the preset's epochs (quick trials)
-    base: str | None = Field(None, min_length=1, max_length=64)  # parent version; None: what the first robot runs
+    base: str | None = Field(
+        None, min_length=1, max_length=64
+    )  # parent version; None: what the first robot runs
     seed: int = Field(0, ge=0, le=2**31)
 
 

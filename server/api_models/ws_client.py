@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, TypeAdapter
 
@@ -81,10 +81,7 @@ class AnnotateMsg(_ClientMsg):
 
 
 ClientMessage = Annotated[
-    Union[
-        PingMsg, ApproveMsg, RejectMsg, VetoMsg, ControlMsg, ManualMsg, EstopMsg, EstopResetMsg,
-        SetModeMsg, LeaseMsg, AnnotateMsg,
-    ],
+    PingMsg | ApproveMsg | RejectMsg | VetoMsg | ControlMsg | ManualMsg | EstopMsg | EstopResetMsg | SetModeMsg | LeaseMsg | AnnotateMsg,
     Field(discriminator="type"),
 ]  # fmt: skip
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import Field, TypeAdapter
 
@@ -111,10 +111,7 @@ class ResultMsg(_ServerMsg):
 
 
 ServerMessage = Annotated[
-    Union[
-        SnapshotMsg, RobotMsg, RobotStateMsg, PoseMsg, PredictionMsg, ProposalMsg, DecisionMsg,
-        CommandMsg, EpisodeMsg, AnnotationMsg, SessionMsg, PongMsg, ResultMsg,
-    ],
+    SnapshotMsg | RobotMsg | RobotStateMsg | PoseMsg | PredictionMsg | ProposalMsg | DecisionMsg | CommandMsg | EpisodeMsg | AnnotationMsg | SessionMsg | PongMsg | ResultMsg,
     Field(discriminator="type"),
 ]  # fmt: skip
 

@@ -22,4 +22,3 @@ async def me(principal: AnyRole) -> MeView:
 @router.get("/config", response_model=ConfigView, responses=AUTH_ERRORS)
 async def config(request: Request, runtime: RuntimeDep, principal: AnyRole) -> ConfigView:
     return runtime.config_view(request.url.hostname)
-

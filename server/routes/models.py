@@ -28,7 +28,9 @@ async def list_models(runtime: RuntimeDep, principal: AnyRole) -> list[ModelView
 
 
 @router.put("/robots/{robot_id}/model", response_model=PolicyView)
-async def set_model(robot_id: RobotId, body: ModelSwapIn, runtime: RuntimeDep, principal: Operator) -> PolicyView:
+async def set_model(
+    robot_id: RobotId, body: ModelSwapIn, runtime: RuntimeDep, principal: Operator
+) -> PolicyView:
     live = runtime.live(robot_id)
     try:
         ensure_swappable(live)  # 409 before any file is read
@@ -37,7 +39,9 @@ async def set_model(robot_id: RobotId, body: ModelSwapIn, runtime: RuntimeDep, p
     version = body.version if isinstance(body, ModelVersionIn) else None
     path = runtime.read(lambda s: registered_path(s, version)) if version else Path(body.path)
     if not all((path / name).is_file() for name in (MANIFEST_FILE, WEIGHTS_FILE)):
-        raise ActionError(404, f"no model bundle at {path} on the server (needs {MANIFEST_FILE} and {WEIGHTS_FILE})")
+        raise ActionError(
+            404, f"no model bundle at {path} on the server (needs {MANIFEST_FILE} and {WEIGHTS_FILE})"
+        )
     try:
         bundle = await run_in_threadpool(load_for_swap, path)  # npz + hash checks: off the event loop
     except BundleError as exc:
@@ -59,7 +63,10 @@ async def start_retrain(body: RetrainIn, runtime: RuntimeDep, principal: Operato
 
 @router.get("/models/retrain", response_model=list[RetrainJobView])
 async def list_retrain_jobs(runtime: RuntimeDep, principal: AnyRole) -> list[RetrainJobView]:
-    return [job.view() for job in sorted(runtime.retrain_jobs.jobs.values(), key=lambda j: j.created_at, reverse=True)]
+    return [
+        job.view()
+        for job in sorted(runtime.retrain_jobs.jobs.values(), key=lambda j: j.created_at, reverse=True)
+    ]
 
 
 @router.get("/models/retrain/{job_id}", response_model=RetrainJobView)

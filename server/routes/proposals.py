@@ -29,7 +29,9 @@ async def get_proposal(proposal_id: ProposalId, runtime: RuntimeDep, principal: 
 
 
 @router.post("/{proposal_id}/approve", response_model=ActionResult)
-async def approve(proposal_id: ProposalId, body: ApproveIn, runtime: RuntimeDep, principal: Operator) -> ActionResult:
+async def approve(
+    proposal_id: ProposalId, body: ApproveIn, runtime: RuntimeDep, principal: Operator
+) -> ActionResult:
     return await _owner(runtime, proposal_id).approve(principal.client_id, proposal_id, body.otp)
 
 

@@ -4,7 +4,15 @@ from fastapi import APIRouter
 
 from robot_bridge.primitives import Control
 from server.api_models import (
-    ActionResult, ControlIn, LeaseIn, LeaseView, ManualPrimitiveIn, ModeIn, PolicySettingsIn, PolicyView, RobotView,
+    ActionResult,
+    ControlIn,
+    LeaseIn,
+    LeaseView,
+    ManualPrimitiveIn,
+    ModeIn,
+    PolicySettingsIn,
+    PolicyView,
+    RobotView,
 )  # fmt: skip
 from server.deps import AnyRole, Operator, RobotId, RuntimeDep
 
@@ -34,7 +42,9 @@ async def get_policy(robot_id: RobotId, runtime: RuntimeDep, principal: AnyRole)
 
 
 @router.put("/{robot_id}/policy", response_model=PolicyView)
-async def set_policy(robot_id: RobotId, body: PolicySettingsIn, runtime: RuntimeDep, principal: Operator) -> PolicyView:
+async def set_policy(
+    robot_id: RobotId, body: PolicySettingsIn, runtime: RuntimeDep, principal: Operator
+) -> PolicyView:
     return await runtime.live(robot_id).set_policy(principal.client_id, body.thresholds, body.vote_window_s)
 
 
@@ -63,12 +73,16 @@ async def estop_reset(robot_id: RobotId, runtime: RuntimeDep, principal: Operato
 
 
 @router.post("/{robot_id}/control", response_model=ActionResult)
-async def control(robot_id: RobotId, body: ControlIn, runtime: RuntimeDep, principal: Operator) -> ActionResult:
+async def control(
+    robot_id: RobotId, body: ControlIn, runtime: RuntimeDep, principal: Operator
+) -> ActionResult:
     return await runtime.live(robot_id).control(principal.client_id, Control(body.control))
 
 
 @router.post("/{robot_id}/primitive", response_model=ActionResult)
-async def manual_primitive(robot_id: RobotId, body: ManualPrimitiveIn, runtime: RuntimeDep, principal: Operator) -> ActionResult:
+async def manual_primitive(
+    robot_id: RobotId, body: ManualPrimitiveIn, runtime: RuntimeDep, principal: Operator
+) -> ActionResult:
     return await runtime.live(robot_id).manual(principal.client_id, body.primitive, body.otp)
 
 

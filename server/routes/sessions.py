@@ -6,8 +6,16 @@ from fastapi.responses import Response
 
 from server import study
 from server.api_models import (
-    AnnotationIn, AnnotationView, DecisionView, EpisodeView, ParticipantIn, ParticipantView, ProposalView, SessionIn,
-    SessionView, StageIn,
+    AnnotationIn,
+    AnnotationView,
+    DecisionView,
+    EpisodeView,
+    ParticipantIn,
+    ParticipantView,
+    ProposalView,
+    SessionIn,
+    SessionView,
+    StageIn,
 )  # fmt: skip
 from server.deps import Annotator, AnyRole, EpisodeNo, Operator, RuntimeDep, SessionId
 from server.hub_messages import announce_annotation, announce_session
@@ -22,7 +30,9 @@ async def list_participants(runtime: RuntimeDep, principal: AnyRole) -> list[Par
 
 
 @router.post("/participants", response_model=ParticipantView, status_code=201)
-async def create_participant(body: ParticipantIn, runtime: RuntimeDep, principal: Operator) -> ParticipantView:
+async def create_participant(
+    body: ParticipantIn, runtime: RuntimeDep, principal: Operator
+) -> ParticipantView:
     return await runtime.recorder.durable(lambda s: study.create_participant(s, body.code, body.notes))
 
 
@@ -33,7 +43,9 @@ async def list_sessions(runtime: RuntimeDep, principal: AnyRole, active: bool = 
 
 @router.post("/sessions", response_model=SessionView, status_code=201)
 async def create_session(body: SessionIn, runtime: RuntimeDep, principal: Operator) -> SessionView:
-    session_id = await runtime.open_session(body.participant_code, body.condition.value, body.robot_id, body.notes)
+    session_id = await runtime.open_session(
+        body.participant_code, body.condition.value, body.robot_id, body.notes
+    )
     return announce_session(runtime, session_id)
 
 
@@ -43,7 +55,9 @@ async def get_session(session_id: SessionId, runtime: RuntimeDep, principal: Any
 
 
 @router.post("/sessions/{session_id}/stage", response_model=SessionView)
-async def advance_stage(session_id: SessionId, body: StageIn, runtime: RuntimeDep, principal: Operator) -> SessionView:
+async def advance_stage(
+    session_id: SessionId, body: StageIn, runtime: RuntimeDep, principal: Operator
+) -> SessionView:
     runtime.read(lambda s: study.session_view(s, session_id))  # 404 first
     time_s = runtime.session_time(session_id)
     await runtime.recorder.durable(lambda s: study.advance_stage(s, session_id, body.name.value, time_s))
@@ -64,24 +78,34 @@ async def list_episodes(session_id: SessionId, runtime: RuntimeDep, principal: A
 
 
 @router.get("/sessions/{session_id}/proposals", response_model=list[ProposalView])
-async def list_proposals(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> list[ProposalView]:
+async def list_proposals(
+    session_id: SessionId, runtime: RuntimeDep, principal: AnyRole
+) -> list[ProposalView]:
     runtime.read(lambda s: study.session_view(s, session_id))
     return runtime.read(lambda s: study.proposals(s, session_id))
 
 
 @router.get("/sessions/{session_id}/decisions", response_model=list[DecisionView])
-async def list_decisions(session_id: SessionId, runtime: RuntimeDep, principal: AnyRole) -> list[DecisionView]:
+async def list_decisions(
+    session_id: SessionId, runtime: RuntimeDep, principal: AnyRole
+) -> list[DecisionView]:
     runtime.read(lambda s: study.session_view(s, session_id))
     return runtime.read(lambda s: study.decisions(s, session_id))
 
 
 @router.get("/sessions/{session_id}/episodes/{episode}/annotations", response_model=list[AnnotationView])
-async def annotation_history(session_id: SessionId, episode: EpisodeNo, runtime: RuntimeDep, principal: AnyRole) -> list[AnnotationView]:
+async def annotation_history(
+    session_id: SessionId, episode: EpisodeNo, runtime: RuntimeDep, principal: AnyRole
+) -> list[AnnotationView]:
     return runtime.read(lambda s: study.annotation_history(s, session_id, episode))
 
 
-@router.post("/sessions/{session_id}/episodes/{episode}/annotations", response_model=AnnotationView, status_code=201)
-async def annotate(session_id: SessionId, episode: EpisodeNo, body: AnnotationIn, runtime: RuntimeDep, principal: Annotator) -> AnnotationView:
+@router.post(
+    "/sessions/{session_id}/episodes/{episode}/annotations", response_model=AnnotationView, status_code=201
+)
+async def annotate(
+    session_id: SessionId, episode: EpisodeNo, body: AnnotationIn, runtime: RuntimeDep, principal: Annotator
+) -> AnnotationView:
     return await announce_annotation(runtime, session_id, episode, body, principal.client_id)
 
 
@@ -91,7 +115,11 @@ async def export_fact(session_id: SessionId, runtime: RuntimeDep, principal: Any
 
     await runtime.recorder.durable(lambda s: None)  # everything queued so far is in the file
     text = await run_in_threadpool(fact_csv_text, runtime.settings.database, session_id)
-    return Response(text, media_type="text/csv", headers={"Content-Disposition": f'attachment; filename="session{session_id}.csv"'})
+    return Response(
+        text,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="session{session_id}.csv"'},
+    )
 
 
 @router.get("/sessions/{session_id}/export/corrections.csv", response_class=Response, responses=CSV)
@@ -101,5 +129,8 @@ async def export_corrections(session_id: SessionId, runtime: RuntimeDep, princip
     runtime.read(lambda s: study.session_view(s, session_id))
     await runtime.recorder.durable(lambda s: None)  # everything queued so far is in the file
     text = await run_in_threadpool(corrections_csv_text, runtime.settings.database, session_id)
-    return Response(text, media_type="text/csv",
-                    headers={"Content-Disposition": f'attachment; filename="session{session_id}-corrections.csv"'})
+    return Response(
+        text,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="session{session_id}-corrections.csv"'},
+    )

@@ -21,7 +21,9 @@ CLOSE_BAD_TOKEN, CLOSE_BAD_ORIGIN = 4401, 4403
 
 
 @router.websocket("/ws")
-async def websocket_endpoint(websocket: WebSocket, token: str | None = None, client_id: str | None = None) -> None:
+async def websocket_endpoint(
+    websocket: WebSocket, token: str | None = None, client_id: str | None = None
+) -> None:
     runtime = websocket.app.state.runtime
     origin = websocket.headers.get("origin")
     allowed = set(runtime.settings.allowed_origins) | set(runtime.settings.own_origins(runtime.port))
@@ -43,7 +45,9 @@ async def websocket_endpoint(websocket: WebSocket, token: str | None = None, cli
             if message["type"] == "websocket.disconnect":
                 break
             if message.get("text") is None:  # binary frames are not part of the API
-                reply = ResultMsg(request_id=None, ok=False, status=422, detail="send JSON text messages, not binary")
+                reply = ResultMsg(
+                    request_id=None, ok=False, status=422, detail="send JSON text messages, not binary"
+                )
             else:
                 reply = await handle_client_message(runtime, role, cid, message["text"])
             runtime.hub.send_to(client, reply)
@@ -73,10 +77,19 @@ async def handle_client_message(runtime, role: Role, client_id: str, text: str):
         message = CLIENT_ADAPTER.validate_json(text)
     except ValidationError as exc:
         problems = "; ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()[:3])
-        return ResultMsg(request_id=request_id if isinstance(request_id, str) else None, ok=False, status=422, detail=problems)
+        return ResultMsg(
+            request_id=request_id if isinstance(request_id, str) else None,
+            ok=False,
+            status=422,
+            detail=problems,
+        )
     if role not in CLIENT_MESSAGE_ROLES[message.type]:
-        return ResultMsg(request_id=message.request_id, ok=False, status=403,
-                         detail=f"{message.type} needs the {' or '.join(r.value for r in CLIENT_MESSAGE_ROLES[message.type])} role")
+        return ResultMsg(
+            request_id=message.request_id,
+            ok=False,
+            status=403,
+            detail=f"{message.type} needs the {' or '.join(r.value for r in CLIENT_MESSAGE_ROLES[message.type])} role",
+        )
     if message.type == "ping":
         return PongMsg(id=message.id, client_time=message.client_time)
     try:
@@ -85,7 +98,9 @@ async def handle_client_message(runtime, role: Role, client_id: str, text: str):
         return ResultMsg(request_id=message.request_id, ok=False, status=exc.status, detail=exc.detail)
     except Exception:
         log.exception("WebSocket action %s failed", message.type)
-        return ResultMsg(request_id=message.request_id, ok=False, status=500, detail="internal error (logged)")
+        return ResultMsg(
+            request_id=message.request_id, ok=False, status=500, detail="internal error (logged)"
+        )
     return ResultMsg(request_id=message.request_id, ok=True, detail=result.detail, decision_id=result.decision_id,
                      command_id=result.command_id)  # fmt: skip
 
@@ -95,7 +110,14 @@ async def _act(runtime, client_id: str, m) -> ActionResult:
         view = await announce_annotation(runtime, m.session_id, m.episode, m.update, client_id)
         return ActionResult(detail=f"annotation revision {view.revision}")
     if m.type in ("approve", "reject"):
-        live = next((lv for lv in runtime.lives.values() if lv.proposal is not None and lv.proposal.id == m.proposal_id), None)
+        live = next(
+            (
+                lv
+                for lv in runtime.lives.values()
+                if lv.proposal is not None and lv.proposal.id == m.proposal_id
+            ),
+            None,
+        )
         if live is None:
             raise ActionError(409, f"proposal {m.proposal_id} is not current")
         if m.type == "approve":

@@ -47,7 +47,9 @@ def robot_view(server: ServerProcess, robot_id: str) -> dict:
     return server.robot(robot_id)
 
 
-def wait_robot_state(server: ServerProcess, robot_id: str, predicate, timeout: float = 30.0, what: str = "robot state") -> dict:
+def wait_robot_state(
+    server: ServerProcess, robot_id: str, predicate, timeout: float = 30.0, what: str = "robot state"
+) -> dict:
     def check():
         state = server.robot(robot_id).get("state")
         return state if state and predicate(state) else None
@@ -65,8 +67,12 @@ def query(server: ServerProcess, sql: str, params: tuple = ()) -> list[sqlite3.R
         con.close()
 
 
-def wait_rows(server: ServerProcess, sql: str, params: tuple = (), count: int = 1, timeout: float = 10.0) -> list[sqlite3.Row]:
-    return wait_until(lambda: (rows := query(server, sql, params)) and len(rows) >= count and rows, timeout, sql, poll=0.1)
+def wait_rows(
+    server: ServerProcess, sql: str, params: tuple = (), count: int = 1, timeout: float = 10.0
+) -> list[sqlite3.Row]:
+    return wait_until(
+        lambda: (rows := query(server, sql, params)) and len(rows) >= count and rows, timeout, sql, poll=0.1
+    )
 
 
 def moved_since(server: ServerProcess, robot_id: str, seconds: float) -> float:

@@ -67,7 +67,12 @@ def pixel_change(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def shot_until_rendered(page, selector: str, timeout: float = 60.0) -> np.ndarray:
     images = []
-    wait_until(lambda: is_rendered(images.append(shot(page, selector)) or images[-1]), timeout, "a rendered 3D view", poll=0.5)
+    wait_until(
+        lambda: is_rendered(images.append(shot(page, selector)) or images[-1]),
+        timeout,
+        "a rendered 3D view",
+        poll=0.5,
+    )
     return images[-1]
 
 
@@ -77,7 +82,9 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     console.click("#session-form button[type=submit]")
     console.wait_for_selector("#hdr-participant:text('P07')")
     console.click("#stage-buttons [data-stage='Assembly']")
-    console.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
+    console.wait_for_selector(
+        "#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000
+    )
     console.wait_for_function("document.querySelector('#scene').src.startsWith('http')")
     dismiss_viser_notice(console.frame_locator("#scene"))
     at_storage = shot_until_rendered(console, "#scene")
@@ -89,8 +96,16 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     console.wait_for_function("document.activeElement !== document.querySelector('#scene')")
     console.keyboard.press("1")
     console.keyboard.press("Enter")
-    wait_robot_state(server, ROBOT, lambda s: s["primitive"] is None and s["base_x"] < -1.4, timeout=30, what="the robot at the participant")
-    console.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Reach')", timeout=20_000)
+    wait_robot_state(
+        server,
+        ROBOT,
+        lambda s: s["primitive"] is None and s["base_x"] < -1.4,
+        timeout=30,
+        what="the robot at the participant",
+    )
+    console.wait_for_selector(
+        "#proposal-card[data-status='pending'] #proposal-primitive:text('Reach')", timeout=20_000
+    )
     time.sleep(1.0)  # the scene flushes at 30 Hz; the browser needs a few frames
     at_participant = shot_until_rendered(console, "#scene")
 
@@ -104,13 +119,22 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     # The observer's label arrives in the episode list (posted as the observer page would).
     session_id = server.robot(ROBOT)["session_id"]
     label = {"quality": "GOOD", "handover_type": "ROBOT TO HUMAN", "notes": "smooth approach"}
-    assert server.post(f"/api/sessions/{session_id}/episodes/0/annotations", label, role="observer").status_code == 201
+    assert (
+        server.post(f"/api/sessions/{session_id}/episodes/0/annotations", label, role="observer").status_code
+        == 201
+    )
     console.wait_for_selector("#episode-rows tr[data-episode='0'] .badge.GOOD")
     console.keyboard.press("1")  # the operator is about to change the reach to LEFT
     console.screenshot(path=str(screenshot_dir / "console.png"), full_page=True)
 
     console.keyboard.press("Enter")  # reach, at LEFT
-    wait_robot_state(server, ROBOT, lambda s: s["arm_status"] == "REACHING" and s["progress"] > 0.6, timeout=30, what="the arm reaching")
+    wait_robot_state(
+        server,
+        ROBOT,
+        lambda s: s["arm_status"] == "REACHING" and s["progress"] > 0.6,
+        timeout=30,
+        what="the arm reaching",
+    )
     time.sleep(1.0)
     reaching = shot_until_rendered(console, "#scene")
     arm_moved = pixel_change(reaching, at_participant)
@@ -122,5 +146,9 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     assert shown, "the console recorded no live proposal"
     in_dom = max(1000 * (r["shown_at"] - r["created_at"]) for r in shown)
     painted = max(1000 * (r["painted_at"] - r["created_at"]) for r in shown)
-    print(f"\nBENCH browser_live_proposal_to_dom_max {in_dom:.1f} ms ({len(shown)} proposals, live server, 3D view on)")
-    print(f"BENCH browser_live_proposal_to_paint_max {painted:.1f} ms ({len(shown)} proposals, live server, 3D view on)")
+    print(
+        f"\nBENCH browser_live_proposal_to_dom_max {in_dom:.1f} ms ({len(shown)} proposals, live server, 3D view on)"
+    )
+    print(
+        f"BENCH browser_live_proposal_to_paint_max {painted:.1f} ms ({len(shown)} proposals, live server, 3D view on)"
+    )

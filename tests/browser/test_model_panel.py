@@ -32,7 +32,9 @@ def server(tmp_path_factory, other_bundle):
     server.stop()
 
 
-def test_switching_the_version_in_the_select_changes_the_robots_model(pages, server, robot, other_version, screenshot_dir):
+def test_switching_the_version_in_the_select_changes_the_robots_model(
+    pages, server, robot, other_version, screenshot_dir
+):
     default = server.robot(robot)["model_version"]
     page = open_console(pages, server, robot)
     page.wait_for_selector(f"#model-current:text('{default}')")
@@ -42,7 +44,9 @@ def test_switching_the_version_in_the_select_changes_the_robots_model(pages, ser
     page.click("#model-switch")
     page.wait_for_selector(f"#model-current:text('{other_version}')")
     assert server.robot(robot)["model_version"] == other_version
-    swaps = wait_rows(server, "SELECT details FROM events WHERE kind = 'model_swap' AND robot_id = ?", (robot,))
+    swaps = wait_rows(
+        server, "SELECT details FROM events WHERE kind = 'model_swap' AND robot_id = ?", (robot,)
+    )
     assert len(swaps) == 1 and other_version in swaps[0]["details"]
     assert "running" in page.inner_text(f"#model-select option[value='{other_version}']")
     page.locator("#model-panel").screenshot(path=str(screenshot_dir / "model-panel.png"))

@@ -6,7 +6,15 @@ import json
 
 import pytest
 
-from tests.browser.lab import observer_url, operator_url, query, start_robot, start_server, wait_robot_state, wait_rows
+from tests.browser.lab import (
+    observer_url,
+    operator_url,
+    query,
+    start_robot,
+    start_server,
+    wait_robot_state,
+    wait_rows,
+)
 
 ROBOT = "b-observed"
 
@@ -35,14 +43,25 @@ def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
     console.wait_for_selector("#stage-next:text('Next: Assembly')")
     console.click("#stage-next")
     console.wait_for_selector("#hdr-stage:text('Assembly')")
-    stages = [r["name"] for r in query(server, "SELECT name FROM stages WHERE session_id = ? ORDER BY id", (server.robot(ROBOT)["session_id"],))]
+    stages = [
+        r["name"]
+        for r in query(
+            server,
+            "SELECT name FROM stages WHERE session_id = ? ORDER BY id",
+            (server.robot(ROBOT)["session_id"],),
+        )
+    ]
     assert stages == ["Preparation", "Questionnaire", "Assembly"]
     session_id = server.robot(ROBOT)["session_id"]
 
     # An episode starts when the approved approach sets off.
-    console.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
+    console.wait_for_selector(
+        "#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000
+    )
     console.keyboard.press("Enter")
-    wait_robot_state(server, ROBOT, lambda s: s["base_status"] == "TO PARTICIPANT", what="episode 0 under way")
+    wait_robot_state(
+        server, ROBOT, lambda s: s["base_status"] == "TO PARTICIPANT", what="episode 0 under way"
+    )
 
     observer = pages.open(observer_url(server), viewport={"width": 1300, "height": 900})
     card = observer.wait_for_selector("#current-episode .episode-card[data-episode='0']", timeout=20_000)
@@ -60,15 +79,26 @@ def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
     assert card.query_selector("button[data-quality='GOOD']").get_attribute("aria-checked") == "true"
 
     # The console shows the labels as they arrive, without a reload.
-    row = console.wait_for_selector("#episode-rows tr[data-episode='0'] td.observer:has-text('reached before she looked up')")
+    row = console.wait_for_selector(
+        "#episode-rows tr[data-episode='0'] td.observer:has-text('reached before she looked up')"
+    )
     text = row.inner_text()
     assert "GOOD" in text and "Robot → human" in text and "Timing late" in text
 
     # Stored at once, one revision per click, the newest carrying every field.
-    rows = wait_rows(server, "SELECT * FROM annotations WHERE session_id = ? AND episode = 0 ORDER BY revision", (session_id,), count=4)
+    rows = wait_rows(
+        server,
+        "SELECT * FROM annotations WHERE session_id = ? AND episode = 0 ORDER BY revision",
+        (session_id,),
+        count=4,
+    )
     latest = rows[-1]
     assert [r["revision"] for r in rows] == [1, 2, 3, 4]
-    assert (latest["quality"], latest["handover_type"], json.loads(latest["errors"])) == ("GOOD", "ROBOT TO HUMAN", ["timing_late"])
+    assert (latest["quality"], latest["handover_type"], json.loads(latest["errors"])) == (
+        "GOOD",
+        "ROBOT TO HUMAN",
+        ["timing_late"],
+    )
     assert latest["notes"] == "reached before she looked up" and latest["notes_time_s"] is not None
     assert latest["author"]
 
@@ -79,7 +109,10 @@ def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
     card.wait_for_selector(".history div:text-matches('rev 1 .*Good')")
     assert len(card.query_selector_all(".history div")) == 5
     console.wait_for_selector("#episode-rows tr[data-episode='0'] .badge.BAD")
-    assert len(query(server, "SELECT id FROM annotations WHERE session_id = ? AND episode = 0", (session_id,))) == 5
+    assert (
+        len(query(server, "SELECT id FROM annotations WHERE session_id = ? AND episode = 0", (session_id,)))
+        == 5
+    )
 
     observer.screenshot(path=str(screenshot_dir / "observer.png"))
 

@@ -9,7 +9,15 @@ from __future__ import annotations
 
 import pytest
 
-from tests.browser.lab import moved_since, open_console, query, reset_estop, start_server, wait_robot_state, wait_rows
+from tests.browser.lab import (
+    moved_since,
+    open_console,
+    query,
+    reset_estop,
+    start_server,
+    wait_robot_state,
+    wait_rows,
+)
 
 OTP_RIGHT_Y = -0.35
 
@@ -22,7 +30,9 @@ def server(tmp_path_factory):
 
 
 def wait_pending(page, primitive: str) -> str:
-    page.wait_for_selector(f"#proposal-card[data-status='pending'] #proposal-primitive:text('{primitive}')", timeout=20_000)
+    page.wait_for_selector(
+        f"#proposal-card[data-status='pending'] #proposal-primitive:text('{primitive}')", timeout=20_000
+    )
     return page.get_attribute("#proposal-card", "data-proposal-id")
 
 
@@ -40,7 +50,11 @@ def test_keyboard_approval_with_a_changed_otp_drives_the_sim_robot(pages, server
                              what="the robot approaching the participant")  # fmt: skip
     page.wait_for_selector("#run-primitive:text('Approach')")
     decision = wait_rows(server, "SELECT * FROM decisions WHERE proposal_id = ?", (first,))[0]
-    assert (decision["action"], decision["proposed_otp"], decision["executed_otp"]) == ("change_otp", "MIDDLE", "RIGHT")
+    assert (decision["action"], decision["proposed_otp"], decision["executed_otp"]) == (
+        "change_otp",
+        "MIDDLE",
+        "RIGHT",
+    )
     assert decision["reaction_time_s"] is not None and decision["reaction_time_s"] > 0
 
     # At the participant the policy re-estimates the OTP for the reach: the card shows its own
@@ -53,7 +67,11 @@ def test_keyboard_approval_with_a_changed_otp_drives_the_sim_robot(pages, server
     state = wait_robot_state(server, robot, lambda s: s["arm_status"] == "REACHING", what="the arm reaching")
     assert state["otp"] == "RIGHT"
     assert state["handover_goal"][1] == pytest.approx(OTP_RIGHT_Y, abs=1e-6)
-    commands = query(server, "SELECT name, otp FROM commands WHERE robot_id = ? AND kind = 'primitive' ORDER BY issued_at", (robot,))
+    commands = query(
+        server,
+        "SELECT name, otp FROM commands WHERE robot_id = ? AND kind = 'primitive' ORDER BY issued_at",
+        (robot,),
+    )
     assert [(c["name"], c["otp"]) for c in commands] == [("APPROACH", "RIGHT"), ("REACH", "RIGHT")]
 
 
@@ -61,7 +79,12 @@ def test_estop_click_stops_the_robot_and_shows_the_acknowledgement(pages, server
     page = open_console(pages, server, robot)
     wait_pending(page, "Approach")
     page.keyboard.press("Enter")
-    wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH" and s["progress"] > 0.05, what="the robot moving")
+    wait_robot_state(
+        server,
+        robot,
+        lambda s: s["primitive"] == "APPROACH" and s["progress"] > 0.05,
+        what="the robot moving",
+    )
 
     page.click("#estop")
     page.wait_for_selector("#estop-text:text('robot confirmed')", timeout=10_000)
@@ -77,7 +100,9 @@ def test_estop_click_stops_the_robot_and_shows_the_acknowledgement(pages, server
     page.click("#estop-reset-confirm")
     page.wait_for_selector("#estop-banner", state="hidden")
     assert not server.robot(robot)["estop"]["latched"]
-    kinds = [r["kind"] for r in query(server, "SELECT kind FROM events WHERE robot_id = ? ORDER BY id", (robot,))]
+    kinds = [
+        r["kind"] for r in query(server, "SELECT kind FROM events WHERE robot_id = ? ORDER BY id", (robot,))
+    ]
     assert "estop" in kinds
 
 
@@ -95,7 +120,9 @@ def test_dropped_socket_and_reload_recover_state_and_lease(pages, server, robot)
     snapshots = page.evaluate("window.__console.state.snapshots")
 
     page.evaluate("window.__console.socket.drop()")
-    page.wait_for_function("n => window.__console.state.snapshots > n && window.__console.wsStatus === 'open'", arg=snapshots)
+    page.wait_for_function(
+        "n => window.__console.state.snapshots > n && window.__console.wsStatus === 'open'", arg=snapshots
+    )
     assert page.get_attribute("#proposal-card", "data-proposal-id") == proposal
     assert page.inner_text("#h-ws") == "live"
 
@@ -104,4 +131,6 @@ def test_dropped_socket_and_reload_recover_state_and_lease(pages, server, robot)
     page.wait_for_selector("#lease-text:text('You have control')")
     assert wait_pending(page, "Approach") == proposal
     page.keyboard.press("Enter")
-    wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH", what="the approach after the reload")
+    wait_robot_state(
+        server, robot, lambda s: s["primitive"] == "APPROACH", what="the approach after the reload"
+    )

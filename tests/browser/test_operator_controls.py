@@ -4,7 +4,15 @@ from __future__ import annotations
 
 import pytest
 
-from tests.browser.lab import moved_since, open_console, operator_url, query, reset_estop, start_server, wait_robot_state
+from tests.browser.lab import (
+    moved_since,
+    open_console,
+    operator_url,
+    query,
+    reset_estop,
+    start_server,
+    wait_robot_state,
+)
 
 
 @pytest.fixture(scope="module")
@@ -18,16 +26,25 @@ def server(tmp_path_factory):
 
 def test_hold_and_resume_keys_pause_the_running_primitive(pages, server, robot):
     page = open_console(pages, server, robot)
-    page.wait_for_selector("#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000)
+    page.wait_for_selector(
+        "#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000
+    )
     page.keyboard.press("Enter")
-    wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH" and s["progress"] > 0.05, what="the approach under way")
+    wait_robot_state(
+        server,
+        robot,
+        lambda s: s["primitive"] == "APPROACH" and s["progress"] > 0.05,
+        what="the approach under way",
+    )
     page.keyboard.press("h")
     wait_robot_state(server, robot, lambda s: s["held"], what="the robot holding")
     page.wait_for_selector("#run-state:text('held')")
     assert moved_since(server, robot, 0.5) < 1e-3
     page.wait_for_selector("#resume:enabled")
     page.keyboard.press("r")
-    wait_robot_state(server, robot, lambda s: not s["held"] and s["primitive"] == "APPROACH", what="the robot moving again")
+    wait_robot_state(
+        server, robot, lambda s: not s["held"] and s["primitive"] == "APPROACH", what="the robot moving again"
+    )
     actions = [r["action"] for r in query(server, "SELECT action FROM decisions WHERE session_id = ? ORDER BY id",
                                           (server.robot(robot)["session_id"],))]  # fmt: skip
     assert actions[-2:] == ["hold", "resume"]
@@ -62,7 +79,9 @@ def test_take_over_moves_the_lease_between_consoles(pages, server, robot):
     first.wait_for_selector("#estop-text:text('robot confirmed')", timeout=10_000)
     second.wait_for_selector("#estop-banner:visible")
     reset_estop(second)
-    kinds = [r["kind"] for r in query(server, "SELECT kind FROM events WHERE robot_id = ? ORDER BY id", (robot,))]
+    kinds = [
+        r["kind"] for r in query(server, "SELECT kind FROM events WHERE robot_id = ? ORDER BY id", (robot,))
+    ]
     assert "lease" in kinds and "estop" in kinds
 
 
@@ -86,7 +105,9 @@ def test_teleop_manual_primitive_by_key_runs_with_the_chosen_otp(pages, server, 
     page.keyboard.press("3")
     assert page.get_attribute("#manual-otp [data-otp='RIGHT']", "aria-checked") == "true"
     page.keyboard.press("a")  # manual approach
-    state = wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH", what="the manual approach")
+    state = wait_robot_state(
+        server, robot, lambda s: s["primitive"] == "APPROACH", what="the manual approach"
+    )
     assert state["otp"] == "RIGHT"
     decision = query(server, "SELECT action, executed_primitive, executed_otp FROM decisions WHERE session_id = ? ORDER BY id DESC LIMIT 1",
                      (server.robot(robot)["session_id"],))[0]  # fmt: skip

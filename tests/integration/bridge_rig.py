@@ -52,10 +52,28 @@ class BridgeProcess:
         self.robot_id = robot_id
         self.port = free_port()
         self.endpoint = f"{scheme}/127.0.0.1:{self.port}"
-        cmd = [sys.executable, "-m", "server.cli", "bridge", "--backend", backend, "--robot", robot_id,
-               "--listen", self.endpoint, "--log-level", "WARNING", *extra]
-        self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        cmd = [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "bridge",
+            "--backend",
+            backend,
+            "--robot",
+            robot_id,
+            "--listen",
+            self.endpoint,
+            "--log-level",
+            "WARNING",
+            *extra,
+        ]
+        self.proc = subprocess.Popen(
+            cmd,
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
 
     def output(self) -> str:
         if self.proc.poll() is None:
@@ -94,10 +112,19 @@ class Collector:
 class Observer:
     """A test-side session with a `RobotClient` that records state, events, poses and liveliness."""
 
-    def __init__(self, bridge_endpoint: str, robot_id: str, config_file: Path | None = None,
-                 server_id: str | None = None):
-        link = LinkConfig(connect=(bridge_endpoint,), listen=(endpoint(free_port()),), config_file=config_file,
-                          extra=FAST_RETRY)
+    def __init__(
+        self,
+        bridge_endpoint: str,
+        robot_id: str,
+        config_file: Path | None = None,
+        server_id: str | None = None,
+    ):
+        link = LinkConfig(
+            connect=(bridge_endpoint,),
+            listen=(endpoint(free_port()),),
+            config_file=config_file,
+            extra=FAST_RETRY,
+        )
         self.session = open_session(link)
         self.client = RobotClient(self.session, robot_id, server_id=server_id)
         self.states, self.events, self.poses, self.acks, self.alive = (Collector() for _ in range(5))
@@ -108,7 +135,11 @@ class Observer:
         self.client.on_robot_liveliness(self.alive)
 
     def wait_robot_alive(self, timeout: float = STARTUP_TIMEOUT_S) -> None:
-        wait_until(lambda: self.alive.snapshot() and self.alive.snapshot()[-1], timeout, "the robot's liveliness token")
+        wait_until(
+            lambda: self.alive.snapshot() and self.alive.snapshot()[-1],
+            timeout,
+            "the robot's liveliness token",
+        )
 
     def close(self) -> None:
         self.client.close()
@@ -124,14 +155,23 @@ def write_fact_file(path: Path, rows: int = 300, episodes: int = 3) -> Path:
     return path
 
 
-def start_bridge_and_observer(robot_id: str, backend: str, *extra: str, config_file: Path | None = None,
-                              server_id: str | None = None, scheme: str = "tcp") -> tuple[BridgeProcess, Observer]:
+def start_bridge_and_observer(
+    robot_id: str,
+    backend: str,
+    *extra: str,
+    config_file: Path | None = None,
+    server_id: str | None = None,
+    scheme: str = "tcp",
+) -> tuple[BridgeProcess, Observer]:
     bridge = BridgeProcess(robot_id, backend, *extra, scheme=scheme)
     observer = None
     try:
         observer = Observer(bridge.endpoint, robot_id, config_file=config_file, server_id=server_id)
-        wait_until(lambda: bridge.proc.poll() is not None or (observer.alive.snapshot() or [False])[-1],
-                   STARTUP_TIMEOUT_S, "the robot's liveliness token")
+        wait_until(
+            lambda: bridge.proc.poll() is not None or (observer.alive.snapshot() or [False])[-1],
+            STARTUP_TIMEOUT_S,
+            "the robot's liveliness token",
+        )
         if bridge.proc.poll() is not None:
             raise AssertionError(f"bridge exited with {bridge.proc.returncode}:\n{bridge.output()}")
     except BaseException:

@@ -40,7 +40,9 @@ class ServerProcess:
         )  # fmt: skip
         self.lines: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
-        found = wait_until(lambda: self.proc.poll() is not None or self._port(), STARTUP_TIMEOUT_S, "the server's URL")
+        found = wait_until(
+            lambda: self.proc.poll() is not None or self._port(), STARTUP_TIMEOUT_S, "the server's URL"
+        )
         if self.proc.poll() is not None:
             raise AssertionError("server exited:\n" + "\n".join(self.lines))
         self.port = found
@@ -111,7 +113,9 @@ class SimBridge:
 class WsClient:
     """A browser-like WebSocket client collecting every server message in a thread."""
 
-    def __init__(self, server: ServerProcess, role: str = "operator", client: str = "tab1", origin: str | None = None):
+    def __init__(
+        self, server: ServerProcess, role: str = "operator", client: str = "tab1", origin: str | None = None
+    ):
         from websockets.sync.client import connect
 
         url = f"ws://127.0.0.1:{server.port}/ws?token={TOKENS[role]}&client_id={client}"
@@ -139,7 +143,9 @@ class WsClient:
         self.ws.close()
 
 
-def is_proposal(robot_id: str, point: str | None = None, status: str = "pending", session_id: int | None = None):
+def is_proposal(
+    robot_id: str, point: str | None = None, status: str = "pending", session_id: int | None = None
+):
     """Matches proposal messages; with `session_id` only those of that session (not of the automatic one before)."""
 
     def check(m: dict) -> bool:

@@ -14,7 +14,13 @@ from pathlib import Path
 import pytest
 
 from robot_bridge.primitives import Control
-from tests.integration.bridge_rig import REPO, Observer, start_bridge_and_observer, wait_until, write_fact_file
+from tests.integration.bridge_rig import (
+    REPO,
+    Observer,
+    start_bridge_and_observer,
+    wait_until,
+    write_fact_file,
+)
 
 pytestmark = [
     pytest.mark.integration,
@@ -33,23 +39,55 @@ def make_certificates(folder: Path) -> None:
     tls = folder / "tls"
     tls.mkdir(parents=True)
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    _openssl("req", "-x509", *ec, "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", "2", "-subj", "/CN=test-ca",
-             cwd=tls)
+    _openssl(
+        "req",
+        "-x509",
+        *ec,
+        "-keyout",
+        "ca-key.pem",
+        "-out",
+        "ca.pem",
+        "-days",
+        "2",
+        "-subj",
+        "/CN=test-ca",
+        cwd=tls,
+    )
     (tls / "leaf.ext").write_text(
         "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
         "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n"
     )
     for name in ("robot", "server"):
-        _openssl("req", *ec, "-keyout", f"{name}-key.pem", "-out", f"{name}.csr", "-subj", "/CN=localhost", cwd=tls)
-        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial",
-                 "-out", f"{name}.pem", "-days", "2", "-extfile", "leaf.ext", cwd=tls)
+        _openssl(
+            "req", *ec, "-keyout", f"{name}-key.pem", "-out", f"{name}.csr", "-subj", "/CN=localhost", cwd=tls
+        )
+        _openssl(
+            "x509",
+            "-req",
+            "-in",
+            f"{name}.csr",
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca-key.pem",
+            "-CAcreateserial",
+            "-out",
+            f"{name}.pem",
+            "-days",
+            "2",
+            "-extfile",
+            "leaf.ext",
+            cwd=tls,
+        )
 
 
 def localise(example: str, folder: Path, drop_usrpwd: bool = False, user: str | None = None) -> Path:
     """The example config with its placeholder paths pointed at `folder` (and optionally no password)."""
     text = (EXAMPLES / example).read_text().replace(PLACEHOLDER_DIR, str(folder))
     if user:
-        text = text.replace('user: "server"', f'user: "{user}"').replace("CHANGE-ME-server", f"CHANGE-ME-{user}")
+        text = text.replace('user: "server"', f'user: "{user}"').replace(
+            "CHANGE-ME-server", f"CHANGE-ME-{user}"
+        )
     if drop_usrpwd:
         start = text.index("    auth: {")
         end = text.index("    },\n  },", start) + len("    },\n")
@@ -67,8 +105,15 @@ def secured(tmp_path):
     robot_config = localise("robot.json5", tmp_path)
     fact = write_fact_file(tmp_path / "p4.csv")
     bridge, server = start_bridge_and_observer(
-        "fetch1", "replay", "--file", str(fact), "--zenoh-config", str(robot_config),
-        config_file=localise("server.json5", tmp_path), server_id="lab-server", scheme="tls",
+        "fetch1",
+        "replay",
+        "--file",
+        str(fact),
+        "--zenoh-config",
+        str(robot_config),
+        config_file=localise("server.json5", tmp_path),
+        server_id="lab-server",
+        scheme="tls",
     )
     yield tmp_path, bridge, server
     server.close()
@@ -90,8 +135,12 @@ def test_the_credentialed_server_commands_the_robot_over_tls(secured):
 
 def test_a_peer_without_the_password_opens_a_session_but_cannot_command(secured):
     folder, bridge, server = secured
-    intruder = Observer(bridge.endpoint, "fetch1", config_file=localise("server.json5", folder, drop_usrpwd=True),
-                        server_id="intruder")
+    intruder = Observer(
+        bridge.endpoint,
+        "fetch1",
+        config_file=localise("server.json5", folder, drop_usrpwd=True),
+        server_id="intruder",
+    )
     try:
         assert intruder.client.send_and_wait(Control.RESUME, timeout=1.0) is None
         assert intruder.client.query_info(timeout=0.5) is None
@@ -104,8 +153,12 @@ def test_a_peer_without_the_password_opens_a_session_but_cannot_command(secured)
 
 def test_an_authenticated_observer_is_denied_the_command_keys_by_access_control(secured):
     folder, bridge, server = secured
-    observer = Observer(bridge.endpoint, "fetch1", config_file=localise("server.json5", folder, user="observer"),
-                        server_id="observer")
+    observer = Observer(
+        bridge.endpoint,
+        "fetch1",
+        config_file=localise("server.json5", folder, user="observer"),
+        server_id="observer",
+    )
     try:
         observer.wait_robot_alive(timeout=10.0)
         wait_until(lambda: observer.states.snapshot(), 5.0, "state reaching the observer")  # it may watch

@@ -6,10 +6,10 @@ import time
 
 import pytest
 
-from tests.integration.bridge_rig import start_bridge_and_observer, write_fact_file
-from robot_bridge.primitives import Control, Primitive
 from policy.fact_schema import Otp
+from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import PROTOCOL_VERSION, EventKind, RefusalReason, new_command
+from tests.integration.bridge_rig import start_bridge_and_observer, write_fact_file
 
 pytestmark = pytest.mark.integration
 
@@ -48,8 +48,14 @@ def test_primitive_the_backend_cannot_do_is_refused_with_a_reason(rig):
 
 def test_expired_command_is_refused_and_says_why(rig):
     _, observer = rig
-    stale = new_command(Control.RESUME, sender=observer.client.server_id, seq=10**18, command_id="stale-1",
-                        ttl_s=0.5, now=time.time() - 2.0)
+    stale = new_command(
+        Control.RESUME,
+        sender=observer.client.server_id,
+        seq=10**18,
+        command_id="stale-1",
+        ttl_s=0.5,
+        now=time.time() - 2.0,
+    )
     ack = observer.client.publish_and_wait(stale, timeout=2.0)
     assert ack is not None and not ack.accepted and ack.reason is RefusalReason.EXPIRED
     assert "expired" in ack.detail
@@ -71,7 +77,9 @@ def test_robot_info_announces_version_backend_and_capabilities(rig):
     _, observer = rig
     info = observer.client.query_info(timeout=2.0)
     assert info is not None
-    assert info.protocol_version == PROTOCOL_VERSION and info.backend == "replay" and info.robot_id == "fetch1"
+    assert (
+        info.protocol_version == PROTOCOL_VERSION and info.backend == "replay" and info.robot_id == "fetch1"
+    )
     assert Control.ESTOP in info.controls and info.pose_rate_hz == 30
 
 
@@ -101,8 +109,9 @@ def test_primitive_round_trip_on_the_sim_robot():
         assert ack is not None and ack.accepted
         started = observer.events.wait_for(lambda e: e.kind is EventKind.STARTED, 2.0, "a STARTED event")
         assert started.command_id == ack.command_id and started.primitive is Primitive.APPROACH
-        state = observer.states.wait_for(lambda s: s.primitive is Primitive.APPROACH and s.base_linear != 0, 3.0,
-                                         "the robot driving")
+        state = observer.states.wait_for(
+            lambda s: s.primitive is Primitive.APPROACH and s.base_linear != 0, 3.0, "the robot driving"
+        )
         assert state.otp is Otp.LEFT and state.handover_goal[1] == 0.35
     finally:
         observer.close()

@@ -18,10 +18,28 @@ def test_a_second_bridge_for_the_same_robot_id_exits_and_the_first_keeps_serving
     first, observer = start_bridge_and_observer("fetch1", "replay", "--file", str(fact))
     try:
         second = subprocess.run(
-            [sys.executable, "-m", "server.cli", "bridge", "--backend", "replay", "--file", str(fact),
-             "--robot", "fetch1", "--connect", first.endpoint, "--listen", endpoint(free_port()),
-             "--log-level", "ERROR"],
-            cwd=REPO, capture_output=True, text=True, timeout=30,
+            [
+                sys.executable,
+                "-m",
+                "server.cli",
+                "bridge",
+                "--backend",
+                "replay",
+                "--file",
+                str(fact),
+                "--robot",
+                "fetch1",
+                "--connect",
+                first.endpoint,
+                "--listen",
+                endpoint(free_port()),
+                "--log-level",
+                "ERROR",
+            ],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=30,
         )
         assert second.returncode != 0
         assert "robot id 'fetch1' is already served by another bridge" in second.stderr

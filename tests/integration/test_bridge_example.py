@@ -16,9 +16,20 @@ def test_the_client_example_drives_a_simulated_robot():
     bridge = BridgeProcess("fetch1", "sim")
     try:
         result = subprocess.run(
-            [sys.executable, "examples/robot_link_client.py", "--connect", bridge.endpoint, "--listen",
-             endpoint(free_port()), "--robot", "fetch1"],
-            cwd=REPO, capture_output=True, text=True, timeout=60,
+            [
+                sys.executable,
+                "examples/robot_link_client.py",
+                "--connect",
+                bridge.endpoint,
+                "--listen",
+                endpoint(free_port()),
+                "--robot",
+                "fetch1",
+            ],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
     finally:
         bridge.stop()

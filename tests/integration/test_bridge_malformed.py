@@ -7,9 +7,9 @@ import json
 import pytest
 import zenoh
 
-from tests.integration.bridge_rig import start_bridge_and_observer, wait_until, write_fact_file
 from robot_bridge.primitives import Control
 from robot_bridge.protocol import command_key, heartbeat_key
+from tests.integration.bridge_rig import start_bridge_and_observer, wait_until, write_fact_file
 
 pytestmark = pytest.mark.integration
 
@@ -19,8 +19,17 @@ GARBAGE = [
     b"{not json",
     b'{"type": "primitive"}',
     b'{"type": "teleport", "x": 1}',
-    json.dumps({"type": "control", "command_id": "x", "sender": "s", "seq": -1, "issued_at": 0,
-                "expires_at": 0, "control": "HOLD"}).encode(),
+    json.dumps(
+        {
+            "type": "control",
+            "command_id": "x",
+            "sender": "s",
+            "seq": -1,
+            "issued_at": 0,
+            "expires_at": 0,
+            "control": "HOLD",
+        }
+    ).encode(),
     json.dumps({"type": "robot_state", "robot_id": "fetch1"}).encode(),
     b"[" * 5000,  # deeply nested
     b"x" * 100_000,  # oversized
@@ -29,13 +38,17 @@ GARBAGE = [
 
 
 def test_ten_thousand_malformed_payloads_leave_the_bridge_running_and_counted(tmp_path):
-    bridge, observer = start_bridge_and_observer("fetch1", "replay", "--file",
-                                                 str(write_fact_file(tmp_path / "p2.csv")))
+    bridge, observer = start_bridge_and_observer(
+        "fetch1", "replay", "--file", str(write_fact_file(tmp_path / "p2.csv"))
+    )
     try:
         robot = observer.client.robot_id
-        cmd_pub = observer.session.declare_publisher(command_key(robot), congestion_control=zenoh.CongestionControl.BLOCK)
-        hb_pub = observer.session.declare_publisher(heartbeat_key(robot),
-                                                    congestion_control=zenoh.CongestionControl.BLOCK)
+        cmd_pub = observer.session.declare_publisher(
+            command_key(robot), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        hb_pub = observer.session.declare_publisher(
+            heartbeat_key(robot), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         total = 10_000
         for i in range(total):
             (cmd_pub if i % 2 == 0 else hb_pub).put(GARBAGE[i % len(GARBAGE)])

@@ -48,12 +48,22 @@ def test_replay_of_a_synthesised_file_reproduces_it_row_for_row(tmp_path):
     # every recorded row arrived once, in order
     assert [s.t for s in states] == session.time.tolist()
     assert [s.seq for s in states] == sorted(s.seq for s in states)
-    expected = [(int(session.episode[i]), session.category("status", i), session.category("arm status", i),
-                 session.category("base status", i), session.category("handover status", i))
-                for i in range(len(session))]
+    expected = [
+        (
+            int(session.episode[i]),
+            session.category("status", i),
+            session.category("arm status", i),
+            session.category("base status", i),
+            session.category("handover status", i),
+        )
+        for i in range(len(session))
+    ]
     assert [(s.episode, s.status, s.arm_status, s.base_status, s.otp) for s in states] == expected
     for row, state in enumerate(states):  # float64 values survive the wire exactly
-        assert state.base_x == session.values("base (x)")[row] and state.base_theta == session.values("base (theta)")[row]
+        assert (
+            state.base_x == session.values("base (x)")[row]
+            and state.base_theta == session.values("base (theta)")[row]
+        )
         assert state.gripper == tuple(session.values(name)[row] for name in GRIPPER)
     assert [f.t for f in poses] == session.time.tolist()
     for row, frame in enumerate(poses):

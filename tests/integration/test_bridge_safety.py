@@ -27,15 +27,31 @@ def moving_sim_robot(request):
     extra = getattr(request, "param", ())
     bridge, observer = start_bridge_and_observer("fetch1", "sim", "--rate", "30", "--seed", "3", *extra)
     stub = subprocess.Popen(
-        [sys.executable, "-m", "tests.integration.bridge_server_stub", bridge.endpoint, "fetch1", "APPROACH", "LEFT"],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        [
+            sys.executable,
+            "-m",
+            "tests.integration.bridge_server_stub",
+            bridge.endpoint,
+            "fetch1",
+            "APPROACH",
+            "LEFT",
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
     )
     try:
         line = stub.stdout.readline().strip()  # blocks until the stub reports (or dies)
-        assert line == "MOVING", f"server stub said {line!r}: {stub.stdout.read() if stub.poll() is not None else ''}"
+        assert line == "MOVING", (
+            f"server stub said {line!r}: {stub.stdout.read() if stub.poll() is not None else ''}"
+        )
         observer.states.wait_for(
-            lambda s: s.primitive is Primitive.APPROACH and not s.held and s.base_linear != 0 and s.controllers == 1,
-            STARTUP_TIMEOUT_S, "the robot driving toward the participant",
+            lambda s: (
+                s.primitive is Primitive.APPROACH and not s.held and s.base_linear != 0 and s.controllers == 1
+            ),
+            STARTUP_TIMEOUT_S,
+            "the robot driving toward the participant",
         )
         yield observer, stub
     finally:
@@ -48,7 +64,8 @@ def moving_sim_robot(request):
 
 def _held_event(observer, reason: HoldReason, after: float):
     return observer.events.wait_for(
-        lambda e: e.kind is EventKind.HELD and e.hold_reason is reason and e.stamp >= after, 3.0,
+        lambda e: e.kind is EventKind.HELD and e.hold_reason is reason and e.stamp >= after,
+        3.0,
         f"a HELD ({reason.value}) event",
     )
 
@@ -73,8 +90,11 @@ def test_killing_the_server_process_holds_the_robot_within_half_a_second(moving_
     wait_until(lambda: observer.states.snapshot()[-1].controllers == 1, 3.0, "the new controller seen")
     ack = observer.client.send_and_wait(Control.RESUME, timeout=2.0)
     assert ack is not None and ack.accepted
-    observer.states.wait_for(lambda s: s.stamp > ack.received_at and not s.held and s.base_x != held.base_x,
-                             3.0, "the robot moving again")
+    observer.states.wait_for(
+        lambda s: s.stamp > ack.received_at and not s.held and s.base_x != held.base_x,
+        3.0,
+        "the robot moving again",
+    )
 
 
 def test_a_hung_server_whose_heartbeats_stop_makes_the_robot_hold_within_half_a_second(moving_sim_robot):
@@ -94,8 +114,11 @@ def test_heartbeats_from_the_callers_loop_keep_the_robot_moving_and_stopping_the
     try:
         client = observer.client
         client.attach(heartbeat_period_s=None)
-        wait_until(lambda: (observer.states.snapshot() or [None])[-1] and observer.states.snapshot()[-1].controllers,
-                   3.0, "the controller token seen")
+        wait_until(
+            lambda: (observer.states.snapshot() or [None])[-1] and observer.states.snapshot()[-1].controllers,
+            3.0,
+            "the controller token seen",
+        )
         ack = client.send_and_wait(Primitive.APPROACH, timeout=2.0)
         assert ack is not None and ack.accepted
         until = time.monotonic() + 1.0

@@ -29,13 +29,20 @@ def test_put_model_mid_session_changes_the_version_on_later_predictions(tmp_path
     try:
         server.wait_robot("swap1")
         ws = WsClient(server)
-        r = server.post("/api/sessions", {"participant_code": "P-swap", "condition": "assist", "robot_id": "swap1"})
+        r = server.post(
+            "/api/sessions", {"participant_code": "P-swap", "condition": "assist", "robot_id": "swap1"}
+        )
         assert r.status_code == 201, r.text
         sid = r.json()["id"]
         old = server.robot("swap1")["model_version"]
 
         def versions() -> list[str]:  # the model version of every prediction row of the session, in order
-            return [v for (v,) in _rows(server, "SELECT model_version FROM predictions WHERE session_id = ? ORDER BY id", [sid])]
+            return [
+                v
+                for (v,) in _rows(
+                    server, "SELECT model_version FROM predictions WHERE session_id = ? ORDER BY id", [sid]
+                )
+            ]
 
         wait_until(lambda: len(versions()) >= 10, 15, "predictions with the shipped model", poll=0.05)
 
@@ -45,13 +52,28 @@ def test_put_model_mid_session_changes_the_version_on_later_predictions(tmp_path
         assert r.json()["model_version"] == new.version
         ws.wait(lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == "swap1" and m["robot"]["model_version"] == new.version,
                 what="the robot message with the new version")  # fmt: skip
-        wait_until(lambda: versions().count(new.version) >= 10, 15, "predictions with the new model", poll=0.05)
+        wait_until(
+            lambda: versions().count(new.version) >= 10, 15, "predictions with the new model", poll=0.05
+        )
 
         recorded = versions()
         first_new = recorded.index(new.version)
-        assert first_new >= 10 and set(recorded[:first_new]) == {old} and set(recorded[first_new:]) == {new.version}
-        (details,) = [json.loads(d) for (d,) in _rows(server, "SELECT details FROM events WHERE kind = 'model_swap' AND session_id = ?", [sid])]
-        assert (details["old_version"], details["new_version"], details["robot_id"]) == (old, new.version, "swap1")
+        assert (
+            first_new >= 10
+            and set(recorded[:first_new]) == {old}
+            and set(recorded[first_new:]) == {new.version}
+        )
+        (details,) = [
+            json.loads(d)
+            for (d,) in _rows(
+                server, "SELECT details FROM events WHERE kind = 'model_swap' AND session_id = ?", [sid]
+            )
+        ]
+        assert (details["old_version"], details["new_version"], details["robot_id"]) == (
+            old,
+            new.version,
+            "swap1",
+        )
         models = {m["version"]: m for m in server.get("/api/models").json()}
         assert models[new.version]["robots"] == ["swap1"] and models[old]["robots"] == []
     finally:

@@ -25,7 +25,9 @@ def start_demo(db) -> tuple[subprocess.Popen, list[str]]:
         cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
     lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(raw.decode(errors="replace")) for raw in proc.stdout], daemon=True).start()
+    threading.Thread(
+        target=lambda: [lines.append(raw.decode(errors="replace")) for raw in proc.stdout], daemon=True
+    ).start()
     return proc, lines
 
 
@@ -33,19 +35,25 @@ def test_demo_prints_urls_runs_a_sim_robot_and_stops_on_ctrl_c(tmp_path):
     proc, lines = start_demo(tmp_path / "demo.db")
     try:
         text = lambda: "".join(lines)  # noqa: E731
-        wait_until(lambda: "bridge pid" in text() or proc.poll() is not None, 60, "the demo's URLs", poll=0.05)
+        wait_until(
+            lambda: "bridge pid" in text() or proc.poll() is not None, 60, "the demo's URLs", poll=0.05
+        )
         operator = re.search(r"operator:\s+(http://127\.0\.0\.1:\d+/\?token=(\S+))", text())
         observer = re.search(r"observer:\s+(http://127\.0\.0\.1:\d+/observer\.html\?token=(\S+))", text())
         assert operator and observer, text()
         bridge_pid = int(re.search(r"bridge pid (\d+)", text()).group(1))
         base = operator.group(1).split("/?")[0]
         with httpx.Client(base_url=base, timeout=10) as http:
-            wait_until(lambda: any(r["alive"] for r in http.get("/api/health").json()["robots"]), 30, "the sim robot")
+            wait_until(
+                lambda: any(r["alive"] for r in http.get("/api/health").json()["robots"]), 30, "the sim robot"
+            )
             me = http.get("/api/me", headers={"Authorization": f"Bearer {observer.group(2)}"})
             assert me.json() == {"role": "observer"}
         proc.send_signal(signal.SIGINT)
         assert proc.wait(20) == 0, text()
-        wait_until(lambda: not os.path.exists(f"/proc/{bridge_pid}") or _zombie(bridge_pid), 10, "the bridge to exit")
+        wait_until(
+            lambda: not os.path.exists(f"/proc/{bridge_pid}") or _zombie(bridge_pid), 10, "the bridge to exit"
+        )
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -63,7 +71,12 @@ def _zombie(pid: int) -> bool:
 def test_the_sim_bridge_does_not_outlive_a_killed_demo(tmp_path):
     proc, lines = start_demo(tmp_path / "d.db")
     try:
-        wait_until(lambda: "bridge pid" in "".join(lines) or proc.poll() is not None, 60, "the demo's bridge", poll=0.05)
+        wait_until(
+            lambda: "bridge pid" in "".join(lines) or proc.poll() is not None,
+            60,
+            "the demo's bridge",
+            poll=0.05,
+        )
         bridge_pid = int(re.search(r"bridge pid (\d+)", "".join(lines)).group(1))
         proc.kill()
         proc.wait(10)

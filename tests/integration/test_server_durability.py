@@ -21,8 +21,12 @@ def test_kill_9_keeps_every_decision_and_command(tmp_path):
     bridge = SimBridge("durable1", server.zenoh_endpoint)
     try:
         server.wait_robot("durable1")
-        sid = server.post("/api/sessions", {"participant_code": "P99", "condition": "teleop", "robot_id": "durable1"}).json()["id"]
-        wait_until(lambda: server.get("/api/robots/durable1").json()["state"], 10, "robot state on the server")
+        sid = server.post(
+            "/api/sessions", {"participant_code": "P99", "condition": "teleop", "robot_id": "durable1"}
+        ).json()["id"]
+        wait_until(
+            lambda: server.get("/api/robots/durable1").json()["state"], 10, "robot state on the server"
+        )
         results = []
         for body in ({"primitive": "APPROACH", "otp": "LEFT"},):
             results.append(server.post("/api/robots/durable1/primitive", body).json())
@@ -43,7 +47,9 @@ def test_kill_9_keeps_every_decision_and_command(tmp_path):
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         commands = {row[0] for row in conn.execute("SELECT id FROM commands WHERE session_id = ?", [sid])}
         decisions = {row[0] for row in conn.execute("SELECT id FROM decisions WHERE session_id = ?", [sid])}
-        last_pose = conn.execute("SELECT max(received_at) FROM pose_frames WHERE session_id = ?", [sid]).fetchone()[0]
+        last_pose = conn.execute(
+            "SELECT max(received_at) FROM pose_frames WHERE session_id = ?", [sid]
+        ).fetchone()[0]
         frames = conn.execute("SELECT count(*) FROM frames WHERE session_id = ?", [sid]).fetchone()[0]
     assert {r["command_id"] for r in results} <= commands
     assert {r["decision_id"] for r in results} <= decisions

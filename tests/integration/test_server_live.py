@@ -47,7 +47,10 @@ def db_rows(server, sql, params=()):
 
 
 def session_for(server, robot_id: str, condition: str) -> int:
-    r = server.post("/api/sessions", {"participant_code": f"P-{robot_id}"[:32], "condition": condition, "robot_id": robot_id})
+    r = server.post(
+        "/api/sessions",
+        {"participant_code": f"P-{robot_id}"[:32], "condition": condition, "robot_id": robot_id},
+    )
     assert r.status_code == 201, r.text
     return r.json()["id"]
 
@@ -55,17 +58,30 @@ def session_for(server, robot_id: str, condition: str) -> int:
 def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "assist")
-    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="a START_EPISODE proposal")["proposal"]
+    proposal = ws.wait(
+        is_proposal(robot_id, "START_EPISODE", session_id=sid), what="a START_EPISODE proposal"
+    )["proposal"]
     assert proposal["primitive"] == "APPROACH" and proposal["probabilities"]["episode_start"]
     r = server.post(f"/api/proposals/{proposal['id']}/approve", {"otp": "LEFT"})
     assert r.status_code == 200, r.text
-    ws.wait(robot_state(robot_id, lambda s: s["primitive"] == "APPROACH" and s["otp"] == "LEFT"), what="the robot approaching")
+    ws.wait(
+        robot_state(robot_id, lambda s: s["primitive"] == "APPROACH" and s["otp"] == "LEFT"),
+        what="the robot approaching",
+    )
     for point in ("START_TRANSFER", "TRANSFER_COMPLETE"):
-        p = ws.wait(is_proposal(robot_id, point, session_id=sid), timeout=15, what=f"a {point} proposal")["proposal"]
+        p = ws.wait(is_proposal(robot_id, point, session_id=sid), timeout=15, what=f"a {point} proposal")[
+            "proposal"
+        ]
         assert server.post(f"/api/proposals/{p['id']}/approve").status_code == 200
     # RETRACT runs, the experimenter exchanges, and the robot is back: the next episode is proposed.
-    ws.wait(lambda m: is_proposal(robot_id, "START_EPISODE", session_id=sid)(m) and m["proposal"]["id"] != proposal["id"], timeout=20,
-            what="the next START_EPISODE proposal")
+    ws.wait(
+        lambda m: (
+            is_proposal(robot_id, "START_EPISODE", session_id=sid)(m)
+            and m["proposal"]["id"] != proposal["id"]
+        ),
+        timeout=20,
+        what="the next START_EPISODE proposal",
+    )
     decisions = db_rows(server, "SELECT action, proposed_primitive, executed_primitive, executed_otp FROM decisions"
                                 " WHERE session_id = ? ORDER BY id", [sid])  # fmt: skip
     # The OTP is re-estimated at the participant (the constant policy says MIDDLE).
@@ -82,9 +98,13 @@ def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server,
 def test_auto_mode_executes_after_the_grace_period_and_veto_holds_it(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "auto")
-    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="an auto proposal")["proposal"]
+    proposal = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="an auto proposal")[
+        "proposal"
+    ]
     assert proposal["execute_at"] == pytest.approx(proposal["created_at"] + 0.3, abs=0.01)
-    ws.wait(robot_state(robot_id, lambda s: s["primitive"] == "APPROACH" and not s["held"]), what="auto execution")
+    ws.wait(
+        robot_state(robot_id, lambda s: s["primitive"] == "APPROACH" and not s["held"]), what="auto execution"
+    )
     assert server.post(f"/api/robots/{robot_id}/veto").status_code == 200
     ws.wait(robot_state(robot_id, lambda s: s["held"]), what="the primitive held after the veto")
     assert ("vetoed",) in db_rows(server, "SELECT status FROM proposals WHERE id = ?", [proposal["id"]])
@@ -93,19 +113,40 @@ def test_auto_mode_executes_after_the_grace_period_and_veto_holds_it(server, rob
 def test_teleop_manual_primitives_wizard_of_oz(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "teleop")
-    ws.wait(lambda m: m["type"] == "prediction" and m["prediction"]["robot_id"] == robot_id, what="predictions as hints")
+    ws.wait(
+        lambda m: m["type"] == "prediction" and m["prediction"]["robot_id"] == robot_id,
+        what="predictions as hints",
+    )
     r = server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "APPROACH", "otp": "RIGHT"})
     assert r.status_code == 200, r.text
-    ws.wait(lambda m: m["type"] == "command" and m["command"]["command_id"] == r.json()["command_id"] and m["command"]["acked"],
-            what="the robot accepting APPROACH")
-    ws.wait(robot_state(robot_id, lambda s: s["status"] in AT_PARTICIPANT and s["primitive"] is None), timeout=10,
-            what="the robot at the participant")
-    assert server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "REACH", "otp": "RIGHT"}).status_code == 200
-    ws.wait(robot_state(robot_id, lambda s: s["gripper"][1] < -0.3 and s["primitive"] is None), timeout=10,
-            what="the arm at the RIGHT OTP")
-    assert not [m for m in ws.messages.snapshot() if is_proposal(robot_id, session_id=sid)(m)]  # teleop: no proposals
-    assert db_rows(server, "SELECT action, executed_primitive FROM decisions WHERE session_id = ? ORDER BY id", [sid]) == [
-        ("manual", "APPROACH"), ("manual", "REACH")]
+    ws.wait(
+        lambda m: (
+            m["type"] == "command"
+            and m["command"]["command_id"] == r.json()["command_id"]
+            and m["command"]["acked"]
+        ),
+        what="the robot accepting APPROACH",
+    )
+    ws.wait(
+        robot_state(robot_id, lambda s: s["status"] in AT_PARTICIPANT and s["primitive"] is None),
+        timeout=10,
+        what="the robot at the participant",
+    )
+    assert (
+        server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "REACH", "otp": "RIGHT"}).status_code
+        == 200
+    )
+    ws.wait(
+        robot_state(robot_id, lambda s: s["gripper"][1] < -0.3 and s["primitive"] is None),
+        timeout=10,
+        what="the arm at the RIGHT OTP",
+    )
+    assert not [
+        m for m in ws.messages.snapshot() if is_proposal(robot_id, session_id=sid)(m)
+    ]  # teleop: no proposals
+    assert db_rows(
+        server, "SELECT action, executed_primitive FROM decisions WHERE session_id = ? ORDER BY id", [sid]
+    ) == [("manual", "APPROACH"), ("manual", "REACH")]
 
 
 def test_estop_is_confirmed_by_the_robot_fast_and_latches(server, robot, ws):
@@ -117,8 +158,13 @@ def test_estop_is_confirmed_by_the_robot_fast_and_latches(server, robot, ws):
     r = server.post(f"/api/robots/{robot_id}/estop", client="another-tab")  # any operator, no lease
     assert r.status_code == 200, r.text
     command_id = r.json()["command_id"]
-    ack = ws.wait(lambda m: m["type"] == "command" and m["command"]["command_id"] == command_id and m["command"]["acked"],
-                  timeout=3, what="the robot's e-stop acknowledgement")
+    ack = ws.wait(
+        lambda m: (
+            m["type"] == "command" and m["command"]["command_id"] == command_id and m["command"]["acked"]
+        ),
+        timeout=3,
+        what="the robot's e-stop acknowledgement",
+    )
     latency = ack["_received"] - start
     print(f"BENCH estop_api_to_ack_ms {latency * 1000:.1f} ms")
     assert latency < 0.5, f"e-stop took {latency:.3f} s from the API call to the robot's ack"
@@ -127,15 +173,23 @@ def test_estop_is_confirmed_by_the_robot_fast_and_latches(server, robot, ws):
     refused = server.post(f"/api/robots/{robot_id}/control", {"control": "RESUME"})
     assert refused.status_code == 409 and "e-stopped" in refused.json()["detail"]
     assert server.post(f"/api/robots/{robot_id}/estop/reset").status_code == 200
-    wait_until(lambda: not server.robot(robot_id)["estop"]["latched"], 3, "the latch cleared by the robot's RESET ack")
+    wait_until(
+        lambda: not server.robot(robot_id)["estop"]["latched"],
+        3,
+        "the latch cleared by the robot's RESET ack",
+    )
 
 
 def test_lease_take_over_is_explicit_and_recorded(server, robot):
     robot_id, _ = robot
-    assert server.post(f"/api/robots/{robot_id}/lease", {"take_over": False}, client="tab1").status_code == 200
+    assert (
+        server.post(f"/api/robots/{robot_id}/lease", {"take_over": False}, client="tab1").status_code == 200
+    )
     other = server.post(f"/api/robots/{robot_id}/control", {"control": "HOLD"}, client="tab2")
     assert other.status_code == 409 and "tab1" in other.json()["detail"]
-    assert server.post(f"/api/robots/{robot_id}/lease", {"take_over": False}, client="tab2").status_code == 409
+    assert (
+        server.post(f"/api/robots/{robot_id}/lease", {"take_over": False}, client="tab2").status_code == 409
+    )
     taken = server.post(f"/api/robots/{robot_id}/lease", {"take_over": True}, client="tab2")
     assert taken.json()["holder"] == "tab2" and taken.json()["previous_holder"] == "tab1"
     assert server.put(f"/api/robots/{robot_id}/mode", {"mode": "teleop"}, client="tab1").status_code == 409
@@ -148,8 +202,11 @@ def test_unanswered_assist_proposals_expire(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "assist")
     p = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="a proposal")["proposal"]
-    expired = ws.wait(lambda m: is_proposal(robot_id, status="expired")(m) and m["proposal"]["id"] == p["id"], timeout=5,
-                      what="the proposal expiring")
+    expired = ws.wait(
+        lambda m: is_proposal(robot_id, status="expired")(m) and m["proposal"]["id"] == p["id"],
+        timeout=5,
+        what="the proposal expiring",
+    )
     assert expired["proposal"]["resolved_at"] >= p["expires_at"]
     assert server.post(f"/api/proposals/{p['id']}/approve").status_code == 409
 
@@ -160,8 +217,11 @@ def test_robot_disappearing_mid_primitive(server, robot, ws):
     server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "APPROACH", "otp": "MIDDLE"})
     ws.wait(robot_state(robot_id, lambda s: s["primitive"] == "APPROACH"), what="the robot moving")
     bridge.kill()
-    ws.wait(lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == robot_id and not m["robot"]["alive"], timeout=5,
-            what="the robot reported lost")
+    ws.wait(
+        lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == robot_id and not m["robot"]["alive"],
+        timeout=5,
+        what="the robot reported lost",
+    )
     lost_at = time.time()
     r = server.post(f"/api/robots/{robot_id}/control", {"control": "RESUME"})
     assert r.status_code == 409 and "not alive" in r.json()["detail"]
@@ -187,7 +247,10 @@ def test_websocket_refuses_foreign_origins_and_bad_tokens(server):
     from websockets.exceptions import ConnectionClosed
     from websockets.sync.client import connect
 
-    for origin, token, code in (("http://evil.example", "op-secret-token", 4403), (server.base, "wrong", 4401)):
+    for origin, token, code in (
+        ("http://evil.example", "op-secret-token", 4403),
+        (server.base, "wrong", 4401),
+    ):
         with connect(f"ws://127.0.0.1:{server.port}/ws?token={token}", origin=origin, open_timeout=10) as ws:
             with pytest.raises(ConnectionClosed) as closed:
                 ws.recv(timeout=5)

@@ -41,9 +41,15 @@ def test_hot_swap_changes_the_version_recorded_on_predictions(rig, tmp_path):
     rig.feed(8, **AT_STORAGE)
     versions = [v for (v,) in _rows(rig, "SELECT model_version FROM predictions ORDER BY time_s, id")]
     swap_at = versions.index(second.version)
-    assert swap_at > 0 and set(versions[:swap_at]) == {first.version} and set(versions[swap_at:]) == {second.version}
+    assert (
+        swap_at > 0
+        and set(versions[:swap_at]) == {first.version}
+        and set(versions[swap_at:]) == {second.version}
+    )
     assert rig.live.model_version == second.version
-    (details,) = [json.loads(d) for (d,) in _rows(rig, "SELECT details FROM events WHERE kind = 'model_swap'")]
+    (details,) = [
+        json.loads(d) for (d,) in _rows(rig, "SELECT details FROM events WHERE kind = 'model_swap'")
+    ]
     assert details["old_version"] == first.version and details["new_version"] == second.version
 
 

@@ -9,7 +9,13 @@ from policy.decision_log import DecisionLog, EpisodeLabel, LoggedDecision
 from policy.fact_schema import Otp
 from policy.labels import GO, OTP_STEPS, POSITIVE_STEPS, WAIT, session_samples
 from policy.retrain import LabelRules, Source, build_labels, label_summary, session_labels, training_arrays
-from tests.policy.fake_sessions import EPISODE_ROWS, LEAD_IN_ROWS, TRANSFER_COMPLETE_OFFSET, TRANSFER_START_OFFSET, make_session
+from tests.policy.fake_sessions import (
+    EPISODE_ROWS,
+    LEAD_IN_ROWS,
+    TRANSFER_COMPLETE_OFFSET,
+    TRANSFER_START_OFFSET,
+    make_session,
+)
 
 OTPS = [Otp.MIDDLE, Otp.MIDDLE, Otp.LEFT]
 
@@ -97,7 +103,9 @@ def test_veto_removes_the_executed_positive_of_the_vetoed_primitive():
                           action="veto", decision_point="START_EPISODE", proposed_primitive="APPROACH", proposal_id="v")  # fmt: skip
     log.decisions.append(veto)
     labels = session_labels(log, 0, "episode_start")
-    before = labels.take(np.flatnonzero((labels.samples.row < start) & (labels.samples.row >= start - POSITIVE_STEPS)))
+    before = labels.take(
+        np.flatnonzero((labels.samples.row < start) & (labels.samples.row >= start - POSITIVE_STEPS))
+    )
     assert GO not in before.samples.label.tolist()
     assert Source.REJECTED in before.source.tolist()
 
@@ -107,7 +115,9 @@ def test_training_arrays_keep_every_correction_and_drop_bad_episodes():
     labels = build_labels([log], "episode_start")
     x, y = training_arrays([log], labels, "episode_start", np.random.default_rng(0))
     assert x.shape[1:] == (5, 100) and len(x) == len(y)
-    executed_go = int(np.sum((labels.source == Source.EXECUTED) & (labels.samples.label == GO) & (labels.weight > 0)))
+    executed_go = int(
+        np.sum((labels.source == Source.EXECUTED) & (labels.samples.label == GO) & (labels.weight > 0))
+    )
     # balanced executed set (2 x positives) + 2 copies of each of the 5 rejected rows
     assert len(y) == 2 * executed_go + 10
     assert int(np.sum(y == WAIT)) == executed_go + 10

@@ -67,7 +67,9 @@ def _recorded() -> DecisionLog:
     starts = np.sort(np.concatenate([keys.episode_start, keys.transfer_start]))
     for k, otp in zip(starts, shown):
         pose[k - 50 : k, OTP_FEATURE] = OTP_CODE[otp]
-    reject_t = float(s.time[keys.episode_start[1] - 20])  # the operator turned down a proposal during the early cue
+    reject_t = float(
+        s.time[keys.episode_start[1] - 20]
+    )  # the operator turned down a proposal during the early cue
     decisions = [LoggedDecision(time_s=reject_t + 0.5, proposal_time_s=reject_t, action="reject",
                                 decision_point="START_EPISODE", proposal_id="x")]  # fmt: skip
     return DecisionLog(s, decisions, participant="p3")

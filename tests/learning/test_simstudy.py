@@ -7,8 +7,8 @@ import pytest
 from policy.bundle import load_bundle
 from policy.personalise import PersonaliseConfig
 from robot_bridge.sim.study import StudyConfig, run_session, study_seed
-from robot_bridge.sim.synth import session_seed, simulate_session
 from robot_bridge.sim.study_report import study_markdown, summary_row
+from robot_bridge.sim.synth import session_seed, simulate_session
 from server.cli import main
 from tests.learning.bundles import eager_bundle
 
@@ -40,7 +40,9 @@ def test_policy_in_the_loop_records_its_version(untrained_bundle, condition):
 def test_online_personalisation_hot_swaps_the_runner(untrained_bundle):
     bundle = load_bundle(untrained_bundle)
     config = StudyConfig(condition="assist", minutes=8, personalise_every_min=3)
-    result = run_session(2, bundle, config, seed=4, personalise_config=PersonaliseConfig(max_seconds=2, max_epochs=2))
+    result = run_session(
+        2, bundle, config, seed=4, personalise_config=PersonaliseConfig(max_seconds=2, max_epochs=2)
+    )
     assert result.actions["hot_swaps"] >= 1
     assert result.versions[0] == bundle.version and len(set(result.versions)) == len(result.versions)
 
@@ -66,7 +68,8 @@ def test_study_participants_are_not_the_ones_synthesised_for_training():
     assert study.participant == truth["profile"]["code"] == "p01"  # same name, another person
     first_ready = truth["episodes"][0]["start"]["ready"]
     assert study.start_minus_ready_s and study.start_minus_ready_s[0] != pytest.approx(
-        truth["episodes"][0]["start"]["action"] - first_ready)
+        truth["episodes"][0]["start"]["action"] - first_ready
+    )
 
 
 def test_episode_start_timing_separates_false_alarms_from_anticipation(untrained_bundle):
@@ -75,7 +78,10 @@ def test_episode_start_timing_separates_false_alarms_from_anticipation(untrained
     assert len(result.start_minus_ready_s) == result.episodes >= 2
     assert all(lead < 0 for lead in result.start_minus_ready_s)
     assert result.started_while_crafting >= 1 and result.interrupted >= 1
-    assert result.interrupted <= sum(result.interruptions.values()) and result.interruptions["start_episode"] >= 1
+    assert (
+        result.interrupted <= sum(result.interruptions.values())
+        and result.interruptions["start_episode"] >= 1
+    )
     row = summary_row([result])
     assert row["start_minus_ready_median_s"] < -5 and row["started_while_crafting_pct"] > 0
 

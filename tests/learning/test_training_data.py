@@ -33,7 +33,9 @@ def _live_session(store, code: str, seed: int) -> tuple[int, object]:
         keys = key_times(session)
         t = session.time
 
-        def proposal(pid_: str, time_s: float, point: str, primitive: str, otp: str | None, status: str) -> None:
+        def proposal(
+            pid_: str, time_s: float, point: str, primitive: str, otp: str | None, status: str
+        ) -> None:
             store.db.execute(
                 "INSERT INTO proposals (id, session_id, created_at, time_s, decision_point, primitive, otp, mode, status)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?, 'assist', ?)", [f"{code}-{pid_}", sid, now, time_s, point, primitive, otp, status])  # fmt: skip
@@ -46,7 +48,9 @@ def _live_session(store, code: str, seed: int) -> tuple[int, object]:
                  cols.get("executed_otp"), json.dumps(cols.get("details", {}))])  # fmt: skip
 
         proposal("a", t[keys.episode_start[0]] - 0.4, "START_EPISODE", "APPROACH", "MIDDLE", "executed")
-        decision(t[keys.episode_start[0]], "approve", "a", executed_primitive="APPROACH", executed_otp="MIDDLE")
+        decision(
+            t[keys.episode_start[0]], "approve", "a", executed_primitive="APPROACH", executed_otp="MIDDLE"
+        )
         proposal("b", 3.0, "START_EPISODE", "APPROACH", "MIDDLE", "rejected")
         decision(3.6, "reject", "b")
         proposal("c", t[keys.transfer_start[1]] - 0.5, "START_TRANSFER", "REACH", "MIDDLE", "executed")
@@ -78,7 +82,9 @@ def test_decision_logs_join_proposals_and_the_newest_annotation(db):
     assert log.participant == "p1" and log.model_version == "hc-generic"
     by_action = {d.action: d for d in log.decisions}
     assert by_action["reject"].point == "START_EPISODE" and by_action["reject"].policy_time_s == 3.0
-    assert by_action["change_otp"].executed_otp == "LEFT" and by_action["change_otp"].point == "START_TRANSFER"
+    assert (
+        by_action["change_otp"].executed_otp == "LEFT" and by_action["change_otp"].point == "START_TRANSFER"
+    )
     assert by_action["manual"].proposal_id is None and by_action["manual"].point == "TRANSFER_COMPLETE"
     assert log.annotations[3].quality == "BAD" and log.annotations[3].errors == ("timing_late",)
     assert len(log.session) == len(make_session("x", len(OTPS), otps=OTPS))
@@ -90,7 +96,9 @@ def test_decision_logs_join_proposals_and_the_newest_annotation(db):
 @pytest.fixture
 def tiny_preset(monkeypatch):
     """Two epochs: the test is about provenance and labels, not accuracy (keeps the file fast on 2 shared cores)."""
-    monkeypatch.setitem(PRESETS, "fast", TrainPreset("fast", learning_rate=3e-3, batch_size=256, max_epochs=2, patience=1))
+    monkeypatch.setitem(
+        PRESETS, "fast", TrainPreset("fast", learning_rate=3e-3, batch_size=256, max_epochs=2, patience=1)
+    )
 
 
 def test_train_from_db_records_parent_sessions_and_label_sources(db, tmp_path, capsys, tiny_preset):
@@ -113,7 +121,21 @@ def test_train_from_db_records_parent_sessions_and_label_sources(db, tmp_path, c
     assert rows == [(bundle.version, None), (load_bundle(child).version, bundle.version)]
 
     # The new version can be shadow-evaluated on the same record, by version id.
-    assert main(["shadow", bundle.version, "--db", str(db), "--sessions", "p1", "--json", str(tmp_path / "s.json")]) == 0
+    assert (
+        main(
+            [
+                "shadow",
+                bundle.version,
+                "--db",
+                str(db),
+                "--sessions",
+                "p1",
+                "--json",
+                str(tmp_path / "s.json"),
+            ]
+        )
+        == 0
+    )
     report = json.loads((tmp_path / "s.json").read_text())
     assert report["decision_points"]["START_EPISODE"]["decisions"] == len(OTPS)
     assert report["decision_points"]["START_EPISODE"]["rejected_replayed"] == 1

@@ -66,8 +66,20 @@ def make_session(
         codes["handover status"][start - 50 : row] = otps[e].code
         if cues:
             _set(pose, slice(start - 50, start), "left_wrist", 1, 0.8)
-            _set(pose, slice(start + TRANSFER_START_OFFSET - 50, start + TRANSFER_START_OFFSET), "nose", 2, -0.6)
-            _set(pose, slice(start + TRANSFER_COMPLETE_OFFSET - 50, start + TRANSFER_COMPLETE_OFFSET), "right_wrist", 1, 0.8)
+            _set(
+                pose,
+                slice(start + TRANSFER_START_OFFSET - 50, start + TRANSFER_START_OFFSET),
+                "nose",
+                2,
+                -0.6,
+            )
+            _set(
+                pose,
+                slice(start + TRANSFER_COMPLETE_OFFSET - 50, start + TRANSFER_COMPLETE_OFFSET),
+                "right_wrist",
+                1,
+                0.8,
+            )
             lean = {Otp.LEFT: 0.5, Otp.MIDDLE: 0.0, Otp.RIGHT: -0.5}[otps[e]]
             pose[start - 50 : start + TRANSFER_START_OFFSET, 0::4] += lean
     return s

@@ -29,7 +29,12 @@ def _save(path, **kw):
 
 
 def test_round_trip_keeps_weights_manifest_and_predictions(tmp_path):
-    saved = _save(tmp_path / "b", parent_version="hc-parent", cv_metrics={"otp": 0.7}, command="handover-console train x")
+    saved = _save(
+        tmp_path / "b",
+        parent_version="hc-parent",
+        cv_metrics={"otp": 0.7},
+        command="handover-console train x",
+    )
     loaded = load_bundle(tmp_path / "b")
     assert loaded.version == saved.version and loaded.version.startswith("hc-")
     m = loaded.manifest
@@ -40,7 +45,9 @@ def test_round_trip_keeps_weights_manifest_and_predictions(tmp_path):
     assert m.classifiers["otp"].input_std == [2.0] * 100
     x = np.random.default_rng(0).normal(size=(3, 5, 100)).astype(np.float32)
     for name in CLASSIFIERS:
-        assert np.allclose(loaded.numpy_models[name].probabilities(x), saved.numpy_models[name].probabilities(x))
+        assert np.allclose(
+            loaded.numpy_models[name].probabilities(x), saved.numpy_models[name].probabilities(x)
+        )
         with torch.no_grad():
             via_torch = torch.softmax(loaded.torch_model(name)(torch.from_numpy(x)), -1).numpy()
         assert np.allclose(via_torch, loaded.numpy_models[name].probabilities(x), atol=1e-5)

@@ -25,7 +25,19 @@ def test_train_writes_a_bundle_the_runner_can_use(data_dir, tmp_path, capsys):
     cv_json = tmp_path / "cv.json"
     cv_json.write_text(json.dumps({"otp": {"participant": {"mean_accuracy": 0.9}}}))
     out = tmp_path / "model"
-    args = ["train", str(data_dir), "--out", str(out), "--seed", "3", "--quiet", "--threads", "1", "--cv-json", str(cv_json)]
+    args = [
+        "train",
+        str(data_dir),
+        "--out",
+        str(out),
+        "--seed",
+        "3",
+        "--quiet",
+        "--threads",
+        "1",
+        "--cv-json",
+        str(cv_json),
+    ]
     assert main(args) == 0
     bundle = load_bundle(out)
     assert bundle.version in capsys.readouterr().out
@@ -45,8 +57,26 @@ def test_train_writes_a_bundle_the_runner_can_use(data_dir, tmp_path, capsys):
 
 def test_cv_writes_json_and_markdown_in_the_papers_shape(data_dir, tmp_path, capsys):
     json_path, md_path = tmp_path / "cv.json", tmp_path / "cv.md"
-    args = ["cv", str(data_dir), "--by", "participant", "--classifier", "otp", "--classifier", "episode_start",
-            "--fold", "1", "--baseline", "--quiet", "--threads", "1", "--json", str(json_path), "--report", str(md_path)]
+    args = [
+        "cv",
+        str(data_dir),
+        "--by",
+        "participant",
+        "--classifier",
+        "otp",
+        "--classifier",
+        "episode_start",
+        "--fold",
+        "1",
+        "--baseline",
+        "--quiet",
+        "--threads",
+        "1",
+        "--json",
+        str(json_path),
+        "--report",
+        str(md_path),
+    ]
     assert main(args) == 0
     report = json.loads(json_path.read_text())
     assert report["preset"] == "fast" and len(report["data_fingerprint"]) == 32

@@ -98,15 +98,26 @@ def _with_cell(data: bytes, line: int, column: int, value: bytes) -> bytes:
         (lambda d: _with_cell(d, 5, 2, b"FLYING"), "line 5, column 'status': unknown status value 'FLYING'"),
         (lambda d: _with_cell(d, 7, 50, b"abc"), "line 7, column 'nose (z)': 'abc' is not a number"),
         (lambda d: _with_cell(d, 9, 0, b"one"), "line 9, column 'episode': episode 'one' is not an integer"),
-        (lambda d: _with_cell(d, 4, 7, b"UP"), "line 4, column 'handover status': unknown handover status value 'UP'"),
+        (
+            lambda d: _with_cell(d, 4, 7, b"UP"),
+            "line 4, column 'handover status': unknown handover status value 'UP'",
+        ),
         (lambda d: _with_cell(d, 12, 147, b"0.5,0.7"), "line 12: expected 148 fields, found 149"),
-        (lambda d: d.replace(b"base (theta)", b"base (phi)", 1), "line 1, column 'base (phi)': header field 14 is 'base (phi)'"),
-        (lambda d: d.split(b"\r\n", 1)[0].rsplit(b",", 3)[0] + b"\r\n", "header has 145 column names, expected 148"),
+        (
+            lambda d: d.replace(b"base (theta)", b"base (phi)", 1),
+            "line 1, column 'base (phi)': header field 14 is 'base (phi)'",
+        ),
+        (
+            lambda d: d.split(b"\r\n", 1)[0].rsplit(b",", 3)[0] + b"\r\n",
+            "header has 145 column names, expected 148",
+        ),
         (lambda d: b"", "no header line"),
     ],
     ids=["status", "keypoint", "episode", "otp", "columns", "header-name", "header-count", "empty"],
 )
-def test_files_that_are_not_fact_are_refused_with_file_line_and_column(tmp_path, fact_session, mutate, expected):
+def test_files_that_are_not_fact_are_refused_with_file_line_and_column(
+    tmp_path, fact_session, mutate, expected
+):
     path = tmp_path / "bad.csv"
     path.write_bytes(mutate(fact_csv_bytes(fact_session)))
     with pytest.raises(FactFormatError) as err:
@@ -147,7 +158,9 @@ def test_vectorised_float_text_matches_python_repr(values):
 @settings(max_examples=100, deadline=None)
 @given(
     st.lists(
-        st.one_of(st.integers(-(10**8), 10**8).map(float), st.floats(allow_nan=True, allow_infinity=True, width=64)),
+        st.one_of(
+            st.integers(-(10**8), 10**8).map(float), st.floats(allow_nan=True, allow_infinity=True, width=64)
+        ),
         min_size=1,
         max_size=80,
     )

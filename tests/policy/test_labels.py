@@ -22,7 +22,12 @@ from policy.labels import (
     session_samples,
     windows,
 )
-from tests.policy.fake_sessions import LEAD_IN_ROWS, TRANSFER_COMPLETE_OFFSET, TRANSFER_START_OFFSET, make_session
+from tests.policy.fake_sessions import (
+    LEAD_IN_ROWS,
+    TRANSFER_COMPLETE_OFFSET,
+    TRANSFER_START_OFFSET,
+    make_session,
+)
 
 
 def _session(status, base, arm) -> FactSession:
@@ -34,7 +39,7 @@ def _session(status, base, arm) -> FactSession:
 
 
 def test_key_times_on_a_hand_built_sequence():
-    P, H, O = Status.TO_PARTICIPANT, Status.PARTICIPANT_HANDOVER, Status.OPERATOR_HANDOVER
+    P, H, O = Status.TO_PARTICIPANT, Status.PARTICIPANT_HANDOVER, Status.OPERATOR_HANDOVER  # noqa: E741
     S, T = BaseStatus.STATIONARY, BaseStatus.TO_PARTICIPANT
     st, re, tu = ArmStatus.STATIONARY, ArmStatus.REACHING, ArmStatus.TUCKING
     # row:     0   1   2   3   4   5   6   7   8   9
@@ -97,7 +102,9 @@ def test_otp_samples_are_the_5_s_before_episode_and_transfer_starts_with_their_l
     s = make_session("p1", episodes=2, otps=[Otp.LEFT, Otp.RIGHT])
     samples = session_samples(s, 0, "otp")
     first = LEAD_IN_ROWS
-    expected = list(range(first - 50, first)) + list(range(first + TRANSFER_START_OFFSET - 50, first + TRANSFER_START_OFFSET))
+    expected = list(range(first - 50, first)) + list(
+        range(first + TRANSFER_START_OFFSET - 50, first + TRANSFER_START_OFFSET)
+    )
     assert samples.row[samples.episode == 0].tolist() == expected
     assert set(samples.label[samples.episode == 0].tolist()) == {LEFT}
     assert set(samples.label[samples.episode == 1].tolist()) == {RIGHT}

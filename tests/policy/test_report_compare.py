@@ -10,8 +10,16 @@ from policy.report_compare import CompareError, compare_markdown
 from server.cli import main
 
 
-def _report(preset: str, scheme: str, accuracies: dict[str, list[float]], folds=(0, 1, 2, 3, 4), **extra) -> dict:
-    report = {"preset": preset, "seed": 0, "otp_oversampling": True, "data_fingerprint": "abc", "seconds": {scheme: 100.0}}
+def _report(
+    preset: str, scheme: str, accuracies: dict[str, list[float]], folds=(0, 1, 2, 3, 4), **extra
+) -> dict:
+    report = {
+        "preset": preset,
+        "seed": 0,
+        "otp_oversampling": True,
+        "data_fingerprint": "abc",
+        "seconds": {scheme: 100.0},
+    }
     for classifier, values in accuracies.items():
         report[classifier] = {scheme: {
             "mean_accuracy": sum(values) / len(values), "fold_accuracies": values, "folds": list(folds),

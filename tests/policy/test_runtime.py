@@ -27,10 +27,14 @@ class ScriptedModel:
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory):
     classifiers = {
-        name: (HandoverCNN(len(classes_of(name))).weights(), np.zeros(100), np.ones(100)) for name in CLASSIFIERS
+        name: (HandoverCNN(len(classes_of(name))).weights(), np.zeros(100), np.ones(100))
+        for name in CLASSIFIERS
     }
     return save_bundle(
-        tmp_path_factory.mktemp("b") / "bundle", classifiers, preset={"name": "test"}, seed=0,
+        tmp_path_factory.mktemp("b") / "bundle",
+        classifiers,
+        preset={"name": "test"},
+        seed=0,
         training_data={"fingerprint": "x", "sessions": []},
     )
 
@@ -112,7 +116,9 @@ def test_thresholds_and_vote_window_change_at_run_time_and_are_recorded(bundle):
 
 
 def test_a_new_decision_point_starts_a_new_vote(bundle):
-    runner = _runner(bundle, {"episode_start": [[0.9, 0.1]] * 5, "transfer_start": [[0.1, 0.9]], "otp": [[0, 1, 0]] * 6})
+    runner = _runner(
+        bundle, {"episode_start": [[0.9, 0.1]] * 5, "transfer_start": [[0.1, 0.9]], "otp": [[0, 1, 0]] * 6}
+    )
     for i in range(5):
         runner.push(_frame(), 0.1 * i, "START_EPISODE")
     step = runner.push(_frame(), 0.5, "START_TRANSFER")
@@ -199,7 +205,14 @@ def test_flat_frames_and_enum_decision_points_are_accepted(bundle):
 def test_batched_policy_equals_one_runner_per_robot(bundle):
     rng = np.random.default_rng(0)
     robots = [f"fetch{i}" for i in range(6)]
-    points = ["START_EPISODE", "START_TRANSFER", "TRANSFER_COMPLETE", None, "START_EPISODE", "TRANSFER_COMPLETE"]
+    points = [
+        "START_EPISODE",
+        "START_TRANSFER",
+        "TRANSFER_COMPLETE",
+        None,
+        "START_EPISODE",
+        "TRANSFER_COMPLETE",
+    ]
     batched = BatchedPolicy(bundle)
     single = {r: PolicyRunner(bundle, r) for r in robots}
     for t in range(8):

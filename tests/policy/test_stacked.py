@@ -77,7 +77,10 @@ def test_early_stopping_is_per_fit_and_matches_train_classifier():
 
 
 def test_stacked_training_is_deterministic():
-    jobs = [StackJob(*_cue_data(50, 2, 1), num_classes=2, seed=3), StackJob(*_cue_data(40, 3, 2), num_classes=3, seed=4)]
+    jobs = [
+        StackJob(*_cue_data(50, 2, 1), num_classes=2, seed=3),
+        StackJob(*_cue_data(40, 3, 2), num_classes=3, seed=4),
+    ]
     preset = TrainPreset("p", 3e-3, 8, 2, 2)
     first, second = train_stacked(jobs, preset), train_stacked(jobs, preset)
     for a, b in zip(first, second):
@@ -138,12 +141,30 @@ def test_cv_command_trainer_flag_selects_the_trainer(tmp_path):
     reports = {}
     for trainer in ("stacked", "separate"):
         out = tmp_path / f"{trainer}.json"
-        args = ["cv", str(tmp_path), "--by", "both", "--classifier", "transfer_complete", "--fold", "1",
-                "--trainer", trainer, "--quiet", "--threads", "1", "--json", str(out)]
+        args = [
+            "cv",
+            str(tmp_path),
+            "--by",
+            "both",
+            "--classifier",
+            "transfer_complete",
+            "--fold",
+            "1",
+            "--trainer",
+            trainer,
+            "--quiet",
+            "--threads",
+            "1",
+            "--json",
+            str(out),
+        ]
         assert main(args) == 0
         reports[trainer] = json.loads(out.read_text())
     for scheme in ("episode", "participant"):
-        a, b = reports["stacked"]["transfer_complete"][scheme], reports["separate"]["transfer_complete"][scheme]
+        a, b = (
+            reports["stacked"]["transfer_complete"][scheme],
+            reports["separate"]["transfer_complete"][scheme],
+        )
         assert a["fold_epochs"] == b["fold_epochs"] and a["fold_test_sizes"] == b["fold_test_sizes"]
         assert 0.0 <= a["mean_accuracy"] <= 1.0
         assert a["mean_accuracy"] == pytest.approx(b["mean_accuracy"], abs=0.02)
@@ -156,13 +177,21 @@ def test_train_bundle_with_the_stacked_trainer_matches_fit_by_fit_training(tmp_p
     data = PolicyData.from_sessions(make_sessions(4, episodes=2))
     preset = TrainPreset("small-batch", learning_rate=3e-3, batch_size=8, max_epochs=1, patience=2)
     bundles = {
-        stacked: load_bundle(train_bundle(data, tmp_path / str(stacked), preset, progress=False, stacked=stacked).path)
+        stacked: load_bundle(
+            train_bundle(data, tmp_path / str(stacked), preset, progress=False, stacked=stacked).path
+        )
         for stacked in (True, False)
     }
-    assert bundles[True].weights.keys() == bundles[False].weights.keys() == set(bundles[True].manifest.classifiers)
+    assert (
+        bundles[True].weights.keys()
+        == bundles[False].weights.keys()
+        == set(bundles[True].manifest.classifiers)
+    )
     for classifier, entry in bundles[True].manifest.classifiers.items():
         assert entry.epochs == bundles[False].manifest.classifiers[classifier].epochs == 1
-        windows, _ = data.arrays(classifier, data.samples[classifier], np.random.default_rng(1), training=False)
+        windows, _ = data.arrays(
+            classifier, data.samples[classifier], np.random.default_rng(1), training=False
+        )
         stacked, alone = (bundles[s].numpy_models[classifier].probabilities(windows) for s in (True, False))
         # Looser than on random data: these hand-built sessions are nearly degenerate, so float
         # rounding grows during training (train_classifier with HandoverCNN.reference_forward
@@ -186,7 +215,9 @@ def test_partial_reports_keep_finished_fits_and_go_when_the_run_ends(trainer):
 
     def keep(results):
         snapshots.append({c: (list(s.folds), list(s.fold_accuracies)) for c, s in results[0].scores.items()})
-        json.dumps(report_json(results), allow_nan=False)  # a classifier with no finished fold is left out, not NaN
+        json.dumps(
+            report_json(results), allow_nan=False
+        )  # a classifier with no finished fold is left out, not NaN
 
     final = cross_validate(data, "participant", preset, classifiers=["transfer_start", "otp"], folds=[0, 3],
                            progress=False, threads=1, stacked=trainer == "stacked", on_partial=keep)  # fmt: skip
@@ -196,7 +227,9 @@ def test_partial_reports_keep_finished_fits_and_go_when_the_run_ends(trainer):
     for snap in snapshots:  # a partial figure is the final figure of that fit, listed in fold order
         for classifier, (folds, accuracies) in snap.items():
             assert folds == sorted(folds)
-            final_by_fold = dict(zip(final.scores[classifier].folds, final.scores[classifier].fold_accuracies))
+            final_by_fold = dict(
+                zip(final.scores[classifier].folds, final.scores[classifier].fold_accuracies)
+            )
             assert all(final_by_fold[f] == a for f, a in zip(folds, accuracies))
 
 
@@ -225,7 +258,10 @@ def test_cv_command_writes_partial_reports_beside_the_final_ones_and_removes_the
     assert main(args) == 0
     assert len(written) == 1
     partial_json, partial_md = written[0]
-    assert partial_json["partial"] == "1 of 2 fits done" and len(partial_json["transfer_complete"]["participant"]["folds"]) == 1
+    assert (
+        partial_json["partial"] == "1 of 2 fits done"
+        and len(partial_json["transfer_complete"]["participant"]["folds"]) == 1
+    )
     assert partial_md.startswith("**Partial report of an unfinished run: 1 of 2 fits done.**")
     assert sorted(p.name for p in out.parent.iterdir()) == ["cv.json", "cv.md"]
     assert "partial" not in json.loads(out.read_text())

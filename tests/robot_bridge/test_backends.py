@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from policy.fact_csv import read_fact_csv, write_fact_csv
+from policy.fact_csv import write_fact_csv
 from policy.fact_schema import Otp, Status
 from robot_bridge.backend import BackendRefusal, RobotBackend
 from robot_bridge.primitives import Control, Primitive
+from robot_bridge.protocol import RefusalReason, new_command
 from robot_bridge.replay_backend import ReplayBackend
 from robot_bridge.runtime import RobotRuntime
-from robot_bridge.protocol import RefusalReason, new_command
 from tests.conftest import make_fact_session
 
 
@@ -54,7 +54,9 @@ def test_replay_hold_pauses_and_stops_at_the_last_row(replay):
 
 def test_replay_refuses_primitives_as_unsupported(replay):
     runtime = RobotRuntime(replay, "r")
-    ack = runtime.handle_command(new_command(Primitive.APPROACH, sender="s", seq=1, command_id="c", otp=Otp.LEFT))
+    ack = runtime.handle_command(
+        new_command(Primitive.APPROACH, sender="s", seq=1, command_id="c", otp=Otp.LEFT)
+    )
     assert ack.reason is RefusalReason.UNSUPPORTED
     with pytest.raises(BackendRefusal):
         replay.reverse()
@@ -132,7 +134,9 @@ def test_replay_samples_hand_out_every_played_row_once(replay):
     replay.step(1.0)
     rows = [s.t for s, _ in replay.samples()]
     assert rows == [float(t) for t in replay.session.time[1:11]]
-    assert [s.t for s, _ in replay.samples()] == [float(replay.session.time[10])]  # nothing new: current again
+    assert [s.t for s, _ in replay.samples()] == [
+        float(replay.session.time[10])
+    ]  # nothing new: current again
     replay.step(0.25)
     states = replay.samples()
     assert [s.t for s, _ in states] == [float(t) for t in replay.session.time[11:13]]

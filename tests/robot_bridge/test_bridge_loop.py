@@ -24,7 +24,9 @@ def _free_endpoint() -> str:
 
 def test_a_backend_that_fails_every_step_is_logged_rarely_and_the_loop_keeps_publishing(caplog):
     backend = BrokenStepBackend()
-    bridge = Bridge(BridgeConfig(robot_id="r1", link=LinkConfig(listen=(_free_endpoint(),)), rate_hz=50), backend)
+    bridge = Bridge(
+        BridgeConfig(robot_id="r1", link=LinkConfig(listen=(_free_endpoint(),)), rate_hz=50), backend
+    )
     bridge.start()
     try:
         with caplog.at_level(logging.ERROR, logger="robot_bridge.bridge"):

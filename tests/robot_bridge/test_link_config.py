@@ -20,8 +20,10 @@ def test_defaults_are_peer_mode_without_multicast_and_with_explicit_endpoints():
 
 def test_config_file_is_loaded_and_endpoints_override_it(tmp_path):
     path = tmp_path / "z.json5"
-    path.write_text('{ mode: "client", connect: { endpoints: ["tcp/10.0.0.1:7447"] }, '
-                    'transport: { auth: { usrpwd: { user: "server", password: "pw" } } } }')
+    path.write_text(
+        '{ mode: "client", connect: { endpoints: ["tcp/10.0.0.1:7447"] }, '
+        'transport: { auth: { usrpwd: { user: "server", password: "pw" } } } }'
+    )
     config = build_zenoh_config(LinkConfig(connect=("tcp/127.0.0.1:9",), config_file=path))
     assert json.loads(config.get_json("connect/endpoints")) == ["tcp/127.0.0.1:9"]
     assert json.loads(config.get_json("transport/auth/usrpwd/user")) == "server"

@@ -30,8 +30,10 @@ SECTIONS = _sections()
 
 def test_protocol_module_lists_every_message_class():
     defined = {
-        name for name, obj in vars(p).items()
-        if inspect.isclass(obj) and obj.__module__ == p.__name__
+        name
+        for name, obj in vars(p).items()
+        if inspect.isclass(obj)
+        and obj.__module__ == p.__name__
         and (issubclass(obj, p._Message) and obj is not p._Message or obj is p.PoseFrame)
     }
     assert defined == {cls.__name__ for cls in p.MESSAGE_CLASSES}
@@ -42,7 +44,9 @@ def test_every_message_has_a_section(cls):
     assert cls.__name__ in SECTIONS, f"docs/PROTOCOL.md has no '### `{cls.__name__}`' section"
 
 
-@pytest.mark.parametrize("cls", [c for c in p.MESSAGE_CLASSES if issubclass(c, BaseModel)], ids=lambda c: c.__name__)
+@pytest.mark.parametrize(
+    "cls", [c for c in p.MESSAGE_CLASSES if issubclass(c, BaseModel)], ids=lambda c: c.__name__
+)
 def test_every_field_is_described_in_its_section(cls):
     section = SECTIONS.get(cls.__name__, "")
     missing = [name for name in cls.model_fields if f"`{name}`" not in section]
@@ -52,8 +56,11 @@ def test_every_field_is_described_in_its_section(cls):
 
 
 def test_every_key_function_is_in_the_key_table():
-    key_functions = [name for name, obj in vars(p).items() if callable(obj) and name.endswith("_key")
-                     and name != "robot_id_from_key"]
+    key_functions = [
+        name
+        for name, obj in vars(p).items()
+        if callable(obj) and name.endswith("_key") and name != "robot_id_from_key"
+    ]
     assert len(key_functions) >= 10
     missing = [name for name in key_functions if f"`{name}`" not in DOC]
     assert not missing, missing
@@ -84,5 +91,7 @@ def test_every_json_example_parses_as_the_message_of_its_section():
 
 def test_pose_layout_in_the_doc_matches_the_code():
     assert f"`{p.POSE_HEADER.format}`" in DOC
-    assert f"{p.POSE_FRAME_SIZES[1]} bytes (float32)" in DOC and f"{p.POSE_FRAME_SIZES[2]} bytes (float64" in DOC
+    assert (
+        f"{p.POSE_FRAME_SIZES[1]} bytes (float32)" in DOC and f"{p.POSE_FRAME_SIZES[2]} bytes (float64" in DOC
+    )
     assert f"is `{p.PROTOCOL_VERSION}`" in DOC

@@ -24,15 +24,35 @@ def test_random_bytes_never_escape_as_other_errors(payload):
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False) | st.text(max_size=20),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=4),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=4)
+    ),
     max_leaves=20,
 )
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.sampled_from(["primitive", "control", "heartbeat", "ack", "robot_state", "x"]),
-       st.dictionaries(st.sampled_from(["command_id", "sender", "seq", "issued_at", "expires_at", "primitive",
-                                        "control", "otp", "protocol_version", "extra"]), json_values, max_size=8))
+@given(
+    st.sampled_from(["primitive", "control", "heartbeat", "ack", "robot_state", "x"]),
+    st.dictionaries(
+        st.sampled_from(
+            [
+                "command_id",
+                "sender",
+                "seq",
+                "issued_at",
+                "expires_at",
+                "primitive",
+                "control",
+                "otp",
+                "protocol_version",
+                "extra",
+            ]
+        ),
+        json_values,
+        max_size=8,
+    ),
+)
 def test_json_with_a_plausible_type_but_random_fields_is_a_protocol_error_or_a_message(kind, fields):
     payload = json.dumps({"type": kind, **fields})
     try:

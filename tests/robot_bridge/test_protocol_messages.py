@@ -7,19 +7,35 @@ import struct
 
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-from robot_bridge.primitives import Control, Primitive
 from robot_bridge import protocol as p
+from robot_bridge.primitives import Control, Primitive
 
 
 def _state(**overrides) -> p.RobotState:
     fields = dict(
-        robot_id="fetch1", seq=3, stamp=1.7e9, t=12.3, episode=2, status=Status.TO_PARTICIPANT,
-        arm_status=ArmStatus.STATIONARY, base_status=BaseStatus.TO_PARTICIPANT, otp=Otp.LEFT,
-        base_linear=0.5, base_angular=0.0, arm_linear=0.0, base_x=-1.2, base_y=3.0, base_theta=-3.07,
-        gripper=(0.3, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0), handover_goal=(0.85, 0.35, 0.9, 0.0, 0.0, -0.2474, 0.9689),
-        primitive=Primitive.APPROACH, progress=0.4, held=False,
+        robot_id="fetch1",
+        seq=3,
+        stamp=1.7e9,
+        t=12.3,
+        episode=2,
+        status=Status.TO_PARTICIPANT,
+        arm_status=ArmStatus.STATIONARY,
+        base_status=BaseStatus.TO_PARTICIPANT,
+        otp=Otp.LEFT,
+        base_linear=0.5,
+        base_angular=0.0,
+        arm_linear=0.0,
+        base_x=-1.2,
+        base_y=3.0,
+        base_theta=-3.07,
+        gripper=(0.3, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0),
+        handover_goal=(0.85, 0.35, 0.9, 0.0, 0.0, -0.2474, 0.9689),
+        primitive=Primitive.APPROACH,
+        progress=0.4,
+        held=False,
     )
     return p.RobotState(**{**fields, **overrides})
 
@@ -31,13 +47,35 @@ SERVER_MESSAGES = [
 ]
 ROBOT_MESSAGES = [
     _state(),
-    p.CommandAck(robot_id="fetch1", command_id="c7", seq=7, accepted=False, reason=p.RefusalReason.EXPIRED,
-                 detail="expired 0.2 s ago", received_at=100.7),
-    p.ProgressEvent(robot_id="fetch1", kind=p.EventKind.HELD, primitive=Primitive.APPROACH, progress=0.5,
-                    hold_reason=p.HoldReason.SERVER_LOST, stamp=1.0, t=2.0),
-    p.RobotInfo(robot_id="fetch1", protocol_version=1, backend="sim", primitives=tuple(Primitive),
-                controls=tuple(Control), pose_rate_hz=30, pose_dtype="float64", heartbeat_timeout_s=0.3,
-                counters=p.BridgeCounters(malformed=2)),
+    p.CommandAck(
+        robot_id="fetch1",
+        command_id="c7",
+        seq=7,
+        accepted=False,
+        reason=p.RefusalReason.EXPIRED,
+        detail="expired 0.2 s ago",
+        received_at=100.7,
+    ),
+    p.ProgressEvent(
+        robot_id="fetch1",
+        kind=p.EventKind.HELD,
+        primitive=Primitive.APPROACH,
+        progress=0.5,
+        hold_reason=p.HoldReason.SERVER_LOST,
+        stamp=1.0,
+        t=2.0,
+    ),
+    p.RobotInfo(
+        robot_id="fetch1",
+        protocol_version=1,
+        backend="sim",
+        primitives=tuple(Primitive),
+        controls=tuple(Control),
+        pose_rate_hz=30,
+        pose_dtype="float64",
+        heartbeat_timeout_s=0.3,
+        counters=p.BridgeCounters(malformed=2),
+    ),
 ]
 
 
@@ -59,7 +97,7 @@ def test_enums_travel_as_their_fact_text():
 
 def test_messages_are_frozen_and_reject_unknown_fields():
     ack = ROBOT_MESSAGES[1]
-    with pytest.raises(Exception):
+    with pytest.raises(ValidationError):
         ack.accepted = True  # type: ignore[misc]
     payload = json.loads(ack.to_bytes())
     payload["surprise"] = 1
@@ -73,8 +111,11 @@ def test_messages_are_frozen_and_reject_unknown_fields():
         (b'{"type": "teleport"}', "type"),
         (b'{"type": "primitive", "command_id": "x"}', "sender"),
         (b"not json", "server message"),
-        (b'{"type": "primitive", "command_id": "x", "sender": "s", "seq": 1, "issued_at": 0, '
-         b'"expires_at": 1, "primitive": "DANCE"}', "primitive"),
+        (
+            b'{"type": "primitive", "command_id": "x", "sender": "s", "seq": 1, "issued_at": 0, '
+            b'"expires_at": 1, "primitive": "DANCE"}',
+            "primitive",
+        ),
         (b"\xff\xfe", "server message"),
     ],
 )
@@ -100,8 +141,17 @@ def test_otp_only_goes_with_a_primitive():
 
 
 def test_keys_are_under_one_prefix_and_reject_bad_ids():
-    keys = [p.pose_key("f1"), p.state_key("f1"), p.command_key("f1"), p.heartbeat_key("f1"), p.ack_key("f1"),
-            p.event_key("f1"), p.info_key("f1"), p.robot_alive_key("f1"), p.controller_alive_key("f1", "s1")]
+    keys = [
+        p.pose_key("f1"),
+        p.state_key("f1"),
+        p.command_key("f1"),
+        p.heartbeat_key("f1"),
+        p.ack_key("f1"),
+        p.event_key("f1"),
+        p.info_key("f1"),
+        p.robot_alive_key("f1"),
+        p.controller_alive_key("f1", "s1"),
+    ]
     assert len(set(keys)) == len(keys)
     assert all(k.startswith("handover/v1/robot/f1/") for k in keys)
     assert all(p.robot_id_from_key(k) == "f1" for k in keys)

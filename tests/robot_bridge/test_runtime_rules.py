@@ -35,8 +35,15 @@ def rig():
     seq = iter(range(1, 10_000))
 
     def command(action, otp=None, ttl=0.5, issued=None, sender="srv", seq_no=None):
-        return new_command(action, sender=sender, seq=next(seq) if seq_no is None else seq_no,
-                           command_id=f"c{clock.now}", otp=otp, ttl_s=ttl, now=clock.now if issued is None else issued)
+        return new_command(
+            action,
+            sender=sender,
+            seq=next(seq) if seq_no is None else seq_no,
+            command_id=f"c{clock.now}",
+            otp=otp,
+            ttl_s=ttl,
+            now=clock.now if issued is None else issued,
+        )
 
     return runtime, backend, clock, events, command
 
@@ -109,7 +116,9 @@ def test_silence_holds_a_moving_primitive_and_only_resume_moves_it(rig):
     runtime.handle_command(command(Primitive.APPROACH))
     for _ in range(5):  # heartbeats keep it moving
         clock.now += 0.1
-        runtime.handle_heartbeat(Heartbeat(sender="srv", seq=1, sent_at=clock.now, protocol_version=PROTOCOL_VERSION))
+        runtime.handle_heartbeat(
+            Heartbeat(sender="srv", seq=1, sent_at=clock.now, protocol_version=PROTOCOL_VERSION)
+        )
         runtime.tick(0.1)
     assert backend.state().moving
     clock.now += 0.35
@@ -117,7 +126,9 @@ def test_silence_holds_a_moving_primitive_and_only_resume_moves_it(rig):
     state = runtime.robot_state()
     assert state.held and state.hold_reason is HoldReason.HEARTBEAT_STALE
     assert events[-1].kind is EventKind.HELD and events[-1].hold_reason is HoldReason.HEARTBEAT_STALE
-    runtime.handle_heartbeat(Heartbeat(sender="srv", seq=2, sent_at=clock.now, protocol_version=PROTOCOL_VERSION))
+    runtime.handle_heartbeat(
+        Heartbeat(sender="srv", seq=2, sent_at=clock.now, protocol_version=PROTOCOL_VERSION)
+    )
     runtime.tick(0.1)
     assert runtime.robot_state().held  # contact alone does not resume
     assert runtime.handle_command(command(Control.RESUME)).accepted
@@ -128,7 +139,9 @@ def test_heartbeat_of_another_protocol_version_is_not_contact(rig):
     runtime, backend, clock, _, command = rig
     runtime.handle_command(command(Primitive.APPROACH))
     clock.now += 0.25
-    assert not runtime.handle_heartbeat(Heartbeat(sender="srv", seq=1, sent_at=clock.now, protocol_version=99))
+    assert not runtime.handle_heartbeat(
+        Heartbeat(sender="srv", seq=1, sent_at=clock.now, protocol_version=99)
+    )
     clock.now += 0.1
     runtime.tick(0.05)
     assert runtime.robot_state().held
@@ -160,7 +173,9 @@ def test_done_and_progress_events_follow_the_primitive(rig):
     runtime.handle_command(command(Primitive.REACH, Otp.MIDDLE))
     for _ in range(25):
         clock.now += 0.1
-        runtime.handle_heartbeat(Heartbeat(sender="srv", seq=1, sent_at=clock.now, protocol_version=PROTOCOL_VERSION))
+        runtime.handle_heartbeat(
+            Heartbeat(sender="srv", seq=1, sent_at=clock.now, protocol_version=PROTOCOL_VERSION)
+        )
         runtime.tick(0.1)
     kinds = [e.kind for e in events]
     assert kinds[0] is EventKind.STARTED and kinds[-1] is EventKind.DONE
@@ -182,5 +197,7 @@ def test_failing_event_publisher_does_not_break_commands():
         raise RuntimeError("network down")
 
     runtime = RobotRuntime(FakeBackend(), "r", emit_event=explode, clock=clock, monotonic=clock)
-    ack = runtime.handle_command(new_command(Primitive.APPROACH, sender="s", seq=1, command_id="c", now=clock.now))
+    ack = runtime.handle_command(
+        new_command(Primitive.APPROACH, sender="s", seq=1, command_id="c", now=clock.now)
+    )
     assert ack.accepted

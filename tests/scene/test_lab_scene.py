@@ -47,7 +47,9 @@ def test_thousand_updates_add_no_nodes_and_no_buffered_messages(scene: LabScene)
         pose[:, 3] = rng.uniform(0, 1, 25)
         scene.update_participant(pose)
         p = rng.dirichlet([1, 1, 1])
-        scene.update_otp(dict(zip(("LEFT", "MIDDLE", "RIGHT"), p)), ("LEFT", "MIDDLE", "RIGHT")[int(np.argmax(p))])
+        scene.update_otp(
+            dict(zip(("LEFT", "MIDDLE", "RIGHT"), p)), ("LEFT", "MIDDLE", "RIGHT")[int(np.argmax(p))]
+        )
         scene.flush()
     assert scene.node_count() == nodes
     # viser keeps only the newest update per node property for late-joining clients.
@@ -96,7 +98,9 @@ def test_participant_skeleton_faces_the_robot_with_confidence_colours(scene: Lab
     assert pts[KEYPOINT_INDEX["left_shoulder"], 1] > pts[KEYPOINT_INDEX["right_shoulder"], 1]
     assert pts[KEYPOINT_INDEX["nose"], 2] > pts[KEYPOINT_INDEX["left_shoulder"], 2]
     colours = np.asarray(scene._keypoints.colors)
-    assert colours[KEYPOINT_INDEX["right_wrist"], 0] > colours[KEYPOINT_INDEX["right_wrist"], 1]  # red: not seen
+    assert (
+        colours[KEYPOINT_INDEX["right_wrist"], 0] > colours[KEYPOINT_INDEX["right_wrist"], 1]
+    )  # red: not seen
     assert scene._bones.visible
 
 

@@ -21,7 +21,8 @@ JOINTS = (  # fetch_description's actuated joints this view drives, with simple 
 def tiny_fetch_urdf() -> str:
     links = {"base_link"} | {j[3] for j in JOINTS}
     link_xml = "".join(
-        f'<link name="{name}"><visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link>' for name in sorted(links)
+        f'<link name="{name}"><visual><geometry><box size="0.1 0.1 0.1"/></geometry></visual></link>'
+        for name in sorted(links)
     )
     joint_xml = "".join(
         f'<joint name="{n}" type="{t}"><parent link="{p}"/><child link="{c}"/><origin xyz="0.1 0 0.1"/>'
@@ -41,7 +42,9 @@ def test_a_urdf_fetch_is_loaded_and_follows_the_robot(tmp_path) -> None:
     try:
         assert scene.fetch_kind == "urdf"
         goal = (*OTP_GOALS["LEFT"][0], *OTP_GOALS["LEFT"][1])
-        scene.update_robot({"base_x": -1.85, "base_y": 3.2, "base_theta": -3.07, "gripper": goal, "handover_goal": goal})
+        scene.update_robot(
+            {"base_x": -1.85, "base_y": 3.2, "base_theta": -3.07, "gripper": goal, "handover_goal": goal}
+        )
         scene.flush()
         cfg = dict(zip(scene.fetch._names, scene.fetch._urdf._urdf.cfg))
         assert cfg["shoulder_pan_joint"] > 0.1  # LEFT lies to the robot's left

@@ -33,7 +33,9 @@ class FakeLink:
         self._seq = itertools.count(1)
 
     def make_command(self, action, otp=None):
-        return new_command(action, sender="test-server", seq=next(self._seq), command_id=uuid.uuid4().hex, otp=otp)
+        return new_command(
+            action, sender="test-server", seq=next(self._seq), command_id=uuid.uuid4().hex, otp=otp
+        )
 
     def publish(self, command) -> None:
         live = self.live
@@ -42,27 +44,64 @@ class FakeLink:
             import sqlite3
 
             with sqlite3.connect(self.db_path) as conn:
-                found = conn.execute("SELECT count(*) FROM commands WHERE id = ?", [command.command_id]).fetchone()[0]
+                found = conn.execute(
+                    "SELECT count(*) FROM commands WHERE id = ?", [command.command_id]
+                ).fetchone()[0]
             self.recorded_before_send.append(found == 1)
 
     def names(self) -> list[str]:
-        return [c.primitive.value if isinstance(c, PrimitiveCommand) else c.control.value for c, _, _ in self.sent]
+        return [
+            c.primitive.value if isinstance(c, PrimitiveCommand) else c.control.value for c, _, _ in self.sent
+        ]
 
     def ack(self, accepted: bool = True, index: int = -1) -> CommandAck:
         command = self.sent[index][0]
-        ack = CommandAck(robot_id="r1", command_id=command.command_id, seq=command.seq, accepted=accepted,
-                         received_at=time.time())
+        ack = CommandAck(
+            robot_id="r1",
+            command_id=command.command_id,
+            seq=command.seq,
+            accepted=accepted,
+            received_at=time.time(),
+        )
         self.live.on_ack(ack)
         return ack
 
 
-def state(seq: int = 1, *, status=Status.ROTATE_TO_PARTICIPANT, base=BaseStatus.STATIONARY, arm=ArmStatus.STATIONARY,
-          primitive: Primitive | None = None, progress: float = 0.0, held: bool = False, gripper=TUCKED,
-          estopped: bool = False, t: float = 0.0) -> RobotState:
+def state(
+    seq: int = 1,
+    *,
+    status=Status.ROTATE_TO_PARTICIPANT,
+    base=BaseStatus.STATIONARY,
+    arm=ArmStatus.STATIONARY,
+    primitive: Primitive | None = None,
+    progress: float = 0.0,
+    held: bool = False,
+    gripper=TUCKED,
+    estopped: bool = False,
+    t: float = 0.0,
+) -> RobotState:
     return RobotState(
-        robot_id="r1", seq=seq, stamp=time.time(), t=t, episode=0, status=status, arm_status=arm, base_status=base,
-        otp=Otp.MIDDLE, base_linear=0.0, base_angular=0.0, arm_linear=0.0, base_x=-2.0, base_y=0.0, base_theta=-3.07,
-        gripper=gripper, handover_goal=EXTENDED, primitive=primitive, progress=progress, held=held, estopped=estopped,
+        robot_id="r1",
+        seq=seq,
+        stamp=time.time(),
+        t=t,
+        episode=0,
+        status=status,
+        arm_status=arm,
+        base_status=base,
+        otp=Otp.MIDDLE,
+        base_linear=0.0,
+        base_angular=0.0,
+        arm_linear=0.0,
+        base_x=-2.0,
+        base_y=0.0,
+        base_theta=-3.07,
+        gripper=gripper,
+        handover_goal=EXTENDED,
+        primitive=primitive,
+        progress=progress,
+        held=held,
+        estopped=estopped,
     )
 
 
@@ -78,8 +117,16 @@ def pose(seq: int, t: float) -> PoseFrame:
 
 
 def make_settings(tmp_path, **overrides) -> Settings:
-    values = dict(database=tmp_path / "study.db", zenoh_enabled=False, scene_enabled=False, policy="constant",
-                  grace_period_s=0.2, proposal_expiry_s=0.3, reject_cooldown_s=0.0, telemetry_flush_s=0.05)
+    values = dict(
+        database=tmp_path / "study.db",
+        zenoh_enabled=False,
+        scene_enabled=False,
+        policy="constant",
+        grace_period_s=0.2,
+        proposal_expiry_s=0.3,
+        reject_cooldown_s=0.0,
+        telemetry_flush_s=0.05,
+    )
     values.update(overrides)
     return Settings(**values)
 
@@ -98,8 +145,14 @@ class Rig:
         self.recorder = Recorder(settings.database, settings.telemetry_flush_s).start()
         self.link = FakeLink()
         self.link.db_path = str(settings.database)
-        self.live = LiveSession("r1", settings=settings, recorder=self.recorder, hub=self.hub,
-                                policy=ConstantPolicy("r1"), link=self.link)
+        self.live = LiveSession(
+            "r1",
+            settings=settings,
+            recorder=self.recorder,
+            hub=self.hub,
+            policy=ConstantPolicy("r1"),
+            link=self.link,
+        )
         self.link.live = self.live
         self.live.on_alive(True)
         self.t = 0.0
@@ -107,7 +160,9 @@ class Rig:
         if session:
             setup = open_store(settings.database)
             with setup.conn:
-                sid, started = rec.start_live_session(setup, "r1", settings.default_mode.value, None, "constant-1")
+                sid, started = rec.start_live_session(
+                    setup, "r1", settings.default_mode.value, None, "constant-1"
+                )
             setup.close()
             self.live.bind_session(sid, started, None)
 
@@ -130,4 +185,14 @@ def run(coro):
     return asyncio.get_event_loop_policy().new_event_loop().run_until_complete(coro)
 
 
-__all__ = ["FakeLink", "Rig", "state", "pose", "make_settings", "AT_STORAGE", "AT_PARTICIPANT", "HOLDING_OUT", "Control"]
+__all__ = [
+    "FakeLink",
+    "Rig",
+    "state",
+    "pose",
+    "make_settings",
+    "AT_STORAGE",
+    "AT_PARTICIPANT",
+    "HOLDING_OUT",
+    "Control",
+]

@@ -32,7 +32,9 @@ def _fill(path: str) -> str:
 
 
 def state_changing_routes(spec: dict) -> list[tuple[str, str]]:
-    return [(method.upper(), path) for path, ops in spec["paths"].items() for method in ops if method != "get"]
+    return [
+        (method.upper(), path) for path, ops in spec["paths"].items() for method in ops if method != "get"
+    ]
 
 
 def test_every_state_changing_route_refuses_missing_and_wrong_role_tokens(server, http):
@@ -50,7 +52,10 @@ def test_every_state_changing_route_refuses_missing_and_wrong_role_tokens(server
             refused = http.request(method, url, json={}, headers=server.headers(role.value))
             assert refused.status_code == 403, (method, path, role, refused.text)
         for role in allowed:  # the right role gets past auth (to validation or the action itself)
-            assert http.request(method, url, json={}, headers=server.headers(role.value)).status_code not in (401, 403)
+            assert http.request(method, url, json={}, headers=server.headers(role.value)).status_code not in (
+                401,
+                403,
+            )
 
 
 def test_reads_need_a_token_but_any_role_and_health_none(server, http):

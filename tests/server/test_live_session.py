@@ -43,7 +43,9 @@ def test_assist_proposal_approved_with_another_otp_is_recorded_before_it_is_sent
     command = rig.link.sent[0][0]
     assert (command.primitive, command.otp) == (Primitive.APPROACH, Otp.LEFT)
     assert rig.link.recorded_before_send == [True]
-    decision = rows(rig, "SELECT action, proposed_otp, executed_primitive, executed_otp, proposal_id FROM decisions")
+    decision = rows(
+        rig, "SELECT action, proposed_otp, executed_primitive, executed_otp, proposal_id FROM decisions"
+    )
     assert decision == [("change_otp", "MIDDLE", "APPROACH", "LEFT", proposal.id)]
     assert rows(rig, "SELECT status FROM proposals") == [("approved",)]
     assert rows(rig, "SELECT decision_id IS NOT NULL, name, otp FROM commands") == [(1, "APPROACH", "LEFT")]
@@ -61,7 +63,13 @@ def test_proposals_follow_the_decision_points(rig):
 
 
 def test_no_proposal_while_a_primitive_runs_or_in_teleop(rig):
-    rig.feed(6, primitive=Primitive.APPROACH, progress=0.5, status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT)
+    rig.feed(
+        6,
+        primitive=Primitive.APPROACH,
+        progress=0.5,
+        status=Status.TO_PARTICIPANT,
+        base=BaseStatus.TO_PARTICIPANT,
+    )
     assert rig.live.proposal is None
     rig.live.mode = Mode.TELEOP
     rig.feed(6, **AT_STORAGE)
@@ -134,7 +142,13 @@ def test_veto_holds_a_running_primitive(rig):
         rig.live.tick()
         while not rig.link.sent:
             await asyncio.sleep(0.01)
-        rig.feed(2, primitive=Primitive.APPROACH, progress=0.2, status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT)
+        rig.feed(
+            2,
+            primitive=Primitive.APPROACH,
+            progress=0.2,
+            status=Status.TO_PARTICIPANT,
+            base=BaseStatus.TO_PARTICIPANT,
+        )
         await rig.live.veto("tab1")
 
     asyncio.run(scenario())
@@ -163,7 +177,10 @@ def test_estop_latches_until_the_robot_accepts_reset(rig):
     asyncio.run(scenario())
     assert rig.link.names() == ["ESTOP", "RESET", "APPROACH"]
     assert not any(latched for command, latched, _ in rig.link.sent if command.type == "primitive")
-    assert rows(rig, "SELECT kind FROM events WHERE kind LIKE 'estop%' ORDER BY id") == [("estop",), ("estop_reset",)]
+    assert rows(rig, "SELECT kind FROM events WHERE kind LIKE 'estop%' ORDER BY id") == [
+        ("estop",),
+        ("estop_reset",),
+    ]
 
 
 def test_lease_one_commander_and_explicit_take_over(rig):
@@ -191,7 +208,9 @@ def test_manual_primitive_while_proposing_is_a_recorded_correction(rig):
         return proposal
 
     proposal = asyncio.run(scenario())
-    assert rows(rig, "SELECT action, proposed_primitive, executed_primitive FROM decisions") == [("manual", "REACH", "RETRACT")]
+    assert rows(rig, "SELECT action, proposed_primitive, executed_primitive FROM decisions") == [
+        ("manual", "REACH", "RETRACT")
+    ]
     assert rows(rig, "SELECT status FROM proposals WHERE id = ?", [proposal.id]) == [("superseded",)]
 
 
@@ -211,10 +230,23 @@ def test_robot_lost_refuses_commands_and_drops_the_proposal(rig):
 def test_frames_and_episodes_follow_the_fact_rule(rig):
     live = rig.live
     start = live.session_started_at
-    phases = [dict(**AT_STORAGE)] * 5 + [dict(status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT,
-                                             primitive=Primitive.APPROACH, progress=0.5)] * 5
+    phases = [dict(**AT_STORAGE)] * 5 + [
+        dict(
+            status=Status.TO_PARTICIPANT,
+            base=BaseStatus.TO_PARTICIPANT,
+            primitive=Primitive.APPROACH,
+            progress=0.5,
+        )
+    ] * 5
     phases += [dict(**AT_PARTICIPANT)] * 5 + [dict(**AT_STORAGE)] * 3
-    phases += [dict(status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT, primitive=Primitive.APPROACH, progress=0.1)] * 2
+    phases += [
+        dict(
+            status=Status.TO_PARTICIPANT,
+            base=BaseStatus.TO_PARTICIPANT,
+            primitive=Primitive.APPROACH,
+            progress=0.1,
+        )
+    ] * 2
     for i, kwargs in enumerate(phases):
         rig.feed(1, **kwargs)
         live.tick(start + 0.1 * i + 0.001)
@@ -222,7 +254,9 @@ def test_frames_and_episodes_follow_the_fact_rule(rig):
     assert [f[0] for f in frames] == list(range(len(phases)))
     assert [f[1] for f in frames] == [0] * 18 + [1] * 2  # the second TO PARTICIPANT starts episode 1
     episodes = rows(rig, "SELECT number, start_time_s, end_time_s, length_s FROM episodes ORDER BY number")
-    assert episodes[0][0] == 0 and episodes[0][1] == pytest.approx(0.5) and episodes[0][3] == pytest.approx(1.8)
+    assert (
+        episodes[0][0] == 0 and episodes[0][1] == pytest.approx(0.5) and episodes[0][3] == pytest.approx(1.8)
+    )
     assert episodes[1][:2] == (1, pytest.approx(1.8)) and episodes[1][2] is None
 
 
@@ -247,10 +281,14 @@ def test_thresholds_change_live_and_are_recorded_with_each_prediction(rig):
         return view, err.value
 
     view, error = asyncio.run(scenario())
-    assert view.thresholds["episode_start"] == [0.95, 0.05] and view.vote_window_s == 0.3 and error.status == 422
+    assert (
+        view.thresholds["episode_start"] == [0.95, 0.05] and view.vote_window_s == 0.3 and error.status == 422
+    )
     rig.feed(6, **AT_STORAGE)  # go 0.9 no longer beats 0.95: no proposal
     assert rig.live.proposal is None
-    assert rows(rig, "SELECT DISTINCT thresholds FROM predictions WHERE classifier = 'episode_start'") == [("[0.95,0.05]",)]
+    assert rows(rig, "SELECT DISTINCT thresholds FROM predictions WHERE classifier = 'episode_start'") == [
+        ("[0.95,0.05]",)
+    ]
     assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'policy'") == [(1,)]
 
 
@@ -276,7 +314,9 @@ def test_concurrent_actions_while_a_command_is_being_written(rig):
         rig.live.mode = Mode.ASSIST
         rig.feed(6, **AT_STORAGE)
         q = rig.live.proposal
-        both = await asyncio.gather(rig.live.approve("tab1", q.id), rig.live.approve("tab1", q.id), return_exceptions=True)
+        both = await asyncio.gather(
+            rig.live.approve("tab1", q.id), rig.live.approve("tab1", q.id), return_exceptions=True
+        )
         assert sum(isinstance(r, ActionError) for r in both) == 1 and rig.link.names()[-1] == "APPROACH"
         rig.live.running_command = rig.live.proposal = None
         rig.live.mode = Mode.AUTO

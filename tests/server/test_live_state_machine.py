@@ -51,9 +51,13 @@ class LiveSessionMachine(RuleBasedStateMachine):
         self.recorder = Recorder(":memory:", 0.05).start()
         hub = Hub()
         self.link = RequesterLink()
-        self.live = LiveSession("r1", settings=s, recorder=self.recorder, hub=hub, policy=ConstantPolicy("r1"), link=self.link)
+        self.live = LiveSession(
+            "r1", settings=s, recorder=self.recorder, hub=hub, policy=ConstantPolicy("r1"), link=self.link
+        )
         self.link.live = self.live
-        sid, started = self._run(self.recorder.durable(lambda st_: rec.start_live_session(st_, "r1", "assist", None, "c")))
+        sid, started = self._run(
+            self.recorder.durable(lambda st_: rec.start_live_session(st_, "r1", "assist", None, "c"))
+        )
         self.live.bind_session(sid, started)
         self.live.on_alive(True)
         self.seq, self.t = 0, 0.0
@@ -76,7 +80,9 @@ class LiveSessionMachine(RuleBasedStateMachine):
     def robot_at(self, place, steps):
         for _ in range(steps):
             self.seq += 1
-            self.live.on_state(state(self.seq, t=self.t, estopped=self.live.estop.robot_confirmed, **PLACES[place]))
+            self.live.on_state(
+                state(self.seq, t=self.t, estopped=self.live.estop.robot_confirmed, **PLACES[place])
+            )
             self.live.on_pose(pose(self.seq, self.t))
             self.t += 0.1
 
@@ -92,7 +98,9 @@ class LiveSessionMachine(RuleBasedStateMachine):
     @rule(later=st.floats(0.0, 1.0))
     def time_passes(self, later):
         self.live.tick(time.time() + later)
-        self._run(asyncio.sleep(0))  # an auto execution starts and waits on its write: later rules interleave with it
+        self._run(
+            asyncio.sleep(0)
+        )  # an auto execution starts and waits on its write: later rules interleave with it
 
     # ------------------------------------------------------------ operators
 
@@ -154,7 +162,9 @@ class LiveSessionMachine(RuleBasedStateMachine):
             if requester is None:
                 assert mode == Mode.AUTO, f"{command} sent by nobody outside auto mode"
             else:
-                assert holder == requester, f"{command} requested by {requester} while {holder} held the lease"
+                assert holder == requester, (
+                    f"{command} requested by {requester} while {holder} held the lease"
+                )
 
     @invariant()
     def no_waiting_proposal_when_it_could_not_run(self):
@@ -169,6 +179,10 @@ class LiveSessionMachine(RuleBasedStateMachine):
 
 
 LiveSessionMachine.TestCase.settings = settings(
-    max_examples=40, stateful_step_count=25, deadline=None, suppress_health_check=list(HealthCheck), database=None
+    max_examples=40,
+    stateful_step_count=25,
+    deadline=None,
+    suppress_health_check=list(HealthCheck),
+    database=None,
 )
 test_live_session_rules = LiveSessionMachine.TestCase

@@ -33,7 +33,9 @@ def rig(tmp_path):
 def _details(rig: Rig) -> list[tuple[str, str, dict]]:
     rig.recorder.flush()
     with sqlite3.connect(rig.settings.database) as conn:
-        rows = conn.execute("SELECT action, executed_primitive, details FROM decisions ORDER BY id").fetchall()
+        rows = conn.execute(
+            "SELECT action, executed_primitive, details FROM decisions ORDER BY id"
+        ).fetchall()
     return [(a, p, json.loads(d)) for a, p, d in rows]
 
 
@@ -62,8 +64,12 @@ def test_a_manual_primitive_of_another_point_is_not_that_points_missed_positive(
     session = make_session("p3_live", 2, otps=[Otp.MIDDLE, Otp.MIDDLE])
     row = LEAD_IN_ROWS + EPISODE_ROWS + TRANSFER_START_OFFSET
     t = float(session.time[row])
-    reach = LoggedDecision(time_s=t, action="manual", decision_point="START_TRANSFER", executed_primitive="REACH")
-    retract = LoggedDecision(time_s=t, action="manual", decision_point="START_TRANSFER", executed_primitive="RETRACT")
+    reach = LoggedDecision(
+        time_s=t, action="manual", decision_point="START_TRANSFER", executed_primitive="REACH"
+    )
+    retract = LoggedDecision(
+        time_s=t, action="manual", decision_point="START_TRANSFER", executed_primitive="RETRACT"
+    )
     missed = {}
     for name, d in (("reach", reach), ("retract", retract)):
         labels = session_labels(DecisionLog(session, [d]), 0, "transfer_start")
@@ -80,7 +86,9 @@ def test_decision_log_of_a_live_session_carries_the_manual_point(rig):
     rig.recorder.flush()
     store = open_store(rig.settings.database)
     try:
-        frames = store.db.execute("SELECT count(*) FROM frames WHERE session_id = ?", [rig.live.session_id]).fetchone()[0]
+        frames = store.db.execute(
+            "SELECT count(*) FROM frames WHERE session_id = ?", [rig.live.session_id]
+        ).fetchone()[0]
         assert frames > 0
         log = decision_log(store, rig.live.session_id)
     finally:

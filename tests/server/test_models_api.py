@@ -46,7 +46,10 @@ def _models(http) -> dict[str, dict]:
 def _events(server, kind: str) -> list[dict]:
     server.runtime.recorder.flush()
     with sqlite3.connect(server.settings.database) as conn:
-        return [json.loads(d) for (d,) in conn.execute("SELECT details FROM events WHERE kind = ? ORDER BY id", [kind])]
+        return [
+            json.loads(d)
+            for (d,) in conn.execute("SELECT details FROM events WHERE kind = ? ORDER BY id", [kind])
+        ]
 
 
 def _wait_job(http, job_id: str, timeout: float = 60.0) -> tuple[dict, list[float]]:
@@ -134,7 +137,10 @@ def test_retrain_job_learns_from_the_finished_sessions_and_registers_a_child(ser
     assert new["parent"] == default and new["sessions"] == ["db:1", "db:2"]
     assert new["path"] == job["path"] and str(server.settings.database.parent / "models") in job["path"]
     manifest = load_bundle(job["path"]).manifest
-    assert manifest.parent_version == default and manifest.training_data["label_sources"]["otp"]["otp_change"] > 0
+    assert (
+        manifest.parent_version == default
+        and manifest.training_data["label_sources"]["otp"]["otp_change"] > 0
+    )
     # The new version can be deployed at once.
     r = http.put("/api/robots/r1/model", json={"version": job["new_version"]})
     assert r.status_code == 200 and r.json()["model_version"] == job["new_version"]
@@ -166,6 +172,8 @@ def test_scripted_policy_cannot_swap_and_an_empty_record_fails_the_job(scripted,
         assert job["state"] == "failed" and "no finished session with recorded frames" in job["error"]
         assert job["new_version"] is None and job["finished_at"] is not None
         assert http.get("/api/health").status_code == 200  # the server carries on
-        r = http.post("/api/models/retrain", json={"sessions": ["p9"]})  # a failed job does not block the next
+        r = http.post(
+            "/api/models/retrain", json={"sessions": ["p9"]}
+        )  # a failed job does not block the next
         job, _ = _wait_job(http, r.json()["job_id"], timeout=20)
         assert job["state"] == "failed" and "no session or participant 'p9'" in job["error"]

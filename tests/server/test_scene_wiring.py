@@ -26,7 +26,11 @@ def test_scene_url_in_config_and_robot_updates_reach_the_scene(server):
     assert server.live.scene is scene
     before = scene.node_count()
     for i in range(1, 40):
-        server.call_sync(lambda i=i: (server.live.on_state(state(i, t=0.1 * i, **AT_PARTICIPANT)),
-                                      server.live.on_pose(pose(i, 0.1 * i))))
+        server.call_sync(
+            lambda i=i: (
+                server.live.on_state(state(i, t=0.1 * i, **AT_PARTICIPANT)),
+                server.live.on_pose(pose(i, 0.1 * i)),
+            )
+        )
     wait_until(lambda: "PARTICIPANT" in scene._status.text.upper(), 5, "the robot's status in the 3D view")
     assert scene.node_count() == before  # updates move nodes, never add them

@@ -22,12 +22,19 @@ def test_every_setting_is_documented():
 def test_every_route_is_documented(tmp_path):
     from server.app import create_app
 
-    app = create_app(Settings(database=tmp_path / "x.db", zenoh_enabled=False, scene_enabled=False, policy="constant"))
+    app = create_app(
+        Settings(database=tmp_path / "x.db", zenoh_enabled=False, scene_enabled=False, policy="constant")
+    )
     documented = set(re.findall(r"^\| (GET|POST|PUT|DELETE) \| (\S+) \|", API, re.M))
     for path, ops in app.openapi()["paths"].items():
         for method in ops:
-            assert (method.upper(), path.replace("{robot_id}", "{rid}").replace("{session_id}", "{sid}")
-                    .replace("{proposal_id}", "{pid}").replace("{episode}", "{n}")) in documented, (method, path)
+            assert (
+                method.upper(),
+                path.replace("{robot_id}", "{rid}")
+                .replace("{session_id}", "{sid}")
+                .replace("{proposal_id}", "{pid}")
+                .replace("{episode}", "{n}"),
+            ) in documented, (method, path)
 
 
 def test_every_websocket_message_is_documented():

@@ -15,7 +15,6 @@ from server.recorder import Recorder
 from server.settings import Settings, SettingsError, load_settings
 from server.store import open_store
 
-
 # ------------------------------------------------------------ settings
 
 
@@ -24,7 +23,12 @@ def test_settings_precedence_file_then_environment_then_overrides(tmp_path):
     path.write_text('port = 9000\ngrace_period_s = 1.5\nzenoh_connect = ["tcp/10.0.0.5:7447"]\n')
     env = {"HANDOVER_PORT": "9100", "HANDOVER_ZENOH_LISTEN": '["tcp/127.0.0.1:7448"]'}
     s = load_settings(path, env=env, grace_period_s=0.5)
-    assert (s.port, s.grace_period_s, s.zenoh_connect, s.zenoh_listen) == (9100, 0.5, ["tcp/10.0.0.5:7447"], ["tcp/127.0.0.1:7448"])
+    assert (s.port, s.grace_period_s, s.zenoh_connect, s.zenoh_listen) == (
+        9100,
+        0.5,
+        ["tcp/10.0.0.5:7447"],
+        ["tcp/127.0.0.1:7448"],
+    )
     assert s.host == "127.0.0.1"  # loopback unless asked
 
 
@@ -81,7 +85,10 @@ def test_durable_writes_commit_earlier_telemetry_and_fail_alone(tmp_path):
     with pytest.raises(ValueError):
         recorder.durable_future(bad).result(5)
     recorder.durable_future(
-        lambda s: s.conn.execute("INSERT INTO events (robot_id, created_at, kind) VALUES ('r1', 3, 'durable')")).result(5)
+        lambda s: s.conn.execute(
+            "INSERT INTO events (robot_id, created_at, kind) VALUES ('r1', 3, 'durable')"
+        )
+    ).result(5)
     with sqlite3.connect(db) as conn:  # committed now, without waiting for the telemetry interval
         kinds = [k for (k,) in conn.execute("SELECT kind FROM events ORDER BY created_at")]
     assert kinds == ["telemetry", "durable"] and recorder.dropped == 1
@@ -118,5 +125,9 @@ def test_hub_numbers_messages_per_client_and_drops_old_telemetry_first():
         return first, second, client.dropped
 
     first, second, dropped = asyncio.run(scenario())
-    assert (first["type"], first["seq"], second["seq"]) == ("pong", 1, 2)  # the pong survived; telemetry was dropped
+    assert (first["type"], first["seq"], second["seq"]) == (
+        "pong",
+        1,
+        2,
+    )  # the pong survived; telemetry was dropped
     assert dropped == 11 and first["server_time"] > 0

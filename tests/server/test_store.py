@@ -45,7 +45,10 @@ def test_numbers_are_stored_as_float64(store, tmp_path):
     session.numeric[0, 3] = 0.1 + 0.2  # needs all 17 digits
     write_fact_csv(session, path)
     sid = import_fact_file(store, path)
-    assert store.db.execute("SELECT base_x FROM frames WHERE session_id=? AND step=0", [sid]).fetchone()[0] == 0.1 + 0.2
+    assert (
+        store.db.execute("SELECT base_x FROM frames WHERE session_id=? AND step=0", [sid]).fetchone()[0]
+        == 0.1 + 0.2
+    )
 
 
 def test_import_then_export_reproduces_the_file(store, tmp_path):
@@ -112,7 +115,9 @@ def test_unknown_session_is_a_clear_error(store):
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "server.cli", *args], capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, "-m", "server.cli", *args], capture_output=True, text=True, timeout=120
+    )
 
 
 def test_command_line_import_export_and_info(tmp_path):

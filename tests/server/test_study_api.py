@@ -38,37 +38,63 @@ def op(server):
 def test_sessions_stages_and_the_questionnaire_pause(server, op):
     assert op.post("/api/participants", json={"code": "P07"}).status_code == 201
     assert op.post("/api/participants", json={"code": "P07"}).status_code == 409
-    session = op.post("/api/sessions", json={"participant_code": "P07", "condition": "auto", "robot_id": "r1"}).json()
+    session = op.post(
+        "/api/sessions", json={"participant_code": "P07", "condition": "auto", "robot_id": "r1"}
+    ).json()
     assert server.live.session_id == session["id"] and server.live.mode.value == "auto"
     for name in ("Preparation", "Assembly", "Questionnaire", "Painting"):
         view = op.post(f"/api/sessions/{session['id']}/stage", json={"name": name}).json()
     assert [(s["name"], s["kind"]) for s in view["stages"]] == [
-        ("Preparation", "task"), ("Assembly", "task"), ("Questionnaire", "pause"), ("Painting", "task")]
-    assert all(s["end_time_s"] is not None for s in view["stages"][:-1]) and view["current_stage"]["name"] == "Painting"
+        ("Preparation", "task"),
+        ("Assembly", "task"),
+        ("Questionnaire", "pause"),
+        ("Painting", "task"),
+    ]
+    assert (
+        all(s["end_time_s"] is not None for s in view["stages"][:-1])
+        and view["current_stage"]["name"] == "Painting"
+    )
     ended = op.post(f"/api/sessions/{session['id']}/end").json()
     assert ended["ended_at"] is not None and ended["current_stage"] is None
-    assert server.live.session_id not in (None, session["id"])  # the robot records into a new automatic session
+    assert server.live.session_id not in (
+        None,
+        session["id"],
+    )  # the robot records into a new automatic session
     assert op.post(f"/api/sessions/{session['id']}/stage", json={"name": "Assembly"}).status_code == 409
     assert op.get("/api/sessions/999").status_code == 404
 
 
 def test_annotations_are_revisions_and_only_the_newest_counts(server, op):
-    sid = op.post("/api/sessions", json={"participant_code": "P08", "condition": "assist", "robot_id": "r1"}).json()["id"]
+    sid = op.post(
+        "/api/sessions", json={"participant_code": "P08", "condition": "assist", "robot_id": "r1"}
+    ).json()["id"]
     obs = httpx.Client(base_url=server.base, headers=server.headers("observer", "obs1"))
     url = f"/api/sessions/{sid}/episodes/0/annotations"
     assert obs.post(url, json={"quality": "GOOD"}).json()["revision"] == 1
-    assert obs.post(url, json={"handover_type": "ROBOT TO HUMAN", "errors": ["timing_late"]}).json()["revision"] == 2
+    assert (
+        obs.post(url, json={"handover_type": "ROBOT TO HUMAN", "errors": ["timing_late"]}).json()["revision"]
+        == 2
+    )
     third = obs.post(url, json={"quality": "BAD", "notes": "reached early", "notes_time_s": 12.5}).json()
     assert (third["quality"], third["handover_type"], third["errors"], third["notes"]) == (
-        "BAD", "ROBOT TO HUMAN", ["timing_late"], "reached early")
+        "BAD",
+        "ROBOT TO HUMAN",
+        ["timing_late"],
+        "reached early",
+    )
     assert [a["quality"] for a in op.get(url).json()] == ["GOOD", "GOOD", "BAD"]
-    assert httpx.post(server.base + url, json={"quality": "GOOD"}, headers=server.headers("viewer")).status_code == 403
+    assert (
+        httpx.post(server.base + url, json={"quality": "GOOD"}, headers=server.headers("viewer")).status_code
+        == 403
+    )
     assert obs.post(url, json={"quality": "EXCELLENT"}).status_code == 422
     obs.close()
 
 
 def test_live_session_exports_as_fact_csv_and_corrections(server, op, tmp_path):
-    sid = op.post("/api/sessions", json={"participant_code": "P09", "condition": "assist", "robot_id": "r1"}).json()["id"]
+    sid = op.post(
+        "/api/sessions", json={"participant_code": "P09", "condition": "assist", "robot_id": "r1"}
+    ).json()["id"]
     live = server.live
 
     def drive():
@@ -93,15 +119,21 @@ def test_live_session_exports_as_fact_csv_and_corrections(server, op, tmp_path):
     session = read_fact_csv(path)  # the training pipeline reads the project's own logs
     assert len(session) >= 18 and session.episode[-1] == 0
     assert session.category("handover quality", 0).value == "GOOD"
-    corrections = list(csv.DictReader(io.StringIO(op.get(f"/api/sessions/{sid}/export/corrections.csv").text)))
+    corrections = list(
+        csv.DictReader(io.StringIO(op.get(f"/api/sessions/{sid}/export/corrections.csv").text))
+    )
     rejected = [r for r in corrections if r["action"] == "reject"]
     assert rejected and rejected[0]["proposed_primitive"] == "APPROACH" and rejected[0]["corrected"] == "1"
     assert '"episode_start"' in rejected[0]["probabilities"]
 
 
 def test_export_command_writes_both_files(server, op, tmp_path):
-    sid = op.post("/api/sessions", json={"participant_code": "P10", "condition": "teleop", "robot_id": "r1"}).json()["id"]
-    server.call_sync(lambda: [server.live.on_state(state(1, **AT_STORAGE)), server.live.tick(time.time() + 0.5)])
+    sid = op.post(
+        "/api/sessions", json={"participant_code": "P10", "condition": "teleop", "robot_id": "r1"}
+    ).json()["id"]
+    server.call_sync(
+        lambda: [server.live.on_state(state(1, **AT_STORAGE)), server.live.tick(time.time() + 0.5)]
+    )
     server.call(server.runtime.recorder.durable(lambda s: None))
     wait_until(lambda: server.runtime.read(lambda s: s.db.execute("SELECT count(*) FROM frames WHERE session_id = ?",
                                                                   [sid]).fetchone()[0]), 5, "frames")  # fmt: skip
@@ -119,4 +151,6 @@ def test_a_clean_shutdown_ends_the_open_sessions(tmp_path):
     import sqlite3
 
     with sqlite3.connect(server.settings.database) as conn:
-        assert conn.execute("SELECT ended_at IS NOT NULL FROM sessions WHERE id = ?", [sid]).fetchone() == (1,)
+        assert conn.execute("SELECT ended_at IS NOT NULL FROM sessions WHERE id = ?", [sid]).fetchone() == (
+            1,
+        )

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable
 
 import numpy as np
 
@@ -26,6 +26,8 @@ def run_until(w: SimWorld, done: Callable[[], bool], limit_s: float = 400.0, dt:
     start = w.t
     while not done():
         if w.t - start > limit_s:
-            raise AssertionError(f"condition not reached within {limit_s} s (t={w.t:.1f}, phase={w.phase.value})")
+            raise AssertionError(
+                f"condition not reached within {limit_s} s (t={w.t:.1f}, phase={w.phase.value})"
+            )
         w.step(dt)
     return w.t - start

@@ -8,7 +8,13 @@ import numpy as np
 import pytest
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-from robot_bridge.primitives import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS, TUCKED_GRIPPER, Primitive
+from robot_bridge.primitives import (
+    HEADING_TO_PARTICIPANT,
+    HEADING_TO_STORAGE,
+    OTP_GOALS,
+    TUCKED_GRIPPER,
+    Primitive,
+)
 from robot_bridge.sim.fetch import Phase
 from robot_bridge.sim.world import SimRefusal
 from tests.sim.helpers import run_until, world
@@ -72,8 +78,14 @@ def test_status_sequence_of_an_episode_follows_fact():
         if w.phase is Phase.AT_STORAGE and len(seen) > 3:
             break
         w.step(0.05)
-    expected_with_exchange = [Status.TO_PARTICIPANT, Status.PARTICIPANT_HANDOVER, Status.ROTATE_TO_OPERATOR,
-                              Status.TO_OPERATOR, Status.OPERATOR_HANDOVER, Status.ROTATE_TO_PARTICIPANT]
+    expected_with_exchange = [
+        Status.TO_PARTICIPANT,
+        Status.PARTICIPANT_HANDOVER,
+        Status.ROTATE_TO_OPERATOR,
+        Status.TO_OPERATOR,
+        Status.OPERATOR_HANDOVER,
+        Status.ROTATE_TO_PARTICIPANT,
+    ]
     expected_skipped = [s for s in expected_with_exchange if s is not Status.OPERATOR_HANDOVER]
     assert seen in (expected_with_exchange, expected_skipped)
 
@@ -136,8 +148,11 @@ def test_reverse_mid_approach_drives_back_to_storage():
 
 @pytest.mark.parametrize(
     "primitive, phrase",
-    [(Primitive.REACH, "at the participant"), (Primitive.RETRACT, "at the participant"),
-     (Primitive.STORAGE_EXCHANGE, "after a retract")],
+    [
+        (Primitive.REACH, "at the participant"),
+        (Primitive.RETRACT, "at the participant"),
+        (Primitive.STORAGE_EXCHANGE, "after a retract"),
+    ],
 )
 def test_primitives_that_do_not_fit_the_phase_are_refused_with_a_reason(primitive, phrase):
     w = world()
@@ -193,8 +208,14 @@ def test_random_commands_never_break_the_world():
     """Whatever an operator sends, in any order, only SimRefusal comes back and the robot stays in the lab."""
     rng = np.random.default_rng(11)
     w = world()
-    actions = [*(lambda p=p: w.start_primitive(p, Otp(rng.choice([o.value for o in Otp]))) for p in Primitive),
-               w.hold, w.resume, w.reverse, w.stop, w.reset]
+    actions = [
+        *(lambda p=p: w.start_primitive(p, Otp(rng.choice([o.value for o in Otp]))) for p in Primitive),
+        w.hold,
+        w.resume,
+        w.reverse,
+        w.stop,
+        w.reset,
+    ]
     refused, xs = 0, []
     for _ in range(3000):
         if rng.random() < 0.15:

@@ -50,7 +50,9 @@ def test_key_times_in_the_file_match_the_hidden_truth(session_and_truth):
     assert len(acted) >= 3
     assert episode_starts == [round(e["start"]["action"] * 10) for e in acted]
     assert transfer_starts == [round(e["transfer"]["action"] * 10) for e in acted if e["transfer"]["action"]]
-    assert transfer_completes == [round(e["complete"]["action"] * 10) for e in acted if e["complete"]["action"]]
+    assert transfer_completes == [
+        round(e["complete"]["action"] * 10) for e in acted if e["complete"]["action"]
+    ]
     for e in acted:  # the teleoperator acted on cues that came before
         assert e["start"]["cue_onset"] < e["start"]["action"]
 
@@ -75,7 +77,9 @@ def test_every_column_is_filled_within_its_documented_range(session_and_truth):
     # Quality and type: one label per episode, matching the truth's outcomes.
     for outcome in truth["outcomes"]:
         rows = s.episode == outcome["episode"]
-        assert {s.category("handover quality", int(i)).value for i in np.flatnonzero(rows)} == {outcome["quality"]}
+        assert {s.category("handover quality", int(i)).value for i in np.flatnonzero(rows)} == {
+            outcome["quality"]
+        }
         assert {s.category("handover type", int(i)).value for i in np.flatnonzero(rows)} == {outcome["type"]}
 
 
@@ -88,7 +92,10 @@ def test_truth_sidecar_has_profile_preferences_and_cues(session_and_truth):
 
 
 def test_cli_writes_a_clean_header_on_request(tmp_path, capsys):
-    assert main(["synth", "--participants", "1", "--minutes", "0.5", "--out", str(tmp_path), "--clean-header"]) == 0
+    assert (
+        main(["synth", "--participants", "1", "--minutes", "0.5", "--out", str(tmp_path), "--clean-header"])
+        == 0
+    )
     assert (tmp_path / "p01_sim.csv").read_bytes().split(b"\r\n", 1)[0].decode() == CLEAN_HEADER_LINE
     assert "wrote 1 sessions" in capsys.readouterr().out
 
