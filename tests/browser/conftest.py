@@ -1,7 +1,7 @@
 """Real Chromium (Debian's /usr/bin/chromium via Playwright) against a real server and sim bridge.
 
-Every test here is marked `browser` and skips cleanly when Chromium or
-Playwright is missing. Each test gets a fresh browser context (its own
+Every test here is marked `browser`. A missing Chromium or Playwright fails
+them (CI must run them, not pass by skipping); `make test-fast` leaves them out. Each test gets a fresh browser context (its own
 sessionStorage, so its own client id). Screenshots go to the directory named
 by HANDOVER_SCREENSHOTS (e.g. docs/img) or to pytest's temporary directory.
 """
@@ -36,7 +36,7 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     items[:] = [item for item, is_browser in zip(items, in_browser) if not is_browser] + browser_items
 
 
-def _skip_reason() -> str | None:
+def _missing() -> str | None:
     if not CHROMIUM.exists() and shutil.which(str(CHROMIUM)) is None:
         return f"Chromium not found at {CHROMIUM} (make browser-deps installs it)"
     try:
@@ -48,9 +48,9 @@ def _skip_reason() -> str | None:
 
 @pytest.fixture(scope="session")
 def browser():
-    reason = _skip_reason()
-    if reason:
-        pytest.skip(reason)
+    missing = _missing()
+    if missing:
+        pytest.fail(f"browser tests cannot run: {missing}", pytrace=False)
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:

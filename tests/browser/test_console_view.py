@@ -10,13 +10,13 @@ import io
 import time
 
 import numpy as np
+import PIL.Image as PIL
 import pytest
 
 from tests.browser.lab import open_console, start_robot, start_server, wait_robot_state
 from tests.integration.bridge_rig import wait_until
 
 ROBOT = "b-viewed"
-PIL = pytest.importorskip("PIL.Image")
 
 
 @pytest.fixture(scope="module")

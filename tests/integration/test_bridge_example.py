@@ -12,6 +12,7 @@ from tests.integration.bridge_rig import REPO, BridgeProcess, endpoint, free_por
 pytestmark = pytest.mark.integration
 
 
+@pytest.mark.slow
 def test_the_client_example_drives_a_simulated_robot():
     bridge = BridgeProcess("fetch1", "sim")
     try:

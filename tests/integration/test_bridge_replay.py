@@ -28,6 +28,7 @@ def _distinct_in_order(items, key):
     return [next(group) for _, group in itertools.groupby(items, key=key)]
 
 
+@pytest.mark.slow
 def test_replay_of_a_synthesised_file_reproduces_it_row_for_row(tmp_path):
     path = tmp_path / "p2_sim.csv"
     session = _synthesised_file(path)

@@ -22,6 +22,7 @@ def _rows(server: ServerProcess, sql: str, params=()) -> list[tuple]:
         return conn.execute(sql, params).fetchall()
 
 
+@pytest.mark.slow
 def test_put_model_mid_session_changes_the_version_on_later_predictions(tmp_path):
     server = ServerProcess(tmp_path, policy="bundle", telemetry_flush_s=0.05)
     bridge = SimBridge("swap1", server.zenoh_endpoint)

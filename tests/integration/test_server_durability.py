@@ -16,6 +16,7 @@ from tests.integration.server_rig import ServerProcess, SimBridge
 pytestmark = pytest.mark.integration
 
 
+@pytest.mark.slow
 def test_kill_9_keeps_every_decision_and_command(tmp_path):
     server = ServerProcess(tmp_path, telemetry_flush_s=0.25)
     bridge = SimBridge("durable1", server.zenoh_endpoint)

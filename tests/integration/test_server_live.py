@@ -55,6 +55,7 @@ def session_for(server, robot_id: str, condition: str) -> int:
     return r.json()["id"]
 
 
+@pytest.mark.slow
 def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "assist")

@@ -24,6 +24,8 @@ from tests.policy.fake_sessions import make_sessions
 
 TOLERANCE = 1e-5
 SMALL_BATCH = TrainPreset("small-batch", learning_rate=3e-3, batch_size=8, max_epochs=4, patience=2)
+# For checks of what reaches a trainer on nearly degenerate data (see the bundle test below).
+WIRING = TrainPreset("wiring", learning_rate=0.0, batch_size=8, max_epochs=1, patience=2)
 
 
 def _cue_data(n: int, num_classes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -118,67 +120,72 @@ def test_stacking_and_unstacking_round_trips_a_model():
         assert torch.allclose(stacked_logits, model(x), atol=1e-5)
 
 
+@pytest.mark.slow
 def test_cv_uses_the_stacked_trainer_for_the_paper_preset_with_the_same_figures():
     assert prefers_stacking(preset_named("paper")) and not prefers_stacking(preset_named("fast"))
     data = PolicyData.from_sessions(make_sessions(5, episodes=2))
-    preset = TrainPreset("small-batch", learning_rate=3e-3, batch_size=8, max_epochs=2, patience=2)
+    # Learning rate 0 (see WIRING): the folds, samples and seeds reaching each trainer must match;
+    # probabilities then agree to float32 rounding, so no test window can change side.
     args = dict(classifiers=["transfer_start", "otp"], folds=[0, 3], progress=False, threads=1)
-    stacked = cross_validate(data, "participant", preset, stacked=True, **args)
-    separate = cross_validate(data, "participant", preset, stacked=False, **args)
+    stacked = cross_validate(data, "participant", WIRING, stacked=True, **args)
+    separate = cross_validate(data, "participant", WIRING, stacked=False, **args)
     for classifier in ("transfer_start", "otp"):
         a, b = stacked.scores[classifier], separate.scores[classifier]
         assert a.fold_epochs == b.fold_epochs and a.fold_test_sizes == b.fold_test_sizes
-        assert np.allclose(a.fold_accuracies, b.fold_accuracies, atol=0.02)
+        assert a.fold_accuracies == b.fold_accuracies
     assert stacked.otp_fifth_total == separate.otp_fifth_total
 
 
-def test_cv_command_trainer_flag_selects_the_trainer(tmp_path):
+def test_cv_command_trainer_flag_selects_the_trainer(tmp_path, monkeypatch):
+    # Which trainer ran is what the flag decides; that both trainers fit alike is checked above on
+    # well-conditioned data (on these degenerate sessions fast-preset figures differ by CPU).
+    import policy.cv
     from policy.fact_csv import write_fact_csv
     from server.cli import main
 
+    stacks: list[int] = []
+
+    def counting_train_stacked(jobs, *args, **kwargs):
+        jobs = list(jobs)
+        stacks.append(len(jobs))
+        return train_stacked(jobs, *args, **kwargs)
+
+    monkeypatch.setattr(policy.cv, "train_stacked", counting_train_stacked)
     for session in make_sessions(5, episodes=2):
         write_fact_csv(session, tmp_path / f"{session.name}.csv")
     reports = {}
     for trainer in ("stacked", "separate"):
         out = tmp_path / f"{trainer}.json"
-        args = [
-            "cv",
-            str(tmp_path),
-            "--by",
-            "both",
-            "--classifier",
-            "transfer_complete",
-            "--fold",
-            "1",
-            "--trainer",
-            trainer,
-            "--quiet",
-            "--threads",
-            "1",
-            "--json",
-            str(out),
-        ]
+        args = ["cv", str(tmp_path), "--by", "both", "--classifier", "transfer_complete", "--fold", "1"]
+        args += ["--trainer", trainer, "--quiet", "--threads", "1", "--json", str(out)]
+        stacks_before = len(stacks)
         assert main(args) == 0
+        assert len(stacks) - stacks_before == (1 if trainer == "stacked" else 0), trainer
         reports[trainer] = json.loads(out.read_text())
+    assert stacks == [2]  # one stack of both schemes' fold-1 fits
     for scheme in ("episode", "participant"):
         a, b = (
             reports["stacked"]["transfer_complete"][scheme],
             reports["separate"]["transfer_complete"][scheme],
         )
-        assert a["fold_epochs"] == b["fold_epochs"] and a["fold_test_sizes"] == b["fold_test_sizes"]
-        assert 0.0 <= a["mean_accuracy"] <= 1.0
-        assert a["mean_accuracy"] == pytest.approx(b["mean_accuracy"], abs=0.02)
+        assert a["fold_test_sizes"] == b["fold_test_sizes"]
+        assert 0.0 <= a["mean_accuracy"] <= 1.0 and 0.0 <= b["mean_accuracy"] <= 1.0
 
 
 def test_train_bundle_with_the_stacked_trainer_matches_fit_by_fit_training(tmp_path):
+    # The hand-built sessions are nearly degenerate: parameters whose gradient is ~0 get an Adam
+    # first step of +-lr whose sign is float rounding, so trained weights may differ by ~lr on
+    # another CPU. What must hold everywhere is the wiring: the same windows, labels, seeds,
+    # normalisation and batches reach both trainers. At learning rate 0 Adam leaves every weight
+    # exactly at its seeded initial value; only batch norm's running statistics (sums over the
+    # same batches in another order) may differ by float32 rounding.
     from policy.bundle import load_bundle
     from policy.fit import train_bundle
 
     data = PolicyData.from_sessions(make_sessions(4, episodes=2))
-    preset = TrainPreset("small-batch", learning_rate=3e-3, batch_size=8, max_epochs=1, patience=2)
     bundles = {
         stacked: load_bundle(
-            train_bundle(data, tmp_path / str(stacked), preset, progress=False, stacked=stacked).path
+            train_bundle(data, tmp_path / str(stacked), WIRING, progress=False, stacked=stacked).path
         )
         for stacked in (True, False)
     }
@@ -189,14 +196,22 @@ def test_train_bundle_with_the_stacked_trainer_matches_fit_by_fit_training(tmp_p
     )
     for classifier, entry in bundles[True].manifest.classifiers.items():
         assert entry.epochs == bundles[False].manifest.classifiers[classifier].epochs == 1
+        stacked_weights, alone_weights = (bundles[s].weights[classifier] for s in (True, False))
+        assert stacked_weights.keys() == alone_weights.keys()
+        for key, value in stacked_weights.items():
+            if _is_running_statistic(key):
+                assert np.allclose(value, alone_weights[key], rtol=1e-5, atol=1e-6), (classifier, key)
+            else:
+                assert np.array_equal(value, alone_weights[key]), (classifier, key)
         windows, _ = data.arrays(
             classifier, data.samples[classifier], np.random.default_rng(1), training=False
         )
         stacked, alone = (bundles[s].numpy_models[classifier].probabilities(windows) for s in (True, False))
-        # Looser than on random data: these hand-built sessions are nearly degenerate, so float
-        # rounding grows during training (train_classifier with HandoverCNN.reference_forward
-        # instead of forward differs from train_classifier as much: ~1e-4 here, ~1e-2 at lr 1e-4).
-        assert np.allclose(stacked, alone, atol=1e-3, rtol=0), classifier
+        assert np.allclose(stacked, alone, atol=1e-5, rtol=0), classifier
+
+
+def _is_running_statistic(key: str) -> bool:
+    return key.endswith(("running_mean", "running_var", "num_batches_tracked"))
 
 
 def test_on_done_reports_each_fit_as_it_finishes():
@@ -207,6 +222,7 @@ def test_on_done_reports_each_fit_as_it_finishes():
     assert sorted(seen) == [0, 1, 2]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trainer", ["stacked", "separate"])
 def test_partial_reports_keep_finished_fits_and_go_when_the_run_ends(trainer):
     data = PolicyData.from_sessions(make_sessions(5, episodes=2))

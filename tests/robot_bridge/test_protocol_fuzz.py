@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -53,6 +54,7 @@ json_values = st.recursive(
         max_size=8,
     ),
 )
+@pytest.mark.slow
 def test_json_with_a_plausible_type_but_random_fields_is_a_protocol_error_or_a_message(kind, fields):
     payload = json.dumps({"type": kind, **fields})
     try:

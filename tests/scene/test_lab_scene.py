@@ -34,6 +34,7 @@ def _buffer_size(lab: LabScene) -> int:
     return len(lab.server._websock_server._broadcast_buffer.message_from_id)
 
 
+@pytest.mark.slow
 def test_thousand_updates_add_no_nodes_and_no_buffered_messages(scene: LabScene) -> None:
     rng = np.random.default_rng(0)
     scene.update_robot(_state(0))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from robot_bridge.primitives import OTP_GOALS
 
@@ -33,7 +32,6 @@ def tiny_fetch_urdf() -> str:
 
 
 def test_a_urdf_fetch_is_loaded_and_follows_the_robot(tmp_path) -> None:
-    pytest.importorskip("yourdfpy")
     from server.scene import LabScene
 
     urdf = tmp_path / "fetch.urdf"

@@ -37,6 +37,7 @@ def state_changing_routes(spec: dict) -> list[tuple[str, str]]:
     ]
 
 
+@pytest.mark.slow
 def test_every_state_changing_route_refuses_missing_and_wrong_role_tokens(server, http):
     spec = http.get("/openapi.json").json()
     routes = state_changing_routes(spec)

@@ -31,6 +31,7 @@ def http_session():
         yield session
 
 
+@pytest.mark.slow
 def test_api_conforms_to_its_schema(api_schema, api_server, http_session):
     # The operator token may call every route (annotations included), so every operation is exercised past auth.
     headers = {"Authorization": f"Bearer {TOKENS['operator']}", "X-Client-Id": "schemathesis"}
