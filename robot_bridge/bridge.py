@@ -182,9 +182,9 @@ class Bridge:
         try:
             return parse_server_message(sample.payload.to_bytes())
         except ProtocolError as exc:
-            self.runtime.note_malformed(where, str(exc))
+            self.runtime.note_malformed(where, str(exc), exc.reason)
         except Exception as exc:  # e.g. bytes that are not UTF-8 JSON at all
-            self.runtime.note_malformed(where, f"{type(exc).__name__}: {exc}")
+            self.runtime.note_malformed(where, f"{type(exc).__name__}: {exc}", type(exc).__name__)
         return None
 
     def _on_command(self, sample) -> None:
@@ -194,7 +194,9 @@ class Bridge:
                 ack = self.runtime.handle_command(message)
                 self._ack_pub.put(ack.to_bytes())
             elif message is not None:
-                self.runtime.note_malformed("cmd", f"a {message.type!r} message on the command key")
+                self.runtime.note_malformed(
+                    "cmd", f"a {message.type!r} message on the command key", f"wrong key: {message.type}"
+                )
         except Exception:
             log.exception("handling a command failed")
 
@@ -203,7 +205,9 @@ class Bridge:
         if message is None:
             return
         if not isinstance(message, Heartbeat):
-            self.runtime.note_malformed("heartbeat", f"a {message.type!r} message on the heartbeat key")
+            self.runtime.note_malformed(
+                "heartbeat", f"a {message.type!r} message on the heartbeat key", f"wrong key: {message.type}"
+            )
             return
         self.runtime.handle_heartbeat(message)
 

@@ -9,6 +9,7 @@ they are the bulk of the traffic. Nothing is pickled.
 
 from __future__ import annotations
 
+import math
 import struct
 import time
 from dataclasses import dataclass
@@ -38,7 +39,15 @@ MAX_CLOCK_SKEW_S = 1.0
 
 
 class ProtocolError(ValueError):
-    """A payload is not a valid message of this protocol; the text says what was wrong."""
+    """A payload is not a valid message of this protocol; the text says what was wrong.
+
+    `reason` is a short stable label of the problem (e.g. `seq: int_type`, `pose: size`), without the
+    payload's values: receivers count and rate-limit their logs per (robot, reason).
+    """
+
+    def __init__(self, message: str, reason: str | None = None):
+        super().__init__(message)
+        self.reason = reason or message
 
 
 # ---------------------------------------------------------------- key expressions
@@ -158,7 +167,8 @@ class HoldReason(str, Enum):
 
 
 class _Message(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # Strict on the wire (see `_parse`): no "5" for an int, no 1 for a bool; and never Infinity or NaN.
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
     def to_bytes(self) -> bytes:
         return self.model_dump_json().encode()
@@ -266,6 +276,7 @@ class BridgeCounters(_Message):
     accepted: int = 0
     refused: int = 0
     heartbeats: int = 0
+    heartbeats_ignored: int = 0  # valid heartbeats from a sender that holds no live controller token
     pose_frames: int = 0
 
 
@@ -295,14 +306,19 @@ _MAX_JSON_BYTES = 64 * 1024
 
 def _parse(adapter: TypeAdapter, payload: bytes | str, what: str):
     if len(payload) > _MAX_JSON_BYTES:
-        raise ProtocolError(f"{what}: payload of {len(payload)} bytes exceeds {_MAX_JSON_BYTES}")
+        raise ProtocolError(f"{what}: payload of {len(payload)} bytes exceeds {_MAX_JSON_BYTES}", "too_large")
     try:
-        return adapter.validate_json(payload)
+        # strict: JSON types must match exactly ("seq": "5" and "held": 1 are refused)
+        return adapter.validate_json(payload, strict=True)
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in err['loc']) or '<root>'}: {err['msg']}" for err in exc.errors()[:3]
-        )
-        raise ProtocolError(f"{what}: {problems}") from None
+        errors = exc.errors()
+        problems = "; ".join(f"{_where(err)}: {err['msg']}" for err in errors[:3])
+        raise ProtocolError(f"{what}: {problems}", f"{_where(errors[0])}: {errors[0]['type']}") from None
+
+
+def _where(err) -> str:
+    # the discriminated union puts the message type first in `loc`; keep it (it says which message)
+    return ".".join(str(p) for p in err["loc"]) or "<root>"
 
 
 def parse_server_message(payload: bytes | str) -> PrimitiveCommand | ControlCommand | Heartbeat:
@@ -391,21 +407,29 @@ class PoseFrame:
     def from_bytes(cls, payload: bytes) -> PoseFrame:
         if len(payload) < POSE_HEADER_SIZE:
             raise ProtocolError(
-                f"pose frame: {len(payload)} bytes, shorter than the {POSE_HEADER_SIZE}-byte header"
+                f"pose frame: {len(payload)} bytes, shorter than the {POSE_HEADER_SIZE}-byte header",
+                "pose: size",
             )
         magic, version, code, keypoints, per_kp, flags, seq, stamp, t = POSE_HEADER.unpack_from(payload)
         if magic != POSE_MAGIC:
-            raise ProtocolError(f"pose frame: magic {magic!r}, expected {POSE_MAGIC!r}")
+            raise ProtocolError(f"pose frame: magic {magic!r}, expected {POSE_MAGIC!r}", "pose: magic")
         if version != PROTOCOL_VERSION:
             raise ProtocolError(
-                f"pose frame: protocol version {version}, this side speaks {PROTOCOL_VERSION}"
+                f"pose frame: protocol version {version}, this side speaks {PROTOCOL_VERSION}",
+                "pose: version",
             )
         if code not in POSE_DTYPE_CODES:
-            raise ProtocolError(f"pose frame: dtype code {code}, expected 1 (float32) or 2 (float64)")
+            raise ProtocolError(
+                f"pose frame: dtype code {code}, expected 1 (float32) or 2 (float64)", "pose: dtype"
+            )
         if (keypoints, per_kp) != (NUM_KEYPOINTS, VALUES_PER_KEYPOINT):
-            raise ProtocolError(f"pose frame: {keypoints} x {per_kp} values, expected 25 x 4")
+            raise ProtocolError(f"pose frame: {keypoints} x {per_kp} values, expected 25 x 4", "pose: shape")
         if len(payload) != POSE_FRAME_SIZES[code]:
-            raise ProtocolError(f"pose frame: {len(payload)} bytes, expected {POSE_FRAME_SIZES[code]}")
+            raise ProtocolError(
+                f"pose frame: {len(payload)} bytes, expected {POSE_FRAME_SIZES[code]}", "pose: size"
+            )
+        if not (math.isfinite(stamp) and math.isfinite(t)):
+            raise ProtocolError(f"pose frame: stamp {stamp} / t {t} must be finite", "pose: time")
         values = np.frombuffer(payload, POSE_DTYPE_CODES[code], offset=POSE_HEADER_SIZE)
         return cls(
             seq,

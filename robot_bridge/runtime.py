@@ -13,6 +13,8 @@ Rules (docs/PROTOCOL.md, "Robot-side rules"):
 - A moving primitive is held when the last controller liveliness token goes
   away (SERVER_LOST) or nothing valid arrived for HEARTBEAT_TIMEOUT_S
   (HEARTBEAT_STALE); only an explicit RESUME or a new primitive moves it again.
+- A heartbeat counts as contact only if its sender holds a live controller token
+  (`.../controller/<sender>`): a stranger's heartbeats cannot keep a robot moving.
 """
 
 from __future__ import annotations
@@ -47,7 +49,10 @@ from robot_bridge.protocol import (
 
 log = logging.getLogger(__name__)
 
-MALFORMED_LOG_INTERVAL_S = 5.0
+MALFORMED_LOG_INTERVAL_S = (
+    5.0  # per (where, reason): the first is logged at once, then one summary per interval
+)
+MAX_MALFORMED_REASONS = 64  # distinct reasons tracked for rate limiting; more share one "other" entry
 _CONTROL_EVENTS = {
     Control.HOLD: EventKind.HELD,
     Control.RESUME: EventKind.RESUMED,
@@ -88,9 +93,9 @@ class RobotRuntime:
         self._progress_bucket = 0
         self._state_seq = 0
         self._pose_seq = 0
-        self._counts = {"malformed": 0, "accepted": 0, "refused": 0, "heartbeats": 0, "pose_frames": 0}
-        self._malformed_logged_at = -1e9
-        self._malformed_unlogged = 0
+        self._counts = {"malformed": 0, "accepted": 0, "refused": 0, "heartbeats": 0, "heartbeats_ignored": 0,
+                        "pose_frames": 0}  # fmt: skip
+        self._malformed_limiter = RateLimitedLog(log, MALFORMED_LOG_INTERVAL_S, monotonic)
 
     # ------------------------------------------------------------ inputs
 
@@ -123,11 +128,22 @@ class RobotRuntime:
             )
 
     def handle_heartbeat(self, heartbeat: Heartbeat) -> bool:
-        """Counts a heartbeat as contact unless it speaks another protocol version."""
+        """Counts a heartbeat as contact unless it speaks another protocol version or its sender holds
+        no live controller token (a stranger's heartbeats must not keep a robot moving)."""
         with self._lock:
             if heartbeat.protocol_version != PROTOCOL_VERSION:
                 self.note_malformed(
-                    "heartbeat", f"protocol version {heartbeat.protocol_version} != {PROTOCOL_VERSION}"
+                    "heartbeat",
+                    f"protocol version {heartbeat.protocol_version} != {PROTOCOL_VERSION}",
+                    "protocol_version",
+                )
+                return False
+            if heartbeat.sender not in {key.rsplit("/", 1)[-1] for key in self._controllers}:
+                self._counts["heartbeats_ignored"] += 1
+                self._malformed_limiter.warn(
+                    ("heartbeat", "no controller token"),
+                    "ignored heartbeat(s) from %r: it holds no live controller token",
+                    heartbeat.sender,
                 )
                 return False
             self._counts["heartbeats"] += 1
@@ -146,21 +162,17 @@ class RobotRuntime:
             if not self._controllers:
                 self._safety_hold(HoldReason.SERVER_LOST)
 
-    def note_malformed(self, where: str, problem: str) -> None:
-        """Count a bad payload; log the first and then at most one summary per interval."""
+    def note_malformed(self, where: str, problem: str, reason: str | None = None) -> None:
+        """Count a bad payload; log each (where, reason) at once, then at most one summary per interval."""
         with self._lock:
             self._counts["malformed"] += 1
-            self._malformed_unlogged += 1
-            now = self._mono()
-            if now - self._malformed_logged_at >= MALFORMED_LOG_INTERVAL_S:
-                log.warning(
-                    "ignored %d malformed payload(s) (total %d); latest on %s: %s",
-                    self._malformed_unlogged,
-                    self._counts["malformed"],
-                    where,
-                    problem[:200],
-                )
-                self._malformed_logged_at, self._malformed_unlogged = now, 0
+            self._malformed_limiter.warn(
+                (where, reason or problem[:80]),
+                "ignored malformed payload(s) on %s (%d in all): %s",
+                where,
+                self._counts["malformed"],
+                problem[:200],
+            )
 
     # ------------------------------------------------------------ loop
 
@@ -338,3 +350,30 @@ class RobotRuntime:
             self._emit(event)
         except Exception:  # a failing publisher must not break command handling
             log.exception("could not publish %s event", kind.value)
+
+
+class RateLimitedLog:
+    """Warnings keyed by a (where, reason) pair: the first of each key is logged at once, later ones as
+    one summary line per interval ("... (N more since)"). At most MAX_MALFORMED_REASONS keys are tracked."""
+
+    def __init__(
+        self, logger: logging.Logger, interval_s: float, monotonic: Callable[[], float] = time.monotonic
+    ):
+        self._log, self._interval, self._mono = logger, interval_s, monotonic
+        self._keys: dict[tuple[str, str], list] = {}  # key -> [last logged at, unlogged count]
+        self._lock = threading.Lock()
+
+    def warn(self, key: tuple[str, str], message: str, *args) -> bool:
+        """Log `message % args` now if this key's interval has passed (True), else count it (False)."""
+        with self._lock:
+            if key not in self._keys and len(self._keys) >= MAX_MALFORMED_REASONS:
+                key = (key[0], "other")
+            entry = self._keys.setdefault(key, [-1e18, 0])
+            entry[1] += 1
+            now = self._mono()
+            if now - entry[0] < self._interval:
+                return False
+            unlogged, entry[0], entry[1] = entry[1], now, 0
+        suffix = f" ({unlogged - 1} more like it since the last report)" if unlogged > 1 else ""
+        self._log.warning(message + "%s", *args, suffix)
+        return True

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -65,9 +66,22 @@ def test_json_with_a_plausible_type_but_random_fields_is_a_protocol_error_or_a_m
 
 
 @settings(max_examples=60, deadline=None)
-@given(arrays(np.float64, (25, 4)), st.integers(0, 2**64 - 1), st.floats(allow_nan=False), st.booleans())
+@given(
+    arrays(np.float64, (25, 4)),
+    st.integers(0, 2**64 - 1),
+    st.floats(allow_nan=False, allow_infinity=False),  # a non-finite stamp or t is refused (below)
+    st.booleans(),
+)
 def test_any_float64_pose_round_trips_bit_for_bit(keypoints, seq, stamp, detected):
     frame = p.PoseFrame(seq=seq, stamp=stamp, t=stamp, keypoints=keypoints, detected=detected)
     back = p.PoseFrame.from_bytes(frame.to_bytes())
     assert back.seq == seq and back.detected == detected
     assert back.keypoints.tobytes() == np.ascontiguousarray(keypoints).tobytes()  # NaNs and -0.0 included
+
+
+@pytest.mark.parametrize("stamp", [math.inf, -math.inf, math.nan])
+def test_a_pose_frame_with_a_non_finite_stamp_is_refused(stamp):
+    frame = p.PoseFrame(seq=1, stamp=stamp, t=0.0, keypoints=np.zeros((25, 4)))
+    with pytest.raises(p.ProtocolError, match="must be finite") as caught:
+        p.PoseFrame.from_bytes(frame.to_bytes())
+    assert caught.value.reason == "pose: time"

@@ -217,3 +217,54 @@ def test_bad_pose_frames_raise_protocol_errors(mutate, fragment):
 def test_pose_frame_rejects_wrong_shape_on_encode():
     with pytest.raises(ValueError, match="shape"):
         p.PoseFrame(1, 0.0, 0.0, np.zeros((24, 4))).to_bytes()
+
+
+def _with(message: p._Message, **changes) -> str:
+    """The message's JSON with some fields replaced by raw JSON text (e.g. `"5"` or `Infinity`)."""
+    text = json.dumps(json.loads(message.to_bytes()))
+    for field, raw in changes.items():
+        value = json.dumps(json.loads(message.to_bytes())[field])
+        text = text.replace(f'"{field}": {value}', f'"{field}": {raw}', 1)
+        assert f'"{field}": {raw}' in text
+    return text
+
+
+@pytest.mark.parametrize(
+    "message, changes, reason",
+    [
+        (SERVER_MESSAGES[0], {"seq": '"5"'}, "primitive.seq: int_type"),
+        (SERVER_MESSAGES[0], {"seq": "5.0"}, "primitive.seq: int_type"),
+        (SERVER_MESSAGES[0], {"issued_at": '"100.0"'}, "primitive.issued_at: float_type"),
+        (SERVER_MESSAGES[0], {"expires_at": "Infinity"}, "primitive.expires_at: finite_number"),
+        (SERVER_MESSAGES[1], {"issued_at": "NaN"}, "control.issued_at: finite_number"),
+        (SERVER_MESSAGES[2], {"protocol_version": '"1"'}, "heartbeat.protocol_version: int_type"),
+        (SERVER_MESSAGES[2], {"sent_at": "-Infinity"}, "heartbeat.sent_at: finite_number"),
+    ],
+)
+def test_server_messages_refuse_loose_types_and_non_finite_numbers(message, changes, reason):
+    with pytest.raises(p.ProtocolError) as caught:
+        p.parse_server_message(_with(message, **changes))
+    assert caught.value.reason == reason
+
+
+@pytest.mark.parametrize(
+    "changes, reason",
+    [
+        ({"base_x": "Infinity"}, "robot_state.base_x: finite_number"),
+        ({"base_y": "NaN"}, "robot_state.base_y: finite_number"),
+        ({"seq": '"5"'}, "robot_state.seq: int_type"),
+        ({"held": "0"}, "robot_state.held: bool_type"),
+        ({"estopped": '"true"'}, "robot_state.estopped: bool_type"),
+        ({"episode": "2.5"}, "robot_state.episode: int_type"),
+        ({"gripper": "[0.3, 0, 0.9, 0, 0, 0, Infinity]"}, "robot_state.gripper.6: finite_number"),
+    ],
+)
+def test_robot_state_refuses_loose_types_and_non_finite_numbers(changes, reason):
+    with pytest.raises(p.ProtocolError) as caught:
+        p.parse_robot_message(_with(_state(), **changes))
+    assert caught.value.reason == reason
+
+
+def test_an_integer_is_still_a_valid_float_on_the_wire():
+    state = p.parse_robot_message(_with(_state(), base_x="-1", stamp="1700000000"))
+    assert state.base_x == -1.0 and isinstance(state.base_x, float)

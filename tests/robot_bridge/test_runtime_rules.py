@@ -17,6 +17,8 @@ from robot_bridge.protocol import (
 )
 from robot_bridge.runtime import RobotRuntime
 
+SRV_TOKEN = "handover/v1/robot/fetch1/controller/srv"
+
 
 class Clock:
     def __init__(self) -> None:
@@ -32,6 +34,7 @@ def rig():
     backend = FakeBackend(duration_s=2.0)
     events = []
     runtime = RobotRuntime(backend, "fetch1", emit_event=events.append, clock=clock, monotonic=clock)
+    runtime.controller_appeared(SRV_TOKEN)  # the sender "srv" holds a controller token
     seq = iter(range(1, 10_000))
 
     def command(action, otp=None, ttl=0.5, issued=None, sender="srv", seq_no=None):
@@ -154,6 +157,7 @@ def test_losing_the_last_controller_holds_at_once(rig):
     runtime.controller_appeared("b")
     runtime.handle_command(command(Primitive.APPROACH))
     runtime.controller_lost("a")
+    runtime.controller_lost(SRV_TOKEN)
     assert backend.state().moving  # another controller is still there
     runtime.controller_lost("b")
     state = runtime.robot_state()
@@ -201,3 +205,42 @@ def test_failing_event_publisher_does_not_break_commands():
         new_command(Primitive.APPROACH, sender="s", seq=1, command_id="c", now=clock.now)
     )
     assert ack.accepted
+
+
+def test_heartbeats_from_a_sender_without_a_controller_token_are_not_contact(rig, caplog):
+    runtime, backend, clock, _, command = rig
+    runtime.handle_command(command(Primitive.APPROACH))
+    for seq in range(1, 6):  # a rogue peer beats faster than the timeout, but holds no token
+        clock.now += 0.1
+        assert not runtime.handle_heartbeat(
+            Heartbeat(sender="rogue-1", seq=seq, sent_at=clock.now, protocol_version=PROTOCOL_VERSION)
+        )
+        runtime.tick(0.1)
+    state = runtime.robot_state()
+    assert state.held and state.hold_reason is HoldReason.HEARTBEAT_STALE
+    counters = runtime.counters()
+    assert counters.heartbeats_ignored == 5 and counters.heartbeats == 0
+    assert sum("rogue-1" in r.getMessage() for r in caplog.records) == 1  # logged once, not per beat
+
+
+def test_a_controller_token_whose_server_is_gone_no_longer_validates_its_heartbeats(rig):
+    runtime, *_ = rig
+    beat = Heartbeat(sender="srv", seq=1, sent_at=1000.0, protocol_version=PROTOCOL_VERSION)
+    assert runtime.handle_heartbeat(beat)
+    runtime.controller_lost(SRV_TOKEN)
+    assert not runtime.handle_heartbeat(beat)
+
+
+def test_malformed_payloads_are_logged_once_per_reason_then_summarised(rig, caplog):
+    runtime, _, clock, _, _ = rig
+    for _ in range(100):
+        runtime.note_malformed("cmd", "server message: seq: Input should be a valid integer", "seq: int_type")
+        runtime.note_malformed("heartbeat", "server message: <root>: Invalid JSON", "<root>: json_invalid")
+    lines = [r.getMessage() for r in caplog.records]
+    assert len(lines) == 2, lines  # the first of each (where, reason), with its reason
+    assert any("on cmd" in m and "seq: Input should be a valid integer" in m for m in lines)
+    assert any("on heartbeat" in m and "Invalid JSON" in m for m in lines)
+    clock.now += 5.1
+    runtime.note_malformed("cmd", "server message: seq: Input should be a valid integer", "seq: int_type")
+    assert "99 more like it" in caplog.records[-1].getMessage()
+    assert runtime.counters().malformed == 201
