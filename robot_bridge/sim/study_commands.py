@@ -17,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--participants", type=int, default=16, metavar="N")
     p.add_argument("--condition", choices=("auto", "assist", "teleop"), default="auto")
     p.add_argument(
-        "--model", metavar="VERSION_OR_PATH", help="bundle folder (default: the shipped default bundle)"
+        "--model", metavar="BUNDLE_DIR", help="model bundle folder (default: the shipped default bundle)"
     )
     p.add_argument("--minutes", type=float, default=60.0, help="session length (default 60)")
     p.add_argument(
