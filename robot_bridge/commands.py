@@ -14,9 +14,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--backend",
-        choices=("sim", "replay"),
+        choices=("sim", "replay", "ros"),
         default="sim",
-        help="sim: simulated Fetch + participant (default); replay: play a FACT CSV (--file)",
+        help="sim: simulated Fetch + participant (default); replay: play a FACT CSV (--file); "
+        "ros: a Fetch on ROS 1 (docs/ROBOTS.md)",
+    )
+    p.add_argument(
+        "--ros-config", type=Path, metavar="TOML", help="ros: topics, frames, speeds (Fetch defaults)"
     )
     p.add_argument("--robot", required=True, metavar="ID", help="robot id, e.g. fetch1 (a key chunk: no '/')")
     p.add_argument(
@@ -74,9 +78,19 @@ def run_bridge_command(args: argparse.Namespace) -> int:
             **timeout,
         )
         robot_prefix(args.robot)  # validates the id
-        backend = build_backend(
-            args.backend, seed=args.seed, participant=args.participant, file=args.file, autoplay=args.autoplay
-        )
+        if args.backend == "ros":  # its own builder: rospy runs in an adapter process (robot_bridge/ros/)
+            from robot_bridge.ros.backend import RosBackend
+            from robot_bridge.ros.config import load_ros_config
+
+            backend = RosBackend.create(load_ros_config(args.ros_config))
+        else:
+            backend = build_backend(
+                args.backend,
+                seed=args.seed,
+                participant=args.participant,
+                file=args.file,
+                autoplay=args.autoplay,
+            )
         run_bridge(config, backend)
     except (LinkConfigError, DuplicateRobotError, ValueError, OSError) as exc:
         raise SystemExit(f"handover-console bridge: error: {exc}") from None
