@@ -7,13 +7,17 @@ from contextlib import asynccontextmanager
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server import __version__
+from server.api_docs import add_api_docs
 from server.control import ActionError
+from server.http_errors import MethodAwareFallback, http_error
 from server.routes import api_router, ws_router
 from server.runtime import ServerRuntime
 from server.settings import Settings
 from server.store import StoreError
+from server.web_security import SecurityHeaders
 
 
 def create_app(
@@ -30,10 +34,12 @@ def create_app(
             await runtime.stop()
 
     app = FastAPI(
-        title="handover-console", version=__version__, lifespan=lifespan,
+        title="handover-console", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None,
         description="Shared-autonomy console for robot-human handover studies. See docs/API.md.",
     )  # fmt: skip
     app.state.runtime = runtime
+    app.add_middleware(SecurityHeaders, scene_port=lambda: runtime.scene.port if runtime.scene else None)
+    app.add_exception_handler(StarletteHTTPException, http_error)
 
     @app.exception_handler(ActionError)
     async def action_error(request: Request, exc: ActionError) -> JSONResponse:
@@ -45,6 +51,8 @@ def create_app(
 
     app.include_router(api_router)
     app.include_router(ws_router)
+    add_api_docs(app)  # /docs, offline
     if settings.web_dir.is_dir():
-        app.mount("/", StaticFiles(directory=settings.web_dir, html=True), name="web")
+        web = StaticFiles(directory=settings.web_dir, html=True)
+        app.mount("/", MethodAwareFallback(app.openapi, web), name="web")
     return app

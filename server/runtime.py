@@ -143,6 +143,7 @@ class ServerRuntime:
                 host=self.settings.host,
                 port=self.settings.scene_port,
                 urdf_path=self.settings.scene_urdf_path,
+                allowed_origins=self.settings.allowed_origins,
             )
         except Exception:
             log.exception("3D scene failed to start; continuing without it")
@@ -319,7 +320,7 @@ class ServerRuntime:
             }
         scene_url = None
         if self.scene is not None:
-            scene_url = f"http://{host or self.settings.host}:{self.scene.port}/"
+            scene_url = self.scene.url_for(host or self.settings.host)  # carries the scene key
         return ConfigView(
             grace_period_s=self.settings.grace_period_s, proposal_expiry_s=self.settings.proposal_expiry_s,
             max_prediction_age_s=self.settings.max_prediction_age_s, thresholds=thresholds,

@@ -2,7 +2,9 @@
 
 `LabScene` owns one `viser.ViserServer` (127.0.0.1, a free port by default;
 viser silently takes the next port when the asked one is busy, so read
-`.port`). The console embeds `http://<host>:<port>/` in an iframe.
+`.port`). The console embeds `http://<host>:<port>/` in an iframe; its WebSocket
+opens only with the scene key and from the view's own Origin (`server/scene_access.py`),
+so `.url` carries the key.
 
 The `update_*` methods are cheap and thread-safe: they store the newest value
 and a flusher thread applies it at most `max_rate_hz` times a second, so a
@@ -18,7 +20,7 @@ import logging
 import math
 import threading
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,6 +30,7 @@ import viser
 
 from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES, VALUES_PER_KEYPOINT
 from robot_bridge.primitives import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS
+from server.scene_access import SceneGate, scene_origins
 from server.scene_fetch import build_fetch, quat_wxyz_from_xyzw, quat_yaw, solve_arm
 
 log = logging.getLogger(__name__)
@@ -93,11 +96,16 @@ class LabScene:
         urdf_path: Path | str | None = None,
         max_rate_hz: float = 30.0,
         rich_lighting: bool = False,
+        allowed_origins: Iterable[str] = (),
     ):
         self.layout = layout or LabLayout()
         self.server = viser.ViserServer(host=host, port=port, label="handover-console lab", verbose=False)
         self.port = self.server.get_port()
         self.host = host
+        self.gate = SceneGate(scene_origins(host, self.port, allowed_origins))
+        self.gate.attach(self.server)
+        # viser listens before the gate is in: drop whatever raced in (the scene is still empty).
+        self.server._websock_server.disconnect_all_clients()
         self.robot_id: str | None = None  # the robot shown (see update_robot)
         self._last_robot_key: tuple | None = None
         self._lock = threading.Lock()
@@ -201,7 +209,11 @@ class LabScene:
 
     @property
     def url(self) -> str:
-        return f"http://{self.host}:{self.port}/"
+        """The view's page with the scene key; the same URL with ws:// is its WebSocket."""
+        return self.url_for(self.host)
+
+    def url_for(self, host: str) -> str:
+        return f"http://{host}:{self.port}/?key={self.gate.key}"
 
     def node_count(self) -> int:
         """Scene nodes currently alive (for checking that updates do not add nodes)."""

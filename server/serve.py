@@ -19,6 +19,7 @@ from collections.abc import Callable
 from server.api_models import Role
 from server.auth import login_urls
 from server.settings import Settings
+from server.web_security import redact_logs
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +55,7 @@ def announce(runtime, out=print) -> dict[Role, str]:
             "    tokens: those printed on first start (or set in the settings); rotate with `serve --new-tokens`"
         )
     if runtime.scene is not None:
-        out(f"    3D view:   http://{runtime.settings.host}:{runtime.scene.port}/")
+        out(f"    3D view:   {runtime.scene.url}")
     sys.stdout.flush()
     return urls
 
@@ -79,7 +80,8 @@ def serve(
     runtime = ServerRuntime(settings, rotate_tokens=rotate_tokens)
     runtime.port = sock.getsockname()[1]
     app = create_app(settings, runtime=runtime)
-    # No access log: login URLs and WebSocket URLs carry tokens. No WS compression: on a LAN it costs more than it saves.
+    # No access log (it would only repeat URLs); uvicorn still logs each WebSocket's URL, which carries its
+    # token: redact_logs filters every handler. No WS compression: on a LAN it costs more than it saves.
     config = uvicorn.Config(
         app,
         log_level=settings.log_level.lower(),
@@ -88,6 +90,7 @@ def serve(
         ws_per_message_deflate=False,
         access_log=False,
     )
+    redact_logs()  # after uvicorn.Config, which sets up uvicorn's handlers
     server = uvicorn.Server(config)
 
     async def main() -> None:

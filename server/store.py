@@ -17,6 +17,7 @@ from pathlib import Path
 from sqlite_utils import Database
 
 from migrations import MIGRATIONS, SCHEMA_VERSION, migration_names
+from server.private_files import make_database_private
 
 STUDY_TABLES = (
     "participants", "sessions", "stages", "episodes", "frames", "pose_frames", "predictions",
@@ -69,6 +70,7 @@ def open_store(path: str | Path, *, durable: bool = False, migrate: bool = True)
     path = str(path)
     if path != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
+        make_database_private(path)  # 0600: token hashes and participant data (-wal/-shm follow its mode)
     # Autocommit mode: transactions are explicit (`with store.db.atomic():`), never implicit.
     conn = sqlite3.connect(path, check_same_thread=False, timeout=30.0, isolation_level=None)
     db = Database(conn)

@@ -79,7 +79,23 @@ ManualControl = Literal["HOLD", "RESUME", "REVERSE"]
 
 
 class ErrorView(_Model):
-    detail: str  # what was wrong (401 token, 403 role, 404 unknown id, 409 not possible now)
+    detail: str  # what was wrong (401 token, 403 role, 404 unknown id, 409 not possible now, 422 a rule)
+
+
+class ValidationIssue(BaseModel):
+    loc: list[str | int]
+    msg: str
+    type: str
+    input: object = None
+    ctx: dict | None = None
+
+
+class ValidationErrorView(BaseModel):
+    detail: list[ValidationIssue]  # 422 from request validation: one entry per problem
+
+
+# A 422 is either request validation (a list) or a rule that refused the values (one sentence).
+UNPROCESSABLE = {422: {"model": ValidationErrorView | ErrorView, "description": "invalid request or values"}}
 
 
 class ActionResult(_Model):

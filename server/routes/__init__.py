@@ -3,9 +3,10 @@
 from fastapi import APIRouter
 
 from server.api_models import ErrorView
+from server.api_models.common import UNPROCESSABLE
 from server.routes import health, models, proposals, robots, sessions, ws
 
-ERRORS = {code: {"model": ErrorView} for code in (401, 403, 404, 409)}
+ERRORS = {**{code: {"model": ErrorView} for code in (401, 403, 404, 409)}, **UNPROCESSABLE}
 
 api_router = APIRouter(prefix="/api")
 api_router.include_router(health.router)
