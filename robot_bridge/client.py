@@ -6,7 +6,13 @@ numbers, sends heartbeats from a small thread, holds the controller liveliness
 token the robot watches, and reports the robot's own liveliness.
 
 Callbacks run on Zenoh threads; from asyncio wrap them with `link.to_loop`.
-Blocking helpers (`send_and_wait`, `query_info`) must stay off the event loop.
+Blocking helpers (`send_and_wait`, `query_info`, `verify`) must stay off the event loop.
+
+Trust: `verify()` queries the robot's `info` and checks its protocol version and
+id; `watch_bridges()` follows the robot's bridge-instance tokens. `problem()`
+says why the link must not be commanded (no or wrong `info`, two bridges with
+one robot id, the state `seq` going backwards); `publish` then refuses every
+command but ESTOP and HOLD (stopping is always safe).
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import uuid
 from collections.abc import Callable
 
 from policy.fact_schema import Otp
-from robot_bridge.link import undeclare_all
+from robot_bridge.link import RateLimitedLog, undeclare_all
 from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import (
     HEARTBEAT_PERIOD_S,
@@ -26,6 +32,7 @@ from robot_bridge.protocol import (
     PROTOCOL_VERSION,
     Command,
     CommandAck,
+    ControlCommand,
     Heartbeat,
     PoseFrame,
     ProgressEvent,
@@ -33,6 +40,7 @@ from robot_bridge.protocol import (
     RobotInfo,
     RobotState,
     ack_key,
+    bridge_instances_key,
     command_key,
     controller_alive_key,
     event_key,
@@ -46,6 +54,12 @@ from robot_bridge.protocol import (
 )
 
 log = logging.getLogger(__name__)
+MALFORMED_LOG_INTERVAL_S = 5.0  # per (robot, key, reason)
+ALWAYS_ALLOWED = (Control.ESTOP, Control.HOLD)  # sent even to a robot whose link is in doubt
+
+
+class LinkRefused(RuntimeError):
+    """The link to this robot is in doubt (see `RobotClient.problem`): the command was not sent."""
 
 
 class RobotClient:
@@ -60,8 +74,17 @@ class RobotClient:
         self._entities: list = []
         self._heartbeat_stop = threading.Event()
         self._heartbeat_thread: threading.Thread | None = None
-        self.malformed = 0
+        self.malformed = 0  # robot -> server payloads that did not decode, in all
+        self.malformed_by_reason: dict[str, int] = {}  # "<key> <reason>" -> count
+        self.last_malformed: dict[str, str] = {}  # "<key> <reason>" -> the latest full error text
+        self._malformed_log = RateLimitedLog(log, MALFORMED_LOG_INTERVAL_S)
         self._beats = 0
+        self.info: RobotInfo | None = None  # set by a successful `verify()`
+        self._info_problem: str | None = None  # a failed `verify()` says why (the server verifies first)
+        self._bridges: set[str] = set()
+        self._watching_bridges = False
+        self._last_state_seq: int | None = None
+        self._seq_problem: str | None = None
         import zenoh
 
         self._cmd_pub = session.declare_publisher(
@@ -119,7 +142,13 @@ class RobotClient:
         self._subscribe_raw(pose_key(self.robot_id), PoseFrame.from_bytes, callback)
 
     def on_state(self, callback: Callable[[RobotState], None]) -> None:
-        self._subscribe_json(state_key(self.robot_id), RobotState, callback)
+        """State messages; each one's `seq` is also checked (going backwards means two robots share the id)."""
+
+        def checked(state: RobotState) -> None:
+            self._check_state_seq(state)
+            callback(state)
+
+        self._subscribe_json(state_key(self.robot_id), RobotState, checked)
 
     def on_event(self, callback: Callable[[ProgressEvent], None]) -> None:
         self._subscribe_json(event_key(self.robot_id), ProgressEvent, callback)
@@ -134,29 +163,106 @@ class RobotClient:
         def on_sample(sample) -> None:
             callback(sample.kind == zenoh.SampleKind.PUT)
 
+        def on_alive(sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:  # every bridge is gone: a new one starts a new stream
+                self._last_state_seq, self._seq_problem = None, None
+            on_sample(sample)
+
         self._entities.append(
             self.session.liveliness().declare_subscriber(
-                robot_alive_key(self.robot_id), on_sample, history=True
+                robot_alive_key(self.robot_id), on_alive, history=True
             )
         )
+
+    def watch_bridges(self) -> None:
+        """Follow the robot's bridge-instance tokens: two at once mean two bridges share this robot id."""
+        import zenoh
+
+        def on_sample(sample) -> None:
+            instance = str(sample.key_expr).rsplit("/", 1)[-1]
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._bridges.add(instance)
+                if len(self._bridges) > 1:
+                    log.error("robot %s: %s", self.robot_id, self.problem())
+            else:
+                self._bridges.discard(instance)
+                self._last_state_seq, self._seq_problem = None, None  # a bridge left: judge the stream anew
+
+        self._watching_bridges = True
+        self._entities.append(
+            self.session.liveliness().declare_subscriber(
+                bridge_instances_key(self.robot_id), on_sample, history=True
+            )
+        )
+
+    # ------------------------------------------------------------ trust
+
+    def problem(self) -> str | None:
+        """Why this robot must not be commanded now (None: the link looks sound)."""
+        if self._info_problem is not None:
+            return self._info_problem
+        if len(self._bridges) > 1:
+            return (
+                f"{len(self._bridges)} bridges claim robot id {self.robot_id!r} "
+                f"({', '.join(sorted(self._bridges))}): stop all but one"
+            )
+        return self._seq_problem
+
+    def verify(self, timeout: float = 2.0) -> str | None:
+        """Query `info` and check the robot's protocol version and id; returns `problem()`. Blocking."""
+        info = self.query_info(timeout=timeout)
+        if info is None:
+            self._info_problem = f"robot {self.robot_id!r} did not answer its info query within {timeout} s"
+        elif info.protocol_version != PROTOCOL_VERSION:
+            self._info_problem = (
+                f"robot {self.robot_id!r} speaks protocol version {info.protocol_version}; "
+                f"this server speaks {PROTOCOL_VERSION}"
+            )
+        elif info.robot_id != self.robot_id:
+            self._info_problem = f"the robot on {self.robot_id!r}'s keys calls itself {info.robot_id!r}"
+        else:
+            self.info, self._info_problem = info, None
+        return self.problem()
+
+    def _check_state_seq(self, state: RobotState) -> None:
+        last = self._last_state_seq
+        self._last_state_seq = state.seq if last is None else max(last, state.seq)
+        if last is not None and state.seq <= last and self._seq_problem is None:
+            self._seq_problem = (
+                f"robot {self.robot_id!r}'s state seq went backwards ({state.seq} after {last}): "
+                "two bridges may share this robot id"
+            )
+            log.error("%s", self._seq_problem)
+
+    def _note_malformed(self, where: str, exc: ProtocolError) -> None:
+        key = f"{where} {exc.reason}"
+        self.malformed += 1
+        self.malformed_by_reason[key] = self.malformed_by_reason.get(key, 0) + 1
+        self.last_malformed[key] = str(exc)[:300]
+        self._malformed_log.warn(
+            (where, exc.reason), "robot %s: malformed %s payload (%d in all): %s", self.robot_id, where,
+            self.malformed, str(exc)[:200],
+        )  # fmt: skip
 
     def _subscribe_json(self, key: str, cls: type, callback: Callable) -> None:
         def decode(payload: bytes):
             message = parse_robot_message(payload)
             if not isinstance(message, cls):
-                raise ProtocolError(f"expected {cls.__name__} on {key}, got {message.type!r}")
+                raise ProtocolError(
+                    f"expected {cls.__name__} on {key}, got {message.type!r}", f"wrong key: {message.type}"
+                )
             return message
 
         self._subscribe_raw(key, decode, callback)
 
     def _subscribe_raw(self, key: str, decode: Callable[[bytes], object], callback: Callable) -> None:
+        where = key.rsplit("/", 1)[-1]
+
         def on_sample(sample) -> None:
             try:
                 message = decode(sample.payload.to_bytes())
             except ProtocolError as exc:
-                self.malformed += 1
-                if self.malformed == 1 or self.malformed % 1000 == 0:
-                    log.warning("malformed payload on %s (%d so far): %s", key, self.malformed, exc)
+                self._note_malformed(where, exc)
                 return
             try:
                 callback(message)
@@ -187,7 +293,14 @@ class RobotClient:
         )
 
     def publish(self, command: Command) -> None:
-        """Publish a prepared command as is (tests use it to send stale or reordered ones)."""
+        """Publish a prepared command as is (tests use it to send stale or reordered ones).
+
+        Raises `LinkRefused` while `problem()` is set, unless the command is ESTOP or HOLD."""
+        problem = self.problem()
+        if problem is not None and not (
+            isinstance(command, ControlCommand) and command.control in ALWAYS_ALLOWED
+        ):
+            raise LinkRefused(f"{command.type} not sent: {problem}")
         self._cmd_pub.put(command.to_bytes())
 
     def send_and_wait(
@@ -213,11 +326,14 @@ class RobotClient:
     def _on_ack(self, sample) -> None:
         try:
             ack = parse_robot_message(sample.payload.to_bytes())
+            if not isinstance(ack, CommandAck):
+                raise ProtocolError(f"expected CommandAck on ack, got {ack.type!r}", f"wrong key: {ack.type}")
+            if ack.robot_id != self.robot_id:
+                raise ProtocolError(
+                    f"ack from robot {ack.robot_id!r} on {self.robot_id!r}'s key", "robot_id mismatch"
+                )
         except ProtocolError as exc:
-            self.malformed += 1
-            log.warning("malformed ack: %s", exc)
-            return
-        if not isinstance(ack, CommandAck):
+            self._note_malformed("ack", exc)
             return
         waiter = self._pending.get(ack.command_id)
         if waiter is not None:
@@ -240,7 +356,7 @@ class RobotClient:
             try:
                 message = parse_robot_message(sample.payload.to_bytes())
             except ProtocolError as exc:
-                log.warning("malformed robot info: %s", exc)
+                self._note_malformed("info", exc)
                 continue
             if isinstance(message, RobotInfo):
                 return message

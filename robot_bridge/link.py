@@ -11,6 +11,8 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +20,7 @@ from typing import Any, TypeVar
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
+MAX_LOG_KEYS = 64  # distinct keys a RateLimitedLog tracks; more share one "other" entry per `where`
 
 
 class LinkConfigError(ValueError):
@@ -121,3 +124,30 @@ def undeclare_all(entities: list) -> None:
         except Exception:  # already gone with a closed session
             pass
     entities.clear()
+
+
+class RateLimitedLog:
+    """Warnings keyed by a (where, reason) pair: the first of each key is logged at once, later ones as
+    one summary line per interval ("... (N more since)"). At most MAX_LOG_KEYS keys are tracked."""
+
+    def __init__(
+        self, logger: logging.Logger, interval_s: float, monotonic: Callable[[], float] = time.monotonic
+    ):
+        self._log, self._interval, self._mono = logger, interval_s, monotonic
+        self._keys: dict[tuple[str, str], list] = {}  # key -> [last logged at, unlogged count]
+        self._lock = threading.Lock()
+
+    def warn(self, key: tuple[str, str], message: str, *args) -> bool:
+        """Log `message % args` now if this key's interval has passed (True), else count it (False)."""
+        with self._lock:
+            if key not in self._keys and len(self._keys) >= MAX_LOG_KEYS:
+                key = (key[0], "other")
+            entry = self._keys.setdefault(key, [-1e18, 0])
+            entry[1] += 1
+            now = self._mono()
+            if now - entry[0] < self._interval:
+                return False
+            unlogged, entry[0], entry[1] = entry[1], now, 0
+        suffix = f" ({unlogged - 1} more like it since the last report)" if unlogged > 1 else ""
+        self._log.warning(message + "%s", *args, suffix)
+        return True

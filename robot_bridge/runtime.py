@@ -27,6 +27,7 @@ from collections.abc import Callable
 import numpy as np
 
 from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
+from robot_bridge.link import RateLimitedLog
 from robot_bridge.primitives import Control
 from robot_bridge.protocol import (
     HEARTBEAT_TIMEOUT_S,
@@ -350,30 +351,3 @@ class RobotRuntime:
             self._emit(event)
         except Exception:  # a failing publisher must not break command handling
             log.exception("could not publish %s event", kind.value)
-
-
-class RateLimitedLog:
-    """Warnings keyed by a (where, reason) pair: the first of each key is logged at once, later ones as
-    one summary line per interval ("... (N more since)"). At most MAX_MALFORMED_REASONS keys are tracked."""
-
-    def __init__(
-        self, logger: logging.Logger, interval_s: float, monotonic: Callable[[], float] = time.monotonic
-    ):
-        self._log, self._interval, self._mono = logger, interval_s, monotonic
-        self._keys: dict[tuple[str, str], list] = {}  # key -> [last logged at, unlogged count]
-        self._lock = threading.Lock()
-
-    def warn(self, key: tuple[str, str], message: str, *args) -> bool:
-        """Log `message % args` now if this key's interval has passed (True), else count it (False)."""
-        with self._lock:
-            if key not in self._keys and len(self._keys) >= MAX_MALFORMED_REASONS:
-                key = (key[0], "other")
-            entry = self._keys.setdefault(key, [-1e18, 0])
-            entry[1] += 1
-            now = self._mono()
-            if now - entry[0] < self._interval:
-                return False
-            unlogged, entry[0], entry[1] = entry[1], now, 0
-        suffix = f" ({unlogged - 1} more like it since the last report)" if unlogged > 1 else ""
-        self._log.warning(message + "%s", *args, suffix)
-        return True

@@ -62,7 +62,11 @@ class CommandLog:
         if view is None:
             return None  # another server's command
         view = view.model_copy(
-            update={"acked": ack.accepted, "ack_reason": ack.reason.value if ack.reason else None}
+            update={
+                "acked": ack.accepted,
+                "ack_reason": ack.reason.value if ack.reason else None,
+                "ack_detail": ack.detail,
+            }
         )
         self.views[ack.command_id] = view
         if self.last and self.last.command_id == ack.command_id:

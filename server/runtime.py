@@ -33,6 +33,11 @@ from server.store import Store, open_store
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 TICK_S = 0.05
+# Each info query waits INFO_TIMEOUT_S; a robot that has not answered is refused (never commanded) and
+# asked again after these pauses (then every 5 s) while its liveliness token is up.
+INFO_TIMEOUT_S = 2.0
+INFO_RETRY_S = (0.5, 1.0, 2.0, 5.0)
+MALFORMED_EVENT_INTERVAL_S = 5.0  # at most one `malformed` events row per (robot, reason) per interval
 
 
 class ServerRuntime:
@@ -58,7 +63,10 @@ class ServerRuntime:
         self._ticker: asyncio.Task | None = None
         self._entities: list = []
         self._creating: dict[str, asyncio.Task] = {}
-        self._malformed_noted: dict[str, int] = {}
+        self.refused: dict[str, str] = {}  # robot id -> why it is not attached (health shows it)
+        self._announced: set[str] = set()  # robots whose liveliness token is up
+        self._malformed_noted: dict[tuple[str, str], int] = {}  # (robot, reason) -> count already recorded
+        self._malformed_noted_at = 0.0
 
     # ------------------------------------------------------------ lifecycle
 
@@ -92,6 +100,8 @@ class ServerRuntime:
     async def stop(self) -> None:
         if self._ticker:
             self._ticker.cancel()
+        for task in list(self._creating.values()):  # e.g. still asking a refused robot for its info
+            task.cancel()
         for entity in self._entities:
             _quietly(entity.undeclare)
         for client in self.clients.values():
@@ -166,6 +176,9 @@ class ServerRuntime:
     # ------------------------------------------------------------ robots
 
     def _robot_liveliness(self, robot_id: str, alive: bool) -> None:
+        (self._announced.add if alive else self._announced.discard)(robot_id)
+        if not alive:
+            self.refused.pop(robot_id, None)
         live = self.lives.get(robot_id)
         if live is not None:
             live.on_alive(alive)
@@ -176,10 +189,26 @@ class ServerRuntime:
         from robot_bridge.client import RobotClient
         from robot_bridge.link import to_loop
 
+        client = None
         try:
             client = RobotClient(self.zenoh_session, robot_id, self.server_id)
+            client.watch_bridges()
+            attempt = 0  # docs/PROTOCOL.md, "A server's sequence": info before anything else
+            while (problem := await asyncio.to_thread(client.verify, INFO_TIMEOUT_S)) and client.info is None:
+                if robot_id not in self._announced:  # gone while we asked
+                    self.refused.pop(robot_id, None)
+                    _quietly(client.close)
+                    return
+                if robot_id not in self.refused:
+                    log.warning("robot %s refused: %s", robot_id, problem)
+                self.refused[robot_id] = problem
+                await asyncio.sleep(INFO_RETRY_S[min(attempt, len(INFO_RETRY_S) - 1)])
+                attempt += 1
+            if robot_id in self.refused:
+                log.info("robot %s answered its info query: no longer refused", robot_id)
+            self.refused.pop(robot_id, None)
             self.clients[robot_id] = client
-            live = await self.add_robot(robot_id, client)
+            live = await self.add_robot(robot_id, CheckedLink(robot_id, client))
             client.on_state(to_loop(self.loop, live.on_state))
             client.on_pose(to_loop(self.loop, live.on_pose))
             client.on_event(to_loop(self.loop, live.on_event))
@@ -190,6 +219,8 @@ class ServerRuntime:
             log.info("robot %s found", robot_id)
         except Exception:
             log.exception("could not attach robot %s", robot_id)
+            if client is not None and robot_id not in self.clients:
+                _quietly(client.close)
         finally:
             self._creating.pop(robot_id, None)
 
@@ -274,7 +305,9 @@ class ServerRuntime:
                         client.beat()
                     except Exception:
                         log.exception("heartbeat failed")
-                self._note_malformed()
+                if now - self._malformed_noted_at >= MALFORMED_EVENT_INTERVAL_S:
+                    self._malformed_noted_at = now
+                    self._note_malformed()
             for live in list(self.lives.values()):
                 try:
                     live.tick(now)
@@ -282,14 +315,16 @@ class ServerRuntime:
                     log.exception("tick of robot %s failed", live.robot_id)
 
     def _note_malformed(self) -> None:
-        """Record (as an event) how many malformed payloads each robot link dropped since the last note."""
+        """One `malformed` event per (robot, reason) that dropped payloads since the last note (every 5 s)."""
         for robot_id, client in self.clients.items():
-            count = getattr(client, "malformed", 0)
-            if count > self._malformed_noted.get(robot_id, 0):
-                live = self.lives.get(robot_id)
-                if live is not None:
-                    live.record_event("malformed", {"dropped_total": count})
-                self._malformed_noted[robot_id] = count
+            live = self.lives.get(robot_id)
+            for reason, count in list(getattr(client, "malformed_by_reason", {}).items()):
+                before = self._malformed_noted.get((robot_id, reason), 0)
+                if count <= before or live is None:
+                    continue
+                self._malformed_noted[(robot_id, reason)] = count
+                live.record_event("malformed", {"reason": reason, "count": count - before, "total": count,
+                                                "latest": client.last_malformed.get(reason, "")})  # fmt: skip
 
     # ------------------------------------------------------------ reads
 
@@ -332,13 +367,45 @@ class ServerRuntime:
         now = time.time()
         robots = [
             {"robot_id": r, "alive": live.alive,
-             "last_state_age_s": None if live.state_received_at is None else round(now - live.state_received_at, 3)}
+             "last_state_age_s": None if live.state_received_at is None else round(now - live.state_received_at, 3),
+             **_link_health(self.clients.get(r))}
             for r, live in sorted(self.lives.items())
         ]  # fmt: skip
         from server import __version__
 
         return {"server_version": __version__, "schema_version": SCHEMA_VERSION, "protocol_version": PROTOCOL_VERSION,
-                "robots": robots}  # fmt: skip
+                "robots": robots, "refused_robots": [{"robot_id": r, "reason": why} for r, why in sorted(self.refused.items())]}  # fmt: skip
+
+
+class CheckedLink:
+    """A robot's `RobotClient` as a LiveSession's CommandLink: a link in doubt refuses commands with a 409
+    (before anything is recorded), except ESTOP and HOLD (see RobotClient.problem)."""
+
+    def __init__(self, robot_id: str, client):
+        self.robot_id, self.client = robot_id, client
+
+    def make_command(self, action, otp=None):
+        from robot_bridge.client import ALWAYS_ALLOWED
+
+        problem = self.client.problem()
+        if problem is not None and action not in ALWAYS_ALLOWED:
+            raise ActionError(409, f"robot {self.robot_id} is not commanded: {problem}")
+        return self.client.make_command(action, otp)
+
+    def publish(self, command) -> None:
+        from robot_bridge.client import LinkRefused
+
+        try:
+            self.client.publish(command)
+        except LinkRefused as exc:
+            raise ActionError(409, f"robot {self.robot_id}: {exc}") from None
+
+
+def _link_health(client) -> dict:
+    if client is None:
+        return {}
+    return {"link_problem": client.problem(), "malformed": client.malformed,
+            "malformed_by_reason": dict(client.malformed_by_reason)}  # fmt: skip
 
 
 def _quietly(fn: Callable[[], object]) -> None:

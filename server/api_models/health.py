@@ -11,6 +11,16 @@ class RobotHealth(_Model):
     robot_id: str
     alive: bool  # liveliness token present
     last_state_age_s: float | None  # seconds since the last RobotState arrived
+    link_problem: str | None = None  # why commands (but ESTOP and HOLD) are refused now, e.g. two bridges
+    malformed: int = 0  # robot -> server payloads that did not decode
+    malformed_by_reason: dict[str, int] = {}  # "<key> <reason>" -> count ("state robot_state.seq: int_type")
+
+
+class RefusedRobot(_Model):
+    """A robot that announced itself but is not attached: it is never commanded."""
+
+    robot_id: str
+    reason: str  # e.g. no reply to its info query, another protocol version
 
 
 class HealthView(_Model):
@@ -20,6 +30,7 @@ class HealthView(_Model):
     schema_version: int
     protocol_version: int
     robots: list[RobotHealth]
+    refused_robots: list[RefusedRobot] = []
 
 
 class MeView(_Model):

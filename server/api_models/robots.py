@@ -58,6 +58,7 @@ class CommandView(_Model):
     issued_at: float
     acked: bool | None  # None until the robot's acknowledgement arrives
     ack_reason: str | None = None
+    ack_detail: str = ""  # the robot's own words with a refusal (e.g. "REACH needs the base stationary")
 
 
 class RobotStateView(_Model):
