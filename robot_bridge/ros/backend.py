@@ -121,7 +121,7 @@ class RosBackend(RobotBackend):
                 ),
             ]
         if primitive is Primitive.REACH:
-            goal = poses[(otp or Otp.MIDDLE).value.lower()]
+            goal = poses[(otp or self._otp or Otp.MIDDLE).value.lower()]
             return [seg("arm", goal, Status.PARTICIPANT_HANDOVER, BaseStatus.STATIONARY, ArmStatus.REACHING)]
         if primitive is Primitive.RETRACT:
             return [

@@ -89,18 +89,19 @@ class FakeFetch:
         self.joints = [q + qd * dt for q, qd in zip(self.joints, jog, strict=True)]
 
     def gripper(self) -> tuple[float, float, float]:
+        """Tucked pose moved toward the configuration nearest the arm's joint-space way (see the docstring)."""
         tuck = self.config.arm_poses["tuck"]
-        best, fraction = "tuck", 0.0
+        best, fraction, residual = "tuck", 0.0, math.inf
         for name, pose in self.config.arm_poses.items():
-            if name == "tuck" or name not in GRIPPER_AT:
-                continue
             way = [p - t for p, t in zip(pose, tuck, strict=True)]
             length = sum(d * d for d in way)
-            if length == 0:
+            if name == "tuck" or name not in GRIPPER_AT or length == 0:
                 continue
             s = sum((q - t) * d for q, t, d in zip(self.joints, tuck, way, strict=True)) / length
-            if s > fraction:
-                best, fraction = name, min(s, 1.0)
+            s = min(max(s, 0.0), 1.0)
+            off = sum((q - t - s * d) ** 2 for q, t, d in zip(self.joints, tuck, way, strict=True))
+            if s > 0 and off < residual:
+                best, fraction, residual = name, s, off
         a, b = GRIPPER_AT["tuck"], GRIPPER_AT[best]
         return tuple(p + fraction * (g - p) for p, g in zip(a, b, strict=True))
 
