@@ -156,7 +156,10 @@ def _split_lines(data: bytes, body_start: int) -> list[tuple[int, int]]:
 
 
 def _check_header(header_line: str, source: str) -> None:
-    fields = next(csv.reader([header_line], delimiter=",", quotechar="|"), [])
+    try:
+        fields = next(csv.reader([header_line], delimiter=",", quotechar="|"), [])
+    except csv.Error as exc:  # e.g. a field past the csv module's size limit
+        raise FactFormatError(source, f"header is not a FACT header ({exc})", line=1) from None
     names: list[str] = []
     for field in fields:
         names.extend(_MERGED_FIELDS.get(field.strip(), (field,)))
@@ -181,6 +184,7 @@ def _parse_piece(
         for k, (col_name, enum) in enumerate(CATEGORICAL_COLUMNS):
             categories[:, k] = _parse_categorical(columns[2 + k], col_name, enum)
         texts, floats = _parse_floats(columns)
+        _check_times(columns[1], floats[0])
     except _BadCell as bad:
         line = data.count(b"\n", 0, start) + 1 + bad.row
         raise FactFormatError(source, bad.problem, line, bad.column) from None
@@ -219,23 +223,31 @@ def _explain_bad_rows(piece: memoryview, source: str, first_line: int) -> None:
     """Slow path: find the first row the fast parser choked on and say what is wrong with it."""
     text = bytes(piece).decode("utf-8", errors="replace")
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=",", quotechar="|")
-    for row in reader:
-        if row and len(row) != NUM_COLUMNS:
-            raise FactFormatError(
-                source,
-                f"expected {NUM_COLUMNS} fields, found {len(row)}",
-                line=first_line + reader.line_num - 1,
-            )
+    try:
+        for row in reader:
+            if row and len(row) != NUM_COLUMNS:
+                raise FactFormatError(
+                    source,
+                    f"expected {NUM_COLUMNS} fields, found {len(row)}",
+                    line=first_line + reader.line_num - 1,
+                )
+    except csv.Error:  # a cell past the csv module's field limit (Arrow: a row larger than its block)
+        line = first_line + reader.line_num - 1
+        fields = text.splitlines()[reader.line_num - 1].split(",")
+        k = max(range(len(fields)), key=lambda i: len(fields[i]))
+        column = COLUMNS[k] if k < NUM_COLUMNS else None
+        raise FactFormatError(
+            source, f"a {len(fields[k]):,}-character cell: not a FACT value", line, column
+        ) from None
 
 
 def _parse_episode(column: pa.ChunkedArray) -> np.ndarray:
     try:
         values = pc.cast(column, pa.int64())
     except pa.ArrowInvalid:
-        for row, text in enumerate(column.to_pylist()):
-            if not text.strip().lstrip("-").isdigit():
-                raise _BadCell(f"episode {text!r} is not an integer", row, COLUMNS[0]) from None
-        raise
+        bad = pc.invert(pc.match_substring_regex(column, r"^-?[0-9]{1,18}$"))
+        row = pc.indices_nonzero(bad)[0].as_py() if pc.any(bad).as_py() else 0
+        raise _BadCell(f"episode {_shown(column[row].as_py())} is not an integer", row, COLUMNS[0]) from None
     return values.to_numpy()
 
 
@@ -247,7 +259,7 @@ def _parse_categorical(column: pa.ChunkedArray, col_name: str, enum: type) -> np
         row = pc.indices_nonzero(unknown)[0].as_py()
         bad = column[row].as_py()
         raise _BadCell(
-            f"unknown {col_name} value {bad!r} (expected one of {', '.join(texts + [MISSING_TEXT])})",
+            f"unknown {col_name} value {_shown(bad)} (expected one of {', '.join(texts + [MISSING_TEXT])})",
             row,
             col_name,
         )
@@ -290,12 +302,31 @@ def _parse_numeric_with_missing(column: pa.ChunkedArray, j: int) -> pa.ChunkedAr
         return pc.cast(cleaned, pa.float64())
     except pa.ArrowInvalid:
         for row, text in enumerate(cleaned.to_pylist()):
-            if text is not None:
-                try:
-                    float(text)
-                except ValueError:
-                    raise _BadCell(f"{text!r} is not a number", row, COLUMNS[j]) from None
+            if text is not None and not _is_number(text):
+                raise _BadCell(f"{_shown(text)} is not a number", row, COLUMNS[j]) from None
         raise
+
+
+def _is_number(text: str) -> bool:
+    """What the fast parser reads as a float (Python's `float` also takes blanks and `_`, Arrow does not)."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return text.strip() == text and "_" not in text
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """A cell's text for an error message: quoted, and cut if long."""
+    return repr(text) if len(text) <= limit else f"{text[:limit]!r}... ({len(text):,} characters)"
+
+
+def _check_times(texts: pa.ChunkedArray, times: np.ndarray) -> None:
+    """`time (s)` is a session time: a finite number (the database's REAL column cannot hold NaN)."""
+    bad = ~np.isfinite(times)
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise _BadCell(f"time {_shown(texts[row].as_py())} is not a finite number", row, COLUMNS[1])
 
 
 def _verbatim_cells(

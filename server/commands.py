@@ -3,22 +3,27 @@
 from __future__ import annotations
 
 import argparse
-import os
+from pathlib import Path
 
-DEFAULT_DB = os.environ.get("HANDOVER_DB", "data/handover.db")
+DB_HELP = "study database (default: $HANDOVER_DATABASE, else data/handover.db)"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("import", help="bring FACT CSV sessions into the study database")
     p.add_argument("files", nargs="+", metavar="FILE.csv")
-    p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB}, env HANDOVER_DB)")
+    p.add_argument("--db", help=DB_HELP + "; created if missing")
     p.add_argument("--participant", help="participant code (default: from the file name, p1_... -> p1)")
+    p.add_argument(
+        "--allow-duplicate",
+        action="store_true",
+        help="import a file even if the same bytes were imported before (refused by default)",
+    )
     p.set_defaults(func=_import)
 
     p = subparsers.add_parser("export", help="write a session as a FACT CSV")
     p.add_argument("session", type=int, metavar="SESSION")
     p.add_argument("--out", required=True, metavar="FILE.csv")
-    p.add_argument("--db", default=DEFAULT_DB)
+    p.add_argument("--db", help=DB_HELP)
     p.add_argument(
         "--clean-header",
         action="store_true",
@@ -39,7 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_serve)
 
     p = subparsers.add_parser("demo", help="server + a simulated Fetch and participant + the default model")
-    _server_options(p, default_db="data/demo.db")
+    _server_options(p)
     p.add_argument("--robot", default="fetch1", metavar="ID")
     p.add_argument("--no-open", action="store_true", help="do not open a browser (scripted use)")
     p.set_defaults(func=_demo)
@@ -47,15 +52,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("db", help="inspect the study database")
     sub = p.add_subparsers(dest="db_command", required=True)
     info = sub.add_parser("info", help="schema version and row counts")
-    info.add_argument("--db", default=DEFAULT_DB)
+    info.add_argument("--db", help=DB_HELP)
     info.set_defaults(func=_db_info)
 
 
-def _server_options(p: argparse.ArgumentParser, default_db: str | None = None) -> None:
+def database_arg(command: str, explicit: str | None) -> Path:
+    """The database a command uses (--db, else HANDOVER_DATABASE, else the default); a bad variable exits."""
+    from server.settings import SettingsError, database_path
+
+    try:
+        return database_path(explicit)
+    except SettingsError as exc:
+        raise SystemExit(f"handover-console {command}: error: {exc}") from None
+
+
+def _server_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", metavar="FILE.toml", help="settings file (see docs/API.md, Settings)")
     p.add_argument("--host", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, help="HTTP port (default 8000; 0 = any free port)")
-    p.add_argument("--db", default=default_db, help="study database (default data/handover.db)")
+    p.add_argument("--db", help=DB_HELP)
     p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT", help="e.g. tcp/127.0.0.1:7447")
     p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT")
     p.add_argument("--model", metavar="DIR", help="policy bundle (default: the bundled default model)")
@@ -116,13 +131,22 @@ def _demo(args: argparse.Namespace) -> int:
 def _import(args: argparse.Namespace) -> int:
     from policy.fact_csv import FactFormatError
     from server.fact_io import import_fact_file
-    from server.store import open_store
+    from server.store import StoreError, open_store
 
-    store = open_store(args.db)
+    db = database_arg("import", args.db)
+    new_database = not db.exists()
+    try:
+        store = open_store(db)
+    except StoreError as exc:
+        raise SystemExit(f"handover-console import: error: {exc}") from None
+    if new_database:
+        print(f"created the study database {db}")
     failed = 0
     for path in args.files:
         try:
-            session_id = import_fact_file(store, path, participant_code=args.participant)
+            session_id = import_fact_file(
+                store, path, participant_code=args.participant, allow_duplicate=args.allow_duplicate
+            )
         except FactFormatError as exc:
             failed += 1
             print(f"not imported: {exc}")
@@ -131,6 +155,11 @@ def _import(args: argparse.Namespace) -> int:
             0
         ]
         print(f"imported {path} as session {session_id} ({rows} rows)")
+    store.close()
+    if failed == len(args.files) and new_database:  # nothing imported: leave no empty database behind
+        for suffix in ("", "-wal", "-shm"):
+            Path(f"{db}{suffix}").unlink(missing_ok=True)
+        print(f"removed the empty study database {db}")
     if failed:
         raise SystemExit(f"handover-console import: error: {failed} of {len(args.files)} files not imported")
     return 0
@@ -138,14 +167,23 @@ def _import(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     from server.corrections import export_session
-    from server.store import StoreError, open_store
+    from server.fact_io import OutputPathError
+    from server.store import StoreError, open_existing_store
 
-    store = open_store(args.db)
+    try:
+        store = open_existing_store(database_arg("export", args.db))
+    except StoreError as exc:
+        raise SystemExit(f"handover-console export: error: {exc}") from None
     try:
         out, corrections = export_session(store, args.session, args.out, header="clean" if args.clean_header else "quirky",
                                           corrections=args.corrections)  # fmt: skip
-    except StoreError as exc:
+    except (StoreError, OutputPathError) as exc:
         raise SystemExit(f"handover-console export: error: {exc}") from None
+    except OSError as exc:  # while writing: disk full, a file system that refuses the name...
+        where = exc.filename or args.out
+        raise SystemExit(f"handover-console export: error: {where}: {exc.strerror}") from None
+    finally:
+        store.close()
     print(f"wrote {out}")
     print(f"wrote {corrections}")
     return 0
@@ -153,11 +191,19 @@ def _export(args: argparse.Namespace) -> int:
 
 def _db_info(args: argparse.Namespace) -> int:
     from migrations import SCHEMA_VERSION
-    from server.store import open_store
+    from server.store import StoreError, open_existing_store
 
-    store = open_store(args.db)
-    print(f"database: {args.db}")
-    print(f"schema version: {store.schema_version()} (this release: {SCHEMA_VERSION})")
-    for table, count in store.counts().items():
+    db = database_arg("db info", args.db)
+    try:
+        store = open_existing_store(db, migrate=False)  # reports the file as it is
+        try:
+            version, counts = store.schema_version(), store.counts()
+        finally:
+            store.close()
+    except StoreError as exc:
+        raise SystemExit(f"handover-console db info: error: {exc}") from None
+    print(f"database: {db}")
+    print(f"schema version: {version} (this release: {SCHEMA_VERSION})")
+    for table, count in counts.items():
         print(f"  {table:<12} {count:>10}")
     return 0

@@ -9,6 +9,7 @@ from fastapi import Depends, Header, HTTPException, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from server.api_models import Role
+from server.people import clean_person
 from server.runtime import ServerRuntime
 
 _bearer = HTTPBearer(auto_error=False, description="A role token from the login URL the server printed.")
@@ -18,6 +19,7 @@ _bearer = HTTPBearer(auto_error=False, description="A role token from the login 
 class Principal:
     role: Role
     client_id: str
+    person: str | None = None  # the name given at login (server/people.py)
 
 
 def get_runtime(request: Request) -> ServerRuntime:
@@ -41,13 +43,21 @@ def _principal(
     x_client_id: Annotated[
         str | None, Header(description="The browser tab's id; the control lease belongs to it.")
     ] = None,
+    x_person: Annotated[
+        str | None,
+        Header(
+            description="The caller's name (URL-encoded), recorded with decisions, labels, leases, e-stops."
+        ),
+    ] = None,
 ) -> Principal:
     token = credentials.credentials if credentials else None
     role = runtime.tokens.role_of(token)
     if role is None:
         detail = "missing token: send 'Authorization: Bearer <token>'" if not token else "unknown token"
         raise HTTPException(401, detail, headers={"WWW-Authenticate": "Bearer"})
-    return Principal(role, client_id_or_default(x_client_id, role))
+    principal = Principal(role, client_id_or_default(x_client_id, role), clean_person(x_person))
+    runtime.people.note(principal.client_id, principal.person)
+    return principal
 
 
 def _require(*roles: Role):

@@ -33,8 +33,9 @@ def announce_session(runtime, session_id: int) -> SessionView:
 async def announce_annotation(
     runtime, session_id: int, episode: int, update: AnnotationIn, author: str
 ) -> AnnotationView:
+    person = runtime.people.name(author)  # the name the observer gave at login (server/people.py)
     view = await runtime.recorder.durable(
-        lambda s: study.add_annotation(s, session_id, episode, update, author)
+        lambda s: study.add_annotation(s, session_id, episode, update, author, person)
     )
     runtime.hub.publish(AnnotationMsg(annotation=view))
     return view

@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shlex
 import sys
 from pathlib import Path
 
-DEFAULT_DB = os.environ.get("HANDOVER_DB", "data/handover.db")
+from server.commands import DB_HELP, database_arg
 
 
 def _error(command: str, message: str) -> SystemExit:
@@ -41,7 +40,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--files", nargs="*", default=[], metavar="FILE.csv", help="FACT files to replay (no database)"
     )
-    p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB}, env HANDOVER_DB)")
+    p.add_argument("--db", help=DB_HELP)
     p.add_argument(
         "--tolerance", type=float, default=1.0, metavar="S", help="agreement window, seconds (default 1)"
     )
@@ -64,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--files", nargs="*", default=[], metavar="FILE.csv", help="their FACT files (else: the database)"
     )
-    p.add_argument("--db", default=DEFAULT_DB, help=f"study database (default {DEFAULT_DB})")
+    p.add_argument("--db", help=DB_HELP)
     p.add_argument(
         "--before-episode", type=int, metavar="N", help="use only episodes before N of the last session"
     )
@@ -107,9 +106,7 @@ def _extend_train(train: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--from-db", action="store_true", help="learn from the study database's sessions and decisions"
     )
-    group.add_argument(
-        "--db", default=DEFAULT_DB, help=f"with --from-db: the database (default {DEFAULT_DB})"
-    )
+    group.add_argument("--db", help="with --from-db: the " + DB_HELP)
     group.add_argument(
         "--sessions",
         nargs="*",
@@ -146,6 +143,7 @@ def run_train_from_db(args: argparse.Namespace) -> int:
     from server.store import StoreError, open_store
     from server.training_data import decision_logs, register_model
 
+    args.db = database_arg("train", args.db)
     if args.data:
         raise _error("train", "--from-db reads the database; do not also give DATA files")
     if args.out.exists() and any(args.out.iterdir()):
@@ -206,6 +204,7 @@ def run_shadow(args: argparse.Namespace) -> int:
     from policy.bundle import BundleError, load_bundle
     from policy.shadow import shadow_evaluate, shadow_markdown
 
+    args.db = database_arg("shadow", args.db)
     try:
         bundle = load_bundle(_resolve_model(args.model, args.db))
     except BundleError as exc:
@@ -264,6 +263,7 @@ def run_personalise(args: argparse.Namespace) -> int:
     from policy.bundle import BundleError, load_bundle
     from policy.personalise import PersonaliseConfig, personalise_bundle
 
+    args.db = database_arg("personalise", args.db)
     if args.out.exists() and any(args.out.iterdir()):
         raise _error("personalise", f"{args.out} already exists and is not empty (bundles are immutable)")
     try:

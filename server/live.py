@@ -43,6 +43,7 @@ from server.control import ActionError, EstopLatch, Lease
 from server.live_actions import NEEDS_OTP, OperatorActions
 from server.live_episodes import STEP_S, decision_point
 from server.live_views import decision_view, prediction_view, state_view
+from server.people import PersonBook
 from server.session_log import SessionLog
 from server.store import as_json
 
@@ -65,9 +66,10 @@ class CommandLink(Protocol):
 
 class LiveSession(OperatorActions):
     def __init__(self, robot_id: str, *, settings, recorder, hub, policy, link: CommandLink, scene=None,
-                 model_version: str | None = None):  # fmt: skip
+                 model_version: str | None = None, people: PersonBook | None = None):  # fmt: skip
         self.robot_id, self.settings, self.recorder, self.hub = robot_id, settings, recorder, hub
         self.policy, self.link, self.scene = policy, link, scene
+        self.people = people or PersonBook()  # client id -> name given at login
         self.model_version = model_version or getattr(policy, "model_version", None)
         self.mode: Mode = Mode(settings.default_mode)
         self.lease, self.estop = Lease(), EstopLatch()
@@ -101,7 +103,9 @@ class LiveSession(OperatorActions):
             self._resolve_proposal(ProposalStatus.SUPERSEDED)  # each session's record starts clean
         self.unbind_session()
         self.session_id, self.session_started_at = session_id, started_at
-        self.log = SessionLog(session_id, started_at, self.recorder, self.hub.publish)
+        self.log = SessionLog(
+            session_id, started_at, self.recorder, self.hub.publish, mode=lambda: self.mode.value
+        )
         if condition in {m.value for m in Mode}:
             self.mode = Mode(condition)
         self._publish_robot()
@@ -312,7 +316,7 @@ class LiveSession(OperatorActions):
     def _decision(self, actor: str, action: str, p: ProposalView | None = None, primitive: Primitive | Control | None = None,
                   otp: Otp | None = None) -> rec.DecisionRow:  # fmt: skip
         now = time.time()
-        details: dict[str, Any] = {"mode": self.mode.value}
+        details: dict[str, Any] = {"mode": self.mode.value, "person": self.people.name(actor)}
         if (
             self.last_prediction is not None
         ):  # what the policy thought at this moment: the correction's context
@@ -404,4 +408,5 @@ class LiveSession(OperatorActions):
             robot_id=self.robot_id, alive=self.alive, mode=self.mode, lease=self.lease.view(), estop=self.estop.view(),
             session_id=self.session_id, state=state_view(self.state, self.state_received_at), proposal=self.proposal,
             last_command=self.commands.last, model_version=self.model_version,
+            names=self.people.names(self.lease.holder, self.estop.by),
         )  # fmt: skip

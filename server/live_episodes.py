@@ -7,11 +7,17 @@
   sessions exactly as on imported ones).
 - `EpisodeTracker`: the FACT rule - an episode starts when the base status
   becomes TO PARTICIPANT - and the per-episode summary of `policy.episodes`.
+  Holds, resumes and reverses inside a primitive stay in their episode: a base
+  that starts again toward the participant while the robot is still in the
+  episode's TO PARTICIPANT phase (a held or reversed approach going on) is no
+  new start, nor is a reversed drive back from the storage desk (status TO
+  OPERATOR). The episode's OTP is the one used while reaching at the
+  participant, none when no transfer was reached for (an aborted episode).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -71,6 +77,7 @@ class EpisodeTracker:
     started: bool = False
     start_time_s: float = 0.0
     _prev_base: BaseStatus | None = None
+    _prev_status: Status | None = None
     _rows: list[tuple[float, int, int, int, int]] = field(
         default_factory=list
     )  # time, status, arm, base, otp
@@ -78,9 +85,12 @@ class EpisodeTracker:
     def observe(self, time_s: float, state: RobotState) -> tuple[int | None, EpisodeSummary | None]:
         """Record one 0.1 s row; returns (number of an episode that just started, summary of the one that ended)."""
         begun = (
-            state.base_status == BaseStatus.TO_PARTICIPANT and self._prev_base != BaseStatus.TO_PARTICIPANT
+            state.base_status == BaseStatus.TO_PARTICIPANT
+            and self._prev_base != BaseStatus.TO_PARTICIPANT
+            and state.status in (None, Status.TO_PARTICIPANT)  # not a reversed drive back from storage
+            and not (self.started and self._prev_status == Status.TO_PARTICIPANT)  # the same approach resumed
         )
-        self._prev_base = state.base_status
+        self._prev_base, self._prev_status = state.base_status, state.status
         finished = None
         started = None
         if begun:
@@ -106,7 +116,13 @@ class EpisodeTracker:
         for k, column in enumerate(("status", "arm status", "base status", "handover status"), start=1):
             session.codes(column)[:] = rows[:, k].astype(np.int8)
         summary = summarise_episodes(session)[0]
-        return summary
+        at_participant = (rows[:, 2] == ArmStatus.REACHING.code) & (
+            rows[:, 1] == Status.PARTICIPANT_HANDOVER.code
+        )
+        used = rows[at_participant, 4].astype(np.int64)
+        used = used[used >= 0]
+        otp = Otp.from_code(int(np.bincount(used).argmax())).value if used.size else None
+        return replace(summary, otp=otp)  # the OTP of the transfer; none if the arm never reached for one
 
 
 class FactRowBuilder:

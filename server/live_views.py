@@ -37,6 +37,6 @@ def prediction_view(robot_id: str, point: DecisionPoint | None, step, frame: Pos
 def decision_view(d: rec.DecisionRow, decision_id: int | None, created_at: float) -> DecisionView:
     return DecisionView(
         id=decision_id or 0, session_id=d.session_id, proposal_id=d.proposal_id, created_at=created_at, actor=d.actor,
-        action=d.action, proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp,
+        person=(d.details or {}).get("person"), mode=(d.details or {}).get("mode"), action=d.action, proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp,
         executed_primitive=d.executed_primitive, executed_otp=d.executed_otp, reaction_time_s=d.reaction_time_s,
     )  # fmt: skip

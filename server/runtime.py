@@ -24,6 +24,7 @@ from server.auth import TokenBook, prepare_tokens
 from server.control import ActionError
 from server.hub import Hub
 from server.live import CommandLink, LiveSession
+from server.people import PersonBook
 from server.policy_port import PolicyFactory
 from server.recorder import Recorder, read_store
 from server.retrain_jobs import RetrainJobs
@@ -53,6 +54,7 @@ class ServerRuntime:
         self.lives: dict[str, LiveSession] = {}
         self.clients: dict[str, object] = {}
         self.tokens = TokenBook()
+        self.people = PersonBook()  # client id -> the name given at login (server/people.py)
         self.policies: PolicyFactory | None = None
         self.scene = None
         self.zenoh_session = None
@@ -230,7 +232,7 @@ class ServerRuntime:
         shown = any(lv.scene is not None for lv in self.lives.values())  # one 3D lab: the first robot's
         live = LiveSession(robot_id, settings=self.settings, recorder=self.recorder, hub=self.hub,
                            policy=self.policies.for_robot(robot_id), link=link, scene=None if shown else self.scene,
-                           model_version=self.policies.model_version)  # fmt: skip
+                           model_version=self.policies.model_version, people=self.people)  # fmt: skip
         self.lives[robot_id] = live
         found = self.read(lambda s: s.db.execute(
             "SELECT id, started_at, condition FROM sessions WHERE robot_id = ? AND source = 'live' AND ended_at IS NULL"

@@ -111,6 +111,29 @@ def _env_value(field: str, text: str) -> Any:
     return text
 
 
+# The database's one variable is HANDOVER_DATABASE (the `database` setting) for every command; the
+# command-line tools once read HANDOVER_DB, which is refused rather than ignored, so nobody writes to
+# the wrong file.
+_OLD_DATABASE_VARIABLE = "HANDOVER_DB"
+
+
+def _refuse_old_database_variable(env: Mapping[str, str]) -> None:
+    if _OLD_DATABASE_VARIABLE in env:
+        raise SettingsError(
+            f"{_OLD_DATABASE_VARIABLE} is no longer read: the study database's variable is "
+            f"{ENV_PREFIX}DATABASE (for serve, demo and every other command); rename it"
+        )
+
+
+def database_path(explicit: str | Path | None = None, env: Mapping[str, str] | None = None) -> Path:
+    """The study database a command uses: `explicit` (--db), else HANDOVER_DATABASE, else the default."""
+    env = os.environ if env is None else env
+    _refuse_old_database_variable(env)
+    if explicit is not None:
+        return Path(explicit)
+    return Path(env.get(f"{ENV_PREFIX}DATABASE") or Settings.model_fields["database"].default)
+
+
 def load_settings(
     path: str | Path | None = None, env: Mapping[str, str] | None = None, **overrides: Any
 ) -> Settings:
@@ -124,6 +147,7 @@ def load_settings(
         except tomllib.TOMLDecodeError as exc:
             raise SettingsError(f"settings file {str(path)!r}: {exc}") from None
     env = os.environ if env is None else env
+    _refuse_old_database_variable(env)
     for field in Settings.model_fields:
         key = ENV_PREFIX + field.upper()
         if key in env:

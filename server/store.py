@@ -43,7 +43,13 @@ class Store:
         return sum(1 for name in migration_names() if name in applied)
 
     def counts(self) -> dict[str, int]:
-        return {t: self.db.execute(f"SELECT count(*) FROM [{t}]").fetchone()[0] for t in STUDY_TABLES}
+        """Rows per study table (tables an older, unmigrated schema lacks are left out)."""
+        present = existing_tables(self)
+        return {
+            t: self.db.execute(f"SELECT count(*) FROM [{t}]").fetchone()[0]
+            for t in STUDY_TABLES
+            if t in present
+        }
 
     def integrity_ok(self) -> bool:
         return self.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
@@ -66,27 +72,54 @@ class Store:
 
 
 def open_store(path: str | Path, *, durable: bool = False, migrate: bool = True) -> Store:
-    """Open (creating if needed) the study database at `path` and bring its schema up to date."""
+    """Open (creating if needed) the study database at `path` and bring its schema up to date.
+
+    A path that is not a usable SQLite database (a directory, another kind of file) raises StoreError.
+    """
     path = str(path)
     if path != ":memory:":
         Path(path).parent.mkdir(parents=True, exist_ok=True)
+        if Path(path).is_dir():
+            raise StoreError(f"{path}: is a directory, not a study database")
         make_database_private(path)  # 0600: token hashes and participant data (-wal/-shm follow its mode)
     # Autocommit mode: transactions are explicit (`with store.db.atomic():`), never implicit.
-    conn = sqlite3.connect(path, check_same_thread=False, timeout=30.0, isolation_level=None)
-    db = Database(conn)
-    if path != ":memory:":
-        db.execute("PRAGMA journal_mode=WAL")
-    db.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
-    db.execute("PRAGMA foreign_keys=ON")
-    db.execute("PRAGMA busy_timeout=30000")
-    if migrate:
-        MIGRATIONS.apply(db)
+    try:
+        conn = sqlite3.connect(path, check_same_thread=False, timeout=30.0, isolation_level=None)
+        db = Database(conn)
+        if path != ":memory:":
+            db.execute("PRAGMA journal_mode=WAL")
+        db.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
+        db.execute("PRAGMA foreign_keys=ON")
+        db.execute("PRAGMA busy_timeout=30000")
+        if migrate:
+            MIGRATIONS.apply(db)
+    except sqlite3.DatabaseError as exc:
+        raise StoreError(f"{path}: not a usable study database ({exc})") from None
     conn.isolation_level = None
     return Store(db=db, path=path)
+
+
+def open_existing_store(path: str | Path, *, migrate: bool = True) -> Store:
+    """`open_store` for commands that only read: a missing database is an error, never created."""
+    if not Path(path).is_file():
+        raise StoreError(f"no study database at {path} (give --db FILE or set HANDOVER_DATABASE)")
+    return open_store(path, migrate=migrate)
+
+
+def existing_tables(store: Store) -> set[str]:
+    return {row[0] for row in store.db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
 
 
 def as_json(value: object) -> str:
     return json.dumps(value, separators=(",", ":"), sort_keys=True)
 
 
-__all__ = ["Store", "StoreError", "open_store", "as_json", "SCHEMA_VERSION", "STUDY_TABLES"]
+__all__ = [
+    "Store",
+    "StoreError",
+    "open_store",
+    "open_existing_store",
+    "as_json",
+    "SCHEMA_VERSION",
+    "STUDY_TABLES",
+]

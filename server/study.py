@@ -142,9 +142,10 @@ def annotation_history(store: Store, session_id: int, episode: int) -> list[Anno
 
 
 def add_annotation(
-    store: Store, session_id: int, episode: int, update: AnnotationIn, author: str
+    store: Store, session_id: int, episode: int, update: AnnotationIn, author: str, person: str | None = None
 ) -> AnnotationView:
-    """Durable writer: a new revision = the latest one with the given fields replaced."""
+    """Durable writer: a new revision = the latest one with the given fields replaced. The observer's type
+    becomes the episode's `handover_type`."""
     session_view(store, session_id)
     history = annotation_history(store, session_id, episode)
     base = history[-1].model_dump() if history else {"quality": None, "handover_type": None, "errors": [], "notes": "",
@@ -155,10 +156,14 @@ def add_annotation(
     enum_text = lambda v: getattr(v, "value", v)  # noqa: E731
     cur = store.conn.execute(
         "INSERT INTO annotations (session_id, episode, revision, quality, handover_type, errors, notes, notes_time_s,"
-        " author, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        " author, person, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         [session_id, episode, revision, enum_text(merged["quality"]), enum_text(merged["handover_type"]),
-         as_json([enum_text(e) for e in merged["errors"]]), merged["notes"], merged["notes_time_s"], author, time.time()],
+         as_json([enum_text(e) for e in merged["errors"]]), merged["notes"], merged["notes_time_s"], author, person,
+         time.time()],
     )  # fmt: skip
+    if merged["handover_type"] is not None:
+        store.conn.execute("UPDATE episodes SET handover_type = ? WHERE session_id = ? AND number = ?",
+                           [enum_text(merged["handover_type"]), session_id, episode])  # fmt: skip
     return _annotation(_one(store, "SELECT * FROM annotations WHERE id = ?", [cur.lastrowid], "annotation"))
 
 
@@ -168,7 +173,7 @@ def episodes(store: Store, session_ids: list[int]) -> list[EpisodeView]:
     latest = {(a.session_id, a.episode): a for a in latest_annotations(store, session_ids)}
     marks = ", ".join("?" * len(session_ids))
     rows = _rows(store, f"SELECT session_id, number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
-                        f" pause_storage_s FROM episodes WHERE session_id IN ({marks}) ORDER BY session_id, number", session_ids)  # fmt: skip
+                        f" pause_storage_s, mode, modes FROM episodes WHERE session_id IN ({marks}) ORDER BY session_id, number", session_ids)  # fmt: skip
     return [EpisodeView(**r, annotation=latest.get((r["session_id"], r["number"]))) for r in rows]
 
 
@@ -195,7 +200,7 @@ def _proposal(r: dict) -> ProposalView:
 
 
 def decisions(store: Store, session_id: int) -> list[DecisionView]:
-    rows = _rows(store, "SELECT id, session_id, proposal_id, created_at, actor, action, proposed_primitive, proposed_otp,"
-                        " executed_primitive, executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id",
+    rows = _rows(store, "SELECT id, session_id, proposal_id, created_at, actor, person, mode, action, proposed_primitive,"
+                        " proposed_otp, executed_primitive, executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id",
                  [session_id])  # fmt: skip
     return [DecisionView(**r) for r in rows]

@@ -46,6 +46,15 @@ def make_fact_session(
     return session
 
 
+def with_cell(data: bytes, line: int, column: int, text: bytes) -> bytes:
+    """A FACT file's bytes (CRLF lines) with the cell at the 1-based `line` and 0-based `column` replaced."""
+    lines = data.split(b"\r\n")
+    fields = lines[line - 1].split(b",")
+    fields[column] = text
+    lines[line - 1] = b",".join(fields)
+    return b"\r\n".join(lines)
+
+
 @pytest.fixture
 def fact_session() -> FactSession:
     return make_fact_session()

@@ -53,7 +53,9 @@ class DecisionView(_Model):
     session_id: int | None
     proposal_id: str | None
     created_at: float
-    actor: str
+    actor: str  # operator client id, "policy" (auto mode) or "server" (expiry)
+    person: str | None = None  # the name the operator gave at login
+    mode: str | None = None  # teleop, assist or auto: the mode in force
     action: str  # approve, change_otp, reject, veto, hold, resume, reverse, manual, estop, reset, auto_execute, expire
     proposed_primitive: str | None
     proposed_otp: str | None

@@ -104,3 +104,4 @@ class RobotView(_Model):
     proposal: ProposalView | None  # the pending (or executing) proposal
     last_command: CommandView | None
     model_version: str | None = None  # the model version its policy runs (changes on a hot swap)
+    names: dict[str, str] = {}  # client id -> name given at login (lease holder, e-stop's client)

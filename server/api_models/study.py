@@ -72,7 +72,8 @@ class AnnotationView(_Model):
     errors: list[ErrorCategory]
     notes: str
     notes_time_s: float | None
-    author: str
+    author: str  # the observer's client id
+    person: str | None = None  # the name the observer gave at login
     created_at: float
 
 
@@ -86,4 +87,6 @@ class EpisodeView(_Model):
     length_s: float | None
     pause_work_s: float | None
     pause_storage_s: float | None
+    mode: str | None = None  # autonomy mode in force when the episode started
+    modes: str | None = None  # every mode in force during it, in order, joined by "+" (e.g. "teleop+assist")
     annotation: AnnotationView | None  # latest revision

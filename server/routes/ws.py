@@ -14,6 +14,7 @@ from server.api_models import CLIENT_ADAPTER, CLIENT_MESSAGE_ROLES, ActionResult
 from server.control import ActionError
 from server.deps import client_id_or_default
 from server.hub_messages import announce_annotation, snapshot
+from server.people import clean_person
 
 log = logging.getLogger(__name__)
 router = APIRouter()
@@ -22,7 +23,7 @@ CLOSE_BAD_TOKEN, CLOSE_BAD_ORIGIN = 4401, 4403
 
 @router.websocket("/ws")
 async def websocket_endpoint(
-    websocket: WebSocket, token: str | None = None, client_id: str | None = None
+    websocket: WebSocket, token: str | None = None, client_id: str | None = None, person: str | None = None
 ) -> None:
     runtime = websocket.app.state.runtime
     origin = websocket.headers.get("origin")
@@ -36,6 +37,7 @@ async def websocket_endpoint(
         await websocket.close(code=CLOSE_BAD_TOKEN, reason="missing or unknown token")
         return
     cid = client_id_or_default(client_id, role)
+    runtime.people.note(cid, clean_person(person))  # the name given at login (server/people.py)
     client = runtime.hub.add(cid, role)
     runtime.hub.send_to(client, snapshot(runtime, role, cid, websocket.url.hostname))
     sender = asyncio.get_running_loop().create_task(_send_forever(websocket, client))

@@ -22,7 +22,7 @@ from policy.fact_csv import (
 )
 from policy.fact_schema import CLEAN_HEADER_LINE, COLUMNS, QUIRKY_HEADER_LINE, Otp, Status
 from policy.float_text import format_floats
-from tests.conftest import make_fact_session
+from tests.conftest import make_fact_session, with_cell
 
 
 def test_quirky_header_splits_like_the_published_files():
@@ -84,25 +84,17 @@ def test_unix_line_endings_are_kept(fact_session):
     assert fact_csv_bytes(read_fact_bytes(data, "x")) == data
 
 
-def _with_cell(data: bytes, line: int, column: int, value: bytes) -> bytes:
-    lines = data.split(b"\r\n")
-    fields = lines[line - 1].split(b",")
-    fields[column] = value
-    lines[line - 1] = b",".join(fields)
-    return b"\r\n".join(lines)
-
-
 @pytest.mark.parametrize(
     "mutate, expected",
     [
-        (lambda d: _with_cell(d, 5, 2, b"FLYING"), "line 5, column 'status': unknown status value 'FLYING'"),
-        (lambda d: _with_cell(d, 7, 50, b"abc"), "line 7, column 'nose (z)': 'abc' is not a number"),
-        (lambda d: _with_cell(d, 9, 0, b"one"), "line 9, column 'episode': episode 'one' is not an integer"),
+        (lambda d: with_cell(d, 5, 2, b"FLYING"), "line 5, column 'status': unknown status value 'FLYING'"),
+        (lambda d: with_cell(d, 7, 50, b"abc"), "line 7, column 'nose (z)': 'abc' is not a number"),
+        (lambda d: with_cell(d, 9, 0, b"one"), "line 9, column 'episode': episode 'one' is not an integer"),
         (
-            lambda d: _with_cell(d, 4, 7, b"UP"),
+            lambda d: with_cell(d, 4, 7, b"UP"),
             "line 4, column 'handover status': unknown handover status value 'UP'",
         ),
-        (lambda d: _with_cell(d, 12, 147, b"0.5,0.7"), "line 12: expected 148 fields, found 149"),
+        (lambda d: with_cell(d, 12, 147, b"0.5,0.7"), "line 12: expected 148 fields, found 149"),
         (
             lambda d: d.replace(b"base (theta)", b"base (phi)", 1),
             "line 1, column 'base (phi)': header field 14 is 'base (phi)'",
@@ -138,7 +130,7 @@ def test_errors_deep_in_a_long_file_name_the_right_line(tmp_path, line, column, 
     # The body is parsed in pieces on threads; line numbers must still count from the top of the file.
     data = fact_csv_bytes(make_fact_session(rows=3000, episodes=6, seed=1))
     path = tmp_path / "deep.csv"
-    path.write_bytes(_with_cell(data, line, column, value))
+    path.write_bytes(with_cell(data, line, column, value))
     with pytest.raises(FactFormatError) as err:
         read_fact_csv(path)
     assert str(err.value).startswith(f"{path}, {expected}")

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from migrations import MIGRATIONS, SCHEMA_VERSION
+from migrations import MIGRATIONS, SCHEMA_VERSION, migration_names
 from policy.fact_csv import FactFormatError, fact_csv_bytes, write_fact_csv
 from server.fact_io import export_fact_file, import_fact_file, iter_fact_chunks, load_fact_session
 from server.store import STUDY_TABLES, StoreError, open_store
@@ -26,7 +26,7 @@ def store(tmp_path):
 def test_first_open_creates_the_whole_study_record(store):
     tables = set(store.db.table_names())
     assert set(STUDY_TABLES) <= tables
-    assert store.schema_version() == SCHEMA_VERSION == 1
+    assert store.schema_version() == SCHEMA_VERSION == len(MIGRATIONS._migrations)
     assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
 
 
@@ -35,7 +35,7 @@ def test_migrations_applied_twice_are_a_no_op(tmp_path):
     open_store(path).close()
     again = open_store(path)
     MIGRATIONS.apply(again.db)
-    assert [m.name for m in MIGRATIONS.applied(again.db)] == ["001_study_record"]
+    assert [m.name for m in MIGRATIONS.applied(again.db)] == migration_names()  # each once, in order
     assert again.counts() == {t: 0 for t in STUDY_TABLES}
 
 
@@ -137,4 +137,8 @@ def test_command_line_import_export_and_info(tmp_path):
     missing = _cli("export", "7", "--out", str(out), "--db", db)
     assert missing.returncode != 0 and "no session with id 7" in missing.stderr
     info = _cli("db", "info", "--db", db)
-    assert "schema version: 1" in info.stdout and "frames" in info.stdout and "150" in info.stdout
+    assert (
+        f"schema version: {SCHEMA_VERSION}" in info.stdout
+        and "frames" in info.stdout
+        and "150" in info.stdout
+    )
