@@ -95,3 +95,10 @@ def open_console(pages, server: ServerProcess, robot_id: str):
     page = pages.open(operator_url(server, robot_id))
     page.wait_for_selector("#lease-text:text('You have control')")
     return page
+
+
+def log_in(page, name: str) -> None:
+    """Give the page a person's name the way a user does (kept in the browser, sent with every request)."""
+    page.fill("#person-input", name)
+    page.press("#person-input", "Enter")
+    page.wait_for_selector(f"#person-name:text('You: {name}')")

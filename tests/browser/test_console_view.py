@@ -13,7 +13,7 @@ import numpy as np
 import PIL.Image as PIL
 import pytest
 
-from tests.browser.lab import open_console, start_robot, start_server, wait_robot_state
+from tests.browser.lab import log_in, open_console, start_robot, start_server, wait_robot_state
 from tests.integration.bridge_rig import wait_until
 
 ROBOT = "b-viewed"
@@ -78,6 +78,7 @@ def shot_until_rendered(page, selector: str, timeout: float = 60.0) -> np.ndarra
 
 def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot_dir):
     console = open_console(pages, server, ROBOT)
+    log_in(console, "Ada Lovelace")
     console.fill("#participant-code", "P07")
     console.click("#session-form button[type=submit]")
     console.wait_for_selector("#hdr-participant:text('P07')")

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from tests.browser.lab import (
+    log_in,
     observer_url,
     operator_url,
     query,
@@ -30,6 +31,7 @@ def server(tmp_path_factory):
 
 def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
     console = pages.open(operator_url(server, ROBOT))
+    log_in(console, "Ada Lovelace")
     console.wait_for_selector("#lease-text:text('You have control')")
     # Session setup on the console: participant code, condition, then a stage.
     console.fill("#participant-code", "P07")
@@ -64,6 +66,7 @@ def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
     )
 
     observer = pages.open(observer_url(server), viewport={"width": 1300, "height": 900})
+    log_in(observer, "Grace Hopper")
     card = observer.wait_for_selector("#current-episode .episode-card[data-episode='0']", timeout=20_000)
     assert observer.inner_text("#obs-participant") == "P07"
     card.wait_for_selector("button[data-quality='GOOD']:enabled")
@@ -100,7 +103,7 @@ def test_session_setup_labels_and_their_history(pages, server, screenshot_dir):
         ["timing_late"],
     )
     assert latest["notes"] == "reached before she looked up" and latest["notes_time_s"] is not None
-    assert latest["author"]
+    assert latest["author"] and latest["person"] == "Grace Hopper"  # tab id and the name given at login
 
     # Editable afterwards: a change is a new revision, the old ones stay, the console follows.
     card.query_selector("button[data-quality='BAD']").click()

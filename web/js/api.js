@@ -5,6 +5,9 @@
 // screenshots or bookmarks. REST calls send it as `Authorization: Bearer`, the WebSocket
 // as the `token` query parameter (docs/API.md). The client id identifies this tab to the
 // control lease; it survives a reload of the tab, so a reloaded console keeps its lease.
+// The person's name (web/js/person.js) goes with every call: `X-Person`, URL-encoded.
+
+import { personName } from "./person.js";
 
 const TOKEN_KEY = "handover.token";
 const CLIENT_KEY = "handover.client_id";
@@ -50,6 +53,8 @@ function detailText(body) {
 // One REST call; resolves to the parsed JSON body, rejects with an ApiError naming the problem.
 export async function api(method, path, body = undefined) {
   const headers = { "X-Client-Id": clientId() };
+  const person = personName();
+  if (person) headers["X-Person"] = encodeURIComponent(person);
   const token = sessionStorage.getItem(TOKEN_KEY);
   if (token) headers["Authorization"] = `Bearer ${token}`;
   if (body !== undefined) headers["Content-Type"] = "application/json";
@@ -96,6 +101,7 @@ export class LiveSocket {
   url() {
     const scheme = window.location.protocol === "https:" ? "wss" : "ws";
     const params = new URLSearchParams({ client_id: clientId() });
+    if (personName()) params.set("person", personName());
     const token = sessionStorage.getItem(TOKEN_KEY);
     if (token) params.set("token", token);
     return `${scheme}://${window.location.host}/ws?${params}`;

@@ -3,6 +3,7 @@
 import { LiveSocket, readToken } from "./api.js";
 import { $, h, clock, setText } from "./dom.js";
 import { createEpisodeCard } from "./observer/card.js";
+import { renderPerson } from "./person.js";
 import { annotationOf, applyMessage, createState, episodeKey, episodesOfSession, sessionTime } from "./state.js";
 
 const MAX_PAST = 80;
@@ -94,6 +95,7 @@ function start() {
     },
   });
   $("#session-select").addEventListener("change", (event) => { page.sessionId = Number(event.target.value); render(); });
+  renderPerson($("#person"), () => page.socket.drop()); // a new name: reconnect so the WebSocket carries it
   page.socket.connect();
   setInterval(() => setText($("#obs-clock"), page.session() ? clock(page.sessionTime()) : "–"), 250);
   window.__observer = page; // for the browser tests

@@ -10,6 +10,7 @@ import {
   holdsLease, renderClassifiers, renderCountdown, renderEstop, renderHeader, renderProposal, renderRunning, renderTimeline,
 } from "./operator/panels.js";
 import { applyMessage, createState, pendingProposal } from "./state.js";
+import { renderPerson } from "./person.js";
 import { sceneSrc } from "./scene_link.js";
 
 const URGENT = new Set(["snapshot", "robot", "proposal", "command", "decision"]);
@@ -228,6 +229,7 @@ function start() {
     },
   });
   wireButtons();
+  renderPerson($("#person"), () => ctx.socket.drop()); // a new name: reconnect so the WebSocket carries it
   ctx.socket.connect();
   // Ages and countdowns move even when no message arrives.
   setInterval(() => {

@@ -62,18 +62,35 @@ function putRobot(state, robot) {
   if (robot.state) trackPhase(state, robot.robot_id, robot.state);
 }
 
+// The timeline of the robot's current episode, numbered and timed as the server records it: the newest
+// episode of the robot's session (FACT numbering: before the first start, episode 0) and session time on the
+// server's clock, so it matches the episode list and the study record.
 function trackPhase(state, robotId, robotState) {
+  const robot = state.robots.get(robotId);
+  const session = robot && robot.session_id != null ? state.sessions.get(robot.session_id) : null;
+  const episode = session ? latestEpisode(state, session.id) : null;
+  const key = session ? episodeKey(session.id, episode ? episode.number : 0) : null;
+  const t = session ? Math.max(0, robotState.received_at - session.started_at) : robotState.t;
   let track = state.phases.get(robotId);
-  if (!track || track.episode !== robotState.episode) {
-    track = { episode: robotState.episode, items: [] };
+  if (!track || track.key !== key) {
+    // The phase under way when the episode began is its first segment, from the episode's start.
+    const last = track && track.items[track.items.length - 1];
+    const start = episode ? episode.start_time_s : t;
+    track = { key, episode: session ? (episode ? episode.number : 0) : null, items: last ? [{ ...last, t: start }] : [] };
     state.phases.set(robotId, track);
   }
   const last = track.items[track.items.length - 1];
   if (!last || last.status !== robotState.status || last.primitive !== robotState.primitive) {
-    track.items.push({ t: robotState.t, status: robotState.status, primitive: robotState.primitive });
+    track.items.push({ t, status: robotState.status, primitive: robotState.primitive });
     if (track.items.length > MAX_PHASES) track.items.shift();
   }
-  track.now = robotState.t;
+  track.now = t;
+}
+
+export function latestEpisode(state, sessionId) {
+  let latest = null;
+  for (const e of state.episodes.values()) if (e.session_id === sessionId && (!latest || e.number > latest.number)) latest = e;
+  return latest;
 }
 
 function applySnapshot(state, msg) {

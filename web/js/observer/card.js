@@ -96,7 +96,7 @@ export function createEpisodeCard(page, sessionId, number) {
     try {
       const revisions = await api("GET", path);
       history.replaceChildren(...revisions.sort((a, b) => b.revision - a.revision).map((r) => h("div", {},
-        `rev ${r.revision} · ${wallTime(r.created_at)} · ${r.author} · ${r.quality ? LABELS.quality[r.quality] : "–"} · ` +
+        `rev ${r.revision} · ${wallTime(r.created_at)} · ${r.person || r.author} · ${r.quality ? LABELS.quality[r.quality] : "–"} · ` +
         `${r.handover_type ? LABELS.type[r.handover_type] : "–"} · ${(r.errors || []).map((e) => LABELS.errors[e]).join(", ") || "no errors"}` +
         (r.notes ? ` · “${r.notes}”${r.notes_time_s != null ? " @" + clock(r.notes_time_s) : ""}` : ""))));
       if (!revisions.length) history.replaceChildren(h("div", {}, "no labels yet"));

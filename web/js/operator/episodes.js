@@ -18,7 +18,7 @@ export function renderEpisodes(ctx) {
   const session = sessionOfRobot(ctx.state, ctx.robotId);
   const body = $("#episode-rows");
   if (!session) {
-    replaceChildren(body, [h("tr", {}, h("td", { colspan: 7, class: "muted" }, "no active session"))]);
+    replaceChildren(body, [h("tr", {}, h("td", { colspan: 8, class: "muted" }, "no active session"))]);
     setText($("#episodes-note"), "");
     return;
   }
@@ -35,22 +35,27 @@ export function renderEpisodes(ctx) {
     const label = h("td", { class: "observer" },
       annotation && annotation.quality ? h("span", { class: `badge ${annotation.quality}` }, annotation.quality) : null,
       " ", annotation && annotation.quality ? annotationSummary(annotation, { quality: false }) : annotationSummary(annotation),
-      annotation && annotation.notes ? h("div", { class: "muted" }, `“${annotation.notes}”`) : null);
+      annotation && annotation.notes ? h("div", { class: "muted" }, `“${annotation.notes}”`) : null,
+      annotation && annotation.person ? h("span", { class: "muted by" }, ` · ${annotation.person}`) : null);
+    const type = episode.handover_type || (annotation && annotation.handover_type);
     return h("tr", { class: (episode.end_time_s == null ? "running" : "") + (fresh ? " fresh" : ""), dataset: { episode: episode.number } },
       h("td", {}, episode.number),
-      h("td", {}, episode.handover_type || (episode.end_time_s == null ? "running" : "–")),
+      h("td", {}, type || (episode.end_time_s == null ? "running" : "–")),
       h("td", {}, episode.otp || "–"),
+      h("td", { class: "mode" }, episode.modes || episode.mode || "–"),
       h("td", {}, seconds(episode.length_s)),
       h("td", {}, seconds(episode.pause_work_s)),
       h("td", {}, seconds(episode.pause_storage_s)),
       label);
   });
-  replaceChildren(body, rows.length ? rows : [h("tr", {}, h("td", { colspan: 7, class: "muted" }, "no episodes yet"))]);
+  replaceChildren(body, rows.length ? rows : [h("tr", {}, h("td", { colspan: 8, class: "muted" }, "no episodes yet"))]);
 }
 
 export function renderSession(ctx) {
   const session = sessionOfRobot(ctx.state, ctx.robotId);
-  const operator = ctx.state.role === "operator";
+  // Session changes need the robot's lease, like commands (a watching operator cannot end the session).
+  const robot = ctx.state.robots.get(ctx.robotId);
+  const operator = ctx.state.role === "operator" && Boolean(robot && robot.lease && robot.lease.holder === ctx.state.clientId);
   // Without a participant the server records into an automatic session: offer to start a real one.
   const automatic = Boolean(session) && !session.participant_code;
   $("#session-form").hidden = (Boolean(session) && !automatic) || !operator;

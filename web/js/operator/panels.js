@@ -1,7 +1,7 @@
 // Drawing the operator console from the state (web/js/state.js). Each function redraws
 // one panel and writes only what changed, so calling them at the data rate is cheap.
 
-import { $, h, LABELS, pct, replaceChildren, setClass, setText, wallTime } from "../dom.js";
+import { $, clock, h, LABELS, pct, replaceChildren, setClass, setText, wallTime } from "../dom.js";
 import { pendingProposal, sessionOfRobot } from "../state.js";
 
 const OTPS = ["LEFT", "MIDDLE", "RIGHT"];
@@ -17,6 +17,11 @@ export const PHASES = [
 ];
 const phaseClass = (status) => "phase-" + (status ? status.replaceAll(" ", "_") : "NONE");
 const STALE_PREDICTION_S = 2.0;
+
+// A client id as the person behind it (the name given at login), else the id itself.
+export function personOf(robot, clientId) {
+  return (robot && robot.names && robot.names[clientId]) || clientId;
+}
 
 export function holdsLease(ctx, robot) {
   return Boolean(robot && robot.lease && robot.lease.holder === ctx.state.clientId);
@@ -56,7 +61,7 @@ export function renderHeader(ctx) {
 
   const holder = robot && robot.lease ? robot.lease.holder : null;
   const mine = holdsLease(ctx, robot);
-  setText($("#lease-text"), mine ? "You have control" : holder ? `Watching · control: ${holder}` : "No one has control");
+  setText($("#lease-text"), mine ? "You have control" : holder ? `Watching · control: ${personOf(robot, holder)}` : "No one has control");
   $("#lease-text").className = mine ? "pill ok" : "pill warn";
   const take = $("#lease-take");
   take.hidden = mine || !robot || state.role !== "operator";
@@ -81,7 +86,8 @@ export function renderEstop(ctx) {
     text = `E-STOP DID NOT REACH THE SERVER (${ctx.estopFailed}): press again, or use the robot's own emergency stop`;
   } else if (confirmed) {
     const lag = estop.requested_at && estop.confirmed_at ? ` (${Math.round((estop.confirmed_at - estop.requested_at) * 1000)} ms)` : "";
-    text = `E-STOPPED · robot confirmed at ${wallTime(estop.confirmed_at)}${lag}`;
+    const by = estop.by ? ` · by ${personOf(robot, estop.by)}` : "";
+    text = `E-STOPPED · robot confirmed at ${wallTime(estop.confirmed_at)}${lag}${by}`;
   } else if (latched) {
     text = "E-STOP SENT · waiting for the robot's acknowledgement…";
   } else {
@@ -204,9 +210,11 @@ export function renderClassifiers(ctx) {
 export function renderTimeline(ctx) {
   const track = ctx.state.phases.get(ctx.robotId);
   const robot = ctx.state.robots.get(ctx.robotId);
-  setText($("#timeline-episode"), track ? track.episode : "–");
+  // The server's numbering and session time (web/js/state.js trackPhase), as in the episode list.
+  setText($("#timeline-episode"), track && track.episode != null ? track.episode : "–");
   const st = robot && robot.state;
-  setText($("#timeline-phase"), st ? `${st.status || "idle"}${st.primitive ? " · " + (LABELS.primitive[st.primitive] || st.primitive) : ""} · t ${st.t.toFixed(1)} s` : "");
+  const at = track && track.episode != null ? ` · session ${clock(track.now)}` : "";
+  setText($("#timeline-phase"), st ? `${st.status || "idle"}${st.primitive ? " · " + (LABELS.primitive[st.primitive] || st.primitive) : ""}${at}` : "");
   const items = track ? track.items : [];
   const segs = items.map((item, i) => {
     const end = i + 1 < items.length ? items[i + 1].t : track.now;
