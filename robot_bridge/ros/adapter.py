@@ -51,7 +51,8 @@ class Adapter:
         from geometry_msgs.msg import Twist
         from sensor_msgs.msg import JointState
 
-        deadline = time.monotonic() + self.config.startup_timeout_s
+        c = self.config
+        deadline = time.monotonic() + c.startup_timeout_s
         master = rosgraph.Master("/" + self.config.node_name)
         while not master.is_online():
             if time.monotonic() > deadline:
@@ -69,6 +70,12 @@ class Adapter:
             self.config.body_pose_topic, body_pose_class(kind), self._on_body_pose, callback_args=kind
         )
         rospy.Subscriber(self.config.joint_states_topic, JointState, self._on_joint_states, queue_size=1)
+        # A command published before the robot's controllers have connected would be lost.
+        for pub, topic in ((self._base_pub, c.base_command_topic), (self._arm_pub, c.arm_command_topic)):
+            while pub.get_num_connections() == 0:
+                if time.monotonic() > deadline:
+                    raise RuntimeError(f"nobody subscribes to {topic}: is the robot's controller running?")
+                time.sleep(0.02)
         threading.Thread(target=self._report_loop, daemon=True, name="ros-report").start()
         self.emit({"k": "ready"})
 

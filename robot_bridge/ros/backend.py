@@ -194,14 +194,14 @@ class RosBackend(RobotBackend):
     def reverse(self) -> None:
         if self._primitive is None:
             return
-        done = self._plan[: self._index + 1]
-        if done[-1].start is None:  # reversed before the segment began: nothing of it to undo
-            done = done[:-1]
-        tail = (
-            self._plan[self._index + 1 :]
-            if done and done[-1].start is not None
-            else self._plan[self._index :]
-        )
+        current = self._plan[self._index]
+        began = int(current.start is not None)  # else nothing of this segment to undo
+        done = self._plan[: self._index + began]
+        # what is left of this direction, the current segment afresh (a second REVERSE resumes it)
+        tail = [
+            Segment(current.kind, current.target, current.status, current.base_status, current.arm_status)
+        ]
+        tail += self._plan[self._index + 1 :]
         self._plan = [s.flipped() for s in reversed(done)] + self._stash
         self._stash, self._index = tail, 0
         self._forward = not self._forward

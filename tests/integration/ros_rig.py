@@ -16,6 +16,8 @@ import time
 import xmlrpc.client
 from pathlib import Path
 
+import pytest
+
 from tests.integration.bridge_rig import REPO, free_port, wait_until
 
 ROS_PYTHON = "/usr/bin/python3"
@@ -143,3 +145,17 @@ def wait_idle(backend, timeout: float, what: str, step_s: float = 0.02) -> None:
             raise AssertionError(f"timed out after {timeout} s waiting for {what}: {backend.state()}")
         backend.step(step_s)
         time.sleep(step_s)
+
+
+@pytest.fixture(scope="module")
+def ros_master(tmp_path_factory):
+    """One roscore per test module (a fresh fake Fetch per test is enough isolation)."""
+    master = RosMaster(tmp_path_factory.mktemp("ros_home"))
+    yield master
+    master.stop()
+
+
+def use_master(monkeypatch, master: RosMaster) -> None:
+    """Point this process (and the adapters and bridges it starts) at `master`."""
+    for name in ("ROS_MASTER_URI", "ROS_HOME", "ROS_LOG_DIR", "ROS_HOSTNAME"):
+        monkeypatch.setenv(name, master.env[name])

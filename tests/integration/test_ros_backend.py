@@ -14,28 +14,22 @@ from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER, Primitive
 from robot_bridge.ros.backend import RosBackend
 from robot_bridge.ros.config import load_ros_config
 from robot_bridge.sim.fetch import Phase
+from tests.integration import ros_rig
 from tests.integration.bridge_rig import wait_until
-from tests.integration.ros_rig import FakeFetchProcess, RosMaster, wait_idle, write_test_config
+from tests.integration.ros_rig import FakeFetchProcess, use_master, wait_idle, write_test_config
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
+ros_master = ros_rig.ros_master  # the module-scoped roscore fixture
 # The backend stops a segment once the measured error is within tolerance; the robot then still moves
 # for the last command's lifetime (one report + one command period, ~40 ms) at no more than gain x
 # tolerance, so it ends within twice the tolerance.
 SLACK = 2.0
 
 
-@pytest.fixture(scope="module")
-def ros_master(tmp_path_factory):
-    master = RosMaster(tmp_path_factory.mktemp("ros_home"))
-    yield master
-    master.stop()
-
-
 @pytest.fixture
 def ros_setup(ros_master, tmp_path, monkeypatch):
     """(backend, fake Fetch, config): a fresh fake Fetch at the storage desk and a RosBackend on it."""
-    for name in ("ROS_MASTER_URI", "ROS_HOME", "ROS_LOG_DIR", "ROS_HOSTNAME"):
-        monkeypatch.setenv(name, ros_master.env[name])
+    use_master(monkeypatch, ros_master)
     path = write_test_config(tmp_path)
     fake = FakeFetchProcess(ros_master, path)
     backend = None
