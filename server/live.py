@@ -350,7 +350,7 @@ class LiveSession(OperatorActions):
                 store.conn.execute(rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id])
             if event:
                 rec.insert_event(store, self.session_id, self.robot_id, decision.time_s, event[0],
-                                 {**event[1], "command_id": command.command_id})  # fmt: skip
+                                 self.people.stamp({**event[1], "command_id": command.command_id}))  # fmt: skip
 
         withheld: list[str] = []
 
@@ -384,6 +384,7 @@ class LiveSession(OperatorActions):
     # ------------------------------------------------------------ record and views
 
     def record_event(self, kind: str, details: dict) -> None:
+        details = self.people.stamp(details)  # the acting person's name beside the client id
         self.recorder.telemetry(
             rec.INSERT_EVENT,
             (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)),

@@ -32,7 +32,7 @@ class OperatorActions:
         previous = self.lease.acquire(client_id, take_over, self.robot_id)
         if previous is not None:
             await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "lease",
-                                                                  {"holder": client_id, "taken_from": previous}))  # fmt: skip
+                                                                  self.people.stamp({"holder": client_id, "taken_from": previous})))  # fmt: skip
         else:
             self.record_event("lease", {"holder": client_id})
         self._publish_robot()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, StrictBool
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from robot_bridge.primitives import Primitive
@@ -17,7 +17,7 @@ class ModeIn(_Model):
 
 
 class LeaseIn(_Model):
-    take_over: bool = False  # take the lease from its current holder (recorded)
+    take_over: StrictBool = False  # take the lease from its current holder (recorded); 0/1 are refused
 
 
 class LeaseView(_Model):

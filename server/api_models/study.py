@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, StrictFloat
 
 from server.api_models.common import Condition, ErrorCategory, HandoverTypeLabel, Quality, StageName, _Model
 
@@ -59,7 +59,7 @@ class AnnotationIn(_Model):
     handover_type: HandoverTypeLabel | None = None
     errors: list[ErrorCategory] | None = None
     notes: str | None = Field(None, max_length=4000)
-    notes_time_s: float | None = Field(None, ge=0, le=1e6)  # session time the note refers to
+    notes_time_s: StrictFloat | None = Field(None, ge=0, le=1e6)  # session time of the note (not a bool)
 
 
 class AnnotationView(_Model):

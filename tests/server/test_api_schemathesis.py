@@ -1,9 +1,13 @@
 """Schemathesis against the live OpenAPI spec with valid tokens: no 5xx, responses match the schema.
 
-Bounded: a few examples per operation so the whole file stays well under a minute.
+Bounded: a few examples per operation, plus one run of Schemathesis' coverage phase (its command line,
+every check: unsupported methods with their `Allow`, malformed and non-UTF-8 bodies, wrong types).
 """
 
 from __future__ import annotations
+
+import subprocess
+import sys
 
 import pytest
 import requests
@@ -45,3 +49,15 @@ def test_api_conforms_to_its_schema(api_schema, api_server, http_session):
             case.call_and_validate(base_url=api_server.base, session=http_session, headers=headers)
 
         check()
+
+
+@pytest.mark.slow
+def test_coverage_phase_finds_nothing(api_server, tmp_path):
+    # Deterministic: ~1,300 cases at the schema's edges, each judged by every check Schemathesis has.
+    run = subprocess.run(
+        [sys.executable, "-m", "schemathesis.cli", "run", api_server.base + "/openapi.json", "--phases", "coverage",
+         "--checks", "all", "--generation-deterministic",
+         "-H", f"Authorization: Bearer {TOKENS['operator']}", "-H", "X-Client-Id: schemathesis-coverage"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-8000:] + run.stderr[-2000:]
