@@ -128,6 +128,7 @@ def start_reading(
     _check_header(header_line, source)
     template = FactSession.empty(name, 0)
     template.header_line, template.line_terminator = header_line, terminator
+    template.final_newline = data.endswith(b"\n")
     pieces = _split_lines(data, header_end + 1)
     jobs = [pool.submit(_parse_piece, data, start, stop, template, source, pool) for start, stop in pieces]
     return template, _in_order(jobs)
@@ -156,6 +157,12 @@ def _split_lines(data: bytes, body_start: int) -> list[tuple[int, int]]:
 
 
 def _check_header(header_line: str, source: str) -> None:
+    if header_line.startswith("\ufeff"):
+        raise FactFormatError(
+            source,
+            "the file starts with a byte-order mark (U+FEFF, as Excel saves CSV); FACT files have none",
+            line=1,
+        )
     try:
         fields = next(csv.reader([header_line], delimiter=",", quotechar="|"), [])
     except csv.Error as exc:  # e.g. a field past the csv module's size limit
@@ -178,6 +185,7 @@ def _parse_piece(
 ) -> ParsedChunk:
     piece = memoryview(data)[start:stop]
     try:
+        _check_lines(data, start, stop, template.line_terminator)
         columns = _parse_body(piece).columns
         episode = _parse_episode(columns[0])
         categories = np.empty((len(episode), len(CATEGORICAL_COLUMNS)), np.int8)
@@ -199,8 +207,52 @@ def _parse_piece(
         numeric=np.ascontiguousarray(floats[1:].T),  # rows x columns, writable
         header_line=template.header_line,
         line_terminator=template.line_terminator,
+        final_newline=template.final_newline,
     )
     return ParsedChunk(session, pool.submit(_verbatim_cells, columns[0], episode, texts, floats))
+
+
+def _check_lines(data: bytes, start: int, stop: int, terminator: str) -> None:
+    """What the fast parser would pass over silently and a writer could not give back: a blank line, a
+    line ending unlike the header's, a quoted cell (Python's csv module quotes none of FACT's values)."""
+    quote = data.find(b"|", start, stop)
+    if quote >= 0:
+        raise _cell_at(data, start, quote, "a quoted cell ('|'): FACT rows quote no values")
+    body = np.frombuffer(data, np.uint8, count=stop - start, offset=start)
+    ends = np.flatnonzero(body == 10)
+    crlf = terminator == "\r\n"
+    returns = np.count_nonzero(body == 13)
+    content = np.diff(ends, prepend=-1) - 1 - crlf  # length of each line without its ending
+    if (
+        returns == (len(ends) if crlf else 0)
+        and (not crlf or (body[ends - 1] == 13).all())
+        and (content > 0).all()
+    ):
+        return
+    for row, end in enumerate(ends.tolist()):  # slow path: say which line is wrong
+        line_start = start + (int(ends[row - 1]) + 1 if row else 0)
+        text = data[line_start : start + end + 1]
+        if text in (b"\n", b"\r\n"):
+            raise _BadCell("an empty line", row, None)
+        if text.endswith(b"\r\n") != crlf:
+            ending, expected = ("\\r\\n", "\\n") if not crlf else ("\\n", "\\r\\n")
+            raise _BadCell(f"the line ends with {ending}, the header with {expected}", row, None)
+        stray = text.find(b"\r", 0, len(text) - 1 - crlf)
+        if stray >= 0:
+            raise _cell_at(data, start, line_start + stray, "a carriage return (\\r) inside the line")
+    last_line = start + int(ends[-1]) + 1 if len(ends) else start  # the last line, without an ending
+    stray = data.find(b"\r", last_line, stop)
+    if stray < 0:
+        raise _BadCell("line endings unlike the header's", len(ends), None)
+    raise _cell_at(data, start, stray, "a carriage return (\\r) inside the line")
+
+
+def _cell_at(data: bytes, piece_start: int, offset: int, problem: str) -> _BadCell:
+    """A `_BadCell` for the byte at `offset`: its row in the piece and the column it falls in."""
+    line_start = data.rfind(b"\n", piece_start, offset) + 1 or piece_start
+    row = data.count(b"\n", piece_start, offset)
+    k = data.count(b",", line_start, offset)
+    return _BadCell(problem, row, COLUMNS[k] if k < NUM_COLUMNS else None)
 
 
 def _parse_body(piece: memoryview) -> pa.Table:
@@ -221,7 +273,12 @@ def _parse_body(piece: memoryview) -> pa.Table:
 
 def _explain_bad_rows(piece: memoryview, source: str, first_line: int) -> None:
     """Slow path: find the first row the fast parser choked on and say what is wrong with it."""
-    text = bytes(piece).decode("utf-8", errors="replace")
+    try:
+        text = bytes(piece).decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raw = bytes(piece)
+        bad = _cell_at(raw, 0, exc.start, f"not UTF-8 text (byte 0x{raw[exc.start]:02x})")
+        raise FactFormatError(source, bad.problem, first_line + bad.row, bad.column) from None
     reader = csv.reader(io.StringIO(text, newline=""), delimiter=",", quotechar="|")
     try:
         for row in reader:

@@ -85,6 +85,29 @@ def fact_csv_parts(
     first = next(chunks, None)
     if first is None:
         raise ValueError("a FACT file needs at least one chunk of rows (it may be empty)")
+    parts = _formatted_parts(first, chunks, header)
+    if first.final_newline:
+        yield from parts
+    else:  # the source's last row had no line ending
+        yield from _without_final_terminator(parts, first.line_terminator.encode())
+
+
+def _without_final_terminator(
+    parts: Iterator[bytes | memoryview], terminator: bytes
+) -> Iterator[bytes | memoryview]:
+    """`parts`, each held back until a later non-empty one shows it is not the last; the last one trimmed."""
+    held: bytes | memoryview = b""
+    for part in parts:
+        if len(part):
+            if len(held):
+                yield held
+            held = part
+    yield held[: len(held) - len(terminator)] if bytes(held[-len(terminator) :]) == terminator else held
+
+
+def _formatted_parts(
+    first: FactSession, chunks: Iterator[FactSession], header: HeaderStyle | str
+) -> Iterator[bytes | memoryview]:
     yield _header_line(first, HeaderStyle(header)).encode() + first.line_terminator.encode()
     with ThreadPoolExecutor(THREADS) as pool:
         pending: deque[Future] = deque([pool.submit(fact_csv_body, first)])

@@ -39,6 +39,7 @@ class FactSession:
     verbatim: dict[tuple[int, int], str] = field(default_factory=dict)  # (row, file column) -> text
     header_line: str = QUIRKY_HEADER_LINE
     line_terminator: str = "\r\n"
+    final_newline: bool = True  # False: the source's last row had no line ending (written back so)
 
     def __post_init__(self) -> None:
         n = len(self.episode)

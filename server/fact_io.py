@@ -111,7 +111,8 @@ def import_fact_file(
                 raise FactFormatError(str(path), "no data rows (the file has only a header)", line=2)
             _refuse_duplicate(store, str(path), digest.result(), allow_duplicate)
             store.db.execute(
-                "UPDATE sessions SET source_sha256 = ? WHERE id = ?", [digest.result(), session_id]
+                "UPDATE sessions SET source_sha256 = ?, fact_final_newline = ? WHERE id = ?",
+                [digest.result(), int(source.final_newline), session_id],
             )
             for first_step, chunk in parts:
                 chunk.session.verbatim = chunk.verbatim.result()
@@ -257,6 +258,7 @@ def _session_from_frames(meta: dict, rows: list[tuple]) -> FactSession:
     if meta["fact_header"]:
         session.header_line = meta["fact_header"]
     session.line_terminator = meta["fact_line_terminator"]
+    session.final_newline = bool(meta["fact_final_newline"])
     return session
 
 

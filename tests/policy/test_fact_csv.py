@@ -15,6 +15,7 @@ from policy.fact_csv import (
     CHUNK_ROWS,
     FactFormatError,
     fact_csv_bytes,
+    fact_csv_parts,
     read_fact_bytes,
     read_fact_csv,
     write_fact_chunks,
@@ -77,6 +78,14 @@ def test_quirky_file_round_trips_byte_for_byte(tmp_path, fact_session):
     assert fact_csv_bytes(session) == odd  # the source header is the quirky one
 
 
+def test_a_last_row_without_a_line_ending_is_written_back_without_one(fact_session):
+    data = fact_csv_bytes(fact_session).removesuffix(b"\r\n")
+    back = read_fact_bytes(data, "x")
+    assert not back.final_newline and len(back) == len(fact_session)
+    assert fact_csv_bytes(back) == data
+    assert b"".join(fact_csv_parts(back.row_chunks(7))) == data  # the last chunk's row, wherever it falls
+
+
 def test_unix_line_endings_are_kept(fact_session):
     fact_session.line_terminator = "\n"
     data = fact_csv_bytes(fact_session)
@@ -104,9 +113,17 @@ def test_unix_line_endings_are_kept(fact_session):
             "header has 145 column names, expected 148",
         ),
         (lambda d: b"", "no header line"),
+        (lambda d: with_cell(d, 5, 2, b"TO \xff"), "line 5, column 'status': not UTF-8 text (byte 0xff)"),
+        (lambda d: with_cell(d, 6, 50, b"|0.5|"), "line 6, column 'nose (z)': a quoted cell ('|')"),
+        (lambda d: d.replace(b"\r\n", b"\r\n\r\n", 3), "line 2: an empty line"),
+        (lambda d: d + b"\r\n", "line 302: an empty line"),
+        (lambda d: d.replace(b"\r\n", b"\n", 3), "line 4: the line ends with \\r\\n, the header with \\n"),
+        (lambda d: with_cell(d, 8, 70, b"1\r5"), "line 8, column 'right_eye (z)': a carriage return (\\r)"),
+        (lambda d: b"\xef\xbb\xbf" + d, "line 1: the file starts with a byte-order mark"),
     ],
-    ids=["status", "keypoint", "episode", "otp", "columns", "header-name", "header-count", "empty"],
-)
+    ids=["status", "keypoint", "episode", "otp", "columns", "header-name", "header-count", "empty", "utf8",
+         "quoted", "blank-line", "blank-last-line", "mixed-endings", "stray-cr", "bom"],
+)  # fmt: skip
 def test_files_that_are_not_fact_are_refused_with_file_line_and_column(
     tmp_path, fact_session, mutate, expected
 ):

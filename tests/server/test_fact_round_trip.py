@@ -106,3 +106,13 @@ def test_signed_zeros_of_a_real_recording_come_back(study):
         "SELECT base_linear FROM frames WHERE session_id = ? AND step = 0", [session_id]
     )
     assert stored.fetchone()[0] == 0.0
+
+
+@pytest.mark.parametrize("ending", [b"\r\n", b"\n"])
+def test_a_file_without_a_final_line_ending_comes_back_without_one(study, ending):
+    store, folder = study
+    data = fact_csv_bytes(make_fact_session("p8_2022-08-04", rows=30, episodes=1)).replace(b"\r\n", ending)
+    source = folder / "p8_2022-08-04.csv"
+    source.write_bytes(data.removesuffix(ending))
+    session_id = import_fact_file(store, source)
+    assert export_fact_file(store, session_id, folder / "p8_back.csv").read_bytes() == source.read_bytes()
