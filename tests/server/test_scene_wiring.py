@@ -20,7 +20,7 @@ def server(tmp_path):
 def test_scene_url_in_config_and_robot_updates_reach_the_scene(server):
     with httpx.Client(base_url=server.base, headers=server.headers("viewer")) as http:
         url = http.get("/api/config").json()["scene_url"]
-        assert url == f"http://127.0.0.1:{server.runtime.scene.port}/"
+        assert url == f"http://127.0.0.1:{server.runtime.scene.port}/?key={server.runtime.scene.gate.key}"
         assert "<html" in httpx.get(url).text.lower()
     scene = server.runtime.scene
     assert server.live.scene is scene
