@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from policy.features import FEATURE_RULES, LEGACY_RULE, PUBLISHED_RECIPE, FeatureRecipe
 from policy.keypoints import KEYPOINT_FIELDS, KEYPOINT_NAMES
 from policy.labels import CLASSIFIERS, WINDOW_STEPS, classes_of
 from policy.network_numpy import Architecture, NumpyHandoverCNN
@@ -77,6 +78,10 @@ class BundleManifest(BaseModel):
     cv_metrics: dict | None = None
     command: str | None = None
     weights_digest: str
+    # The feature rule the weights were trained with (policy.features); absent in bundles made
+    # before the rule was recorded, which used `raw-v1`. `recipe`: augmentation and over-sampling.
+    feature_rule: str | None = None
+    recipe: dict | None = None
 
 
 class PolicyBundle:
@@ -103,6 +108,21 @@ class PolicyBundle:
     @property
     def version(self) -> str:
         return self.manifest.version_id
+
+    @property
+    def feature_rule(self) -> str:
+        """The rule that turns raw pose windows into this bundle's inputs (policy.features.apply_rule)."""
+        return self.manifest.feature_rule or LEGACY_RULE
+
+    @property
+    def recipe(self) -> FeatureRecipe:
+        """How its training windows were made (the published recipe for bundles that do not say)."""
+        recorded = self.manifest.recipe or {}
+        return FeatureRecipe(
+            self.feature_rule,
+            augment=bool(recorded.get("augment", PUBLISHED_RECIPE.augment)),
+            otp_oversampling=recorded.get("otp_oversampling", PUBLISHED_RECIPE.otp_oversampling),
+        )
 
     @property
     def classifiers(self) -> tuple[str, ...]:
@@ -156,8 +176,10 @@ def save_bundle(
     parent_version: str | None = None,
     cv_metrics: dict | None = None,
     command: str | None = None,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
 ) -> PolicyBundle:
-    """Write a new bundle; `classifiers[name] = (weights, input_mean, input_std)`. Refuses an existing bundle."""
+    """Write a new bundle; `classifiers[name] = (weights, input_mean, input_std)`, trained on windows made
+    by `recipe` (its feature rule is what the runtime will apply). Refuses an existing bundle."""
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         raise BundleError(
@@ -195,6 +217,8 @@ def save_bundle(
         "cv_metrics": cv_metrics,
         "command": command,
         "weights_digest": weights_digest(weights),
+        "feature_rule": recipe.rule,
+        "recipe": recipe.as_dict(),
     }
     fields["version_id"] = _version_id(fields)
     manifest = BundleManifest.model_validate(fields)
@@ -210,6 +234,12 @@ def save_bundle(
 
 def _check_compatible(manifest: BundleManifest, where: Path) -> None:
     problems = []
+    rule = manifest.feature_rule or LEGACY_RULE
+    if rule not in FEATURE_RULES:
+        problems.append(
+            f"feature rule {rule!r} is unknown to this code (knows {', '.join(FEATURE_RULES)}); "
+            "its inputs cannot be computed"
+        )
     if manifest.format_version != BUNDLE_FORMAT:
         problems.append(f"bundle format {manifest.format_version}, this code reads format {BUNDLE_FORMAT}")
     if manifest.architecture != Architecture().as_dict():
@@ -269,7 +299,7 @@ def load_bundle(path: str | Path) -> PolicyBundle:
         raise BundleError(
             f"{where}: weights do not match the manifest's digest (bundle modified after creation?)"
         )
-    if _version_id(manifest.model_dump()) != manifest.version_id:
+    if _version_id(raw) != manifest.version_id:  # as written: bundles without `feature_rule` keep their id
         raise BundleError(
             f"{where}: manifest content does not match version id {manifest.version_id} (edited by hand?)"
         )

@@ -13,6 +13,42 @@ def _error(command: str, message: str) -> SystemExit:
     return SystemExit(f"handover-console {command}: error: {message}")
 
 
+def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
+    from policy.features import FEATURE_RULES, OTP_OVERSAMPLING
+
+    parser.add_argument(
+        "--features",
+        choices=FEATURE_RULES,
+        help="feature rule (policy.features; default: raw-v1 for the paper preset, body-v1 otherwise)",
+    )
+    parser.add_argument(
+        "--augment",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="random scale / stretch / shift / rotation of training windows (default: off for paper, on otherwise)",
+    )
+    parser.add_argument(
+        "--otp-oversampling",
+        choices=OTP_OVERSAMPLING,
+        help="published: LEFT doubled + mirrored into RIGHT; left: LEFT doubled only; none "
+        "(default: published for paper, left otherwise)",
+    )
+
+
+def _recipe(args: argparse.Namespace):
+    from policy.features import FeatureRecipe, recipe_for_preset
+
+    default = recipe_for_preset(args.preset)
+    oversampling = args.otp_oversampling or default.otp_oversampling
+    if getattr(args, "no_otp_oversampling", False):
+        oversampling = "none"
+    return FeatureRecipe(
+        args.features or default.rule,
+        augment=default.augment if args.augment is None else args.augment,
+        otp_oversampling=oversampling,
+    )
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     train = subparsers.add_parser("train", help="train the four policy classifiers into a new model bundle")
     train.add_argument("data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them")
@@ -31,6 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "written, so the CV may still be running while training starts",
     )
     train.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
+    _add_recipe_options(train)
     train.add_argument("--quiet", action="store_true", help="no progress bars")
     train.set_defaults(func=run_train)
 
@@ -51,8 +88,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cv.add_argument(
         "--no-otp-oversampling",
         action="store_true",
-        help="ablation: train OTP without the published augmentation",
+        help="ablation: train OTP without over-sampling (same as --otp-oversampling none)",
     )
+    _add_recipe_options(cv)
     cv.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
     cv.add_argument(
         "--trainer",
@@ -124,6 +162,7 @@ def run_train(args: argparse.Namespace) -> int:
             command=_command_line(),
             progress=not args.quiet,
             threads=args.threads,
+            recipe=_recipe(args),
         )
     except (BundleError, ValueError) as exc:
         raise _error("train", str(exc)) from None
@@ -206,7 +245,7 @@ def run_cv(args: argparse.Namespace) -> int:
             classifiers=classifiers,
             folds=folds,
             progress=not args.quiet,
-            otp_oversampling=not args.no_otp_oversampling,
+            recipe=_recipe(args),
             threads=args.threads,
             stacked={"auto": None, "stacked": True, "separate": False}[args.trainer],
             on_partial=save_partial if args.json or args.report else None,

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from tqdm import tqdm
 
 from policy.baseline import LogisticBaseline
 from policy.dataset import PolicyData
+from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.folds import NUM_FOLDS, Scheme, episode_fifth, fold_of
 from policy.labels import CLASSIFIERS, SampleSet, classes_of
 from policy.stacked import StackJob, prefers_stacking, train_stacked
@@ -52,8 +53,13 @@ class CvResult:
     scores: dict[str, ClassifierScore]
     otp_fifth_correct: list[int]
     otp_fifth_total: list[int]
-    otp_oversampling: bool = True
+    recipe: FeatureRecipe = PUBLISHED_RECIPE
     seconds: float = 0.0
+
+    @property
+    def otp_oversampling(self) -> bool:
+        """The published over-sampling (as the reports' `otp_oversampling` switch always meant)."""
+        return self.recipe.otp_oversampling == "published"
 
     @property
     def otp_by_episode_fifth(self) -> list[float | None]:
@@ -81,16 +87,20 @@ def cross_validate_schemes(
     classifiers: Sequence[str] = CLASSIFIERS,
     folds: Sequence[int] | None = None,
     progress: bool = True,
-    otp_oversampling: bool = True,
+    otp_oversampling: bool | str | None = None,
     threads: int | None = None,
     stacked: bool | None = None,
     on_partial: Callable[[list[CvResult]], None] | None = None,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
 ) -> list[CvResult]:
     """One CV per scheme. `stacked` (default: for small-batch presets such as `paper`, see
     policy.stacked) trains every fit of every scheme together in one lockstep stack, each fit
     as `train_classifier` would train it alone; otherwise fold by fold. `on_partial(results)`
     gets the figures of the fits finished so far each time one finishes (stacked runs last
-    hours; a crash then keeps what was done)."""
+    hours; a crash then keeps what was done). `recipe` makes the windows (feature rule,
+    augmentation, OTP over-sampling; `otp_oversampling` overrides its over-sampling mode)."""
+    if otp_oversampling is not None:
+        recipe = replace(recipe, otp_oversampling=otp_oversampling)
     folds_run = list(range(NUM_FOLDS)) if folds is None else sorted(set(folds))
     use_all_cores(threads)
     started = time.perf_counter()
@@ -99,7 +109,7 @@ def cross_validate_schemes(
         return [
             CvResult(
                 Scheme(scheme), preset, seed, data.fingerprint, list(data.names), folds_run,
-                {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS, otp_oversampling,
+                {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS, recipe,
             )
             for scheme in schemes
         ]  # fmt: skip
@@ -119,7 +129,7 @@ def cross_validate_schemes(
                 disable=not progress,
             )
             for result, classifier, fold in bar:
-                fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, otp_oversampling)
+                fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, recipe)
                 job = StackJob(
                     fold_data.x_train,
                     fold_data.y_train,
@@ -168,7 +178,7 @@ def cross_validate_schemes(
             )
             for _, classifier, fold in bar:
                 bar.set_postfix_str(f"{classifier} fold {fold + 1}")
-                fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, otp_oversampling)
+                fold_data = prepare_fold(data, result.scheme, classifier, fold, seed, recipe)
                 trained = train_classifier(
                     fold_data.x_train, fold_data.y_train, fold_data.num_classes, preset, seed=seed + fold
                 )
@@ -202,13 +212,14 @@ class FoldData:
 
 
 def prepare_fold(
-    data: PolicyData, scheme: Scheme, classifier: str, fold: int, seed: int, otp_oversampling: bool = True
-) -> FoldData:
+    data: PolicyData, scheme: Scheme, classifier: str, fold: int, seed: int,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
+) -> FoldData:  # fmt: skip
     """One fold's training set (balanced / over-sampled) and test set, as the CV builds them."""
     train, test = fold_split(data, classifier, scheme, fold)
     rng = np.random.default_rng([seed, fold, CLASSIFIERS.index(classifier)])
-    x_train, y_train = data.arrays(classifier, train, rng, training=True, oversample=otp_oversampling)
-    x_test, y_test = data.arrays(classifier, test, rng, training=False)
+    x_train, y_train = data.arrays(classifier, train, rng, training=True, recipe=recipe)
+    x_test, y_test = data.arrays(classifier, test, rng, training=False, recipe=recipe)
     return FoldData(classifier, fold, len(classes_of(classifier)), x_train, y_train, x_test, y_test, test)
 
 

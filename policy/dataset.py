@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from policy.fact_session import FactSession
+from policy.features import PUBLISHED_RECIPE, FeatureRecipe, apply_rule, augment_windows, check_oversampling
 from policy.labels import CLASSIFIERS, SampleSet, balance, oversample_otp, session_samples, windows
 
 
@@ -99,12 +100,19 @@ class PolicyData:
         samples: SampleSet,
         rng: np.random.Generator,
         training: bool,
-        oversample: bool = True,
+        oversample: bool | str | None = None,
+        recipe: FeatureRecipe = PUBLISHED_RECIPE,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Windows and labels ready for a classifier: timing sets balanced; OTP over-sampled only when training."""
+        """Windows and labels ready for a classifier, by `recipe`: timing sets balanced; when training,
+        windows augmented (if the recipe says so) and OTP over-sampled (`oversample` overrides the
+        recipe's mode); the feature rule applied to every window."""
         if classifier != "otp":
             samples = balance(samples, rng)
         w, labels = windows(self.poses, samples), samples.label.astype(np.int64)
-        if classifier == "otp" and training and oversample:
-            w, labels = oversample_otp(w, labels, rng)
+        if training and recipe.augment:
+            w = augment_windows(w, rng)
+        w = apply_rule(w, recipe.rule)
+        mode = recipe.otp_oversampling if oversample is None else check_oversampling(oversample)
+        if classifier == "otp" and training and mode != "none":
+            w, labels = oversample_otp(w, labels, rng, mirror=mode == "published")
         return w, labels

@@ -10,6 +10,7 @@ from tqdm import tqdm
 
 from policy.bundle import PolicyBundle, save_bundle
 from policy.dataset import PolicyData
+from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
 from policy.stacked import StackJob, prefers_stacking, train_stacked
 from policy.train import TrainPreset, train_classifier, use_all_cores
@@ -28,8 +29,10 @@ def train_bundle(
     progress: bool = True,
     threads: int | None = None,
     stacked: bool | None = None,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
 ) -> PolicyBundle:
-    """`stacked` (default: for small-batch presets such as `paper`) trains the four fits in one
+    """Windows are made by `recipe` (feature rule, augmentation, OTP over-sampling; recorded in the
+    manifest). `stacked` (default: for small-batch presets such as `paper`) trains the four fits in one
     lockstep stack (policy.stacked), each as `train_classifier` would train it alone."""
     if not data.names:
         raise ValueError("no training sessions given")
@@ -37,7 +40,7 @@ def train_bundle(
     sets = {}
     for i, classifier in enumerate(classifiers):
         rng = np.random.default_rng([seed, 99, i])
-        x, y = data.arrays(classifier, data.samples[classifier], rng, training=True)
+        x, y = data.arrays(classifier, data.samples[classifier], rng, training=True, recipe=recipe)
         if len(np.unique(y)) < 2:
             raise ValueError(
                 f"classifier {classifier!r}: the data has only class(es) {sorted(set(y.tolist()))} of "
@@ -73,4 +76,5 @@ def train_bundle(
         parent_version=parent_version,
         cv_metrics=cv_metrics() if callable(cv_metrics) else cv_metrics,
         command=command,
+        recipe=recipe,
     )

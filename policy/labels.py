@@ -204,20 +204,23 @@ def mirror_windows(w: np.ndarray) -> np.ndarray:
 
 
 def oversample_otp(
-    w: np.ndarray, labels: np.ndarray, rng: np.random.Generator
+    w: np.ndarray, labels: np.ndarray, rng: np.random.Generator, mirror: bool = True
 ) -> tuple[np.ndarray, np.ndarray]:
     """The published OTP augmentation of a TRAINING set.
 
     LEFT is doubled with samples drawn from a per-feature Gaussian (mean and
     std of every window value over the LEFT samples), then RIGHT gets a
-    mirror image of every (doubled) LEFT sample. Returns new arrays; the
-    originals come first in the same order.
+    mirror image of every (doubled) LEFT sample (`mirror=False`: no RIGHT
+    sample is made from a LEFT one). Returns new arrays; the originals come
+    first in the same order.
     """
     left = w[labels == LEFT]
     if len(left) == 0:
         return w, labels
     mean, std = left.mean(axis=0), left.std(axis=0)
     drawn = rng.normal(mean, std, size=left.shape).astype(w.dtype)
+    if not mirror:
+        return np.concatenate([w, drawn]), np.concatenate([labels, np.full(len(drawn), LEFT, labels.dtype)])
     all_left = np.concatenate([left, drawn])
     mirrored = mirror_windows(all_left)
     out_w = np.concatenate([w, drawn, mirrored])

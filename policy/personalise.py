@@ -31,6 +31,7 @@ from torch import nn
 from policy.bundle import PolicyBundle, save_bundle
 from policy.dataset import combined_fingerprint
 from policy.decision_log import DecisionLog
+from policy.features import LEGACY_RULE, FeatureRecipe, apply_rule
 from policy.labels import TIMING_CLASSIFIERS, SampleSet, classes_of, windows
 from policy.model import HandoverCNN
 from policy.retrain import LabelRules, build_labels, log_fingerprints
@@ -87,10 +88,12 @@ def adaptation_set(
     before_episode: Sequence[int | None],
     config: PersonaliseConfig,
     rules: LabelRules = LabelRules(),
+    rule: str = LEGACY_RULE,
 ) -> AdaptationSet:
     """The participant's samples from episodes before `before_episode[i]` of log i (None: all of it).
 
-    Logs are in time order; episode ranks continue across them for the recency weights.
+    Logs are in time order; episode ranks continue across them for the recency weights. `rule` is the
+    base bundle's feature rule (policy.features), applied to the windows.
     """
     labelled = build_labels(logs, classifier, rules)
     keep = labelled.weight > 0
@@ -108,7 +111,10 @@ def adaptation_set(
     w = recency_weights(dense_rank.astype(np.float64), config.recency_half_life) * chosen.weight
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
     return AdaptationSet(
-        windows(poses, samples), samples.label.astype(np.int64), w, int(len(np.unique(rank)))
+        apply_rule(windows(poses, samples), rule),
+        samples.label.astype(np.int64),
+        w,
+        int(len(np.unique(rank))),
     )
 
 
@@ -206,7 +212,7 @@ def personalise_bundle(
     for name in base.classifiers:
         entry = base.manifest.classifiers[name]
         if name in config.classifiers:
-            data = adaptation_set(logs, name, limits, config)
+            data = adaptation_set(logs, name, limits, config, rule=base.feature_rule)
             model, details[name] = adapt_classifier(base, name, data, config)
             weights = model.weights()
         else:
@@ -233,4 +239,5 @@ def personalise_bundle(
         parent_version=base.version,
         cv_metrics=base.manifest.cv_metrics,
         command=command,
+        recipe=FeatureRecipe(base.feature_rule, augment=False, otp_oversampling="none"),
     )

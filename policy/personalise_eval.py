@@ -25,6 +25,7 @@ import torch
 from tqdm import tqdm
 
 from policy.decision_log import DecisionLog
+from policy.features import PUBLISHED_RECIPE, FeatureRecipe, apply_rule
 from policy.folds import NUM_FOLDS, participant_fold_of_session
 from policy.labels import classes_of, windows
 from policy.personalise import PersonaliseConfig, adapt_model, adaptation_set
@@ -104,6 +105,7 @@ def evaluate_personalisation(
     rules: LabelRules = LabelRules(quality_weight={}),
     progress: bool = True,
     threads: int | None = None,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
 ) -> PersonalisationResult:
     """Run the protocol above on one session per participant (file order = fold order).
 
@@ -122,7 +124,7 @@ def evaluate_personalisation(
     for fold in range(folds):
         train_logs = [log for log, f in zip(logs, fold_of) if f != fold]
         labelled = build_labels(train_logs, "otp", rules)
-        x, y = training_arrays(train_logs, labelled, "otp", np.random.default_rng([seed, fold]))
+        x, y = training_arrays(train_logs, labelled, "otp", np.random.default_rng([seed, fold]), recipe)
         base = train_classifier(x, y, classes, preset, seed=seed + fold).model
         for log, f in zip(logs, fold_of):
             if f != fold:
@@ -139,14 +141,15 @@ def evaluate_personalisation(
                 at = np.flatnonzero(fifth == n)
                 if len(at) == 0:
                     continue
-                x_test, y_test = windows(pose, test.samples.take(at)), test.samples.label[at].astype(np.int64)
+                x_test = apply_rule(windows(pose, test.samples.take(at)), recipe.rule)
+                y_test = test.samples.label[at].astype(np.int64)
                 generic_predicted = _predict(base, x_test)
                 for scores in (generic, g_scores):
                     scores.add(n, generic_predicted, y_test)
                 for label, config in configs.items():
                     predicted = generic_predicted
                     if n > 0 and first_episode[n] is not None:
-                        data = adaptation_set([log], "otp", [first_episode[n]], config, rules)
+                        data = adaptation_set([log], "otp", [first_episode[n]], config, rules, recipe.rule)
                         model, info = adapt_model(copy.deepcopy(base), data, config)
                         adapt_seconds.append(float(info.get("seconds", 0.0)))
                         predicted = _predict(model, x_test)

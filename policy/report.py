@@ -36,6 +36,7 @@ def report_json(results: Sequence[CvResult]) -> dict:
         "preset_settings": first.preset.as_dict(),
         "seed": first.seed,
         "otp_oversampling": first.otp_oversampling,
+        "features": first.recipe.as_dict(),
         "data_fingerprint": first.data_fingerprint,
         "sessions": first.sessions,
     }
@@ -96,7 +97,9 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
         f"### Cross-validation, preset `{first.preset.name}`",
         "",
         f"Data: {len(first.sessions)} sessions, fingerprint `{first.data_fingerprint}`, seed {first.seed}; "
-        f"OTP training over-sampling {'on (published)' if first.otp_oversampling else 'OFF (ablation)'}.",
+        f"feature rule `{first.recipe.rule}`, training augmentation {'on' if first.recipe.augment else 'off'}, "
+        f"OTP training over-sampling `{first.recipe.otp_oversampling}`"
+        f"{' (published)' if first.otp_oversampling else ''}.",
     ]
     if command:
         lines += ["", f"Command: `{command}`"]

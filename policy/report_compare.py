@@ -18,6 +18,25 @@ class CompareError(ValueError):
     pass
 
 
+def recipe_label(report: dict) -> str:
+    """The preset's name, plus the recipe when it is not that preset's default (an ablation)."""
+    from policy.features import recipe_for_preset
+
+    preset = report["preset"]
+    features = report.get("features")
+    if features is None:  # reports from before the feature rule: only the over-sampling switch
+        return preset if report.get("otp_oversampling", True) else f"{preset}-no-otp-oversampling"
+    default = recipe_for_preset(preset)
+    parts = [preset]
+    if features.get("rule") != default.rule:
+        parts.append(features.get("rule"))
+    if bool(features.get("augment")) != default.augment:
+        parts.append("aug" if features.get("augment") else "no-aug")
+    if features.get("otp_oversampling") != default.otp_oversampling:
+        parts.append(f"otp-{features.get('otp_oversampling')}")
+    return "-".join(str(p) for p in parts)
+
+
 def group_by_preset(reports: Sequence[dict]) -> dict[str, dict]:
     """Merge the reports of each preset (e.g. one file per scheme) into one report per preset label."""
     grouped: dict[str, list[dict]] = defaultdict(list)
@@ -25,11 +44,7 @@ def group_by_preset(reports: Sequence[dict]) -> dict[str, dict]:
         if "preset" not in report or "data_fingerprint" not in report:
             raise CompareError("not a `cv --json` report (no preset or data_fingerprint)")
         # An ablation run is its own group, never merged into the published recipe's figures.
-        label = (
-            report["preset"]
-            if report.get("otp_oversampling", True)
-            else f"{report['preset']}-no-otp-oversampling"
-        )
+        label = recipe_label(report)
         grouped[label].append(report)
     merged = {preset: merge_reports(group) for preset, group in grouped.items()}
     fingerprints = {r["data_fingerprint"] for r in merged.values()}

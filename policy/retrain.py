@@ -31,6 +31,7 @@ from policy.bundle import PolicyBundle, save_bundle
 from policy.dataset import combined_fingerprint, session_fingerprint
 from policy.decision_log import DECISION_POINT_OF_PRIMITIVE, TIMING_CLASSIFIER_OF, DecisionLog, LoggedDecision
 from policy.fact_schema import Otp
+from policy.features import PUBLISHED_RECIPE, FeatureRecipe, apply_rule, augment_windows
 from policy.labels import (
     CLASSIFIERS,
     GO,
@@ -219,9 +220,11 @@ def repeat_by_weight(weight: np.ndarray, rng: np.random.Generator) -> np.ndarray
 
 
 def training_arrays(
-    logs: Sequence[DecisionLog], labelled: LabelledSet, classifier: str, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """Windows and labels ready to train on: executed timing samples balanced, corrections all kept."""
+    logs: Sequence[DecisionLog], labelled: LabelledSet, classifier: str, rng: np.random.Generator,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Windows and labels ready to train on: executed timing samples balanced, corrections all kept;
+    augmented, feature rule applied and OTP over-sampled by `recipe`."""
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
     executed = labelled.take(np.flatnonzero(labelled.source == Source.EXECUTED))
     corrections = labelled.take(np.flatnonzero(labelled.source != Source.EXECUTED))
@@ -233,8 +236,11 @@ def training_arrays(
     chosen = LabelledSet.concat([executed, corrections])
     chosen = chosen.take(repeat_by_weight(chosen.weight, rng))
     x, y = windows(poses, chosen.samples), chosen.samples.label.astype(np.int64)
-    if classifier == "otp":
-        x, y = oversample_otp(x, y, rng)
+    if recipe.augment:
+        x = augment_windows(x, rng)
+    x = apply_rule(x, recipe.rule)
+    if classifier == "otp" and recipe.otp_oversampling != "none":
+        x, y = oversample_otp(x, y, rng, mirror=recipe.otp_oversampling == "published")
     return x, y
 
 
@@ -297,21 +303,27 @@ def retrain_bundle(
     progress: bool = True,
     threads: int | None = None,
     on_progress: Callable[[RetrainProgress], None] | None = None,
+    recipe: FeatureRecipe | None = None,
 ) -> PolicyBundle:
     """Train the four classifiers on decision logs into a new bundle that records its parent and sessions.
+
+    `recipe` (default: the parent's, or the published recipe without a parent) makes the
+    windows; it is recorded in the new bundle.
 
     `on_progress`, if given, is called after every epoch (from the calling thread).
     """
     if not logs:
         raise ValueError("no sessions to learn from")
     set_threads(threads)
+    if recipe is None:
+        recipe = parent.recipe if parent else PUBLISHED_RECIPE
     trained, samples, epochs, counts = {}, {}, {}, {}
     for i, classifier in enumerate(
         tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)
     ):
         rng = np.random.default_rng([seed, 77, i])
         labelled = build_labels(logs, classifier, rules)
-        x, y = training_arrays(logs, labelled, classifier, rng)
+        x, y = training_arrays(logs, labelled, classifier, rng, recipe)
         if len(np.unique(y)) < 2:
             raise ValueError(
                 f"classifier {classifier!r}: the sessions give only class(es) {sorted(set(y.tolist()))} of "
@@ -342,6 +354,7 @@ def retrain_bundle(
         thresholds=parent_thresholds,
         parent_version=parent.version if parent else None,
         command=command,
+        recipe=recipe,
     )
 
 

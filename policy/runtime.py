@@ -13,7 +13,9 @@ decision by the published rule:
 Missing keypoints (confidence 0 or NaN) are handled explicitly: the keypoint
 keeps its last seen coordinates (zeros before it was ever seen, as FACT
 writes before the first pose message) and its confidence is set to 0; the
-count is reported on every step. A frame is refused with `FrameRejected`
+count is reported on every step. The window then goes through the bundle's
+feature rule (policy.features, the same function training used); under
+`body-v1` a keypoint not seen reads (0, 0, 0) whatever it carried. A frame is refused with `FrameRejected`
 when it has the wrong shape, NaN/inf coordinates on a keypoint it claims to
 see (confidence > 0), a confidence outside [0, 1], or a timestamp going
 backwards. A gap of more than `max_gap_s` between frames empties the window
@@ -30,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from policy.bundle import PolicyBundle
+from policy.features import apply_rule
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
 
@@ -228,7 +231,8 @@ class PolicyRunner:
         ready = self._filled == WINDOW_STEPS and bool(classifiers)
         if not note and point and self._filled < WINDOW_STEPS:
             note = f"window filling ({self._filled}/{WINDOW_STEPS} steps)"
-        return _Pending(timestamp, point, classifiers, self._window.copy() if ready else None, missing, note)
+        window = apply_rule(self._window, self.bundle.feature_rule) if ready else None  # the training rule
+        return _Pending(timestamp, point, classifiers, window, missing, note)
 
     def complete(self, pending: _Pending) -> PolicyStep:
         outputs: dict[str, ClassifierOutput] = {}

@@ -19,37 +19,67 @@ class ActionError(Exception):
         self.status, self.detail = status, detail
 
 
+class Caller(str):
+    """A client id (the browser tab's `X-Client-Id`) with the authenticated principal behind it.
+
+    `key` names the credential the request was authenticated with (a prefix of its token's SHA-256):
+    the lease binds both, so sending the holder's client id - which anyone can read from
+    `/api/robots/{id}` - without the holder's credential gives no rights. A plain `str` is a caller
+    with no key (in-process callers and tests)."""
+
+    key: str
+
+    def __new__(cls, client_id: str, key: str = "") -> Caller:
+        caller = super().__new__(cls, client_id)
+        caller.key = key
+        return caller
+
+
+def principal_key(client_id: str) -> str:
+    return getattr(client_id, "key", "")
+
+
 @dataclass
 class Lease:
-    """Exactly one client id commands a robot; others watch until they take over explicitly."""
+    """Exactly one client commands a robot (client id + principal); others watch until they take over explicitly."""
 
     holder: str | None = None
     since: float | None = None
     previous: str | None = None
+    holder_key: str = ""
+
+    def holds(self, client_id: str) -> bool:
+        return self.holder == client_id and self.holder_key == principal_key(client_id)
 
     def acquire(self, client_id: str, take_over: bool, robot_id: str) -> str | None:
         """Take the lease; returns the client it was taken from (None if it was free or ours)."""
-        if self.holder in (None, client_id):
+        if self.holder is None or self.holds(client_id):
             if self.holder is None:
-                self.holder, self.since = client_id, time.time()
+                self.holder, self.holder_key, self.since = (
+                    str(client_id),
+                    principal_key(client_id),
+                    time.time(),
+                )
             return None
         if not take_over:
-            raise ActionError(
-                409, f"robot {robot_id} is commanded by client {self.holder}; take over explicitly"
-            )
-        self.previous, self.holder, self.since = self.holder, client_id, time.time()
+            raise ActionError(409, self._held_message(client_id, robot_id))
+        self.previous, self.since = self.holder, time.time()
+        self.holder, self.holder_key = str(client_id), principal_key(client_id)
         return self.previous
 
     def release(self, client_id: str, robot_id: str) -> None:
-        if self.holder != client_id:
+        if not self.holds(client_id):
             raise ActionError(409, f"client {client_id} does not hold the lease of robot {robot_id}")
-        self.previous, self.holder, self.since = client_id, None, None
+        self.previous, self.holder, self.since, self.holder_key = str(client_id), None, None, ""
 
     def check(self, client_id: str, robot_id: str) -> None:
-        if self.holder != client_id:
-            raise ActionError(
-                409, f"robot {robot_id} is commanded by client {self.holder}; take over explicitly"
-            )
+        if not self.holds(client_id):
+            raise ActionError(409, self._held_message(client_id, robot_id))
+
+    def _held_message(self, client_id: str, robot_id: str) -> str:
+        if self.holder == client_id:
+            return f"robot {robot_id} is commanded by client {self.holder} under another login; take over explicitly"
+        return f"robot {robot_id} is commanded by client {self.holder}; take over explicitly"
 
     def view(self) -> LeaseView:
         return LeaseView(holder=self.holder, since=self.since, previous_holder=self.previous)

@@ -9,6 +9,8 @@ from fastapi import Depends, Header, HTTPException, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from server.api_models import Role
+from server.auth import hash_token
+from server.control import Caller
 from server.people import clean_person
 from server.runtime import ServerRuntime
 
@@ -55,9 +57,16 @@ def _principal(
     if role is None:
         detail = "missing token: send 'Authorization: Bearer <token>'" if not token else "unknown token"
         raise HTTPException(401, detail, headers={"WWW-Authenticate": "Bearer"})
-    principal = Principal(role, client_id_or_default(x_client_id, role), clean_person(x_person))
+    principal = Principal(
+        role, caller_of(token, client_id_or_default(x_client_id, role)), clean_person(x_person)
+    )
     runtime.people.note(principal.client_id, principal.person)
     return principal
+
+
+def caller_of(token: str, client_id: str) -> Caller:
+    """The client id bound to the credential it came with: the lease needs both (server/control.py)."""
+    return Caller(client_id, hash_token(token)[:16])
 
 
 def _require(*roles: Role):

@@ -44,10 +44,12 @@ from server.live_actions import NEEDS_OTP, OperatorActions
 from server.live_episodes import STEP_S, decision_point
 from server.live_views import decision_view, prediction_view, state_view
 from server.people import PersonBook
+from server.recorder import RecordClosed
 from server.session_log import SessionLog
 from server.store import as_json
 
 log = logging.getLogger(__name__)
+STOPPING = (Control.ESTOP, Control.HOLD)  # published before their record is fsynced: stopping is always safe
 RUNNING_GRACE_S = 1.0  # a primitive command counts as running at least this long
 TIMING_CLASSIFIER = {
     DecisionPoint.START_EPISODE: "episode_start",
@@ -92,6 +94,8 @@ class LiveSession(OperatorActions):
         self._auto_task: asyncio.Task | None = None
         self._claimed: set[str] = set()  # proposals whose command is being recorded and sent
         self._reset_robot_time = 0.0  # robot clock when it accepted our last RESET
+        self.armed_at: float | None = None  # auto mode acts only once the operator armed it (never by itself)
+        self.armed_by: str | None = None
 
     # ------------------------------------------------------------ session binding
 
@@ -101,6 +105,7 @@ class LiveSession(OperatorActions):
     def bind_session(self, session_id: int, started_at: float, condition: str | None = None) -> None:
         if self.proposal is not None and self.proposal.status == ProposalStatus.PENDING:
             self._resolve_proposal(ProposalStatus.SUPERSEDED)  # each session's record starts clean
+        self.disarm_now("new session")
         self.unbind_session()
         self.session_id, self.session_started_at = session_id, started_at
         self.log = SessionLog(
@@ -124,6 +129,7 @@ class LiveSession(OperatorActions):
         if not alive:
             running = self.state.primitive.value if self.state and self.state.primitive else None
             self._resolve_proposal(ProposalStatus.SUPERSEDED)
+            self.disarm_now("robot lost")
             self.running_command = None
             self.record_event("robot_lost", {"running_primitive": running})
         else:
@@ -138,6 +144,7 @@ class LiveSession(OperatorActions):
             if not self.estop.latched:  # e-stopped before we knew (server restart, another server): latch too
                 self.estop.request("robot")
                 self._resolve_proposal(ProposalStatus.SUPERSEDED)
+                self.disarm_now("robot e-stop", "robot")
                 self.record_event("estop", {"by": "robot", "reason": "robot reports a latched e-stop"})
             self.estop.confirm()
             self._publish_robot()
@@ -250,8 +257,8 @@ class LiveSession(OperatorActions):
     def _propose(self, point: DecisionPoint, step, frame_stamp: float) -> None:
         now = time.time()
         if (self.mode == Mode.TELEOP or self.estop.latched or self.proposal is not None or now < self.cooldown_until
-                or self.running_command is not None):  # fmt: skip
-            return
+                or self.running_command is not None or (self.mode == Mode.AUTO and self.armed_at is None)):  # fmt: skip
+            return  # auto mode unarmed: predictions are hints, as in teleop
         primitive = PRIMITIVE_FOR_DECISION[point]
         timing = step.outputs[TIMING_CLASSIFIER[point]]
         otp = (
@@ -270,9 +277,9 @@ class LiveSession(OperatorActions):
         )  # fmt: skip
         p = self.proposal
         if self.session_id is not None:
-            self.recorder.telemetry(rec.INSERT_PROPOSAL, (
+            self._note([[rec.INSERT_PROPOSAL, [
                 p.id, self.session_id, now, self.session_time(now), point.value, primitive.value, otp.value if otp else None,
-                p.confidence, as_json(p.probabilities), p.model_version, p.mode.value, p.expires_at or p.execute_at))  # fmt: skip
+                p.confidence, as_json(p.probabilities), p.model_version, p.mode.value, p.expires_at or p.execute_at]]])  # fmt: skip
         self.hub.publish(ProposalMsg(proposal=p))
         self._publish_robot()
 
@@ -287,10 +294,11 @@ class LiveSession(OperatorActions):
         now = time.time()
         p = p.model_copy(update={"status": status, "resolved_at": now})
         if self.session_id is not None:
-            self.recorder.telemetry(rec.UPDATE_PROPOSAL, (status.value, now, p.id))
+            items = [[rec.UPDATE_PROPOSAL, [status.value, now, p.id]]]
             if decision:
                 row = self._decision(actor, decision, p)
-                self.recorder.durable_future(lambda s: rec.insert_decision(s, row, now))
+                items += rec.decision_items(row, now, self.recorder.new_decision_id())
+            self._note(items)
         self.hub.publish(ProposalMsg(proposal=p))
         self._publish_robot()
 
@@ -301,11 +309,14 @@ class LiveSession(OperatorActions):
         if self.proposal is not None and self.proposal.id == p.id:
             self.proposal = None  # at once: nothing may execute it while the decision is written
 
-        def write(store):
-            store.conn.execute(rec.UPDATE_PROPOSAL, [status.value, now, p.id])
-            return rec.insert_decision(store, decision, now)
-
-        decision_id = await self.recorder.durable(write) if self.session_id is not None else None
+        decision_id = None
+        if self.session_id is not None:
+            decision_id = self.recorder.new_decision_id()
+            items = [
+                [rec.UPDATE_PROPOSAL, [status.value, now, p.id]],
+                *rec.decision_items(decision, now, decision_id),
+            ]
+            await self.recorder.synced(self.recorder.journal(items))  # the journal, never a SQLite lock
         self.hub.publish(ProposalMsg(proposal=p.model_copy(update={"status": status, "resolved_at": now})))
         self._publish_decision(decision, decision_id, now)
         self._publish_robot()
@@ -337,6 +348,7 @@ class LiveSession(OperatorActions):
                      guard: Callable[[], str | None] | None = None) -> ActionResult:  # fmt: skip
         """Record, then send - unless the e-stop latched or `guard` gives a reason while the record was written."""
         safety = action in (Control.ESTOP, Control.RESET)
+        stops = self.commands.stops  # a HOLD or ESTOP sent while this one is recorded withholds it (order!)
         if self.estop.latched and not safety:
             raise ActionError(409, f"robot {self.robot_id} is e-stopped: reset the e-stop first")
         if not self.alive and action != Control.ESTOP:
@@ -345,17 +357,19 @@ class LiveSession(OperatorActions):
             decision.executed_primitive = action.value
         proposal_id = decision.proposal_id if proposal_status is not None else None
 
-        def extra_writes(store, command: Command, now: float) -> None:
-            if proposal_id:
-                store.conn.execute(rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id])
+        def extra_items(command: Command, now: float) -> list[list]:
+            items = [[rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id]]] if proposal_id else []
             if event:
-                rec.insert_event(store, self.session_id, self.robot_id, decision.time_s, event[0],
-                                 self.people.stamp({**event[1], "command_id": command.command_id}))  # fmt: skip
+                items.append(rec.event_item(self.session_id, self.robot_id, decision.time_s, event[0],
+                                            self.people.stamp({**event[1], "command_id": command.command_id})))  # fmt: skip
+            return items
 
         withheld: list[str] = []
 
         def still_allowed(command: Command) -> bool:  # an e-stop, veto or mode switch may have come meanwhile
             reason = "e-stop latched" if self.estop.latched and not safety else (guard() if guard else None)
+            if reason is None and self.commands.stops != stops:
+                reason = "a HOLD or e-stop was sent meanwhile"
             if reason:
                 withheld.append(reason)
                 self.record_event("command_withheld", {"command_id": command.command_id, "reason": reason})
@@ -363,7 +377,7 @@ class LiveSession(OperatorActions):
             return True
 
         command, decision_id, now, sent = await self.commands.record_then_send(
-            action, otp, decision, self.session_id, extra_writes, still_allowed)  # fmt: skip
+            action, otp, decision, self.session_id, extra_items, still_allowed, send_first=action in STOPPING)  # fmt: skip
         if not sent:
             raise ActionError(409, f"robot {self.robot_id}: command withheld ({withheld[0]})")
         if (
@@ -383,12 +397,18 @@ class LiveSession(OperatorActions):
 
     # ------------------------------------------------------------ record and views
 
-    def record_event(self, kind: str, details: dict) -> None:
-        details = self.people.stamp(details)  # the acting person's name beside the client id
-        self.recorder.telemetry(
-            rec.INSERT_EVENT,
-            (self.session_id, self.robot_id, time.time(), self.session_time(), kind, as_json(details)),
-        )
+    def _note(self, items: list[list]):
+        """Journal records that send nothing; after shutdown has closed the record they are let go (logged)."""
+        try:
+            return self.recorder.journal(items)
+        except RecordClosed:
+            log.info("robot %s: not recorded, the study record is closed: %s", self.robot_id, items)
+            return None
+
+    def record_event(self, kind: str, details: dict):
+        """Journal an event (never waits; `await self.recorder.synced(...)` the result to wait for its fsync)."""
+        return self._note([rec.event_item(self.session_id, self.robot_id, self.session_time(), kind,
+                                                   self.people.stamp(details))])  # fmt: skip
 
     def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:
         self.hub.publish(DecisionMsg(decision=decision_view(d, decision_id, now)))
@@ -409,5 +429,6 @@ class LiveSession(OperatorActions):
             robot_id=self.robot_id, alive=self.alive, mode=self.mode, lease=self.lease.view(), estop=self.estop.view(),
             session_id=self.session_id, state=state_view(self.state, self.state_received_at), proposal=self.proposal,
             last_command=self.commands.last, model_version=self.model_version,
+            armed=self.armed_at is not None, armed_at=self.armed_at, armed_by=self.armed_by,
             names=self.people.names(self.lease.holder, self.estop.by),
         )  # fmt: skip

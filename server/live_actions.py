@@ -15,7 +15,6 @@ import time
 
 from policy.fact_schema import Otp
 from robot_bridge.primitives import Control, Primitive
-from server import live_record as rec
 from server.api_models import ActionResult, Mode, ProposalStatus, ProposalView
 from server.control import ActionError
 from server.live_episodes import decision_point
@@ -29,10 +28,12 @@ class OperatorActions:
     """The operator-facing half of a LiveSession (mixed into `server.live.LiveSession`)."""
 
     async def acquire_lease(self, client_id: str, take_over: bool = False) -> None:
+        """Take the lease (bound to the client id and the caller's principal, `server.control.Caller`)."""
         previous = self.lease.acquire(client_id, take_over, self.robot_id)
         if previous is not None:
-            await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "lease",
-                                                                  self.people.stamp({"holder": client_id, "taken_from": previous})))  # fmt: skip
+            await self.recorder.synced(
+                self.record_event("lease", {"holder": client_id, "taken_from": previous})
+            )
         else:
             self.record_event("lease", {"holder": client_id})
         self._publish_robot()
@@ -47,14 +48,65 @@ class OperatorActions:
             await self.acquire_lease(client_id)  # a free lease goes to the first client that commands
         self.lease.check(client_id, self.robot_id)
 
+    def refuse_if_latched(self, what: str) -> None:
+        """Latched means latched: while e-stopped nothing changes but the reset (409)."""
+        if self.estop.latched:
+            raise ActionError(
+                409, f"robot {self.robot_id} is e-stopped: {what} is refused until the e-stop is reset"
+            )
+
+    async def session_rights(self, client_id: str, latched_refuses: str | None = None) -> None:
+        """Session changes (start, stage, end) need the lease like commands; starting one also not while latched."""
+        await self._command_rights(client_id)
+        if latched_refuses:
+            self.refuse_if_latched(latched_refuses)
+
     async def set_mode(self, client_id: str, mode: Mode) -> None:
         await self._command_rights(client_id)
+        self.refuse_if_latched("changing the mode")
         if mode != self.mode:
             self._resolve_proposal(ProposalStatus.SUPERSEDED)
+            self.disarm_now("mode change", client_id)
             previous, self.mode = self.mode, mode
-            await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "mode",
-                                                                  {"from": previous.value, "to": mode.value, "by": client_id}))  # fmt: skip
+            await self.recorder.synced(
+                self.record_event("mode", {"from": previous.value, "to": mode.value, "by": client_id})
+            )
         self._publish_robot()
+
+    async def arm(self, client_id: str) -> None:
+        """Arm autonomy (auto mode): the operator says the participant is ready. Recorded; the policy's
+        window and votes start again, so no proposal comes from a window that began before it."""
+        await self._command_rights(client_id)
+        self.refuse_if_latched("arming")
+        if self.mode != Mode.AUTO:
+            raise ActionError(
+                409, f"robot {self.robot_id} is in {self.mode.value} mode: only auto mode is armed"
+            )
+        if not self.alive:
+            raise ActionError(409, f"robot {self.robot_id} is not alive (no liveliness token)")
+        if self.armed_at is None:
+            self._resolve_proposal(ProposalStatus.SUPERSEDED)
+            if hasattr(self.policy, "reset"):
+                self.policy.reset()
+            self._next_policy_t = -math.inf
+            self.armed_at, self.armed_by = time.time(), str(client_id)
+            await self.recorder.synced(self.record_event("armed", {"by": client_id}))
+        self._publish_robot()
+
+    async def disarm(self, client_id: str) -> None:
+        await self._command_rights(client_id)
+        self.disarm_now("operator", client_id)
+        self._publish_robot()
+
+    def disarm_now(self, reason: str, by: str | None = None) -> None:
+        """Autonomy off (mode change, e-stop, new session, robot lost, operator): a pending auto proposal goes."""
+        if self.armed_at is None:
+            return
+        self.armed_at = self.armed_by = None
+        p = self.proposal
+        if p is not None and p.status == ProposalStatus.PENDING and p.mode == Mode.AUTO:
+            self._resolve_proposal(ProposalStatus.SUPERSEDED)
+        self.record_event("disarmed", {"reason": reason, "by": by})
 
     def policy_view(self):
         from server.api_models import PolicyView
@@ -68,13 +120,13 @@ class OperatorActions:
     ):
         """New thresholds / vote window for this robot's runner; every later prediction records them."""
         await self._command_rights(client_id)
+        self.refuse_if_latched("changing the policy")
         try:
             apply_policy_settings(self.policy, thresholds, vote_window_s)
         except ValueError as exc:
             raise ActionError(422, str(exc)) from None
         view = self.policy_view()
-        await self.recorder.durable(lambda s: rec.insert_event(s, self.session_id, self.robot_id, self.session_time(), "policy",
-                                                              {**view.model_dump(), "by": client_id}))  # fmt: skip
+        await self.recorder.synced(self.record_event("policy", {**view.model_dump(), "by": client_id}))
         return view
 
     async def set_model(self, client_id: str, bundle):
@@ -82,6 +134,7 @@ class OperatorActions:
         from server.hot_swap import HotSwapError, ensure_swappable, hot_swap
 
         try:
+            self.refuse_if_latched("switching the model")
             ensure_swappable(self)  # before the lease: a refused swap changes nothing
             await self._command_rights(client_id)
             hot_swap(self, bundle, by=client_id)
@@ -91,9 +144,10 @@ class OperatorActions:
         return self.policy_view()
 
     async def estop_now(self, client_id: str) -> ActionResult:
-        """Any operator client, no lease: latch first, then record durably, then send."""
+        """Any operator client, no lease: latch first, then journal and send at once (never waits for SQLite)."""
         self.estop.request(client_id)
         self._resolve_proposal(ProposalStatus.SUPERSEDED)
+        self.disarm_now("e-stop", client_id)
         self.running_command = None
         self._publish_robot()
         decision = self._decision(client_id, "estop")
@@ -181,7 +235,7 @@ class OperatorActions:
     async def _auto_execute(self, proposal_id: str) -> None:
         try:
             p = self._pending(proposal_id)
-            if self.mode == Mode.AUTO:
+            if self.mode == Mode.AUTO and self.armed_at is not None:
                 await self._execute(p, "policy", "auto_execute", p.otp)
         except ActionError as exc:
             log.info("auto execution of %s not done: %s", proposal_id, exc.detail)
@@ -214,6 +268,8 @@ class OperatorActions:
                 return f"proposal {p.id} was resolved meanwhile"
             if auto and self.mode != Mode.AUTO:
                 return f"mode changed to {self.mode.value} before the auto execution"
+            if auto and self.armed_at is None:
+                return "autonomy was disarmed before the auto execution"
             return None
 
         self._claimed.add(p.id)  # from here a veto holds the primitive instead of cancelling the proposal

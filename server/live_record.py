@@ -1,7 +1,9 @@
 """SQL of the live study record: what a LiveSession writes, as small functions over a Store.
 
-Durable writers (run inside `Recorder.durable`) take the store; telemetry
-statements are constants queued with `Recorder.telemetry`.
+Durable records go through the journal (`Recorder.journal`, server/journal.py) as
+`(kind, payload)` items that `apply_item` writes; other durable writers (run inside
+`Recorder.durable`) take the store; telemetry statements are constants queued with
+`Recorder.telemetry`.
 """
 
 from __future__ import annotations
@@ -48,37 +50,66 @@ class DecisionRow:
     details: dict | None = None
 
 
+INSERT_DECISION = (
+    "INSERT INTO decisions (id, session_id, proposal_id, created_at, time_s, actor, action, proposed_primitive,"
+    " proposed_otp, executed_primitive, executed_otp, reaction_time_s, details) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+)
+
+
+def decision_row(d: DecisionRow, created_at: float, decision_id: int | None = None) -> list:
+    return [decision_id, d.session_id, d.proposal_id, created_at, d.time_s, d.actor, d.action, d.proposed_primitive,
+            d.proposed_otp, d.executed_primitive, d.executed_otp, d.reaction_time_s, as_json(d.details or {})]  # fmt: skip
+
+
 def insert_decision(store: Store, d: DecisionRow, created_at: float) -> int | None:
     if d.session_id is None:
         return None
-    cur = store.conn.execute(
-        "INSERT INTO decisions (session_id, proposal_id, created_at, time_s, actor, action, proposed_primitive,"
-        " proposed_otp, executed_primitive, executed_otp, reaction_time_s, details) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        [d.session_id, d.proposal_id, created_at, d.time_s, d.actor, d.action, d.proposed_primitive, d.proposed_otp,
-         d.executed_primitive, d.executed_otp, d.reaction_time_s, as_json(d.details or {})],
-    )  # fmt: skip
-    return cur.lastrowid
+    return store.conn.execute(INSERT_DECISION, decision_row(d, created_at)).lastrowid
+
+
+def command_row(command: Command, robot_id: str, session_id: int | None, decision_id: int | None) -> list:
+    """The `commands` row of a command (a journal item's payload)."""
+    if isinstance(command, PrimitiveCommand):
+        kind, name, otp = "primitive", command.primitive.value, command.otp.value if command.otp else None
+    else:
+        kind, name, otp = "control", command.control.value, None
+    return [command.command_id, session_id, robot_id, decision_id, command.seq, kind, name, otp, command.issued_at,
+            command.expires_at, command.model_dump_json()]  # fmt: skip
+
+
+INSERT_COMMAND = (
+    "INSERT INTO commands (id, session_id, robot_id, decision_id, seq, kind, name, otp, issued_at, expires_at, payload)"
+    " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
+)
 
 
 def insert_command(
     store: Store, command: Command, robot_id: str, session_id: int | None, decision_id: int | None
 ) -> None:
-    if isinstance(command, PrimitiveCommand):
-        kind, name, otp = "primitive", command.primitive.value, command.otp.value if command.otp else None
-    else:
-        kind, name, otp = "control", command.control.value, None
-    store.conn.execute(
-        "INSERT INTO commands (id, session_id, robot_id, decision_id, seq, kind, name, otp, issued_at, expires_at, payload)"
-        " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        [command.command_id, session_id, robot_id, decision_id, command.seq, kind, name, otp, command.issued_at,
-         command.expires_at, command.model_dump_json()],
-    )  # fmt: skip
+    store.conn.execute(INSERT_COMMAND, command_row(command, robot_id, session_id, decision_id))
 
 
-def insert_event(
-    store: Store, session_id: int | None, robot_id: str, time_s: float | None, kind: str, details: dict
-) -> None:
-    store.conn.execute(INSERT_EVENT, [session_id, robot_id, time.time(), time_s, kind, as_json(details)])
+# ------------------------------------------------------------ journal items (server/journal.py): [sql, params]
+
+
+def decision_items(d: DecisionRow, created_at: float, decision_id: int | None) -> list[list]:
+    """The decision's row as journal items (none without a session: `decisions.session_id` is required)."""
+    return [] if d.session_id is None else [[INSERT_DECISION, decision_row(d, created_at, decision_id)]]
+
+
+def event_item(session_id: int | None, robot_id: str, time_s: float | None, kind: str, details: dict) -> list:
+    return [INSERT_EVENT, [session_id, robot_id, time.time(), time_s, kind, as_json(details)]]
+
+
+JOURNAL_SQL = frozenset({INSERT_PROPOSAL, UPDATE_PROPOSAL, INSERT_DECISION, INSERT_COMMAND, INSERT_EVENT})
+
+
+def apply_item(store: Store, item: list) -> None:
+    """Write one journal item to the study record (only the statements above: the journal is data, not code)."""
+    sql, params = item
+    if sql not in JOURNAL_SQL:
+        raise ValueError(f"not a journal statement: {str(sql)[:60]!r}")
+    store.conn.execute(sql, params)
 
 
 def start_live_session(

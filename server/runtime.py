@@ -376,7 +376,8 @@ class ServerRuntime:
         from server import __version__
 
         return {"server_version": __version__, "schema_version": SCHEMA_VERSION, "protocol_version": PROTOCOL_VERSION,
-                "robots": robots, "refused_robots": [{"robot_id": r, "reason": why} for r, why in sorted(self.refused.items())]}  # fmt: skip
+                "robots": robots, "refused_robots": [{"robot_id": r, "reason": why} for r, why in sorted(self.refused.items())],
+                "recording": self.recorder.status()}  # fmt: skip
 
 
 class CheckedLink:

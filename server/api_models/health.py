@@ -23,6 +23,18 @@ class RefusedRobot(_Model):
     reason: str  # e.g. no reply to its info query, another protocol version
 
 
+class RecordingHealth(_Model):
+    """How far the study record's writer is behind the live loop (it never makes the live loop wait)."""
+
+    behind_s: float  # age of the oldest record not yet in SQLite (0 when caught up)
+    pending: int  # records queued for SQLite (journal entries + telemetry)
+    pending_journal_entries: int  # of those, durable ones: safe in the journal file, replayed after a crash
+    pending_telemetry: int
+    telemetry_shed: int  # telemetry not kept because the queue was full (bounded)
+    telemetry_failed: int  # telemetry statements SQLite refused (logged)
+    journal_entries_failed: int  # durable entries SQLite refused (kept in <database>.record-journal.rejected)
+
+
 class HealthView(_Model):
     status: Literal["ok"] = "ok"
     server_version: str
@@ -31,6 +43,7 @@ class HealthView(_Model):
     protocol_version: int
     robots: list[RobotHealth]
     refused_robots: list[RefusedRobot] = []
+    recording: RecordingHealth | None = None
 
 
 class MeView(_Model):

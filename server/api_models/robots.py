@@ -104,4 +104,7 @@ class RobotView(_Model):
     proposal: ProposalView | None  # the pending (or executing) proposal
     last_command: CommandView | None
     model_version: str | None = None  # the model version its policy runs (changes on a hot swap)
+    armed: bool = False  # auto mode acts only while armed (POST .../arm), never by creating a session
+    armed_at: float | None = None
+    armed_by: str | None = None  # client id that armed it
     names: dict[str, str] = {}  # client id -> name given at login (lease holder, e-stop's client)

@@ -32,6 +32,7 @@ async def set_model(
     robot_id: RobotId, body: ModelSwapIn, runtime: RuntimeDep, principal: Operator
 ) -> PolicyView:
     live = runtime.live(robot_id)
+    live.refuse_if_latched("switching the model")  # latched means latched: 409 before anything else
     try:
         ensure_swappable(live)  # 409 before any file is read
     except HotSwapError as exc:

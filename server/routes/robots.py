@@ -1,4 +1,4 @@
-"""Robots: state, autonomy mode, control lease, e-stop, primitive controls, manual primitives, veto."""
+"""Robots: state, autonomy mode and arming, control lease, e-stop, primitive controls, manual primitives, veto."""
 
 from fastapi import APIRouter
 
@@ -33,6 +33,21 @@ async def get_robot(robot_id: RobotId, runtime: RuntimeDep, principal: AnyRole) 
 async def set_mode(robot_id: RobotId, body: ModeIn, runtime: RuntimeDep, principal: Operator) -> RobotView:
     live = runtime.live(robot_id)
     await live.set_mode(principal.client_id, body.mode)
+    return live.view()
+
+
+@router.post("/{robot_id}/arm", response_model=RobotView)
+async def arm(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> RobotView:
+    """Auto mode acts only once armed: the operator says the participant is ready (recorded)."""
+    live = runtime.live(robot_id)
+    await live.arm(principal.client_id)
+    return live.view()
+
+
+@router.delete("/{robot_id}/arm", response_model=RobotView)
+async def disarm(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> RobotView:
+    live = runtime.live(robot_id)
+    await live.disarm(principal.client_id)
     return live.view()
 
 

@@ -24,6 +24,13 @@ router = APIRouter(tags=["sessions"])
 CSV = {200: {"content": {"text/csv": {}}, "description": "CSV file"}}
 
 
+async def _session_rights(runtime, session_id: int, client_id: str) -> None:
+    """Stage and end of a live session need its robot's lease (a watching operator cannot change them)."""
+    live = next((lv for lv in runtime.lives.values() if lv.session_id == session_id), None)
+    if live is not None:
+        await live.session_rights(client_id)
+
+
 @router.get("/participants", response_model=list[ParticipantView])
 async def list_participants(runtime: RuntimeDep, principal: AnyRole) -> list[ParticipantView]:
     return runtime.read(study.participants)
@@ -43,6 +50,9 @@ async def list_sessions(runtime: RuntimeDep, principal: AnyRole, active: bool = 
 
 @router.post("/sessions", response_model=SessionView, status_code=201)
 async def create_session(body: SessionIn, runtime: RuntimeDep, principal: Operator) -> SessionView:
+    live = runtime.lives.get(body.robot_id)
+    if live is not None:  # a session change is a change to the robot: the lease, and never while latched
+        await live.session_rights(principal.client_id, "starting a session")
     session_id = await runtime.open_session(
         body.participant_code, body.condition.value, body.robot_id, body.notes
     )
@@ -59,6 +69,7 @@ async def advance_stage(
     session_id: SessionId, body: StageIn, runtime: RuntimeDep, principal: Operator
 ) -> SessionView:
     runtime.read(lambda s: study.session_view(s, session_id))  # 404 first
+    await _session_rights(runtime, session_id, principal.client_id)
     time_s = runtime.session_time(session_id)
     await runtime.recorder.durable(lambda s: study.advance_stage(s, session_id, body.name.value, time_s))
     return announce_session(runtime, session_id)
@@ -67,6 +78,7 @@ async def advance_stage(
 @router.post("/sessions/{session_id}/end", response_model=SessionView)
 async def end_session(session_id: SessionId, runtime: RuntimeDep, principal: Operator) -> SessionView:
     runtime.read(lambda s: study.session_view(s, session_id))
+    await _session_rights(runtime, session_id, principal.client_id)
     await runtime.end_session(session_id)
     return announce_session(runtime, session_id)
 

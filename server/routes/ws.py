@@ -12,7 +12,7 @@ from pydantic import ValidationError
 from robot_bridge.primitives import Control
 from server.api_models import CLIENT_ADAPTER, CLIENT_MESSAGE_ROLES, ActionResult, PongMsg, ResultMsg, Role
 from server.control import ActionError
-from server.deps import client_id_or_default
+from server.deps import caller_of, client_id_or_default
 from server.hub_messages import announce_annotation, snapshot
 from server.people import clean_person
 
@@ -36,7 +36,7 @@ async def websocket_endpoint(
     if role is None:
         await websocket.close(code=CLOSE_BAD_TOKEN, reason="missing or unknown token")
         return
-    cid = client_id_or_default(client_id, role)
+    cid = caller_of(token, client_id_or_default(client_id, role))  # the lease binds id + credential
     runtime.people.note(cid, clean_person(person))  # the name given at login (server/people.py)
     client = runtime.hub.add(cid, role)
     runtime.hub.send_to(client, snapshot(runtime, role, cid, websocket.url.hostname))

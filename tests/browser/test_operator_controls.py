@@ -54,6 +54,10 @@ def test_auto_mode_counts_down_and_escape_vetoes(pages, server, robot):
     page = open_console(pages, server, robot)
     page.click("#mode-switch [data-mode='auto']")
     page.wait_for_selector("#mode-switch [data-mode='auto'][aria-checked='true']")
+    page.wait_for_selector("#arm:text('Arm auto')")  # auto proposes nothing until the operator arms it
+    assert server.robot(robot)["armed"] is False and server.robot(robot)["proposal"] is None
+    page.click("#arm")
+    page.wait_for_selector("#arm:text('Armed')")
     page.wait_for_selector("#proposal-card.auto.pending", timeout=20_000)
     page.wait_for_selector("#proposal-countdown:text('executes in')")
     assert "Veto" in page.inner_text("#reject")

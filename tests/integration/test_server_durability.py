@@ -1,5 +1,5 @@
-"""kill -9 of the server: the study record is intact, holds every decision and command it answered for,
-and telemetry up to at most the last second."""
+"""kill -9 of the server: the study record is intact, holds every decision and command it answered for
+(after the next start has replayed the journal), and telemetry up to at most the last second."""
 
 from __future__ import annotations
 
@@ -44,6 +44,7 @@ def test_kill_9_keeps_every_decision_and_command(tmp_path):
         bridge.stop()
         server.stop()
     assert all(r.get("command_id") for r in results), results
+    ServerProcess(tmp_path).stop()  # what the journal holds and SQLite had not yet got is applied at start-up
     with sqlite3.connect(server.db) as conn:
         assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
         commands = {row[0] for row in conn.execute("SELECT id FROM commands WHERE session_id = ?", [sid])}

@@ -99,6 +99,8 @@ def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server,
 def test_auto_mode_executes_after_the_grace_period_and_veto_holds_it(server, robot, ws):
     robot_id, _ = robot
     sid = session_for(server, robot_id, "auto")
+    armed = server.post(f"/api/robots/{robot_id}/arm")  # an auto session proposes nothing until armed
+    assert armed.status_code == 200 and armed.json()["armed"], armed.text
     proposal = ws.wait(is_proposal(robot_id, "START_EPISODE", session_id=sid), what="an auto proposal")[
         "proposal"
     ]

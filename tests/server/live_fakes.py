@@ -12,6 +12,7 @@ import numpy as np
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER, Control, Primitive
 from robot_bridge.protocol import CommandAck, PoseFrame, PrimitiveCommand, RobotState, new_command
+from server.api_models import Mode
 from server.hub import Hub
 from server.live import LiveSession
 from server.policy_port import ConstantPolicy
@@ -40,14 +41,22 @@ class FakeLink:
     def publish(self, command) -> None:
         live = self.live
         self.sent.append((command, live.estop.latched, live.lease.holder))
-        if self.db_path:
+        if self.db_path:  # recorded = in the study record's journal (server/journal.py) or already in SQLite
             import sqlite3
 
+            from server.journal import journal_path, read_entries
+
+            journaled = any(
+                item[1][0] == command.command_id
+                for entry in read_entries(journal_path(self.db_path))
+                for item in entry.items
+                if "INTO commands" in item[0]
+            )
             with sqlite3.connect(self.db_path) as conn:
                 found = conn.execute(
                     "SELECT count(*) FROM commands WHERE id = ?", [command.command_id]
                 ).fetchone()[0]
-            self.recorded_before_send.append(found == 1)
+            self.recorded_before_send.append(journaled or found == 1)
 
     def names(self) -> list[str]:
         return [
@@ -173,6 +182,11 @@ class Rig:
             self.live.on_state(state(self.seq, t=self.t, **state_kwargs))
             self.live.on_pose(pose(self.seq, self.t))
             self.t += 0.1
+
+    def arm_auto(self) -> None:
+        """Auto mode, armed (the route and its rules: tests/server/test_arming.py)."""
+        self.live.mode = Mode.AUTO
+        self.live.armed_at = time.time()
 
     def proposals(self) -> list:
         return [m.proposal for m in self.messages if m.type == "proposal"]

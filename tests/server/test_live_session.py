@@ -112,7 +112,7 @@ def test_reject_records_the_operators_no(rig):
 
 def test_auto_executes_after_the_grace_period_unless_vetoed(rig):
     async def scenario():
-        rig.live.mode = Mode.AUTO
+        rig.arm_auto()
         rig.feed(6, **AT_STORAGE)
         first = rig.live.proposal
         await rig.live.veto("tab1")  # within the grace period: nothing is sent
@@ -135,7 +135,7 @@ def test_auto_executes_after_the_grace_period_unless_vetoed(rig):
 
 def test_veto_holds_a_running_primitive(rig):
     async def scenario():
-        rig.live.mode = Mode.AUTO
+        rig.arm_auto()
         rig.feed(6, **AT_STORAGE)
         p = rig.live.proposal
         rig.live.proposal = p.model_copy(update={"execute_at": time.time()})
@@ -293,8 +293,8 @@ def test_thresholds_change_live_and_are_recorded_with_each_prediction(rig):
 
 
 def test_concurrent_actions_while_a_command_is_being_written(rig):
-    """A veto during the auto execution's durable write holds the primitive; a double press sends once;
-    a mode switch during the write withholds the command."""
+    """A veto during the auto execution's record sends HOLD at once and withholds the primitive (it is never
+    sent after the HOLD); a double press sends once; a mode switch during the write withholds the command."""
 
     async def auto_execution_in_flight():
         rig.feed(6, **AT_STORAGE)
@@ -304,11 +304,12 @@ def test_concurrent_actions_while_a_command_is_being_written(rig):
         return task
 
     async def scenario():
-        rig.live.mode = Mode.AUTO
+        rig.arm_auto()
         task = await auto_execution_in_flight()
         await rig.live.veto("tab1")
-        await task
-        assert rig.link.names() == ["APPROACH", "HOLD"]
+        with pytest.raises(ActionError) as vetoed:
+            await task
+        assert "withheld" in vetoed.value.detail and rig.link.names() == ["HOLD"]
         rig.live.running_command = None
         rig.feed(1, **AT_STORAGE)
         rig.live.mode = Mode.ASSIST
@@ -319,7 +320,7 @@ def test_concurrent_actions_while_a_command_is_being_written(rig):
         )
         assert sum(isinstance(r, ActionError) for r in both) == 1 and rig.link.names()[-1] == "APPROACH"
         rig.live.running_command = rig.live.proposal = None
-        rig.live.mode = Mode.AUTO
+        rig.arm_auto()
         task = await auto_execution_in_flight()
         await rig.live.set_mode("tab1", Mode.TELEOP)
         with pytest.raises(ActionError) as err:
@@ -328,8 +329,8 @@ def test_concurrent_actions_while_a_command_is_being_written(rig):
 
     error = asyncio.run(scenario())
     assert "withheld" in error.detail
-    assert rig.link.names() == ["APPROACH", "HOLD", "APPROACH"]
-    assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'command_withheld'") == [(1,)]
+    assert rig.link.names() == ["HOLD", "APPROACH"]
+    assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'command_withheld'") == [(2,)]
 
 
 def test_a_state_sent_before_the_reset_does_not_latch_again(rig):

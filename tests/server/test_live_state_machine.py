@@ -2,7 +2,8 @@
 
 Invariants after every step: no command but ESTOP/RESET is ever published while the e-stop is
 latched; every command an operator causes comes from the lease holder (never two commanders);
-no proposal waits while e-stopped or in teleop.
+no proposal waits while e-stopped, in teleop, or in auto mode not armed; the policy acts only
+while armed; while latched nothing changes (mode, policy, arming) but the reset.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class RequesterLink(FakeLink):
 
     def publish(self, command) -> None:
         super().publish(command)
-        self.sent[-1] = (*self.sent[-1], self.requester, self.live.mode)
+        self.sent[-1] = (*self.sent[-1], self.requester, self.live.mode, self.live.armed_at is not None)
 
 
 class LiveSessionMachine(RuleBasedStateMachine):
@@ -112,6 +113,10 @@ class LiveSessionMachine(RuleBasedStateMachine):
     def set_mode(self, client, mode):
         self._act(client, lambda: self.live.set_mode(client, mode))
 
+    @rule(client=CLIENTS, armed=st.booleans())
+    def arm(self, client, armed):
+        self._act(client, lambda: self.live.arm(client) if armed else self.live.disarm(client))
+
     @precondition(lambda self: self.live.proposal is not None)
     @rule(client=CLIENTS, otp=st.sampled_from([None, *Otp]))
     def approve(self, client, otp):
@@ -155,16 +160,29 @@ class LiveSessionMachine(RuleBasedStateMachine):
 
     @invariant()
     def one_commander(self):
-        for command, _, holder, requester, mode in self.link.sent:
+        for command, _, holder, requester, mode, armed in self.link.sent:
             name = getattr(command, "control", None)
             if name is not None and name.value == Control.ESTOP.value:
                 continue  # any operator may e-stop
             if requester is None:
                 assert mode == Mode.AUTO, f"{command} sent by nobody outside auto mode"
+                assert armed, f"{command} sent by the policy while autonomy was not armed"
             else:
                 assert holder == requester, (
                     f"{command} requested by {requester} while {holder} held the lease"
                 )
+
+    @invariant()
+    def latched_means_latched(self):
+        """While e-stopped the mode, the policy and arming do not change (only the reset does)."""
+        now = (self.live.mode, self.live.armed_at, dict(self.live.policy.thresholds))
+        if not self.live.estop.latched:
+            self._latched_as = None
+        elif getattr(self, "_latched_as", None) is None:
+            self._latched_as = now
+        else:
+            assert now == self._latched_as, f"changed while latched: {self._latched_as} -> {now}"
+            assert self.live.armed_at is None, "armed while e-stopped"
 
     @invariant()
     def no_waiting_proposal_when_it_could_not_run(self):
@@ -172,6 +190,9 @@ class LiveSessionMachine(RuleBasedStateMachine):
         if p is not None and p.status == ProposalStatus.PENDING:
             assert not self.live.estop.latched
             assert self.live.mode != Mode.TELEOP
+            assert self.live.mode != Mode.AUTO or self.live.armed_at is not None, (
+                "auto proposal while not armed"
+            )
 
     def teardown(self) -> None:
         self.recorder.close()

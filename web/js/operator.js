@@ -180,6 +180,10 @@ function wireButtons() {
   $("#veto").addEventListener("click", handlers.veto);
   for (const b of document.querySelectorAll(".manual [data-primitive]")) b.addEventListener("click", () => handlers.manual(b.dataset.primitive));
   for (const b of document.querySelectorAll("#mode-switch button")) b.addEventListener("click", () => actions.setMode(b.dataset.mode));
+  $("#arm").addEventListener("click", () => {
+    const robot = ctx.state.robots.get(ctx.robotId);
+    actions.arm(!(robot && robot.armed));
+  });
   $("#lease-take").addEventListener("click", () => {
     const robot = ctx.state.robots.get(ctx.robotId);
     actions.takeLease(Boolean(robot && robot.lease.holder));
@@ -217,6 +221,19 @@ function wireSceneFocus() {
   });
 }
 
+// How far the study record is behind (GET /api/health, no token): "recording behind by N s" in the header.
+async function pollRecording() {
+  try {
+    const response = await fetch("/api/health");
+    const health = await response.json();
+    ctx.recordingBehindS = health.recording ? health.recording.behind_s : 0;
+  } catch (err) {
+    ctx.recordingBehindS = 0; // the live connection's own pill shows a lost server
+  }
+  renderHeader(ctx);
+  setTimeout(pollRecording, 2000);
+}
+
 function start() {
   const token = readToken();
   if (!token) notify("No token: open the login URL the server printed (…/?token=…)", "error");
@@ -229,6 +246,7 @@ function start() {
     },
   });
   wireButtons();
+  pollRecording();
   renderPerson($("#person"), () => ctx.socket.drop()); // a new name: reconnect so the WebSocket carries it
   ctx.socket.connect();
   // Ages and countdowns move even when no message arrives.

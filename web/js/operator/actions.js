@@ -54,6 +54,9 @@ export function createActions(ctx, notify) {
     setMode(mode) {
       return run(`Mode: ${mode}`, () => api("PUT", `${robotPath()}/mode`, { mode }));
     },
+    arm(armed) {
+      return run(armed ? "Auto armed" : "Auto disarmed", () => api(armed ? "POST" : "DELETE", `${robotPath()}/arm`));
+    },
     takeLease(takeOver) {
       return run(takeOver ? "You took control" : "You have control", () => api("POST", `${robotPath()}/lease`, { take_over: takeOver }));
     },

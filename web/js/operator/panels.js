@@ -37,8 +37,18 @@ export function renderHeader(ctx) {
   for (const button of document.querySelectorAll("#mode-switch button")) {
     const on = robot && robot.mode === button.dataset.mode;
     button.setAttribute("aria-checked", on ? "true" : "false");
-    button.disabled = !holdsLease(ctx, robot);
+    button.disabled = !holdsLease(ctx, robot) || Boolean(robot.estop && robot.estop.latched); // latched means latched
   }
+  // Auto mode acts only once the operator arms it (a recorded act), never by itself.
+  const arm = $("#arm");
+  arm.hidden = !robot || robot.mode !== "auto";
+  setText(arm, robot && robot.armed ? "Armed · disarm" : "Arm auto");
+  arm.className = "small" + (robot && robot.armed ? " armed" : "");
+  arm.disabled = !holdsLease(ctx, robot) || Boolean(robot && robot.estop && robot.estop.latched);
+  const recording = $("#h-recording");
+  const behind = ctx.recordingBehindS || 0;
+  recording.hidden = behind < 1;
+  setText(recording, `recording behind by ${Math.round(behind)} s`);
   const alive = $("#h-robot");
   setText(alive, robot ? (robot.alive ? "robot alive" : "robot LOST") : "no robot");
   alive.className = "pill " + (robot && robot.alive ? "ok" : "bad");
