@@ -21,6 +21,16 @@ def _error(command: str, message: str) -> SystemExit:
     return SystemExit(f"handover-console {command}: error: {message}")
 
 
+def _open_study(command: str, db: str | Path):
+    """The study database for reading: a missing file or one that is not a study record exits with a line."""
+    from server.store import StoreError, open_existing_store
+
+    try:
+        return open_existing_store(db)
+    except StoreError as exc:
+        raise _error(command, str(exc)) from None
+
+
 def _command_line() -> str:
     return "handover-console " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
@@ -140,7 +150,7 @@ def run_train_from_db(args: argparse.Namespace) -> int:
     from policy.bundle import BundleError, load_bundle
     from policy.retrain import LabelRules, label_summary, retrain_bundle
     from policy.train import preset_named
-    from server.store import StoreError, open_store
+    from server.store import StoreError
     from server.training_data import decision_logs, register_model
 
     args.db = database_arg("train", args.db)
@@ -156,7 +166,7 @@ def run_train_from_db(args: argparse.Namespace) -> int:
         parent = load_bundle(args.base) if args.base else None
     except BundleError as exc:
         raise _error("train", str(exc)) from None
-    store = open_store(args.db)
+    store = _open_study("train", args.db)
     try:
         logs = decision_logs(store, args.sessions)
         rules = (
@@ -188,9 +198,7 @@ def _resolve_model(model: str, db: str) -> Path:
     if path.is_dir():
         return path
     if Path(db).is_file():
-        from server.store import open_store
-
-        store = open_store(db)
+        store = _open_study("shadow", db)
         try:
             found = store.db.execute("SELECT path FROM models WHERE version = ?", [model]).fetchone()
         finally:
@@ -211,12 +219,12 @@ def run_shadow(args: argparse.Namespace) -> int:
         raise _error("shadow", str(exc)) from None
     logs = _fact_logs("shadow", args.files) if args.files else []
     if args.sessions is not None or not args.files:
-        from server.store import StoreError, open_store
+        from server.store import StoreError
         from server.training_data import decision_logs
 
         if not Path(args.db).is_file():
             raise _error("shadow", f"no database at {args.db} (or give --files FACT.csv)")
-        store = open_store(args.db)
+        store = _open_study("shadow", args.db)
         try:
             logs += decision_logs(store, args.sessions)
         except StoreError as exc:
@@ -274,12 +282,12 @@ def run_personalise(args: argparse.Namespace) -> int:
     if args.files:
         logs = _fact_logs("personalise", args.files)
     else:
-        from server.store import StoreError, open_store
+        from server.store import StoreError
         from server.training_data import decision_logs
 
         if not Path(args.db).is_file():
             raise _error("personalise", f"no database at {args.db} (or give --files FACT.csv)")
-        store = open_store(args.db)
+        store = _open_study("personalise", args.db)
         try:
             logs = decision_logs(store, [args.participant])
         except StoreError as exc:

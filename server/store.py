@@ -103,7 +103,29 @@ def open_existing_store(path: str | Path, *, migrate: bool = True) -> Store:
     """`open_store` for commands that only read: a missing database is an error, never created."""
     if not Path(path).is_file():
         raise StoreError(f"no study database at {path} (give --db FILE or set HANDOVER_DATABASE)")
-    return open_store(path, migrate=migrate)
+    if not _has_study_schema(path):  # an empty file or another program's database: left untouched
+        raise StoreError(f"{path}: not a study database (no handover-console schema in it)")
+    return open_store(path, migrate=migrate)  # an older study record is brought up to date, as `serve` does
+
+
+def _has_study_schema(path: str | Path) -> bool:
+    """Whether any of our migrations is recorded in the file, looked at through a read-only connection."""
+    try:
+        conn = sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True)
+        try:
+            return (
+                conn.execute(
+                    f"SELECT 1 FROM [{MIGRATIONS.migrations_table}] WHERE migration_set = ? LIMIT 1",
+                    [MIGRATIONS.name],
+                ).fetchone()
+                is not None
+            )
+        finally:
+            conn.close()
+    except sqlite3.OperationalError:  # no such table
+        return False
+    except sqlite3.DatabaseError as exc:  # not SQLite at all
+        raise StoreError(f"{path}: not a usable study database ({exc})") from None
 
 
 def existing_tables(store: Store) -> set[str]:

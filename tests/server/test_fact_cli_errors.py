@@ -6,6 +6,7 @@ what a user sees on the terminal). Each case was measured on the code before the
 
 from __future__ import annotations
 
+import sqlite3
 import subprocess
 import sys
 
@@ -190,6 +191,25 @@ def test_export_and_db_info_do_not_create_a_missing_database(tmp_path, monkeypat
     assert "no study database at data/handover.db" in fails("db", "info")
     assert "no study database at" in fails("db", "info", "--db", str(missing))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_another_programs_database_is_left_untouched(tmp_path):
+    other = tmp_path / "other.db"
+    with sqlite3.connect(other) as conn:
+        conn.execute("CREATE TABLE readings (value REAL)")
+    conn.close()
+    empty = tmp_path / "empty.db"
+    empty.touch()
+    for db in (other, empty):
+        before = (db.read_bytes(), db.stat().st_mode)
+        assert fails("db", "info", "--db", str(db)) == (
+            f"handover-console db info: error: {db}: not a study database (no handover-console schema in it)"
+        )
+        assert "not a study database" in fails(
+            "export", "1", "--db", str(db), "--out", str(tmp_path / "x.csv")
+        )
+        assert (db.read_bytes(), db.stat().st_mode) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty.db", "other.db"]
 
 
 def test_a_file_that_is_not_a_database_is_named(tmp_path, good):
