@@ -71,10 +71,11 @@ def same_float(got: float, want: float) -> bool:
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(texts=cells())
-def test_every_float_text_survives_import_and_export(study, texts):
+@given(texts=cells(), ending=st.sampled_from([b"\r\n", b"\n"]), final_newline=st.booleans())
+def test_every_float_text_survives_import_and_export(study, texts, ending, final_newline):
     store, folder = study
-    data = file_with(texts)
+    data = file_with(texts).replace(b"\r\n", ending)
+    data = data if final_newline else data.removesuffix(ending)
     source = folder / "p1_2022-07-25.csv"
     source.write_bytes(data)
     session_id = import_fact_file(store, source, allow_duplicate=True)  # hypothesis may replay an example
