@@ -47,6 +47,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     _server_options(p)
     p.add_argument("--robot", default="fetch1", metavar="ID")
     p.add_argument("--no-open", action="store_true", help="do not open a browser (scripted use)")
+    p.add_argument(
+        "--secure",
+        action="store_true",
+        help="run the robot link with the shipped secure configs (mutual TLS, passwords, access control)",
+    )
     p.set_defaults(func=_demo)
 
     p = subparsers.add_parser("db", help="inspect the study database")
@@ -125,7 +130,9 @@ def _demo(args: argparse.Namespace) -> int:
             )
             extra["policy"] = "constant"
     settings = _settings_from(args, **extra)
-    return _run(args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open))
+    return _run(
+        args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open, secure=args.secure)
+    )
 
 
 def _import(args: argparse.Namespace) -> int:

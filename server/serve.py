@@ -9,16 +9,19 @@ from __future__ import annotations
 import asyncio
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import webbrowser
 from collections.abc import Callable
+from pathlib import Path
 
 from server.api_models import Role
 from server.auth import login_urls
-from server.settings import Settings
+from server.settings import Settings, SettingsError
 from server.web_security import redact_logs
 
 log = logging.getLogger(__name__)
@@ -104,14 +107,30 @@ def serve(
     asyncio.run(main())
 
 
-def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True, out=print) -> None:
-    """The server, one simulated Fetch + participant in a bridge subprocess, and the default model."""
-    zenoh_port = free_port()
+def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True, out=print,
+         secure: bool = False) -> None:  # fmt: skip
+    """The server, one simulated Fetch + participant in a bridge subprocess, and the default model.
+
+    `secure`: the link runs the shipped secure configs (examples/zenoh-secure: mutual TLS, passwords,
+    access control) with TEST-ONLY certificates and passwords made in a temporary folder, removed after."""
+    zenoh_port, scheme, link_folder, bridge_link = free_port(), "tcp", None, []
+    if secure:
+        from robot_bridge.secure_setup import SecureSetupError, write_secure_link
+
+        link_folder = Path(tempfile.mkdtemp(prefix="handover-secure-demo-"))
+        try:
+            link = write_secure_link(link_folder, robot_id)
+        except SecureSetupError as exc:
+            shutil.rmtree(link_folder, ignore_errors=True)
+            raise SettingsError(f"demo --secure: {exc}") from None
+        scheme = "tls"
+        settings = settings.model_copy(update={"zenoh_config_file": link.server_config})
+        bridge_link = ["--zenoh-config", str(link.robot_config), "--listen", f"tls/127.0.0.1:{free_port()}"]
     settings = settings.model_copy(
-        update={"zenoh_listen": [f"tcp/127.0.0.1:{zenoh_port}"], "zenoh_connect": []}
+        update={"zenoh_listen": [f"{scheme}/127.0.0.1:{zenoh_port}"], "zenoh_connect": []}
     )
     bridge_cmd = [sys.executable, "-c", _DIE_WITH_PARENT, str(os.getpid()), "bridge", "--backend", "sim", "--robot", robot_id,
-                  "--connect", f"tcp/127.0.0.1:{zenoh_port}", "--log-level", "WARNING"]  # fmt: skip
+                  "--connect", f"{scheme}/127.0.0.1:{zenoh_port}", *bridge_link, "--log-level", "WARNING"]  # fmt: skip
     bridge: subprocess.Popen | None = None
 
     def ready(runtime) -> None:
@@ -120,6 +139,8 @@ def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True
         bridge = subprocess.Popen(bridge_cmd, start_new_session=True)
         urls = announce(runtime, out)
         out(f"    simulated robot {robot_id!r}: bridge pid {bridge.pid}. Ctrl-C stops everything.")
+        if secure:
+            out(f"    secure link: mutual TLS + passwords + access control (TEST-ONLY keys in {link_folder})")
         if open_browser and Role.OPERATOR in urls:
             webbrowser.open(urls[Role.OPERATOR])
 
@@ -128,6 +149,8 @@ def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True
     finally:
         if bridge is not None:
             stop_process(bridge)
+        if link_folder is not None:
+            shutil.rmtree(link_folder, ignore_errors=True)
 
 
 def stop_process(process: subprocess.Popen, timeout: float = 5.0) -> None:

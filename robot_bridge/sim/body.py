@@ -240,6 +240,25 @@ _HAND_GROUPS = [
 _HIPS = [KEYPOINT_INDEX["left_hip"], KEYPOINT_INDEX["right_hip"]]
 
 
+_ARMS = [
+    (
+        KEYPOINT_INDEX[f"{prefix}_shoulder"],
+        [KEYPOINT_INDEX[f"{prefix}_{part}"] for part in ("elbow", "wrist", *_FINGERS)],
+    )
+    for prefix in ("left", "right")
+]
+
+
+def _reproportion(xyz: np.ndarray, shoulder_scale: float, arm_scale: float) -> None:
+    """Other body proportions, in place on (n, 25, 3) body frames: shoulders wider or narrower about the
+    body's midline (the arms move with them), arms longer or shorter from the shoulder."""
+    for shoulder, chain in _ARMS:
+        old = xyz[:, shoulder, :].copy()
+        xyz[:, shoulder, 0] *= shoulder_scale
+        rel = xyz[:, chain, :] - old[:, None, :]
+        xyz[:, chain, :] = xyz[:, shoulder, None, :] + arm_scale * rel
+
+
 class BodyRenderer:
     """Renders posture channels into a (25, 4) keypoint frame for one participant.
 
@@ -256,9 +275,23 @@ class BodyRenderer:
         craft_amplitude: float,
         dropout_rate: float,
         pose_rate_hz: float,
+        *,
+        depth: float = 0.0,
+        roll_deg: float = 0.0,
+        aspect: float = 1.0,
+        shoulder_scale: float = 1.0,
+        arm_scale: float = 1.0,
     ):
         self._scale = scale
-        self._offset = np.array([offset[0], offset[1], 0.0])
+        self._offset = np.array([offset[0], offset[1], depth])
+        # Camera roll and aspect as one 2x2 map of image (x, y) about the body's place; None = identity
+        # (the default population's frames keep their bytes).
+        c, sn = np.cos(np.deg2rad(roll_deg)), np.sin(np.deg2rad(roll_deg))
+        camera = np.array([[c, -sn], [sn, c]]) @ np.diag([aspect, 1.0 / aspect])
+        self._camera = None if roll_deg == 0.0 and aspect == 1.0 else camera
+        self._proportions = (
+            None if shoulder_scale == 1.0 and arm_scale == 1.0 else (shoulder_scale, arm_scale)
+        )
         self._jitter = jitter
         self._craft_amplitude = craft_amplitude
         self._dropout_rate = dropout_rate
@@ -282,6 +315,10 @@ class BodyRenderer:
         head = self._head.at_many(frames)
         xyz[:, HEAD, 0] += 0.012 * head[:, :1]
         xyz[:, HEAD, 1] += 0.010 * head[:, 1:]
+        if self._proportions is not None:
+            _reproportion(xyz, *self._proportions)
+        if self._camera is not None:
+            xyz[:, :, :2] = xyz[:, :, :2] @ self._camera.T
         out = np.empty((n, NUM_KEYPOINTS, 4))
         np.clip(xyz * self._scale + self._offset, -1.0, 1.0, out=out[:, :, :3])
         np.clip(_BASE_CONFIDENCE + 0.03 * jitter[:, 75:], 0.0, 1.0, out=out[:, :, 3])

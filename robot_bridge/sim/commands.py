@@ -24,13 +24,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--clean-header", action="store_true", help="write a plain 148-name header instead of the quirky one"
     )
     p.add_argument("--workers", type=int, default=2, metavar="W", help="parallel processes (default 2)")
+    p.add_argument(
+        "--population",
+        default="default",
+        metavar="NAME",
+        help="who the participants are: default, train, heldout (robot_bridge/sim/population.py) or a "
+        ".json file of population settings (default: default)",
+    )
     p.set_defaults(func=_run_synth)
 
 
 def _run_synth(args: argparse.Namespace) -> int:
+    from robot_bridge.sim.population import population_named
     from robot_bridge.sim.synth import synthesize
 
     try:
+        population = population_named(args.population)
         paths = synthesize(
             participants=args.participants,
             minutes=args.minutes,
@@ -38,6 +47,7 @@ def _run_synth(args: argparse.Namespace) -> int:
             seed=args.seed,
             header="clean" if args.clean_header else "quirky",
             workers=args.workers,
+            population=population,
         )
     except ValueError as exc:
         raise SystemExit(f"handover-console synth: error: {exc}") from None

@@ -80,6 +80,11 @@ class Participant:
             profile.craft_amplitude,
             profile.dropout_rate,
             profile.pose_rate_hz,
+            depth=profile.depth,
+            roll_deg=profile.roll_deg,
+            aspect=profile.aspect,
+            shoulder_scale=profile.shoulder_scale,
+            arm_scale=profile.arm_scale,
         )
         self.channels = np.zeros(NUM_CHANNELS)
         self.channels[Ch.CRAFT] = 1.0
@@ -220,6 +225,7 @@ class Participant:
                 g[ext] = 0.12 if carrying else 0.0
                 if plan.start_form == "raise" and self._raising(t - start.cue_onset, t - start.ready):
                     g[raise_] = 0.6 + 0.4 * s
+                self._idiosyncratic(g)
             g[lat] = g[ext] * plan.lateral
             return g
         g[Ch.SIT_UP], g[Ch.LEAN_X] = 0.7 * s, lean
@@ -250,6 +256,22 @@ class Participant:
             return g
         g[lat] = g[ext] * plan.lateral
         return g
+
+    def _idiosyncratic(self, g: np.ndarray) -> None:
+        """This participant's own addition to the start cue (populations other than `default`)."""
+        cue, a = self.profile.idiosyncratic_cue, self.profile.idiosyncratic_amplitude
+        if cue is None:
+            return
+        if cue == "nod":
+            g[Ch.PITCH] -= a
+        elif cue == "sit_up":
+            g[Ch.SIT_UP] += a
+        elif cue == "lean":
+            g[Ch.LEAN_X] += a * (1.0 if self.profile.dominant_hand == "L" else -1.0)
+        elif cue == "scratch":
+            g[Ch[f"SCRATCH_{self.profile.dominant_hand}"]] = a
+        else:  # "drink"
+            g[Ch[f"DRINK_{self.profile.dominant_hand}"]] = a
 
     @staticmethod
     def _raising(since_cue: float, since_ready: float) -> bool:

@@ -14,8 +14,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from policy.fact_schema import Otp
+from robot_bridge.sim.population import DEFAULT, Population
 
 LEFT_THRESHOLD = 0.4  # lateral preference above this: robot-LEFT OTP (participant's right)
+
+
+_POPULATION_FIELDS = (
+    "depth", "roll_deg", "aspect", "shoulder_scale", "arm_scale", "idiosyncratic_cue", "idiosyncratic_amplitude",
+    "population",
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -45,38 +52,74 @@ class ParticipantProfile:
     craft_amplitude: float  # how much the hands move while crafting
     smoothing_s: float  # time constant of their movements
 
+    # Set by populations other than `default` (robot_bridge.sim.population); defaults leave the body
+    # and the camera as the default population draws them.
+    depth: float = 0.0  # added to every keypoint's z (camera distance in depth)
+    roll_deg: float = 0.0  # camera roll about the body's place in the image
+    aspect: float = 1.0  # x stretched by it, y by its inverse
+    shoulder_scale: float = 1.0  # shoulder width against the template (arms move with the shoulders)
+    arm_scale: float = 1.0  # arm length (elbow, wrist, fingers from the shoulder)
+    idiosyncratic_cue: str | None = None  # an extra posture in this participant's start cue
+    idiosyncratic_amplitude: float = 0.0
+    population: str = "default"
+
     @classmethod
-    def sample(cls, rng: np.random.Generator, index: int) -> ParticipantProfile:
-        right_handed = rng.random() < 0.88
+    def sample(
+        cls, rng: np.random.Generator, index: int, population: Population = DEFAULT
+    ) -> ParticipantProfile:
+        """One participant of `population`. The draws of the default population come first and in
+        the same order as before populations existed, so its sessions keep their bytes."""
+        p = population
+        right_handed = rng.random() < p.right_handed
         if right_handed:
             drifts = rng.random() < 0.5
             final = rng.uniform(0.5, 1.1) if drifts else rng.uniform(-0.15, 0.35)
         else:
             drifts = rng.random() < 0.3
             final = rng.uniform(-0.9, -0.45) if drifts else rng.uniform(-0.25, 0.3)
-        return cls(
+        fields = dict(
             index=index,
             code=f"p{index + 1:02d}",
             handedness="right" if right_handed else "left",
-            cue_strength=float(rng.uniform(0.65, 1.0) if rng.random() < 0.8 else rng.uniform(0.35, 0.65)),
-            cue_lead_s=float(rng.uniform(0.8, 2.3)),
-            prep_s=float(rng.uniform(5.5, 7.5)),
-            raise_prob=float(rng.uniform(0.15, 0.85)),
-            work_mean_s=float(rng.uniform(80.0, 130.0)),
-            transfer_delay_s=float(rng.uniform(-1.5, 1.0)),
-            grasp_scale=float(rng.uniform(0.8, 1.3)),
+            cue_strength=float(
+                rng.uniform(*p.cue_strength)
+                if rng.random() < 1.0 - p.subtle_share
+                else rng.uniform(*p.subtle_cue_strength)
+            ),
+            cue_lead_s=float(rng.uniform(*p.cue_lead_s)),
+            prep_s=float(rng.uniform(*p.prep_s)),
+            raise_prob=float(rng.uniform(*p.raise_prob)),
+            work_mean_s=float(rng.uniform(*p.work_mean_s)),
+            transfer_delay_s=float(rng.uniform(*p.transfer_delay_s)),
+            grasp_scale=float(rng.uniform(*p.grasp_scale)),
             pref_start=float(rng.normal(0.0, 0.08)),
             pref_final=float(final),
             pref_drift_mid_s=float(rng.uniform(600.0, 2200.0)),
             pref_drift_tau_s=float(rng.uniform(120.0, 500.0)),
-            distractor_rate_per_min=float(rng.uniform(0.5, 3.0)),
-            dropout_rate=float(rng.uniform(0.003, 0.04)),
+            distractor_rate_per_min=float(rng.uniform(*p.distractor_rate_per_min)),
+            dropout_rate=float(rng.uniform(*p.dropout_rate)),
             pose_rate_hz=float(rng.uniform(10.0, 30.0)),
-            body_scale=float(rng.uniform(0.88, 1.12)),
-            body_offset=(float(rng.uniform(-0.08, 0.08)), float(rng.uniform(-0.06, 0.06))),
+            body_scale=float(rng.uniform(*p.body_scale)),
+            body_offset=(float(rng.uniform(*p.offset_x)), float(rng.uniform(*p.offset_y))),
             jitter=float(rng.uniform(0.003, 0.01)),
             craft_amplitude=float(rng.uniform(0.6, 1.4)),
             smoothing_s=float(rng.uniform(0.25, 0.45)),
+        )
+        if p == DEFAULT:
+            return cls(**fields)
+        idiosyncratic = rng.random() < p.idiosyncratic_share
+        cue = str(rng.choice(p.idiosyncratic_cues))
+        amplitude = float(rng.uniform(*p.idiosyncratic_amplitude))
+        return cls(
+            **fields,
+            depth=float(rng.uniform(*p.depth)),
+            roll_deg=float(rng.uniform(*p.roll_deg)),
+            aspect=float(rng.uniform(*p.aspect)),
+            shoulder_scale=float(rng.uniform(*p.shoulder_scale)),
+            arm_scale=float(rng.uniform(*p.arm_scale)),
+            idiosyncratic_cue=cue if idiosyncratic else None,
+            idiosyncratic_amplitude=amplitude if idiosyncratic else 0.0,
+            population=p.name,
         )
 
     @property
@@ -93,6 +136,9 @@ class ParticipantProfile:
     def as_dict(self) -> dict:
         out = asdict(self)
         out["body_offset"] = list(self.body_offset)
+        if self.population == "default":  # the default population's truth sidecars keep their bytes
+            for name in _POPULATION_FIELDS:
+                del out[name]
         return out
 
 

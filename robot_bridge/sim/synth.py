@@ -20,6 +20,7 @@ from policy.fact_schema import CATEGORICAL_COLUMNS, NUMERIC_INDEX, HandoverType
 from policy.fact_session import CATEGORY_INDEX, FactSession
 from robot_bridge.sim.body import NUM_CHANNELS
 from robot_bridge.sim.participant import ParticipantProfile
+from robot_bridge.sim.population import DEFAULT, Population
 from robot_bridge.sim.teleoperator import ScriptedTeleoperator
 from robot_bridge.sim.world import SimWorld
 
@@ -42,10 +43,12 @@ def session_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
 
 
-def simulate_session(index: int, minutes: float, seed: int) -> tuple[FactSession, dict]:
-    """Run one participant's session with the scripted teleoperator; returns the FACT rows and the truth."""
+def simulate_session(
+    index: int, minutes: float, seed: int, population: Population = DEFAULT
+) -> tuple[FactSession, dict]:
+    """Run one participant of `population` with the scripted teleoperator; returns the FACT rows and the truth."""
     s = session_seed(seed, index)
-    profile = ParticipantProfile.sample(np.random.default_rng([s, 0]), index)
+    profile = ParticipantProfile.sample(np.random.default_rng([s, 0]), index, population)
     world = SimWorld(profile, s)
     teleop = ScriptedTeleoperator(world, s)
     rows = int(round(minutes * 60 / STEP_S))
@@ -86,6 +89,8 @@ def simulate_session(index: int, minutes: float, seed: int) -> tuple[FactSession
     truth["teleoperator_errors"] = teleop.errors
     truth["file"] = f"{session.name}.csv"
     truth["rows"] = rows
+    if population != DEFAULT:  # the default population's sidecars keep their bytes
+        truth["population"] = population.as_dict()
     return session, truth
 
 
@@ -122,9 +127,9 @@ def _fill_emotions(session: FactSession, rng: np.random.Generator) -> None:
         session.numeric[:, first + 8 : first + 10] = np.clip(0.25 * noise[:, 8:], -1.0, 1.0)
 
 
-def _write_one(job: tuple[int, float, int, str, str]) -> str:
-    index, minutes, seed, out_dir, header = job
-    session, truth = simulate_session(index, minutes, seed)
+def _write_one(job: tuple[int, float, int, str, str, Population]) -> str:
+    index, minutes, seed, out_dir, header, population = job
+    session, truth = simulate_session(index, minutes, seed, population)
     path = Path(out_dir) / f"{session.name}.csv"
     write_fact_csv(session, path, header=header)
     truth_path = path.with_suffix(".truth.json")
@@ -140,8 +145,10 @@ def synthesize(
     header: str = "quirky",
     workers: int = 2,
     progress: bool = True,
+    population: Population = DEFAULT,
 ) -> list[Path]:
-    """Write `participants` FACT CSV files of `minutes` each (plus truth sidecars) into `out_dir`."""
+    """Write `participants` FACT CSV files of `minutes` each (plus truth sidecars) into `out_dir`,
+    participants drawn from `population` (robot_bridge.sim.population)."""
     if participants < 1:
         raise ValueError(f"participants must be at least 1, got {participants}")
     if minutes <= 0:
@@ -150,7 +157,7 @@ def synthesize(
         raise ValueError(f"header must be 'quirky' or 'clean', got {header!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    jobs = [(i, minutes, seed, str(out), header) for i in range(participants)]
+    jobs = [(i, minutes, seed, str(out), header, population) for i in range(participants)]
     from tqdm import tqdm
 
     bar = tqdm(total=participants, desc="synth", unit="participant", disable=not progress)

@@ -118,10 +118,13 @@ class Observer:
         robot_id: str,
         config_file: Path | None = None,
         server_id: str | None = None,
+        scheme: str = "tcp",
+        also_connect: tuple[str, ...] = (),
     ):
+        self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
         link = LinkConfig(
-            connect=(bridge_endpoint,),
-            listen=(endpoint(free_port()),),
+            connect=(bridge_endpoint, *also_connect),
+            listen=(self.endpoint,),
             config_file=config_file,
             extra=FAST_RETRY,
         )
@@ -166,7 +169,9 @@ def start_bridge_and_observer(
     bridge = BridgeProcess(robot_id, backend, *extra, scheme=scheme)
     observer = None
     try:
-        observer = Observer(bridge.endpoint, robot_id, config_file=config_file, server_id=server_id)
+        observer = Observer(
+            bridge.endpoint, robot_id, config_file=config_file, server_id=server_id, scheme=scheme
+        )
         wait_until(
             lambda: bridge.proc.poll() is not None or (observer.alive.snapshot() or [False])[-1],
             STARTUP_TIMEOUT_S,

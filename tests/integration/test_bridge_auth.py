@@ -1,129 +1,68 @@
-"""A secured link (examples/zenoh-secure): TLS + user/password + access control on the command keys.
+"""The shipped secure link (examples/zenoh-secure): mutual TLS + user/password + access control, both ways.
 
-The bridge runs with the example robot config; peers connect with the example
-server config, with TLS trust but no password, and as the ACL-restricted
-"observer". Only the server reaches the robot's command keys.
+The bridge runs in its own process with the shipped robot config; the test side plays the server with the
+shipped server config (its own access control on) and listens too, so rogues may dial either end. Rogue
+peers: no password, a wrong password, a certificate of another CA, and the authenticated `observer`
+identity, which may watch but must not command, keep the robot alive, spoof the robot, or read heartbeats.
+Certificates and passwords are made at test time (robot_bridge/secure_setup.py: TEST-ONLY material).
 """
 
 from __future__ import annotations
 
-import shutil
-import subprocess
-from pathlib import Path
+import json
+import time
 
 import pytest
 
 from robot_bridge.primitives import Control
+from robot_bridge.protocol import (
+    PROTOCOL_VERSION,
+    Heartbeat,
+    ack_key,
+    controller_alive_key,
+    heartbeat_key,
+    robot_alive_key,
+    state_key,
+)
+from robot_bridge.secure_setup import localise, make_test_certificates, write_secure_link
 from tests.integration.bridge_rig import (
-    REPO,
+    Collector,
     Observer,
     start_bridge_and_observer,
     wait_until,
     write_fact_file,
 )
 
-pytestmark = [
-    pytest.mark.integration,
-    pytest.mark.skipif(shutil.which("openssl") is None, reason="needs openssl to make test certificates"),
-]
-EXAMPLES = REPO / "examples" / "zenoh-secure"
-PLACEHOLDER_DIR = "/etc/handover-console"
-
-
-def _openssl(*args: str, cwd: Path) -> None:
-    subprocess.run(["openssl", *args], cwd=cwd, check=True, capture_output=True)
-
-
-def make_certificates(folder: Path) -> None:
-    """A throwaway CA and two leaf certificates for 127.0.0.1 / localhost."""
-    tls = folder / "tls"
-    tls.mkdir(parents=True)
-    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    _openssl(
-        "req",
-        "-x509",
-        *ec,
-        "-keyout",
-        "ca-key.pem",
-        "-out",
-        "ca.pem",
-        "-days",
-        "2",
-        "-subj",
-        "/CN=test-ca",
-        cwd=tls,
-    )
-    (tls / "leaf.ext").write_text(
-        "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
-        "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n"
-    )
-    for name in ("robot", "server"):
-        _openssl(
-            "req", *ec, "-keyout", f"{name}-key.pem", "-out", f"{name}.csr", "-subj", "/CN=localhost", cwd=tls
-        )
-        _openssl(
-            "x509",
-            "-req",
-            "-in",
-            f"{name}.csr",
-            "-CA",
-            "ca.pem",
-            "-CAkey",
-            "ca-key.pem",
-            "-CAcreateserial",
-            "-out",
-            f"{name}.pem",
-            "-days",
-            "2",
-            "-extfile",
-            "leaf.ext",
-            cwd=tls,
-        )
-
-
-def localise(example: str, folder: Path, drop_usrpwd: bool = False, user: str | None = None) -> Path:
-    """The example config with its placeholder paths pointed at `folder` (and optionally no password)."""
-    text = (EXAMPLES / example).read_text().replace(PLACEHOLDER_DIR, str(folder))
-    if user:
-        text = text.replace('user: "server"', f'user: "{user}"').replace(
-            "CHANGE-ME-server", f"CHANGE-ME-{user}"
-        )
-    if drop_usrpwd:
-        start = text.index("    auth: {")
-        end = text.index("    },\n  },", start) + len("    },\n")
-        text = text[:start] + text[end:]
-        assert "usrpwd" not in text
-    out = folder / f"{Path(example).stem}-{user or ('nopass' if drop_usrpwd else 'as-is')}.json5"
-    out.write_text(text)
-    return out
+pytestmark = pytest.mark.integration
+ROBOT = "fetch1"
 
 
 @pytest.fixture
 def secured(tmp_path):
-    make_certificates(tmp_path)
-    shutil.copy(EXAMPLES / "credentials.txt", tmp_path / "credentials.txt")
-    robot_config = localise("robot.json5", tmp_path)
+    link = write_secure_link(tmp_path)
     fact = write_fact_file(tmp_path / "p4.csv")
     bridge, server = start_bridge_and_observer(
-        "fetch1",
-        "replay",
-        "--file",
-        str(fact),
-        "--zenoh-config",
-        str(robot_config),
-        config_file=localise("server.json5", tmp_path),
-        server_id="lab-server",
-        scheme="tls",
-    )
-    yield tmp_path, bridge, server
+        ROBOT, "replay", "--file", str(fact), "--zenoh-config", str(link.robot_config),
+        config_file=link.server_config, server_id="lab-server", scheme="tls",
+    )  # fmt: skip
+    server.client.attach()  # controller token + heartbeats, like the real server
+    yield link, bridge, server
     server.close()
     bridge.stop()
 
 
-def _accepted(server: Observer) -> int:
+def _counters(server: Observer):
     info = server.client.query_info(timeout=2.0)
     assert info is not None
-    return info.counters.accepted + info.counters.refused
+    return info.counters
+
+
+def _rogue(link, bridge, server, name: str, **localised) -> Observer:
+    """A peer with the given credentials that dials both the robot and the server."""
+    config = localise("server.json5", link.folder, out=link.folder / f"{name}.json5", no_access_control=True,
+                      **localised)  # fmt: skip
+    return Observer(bridge.endpoint, ROBOT, config_file=config, server_id=name, scheme="tls",
+                    also_connect=(server.endpoint,))  # fmt: skip
 
 
 def test_the_credentialed_server_commands_the_robot_over_tls(secured):
@@ -131,39 +70,85 @@ def test_the_credentialed_server_commands_the_robot_over_tls(secured):
     ack = server.client.send_and_wait(Control.RESUME, timeout=3.0)
     assert ack is not None and ack.accepted
     server.states.wait_for(lambda s: not s.held, 3.0, "the replay playing")
+    assert server.client.verify(timeout=2.0) is None  # its info is readable: protocol version checked
+    wait_until(lambda: server.states.snapshot()[-1].controllers == 1, 3.0, "the server's controller token")
 
 
-def test_a_peer_without_the_password_opens_a_session_but_cannot_command(secured):
-    folder, bridge, server = secured
-    intruder = Observer(
-        bridge.endpoint,
-        "fetch1",
-        config_file=localise("server.json5", folder, drop_usrpwd=True),
-        server_id="intruder",
-    )
+@pytest.mark.parametrize(
+    "name, localised",
+    [
+        ("no-password", {"drop_usrpwd": True}),
+        ("wrong-password", {"password": "not-the-password"}),
+        ("other-ca", {"certificate": "stranger"}),
+    ],
+)
+def test_a_peer_without_valid_credentials_reaches_nobody(secured, name, localised):
+    link, bridge, server = secured
+    if name == "other-ca":  # a certificate of its own CA, with the observer's valid password
+        make_test_certificates(link.folder / "stranger-ca", {"stranger": "server"})
+        localised = {"user": "observer", "password": link.passwords["observer"]}
+        for suffix in ("", "-key"):
+            (link.folder / "tls" / f"stranger{suffix}.pem").write_bytes(
+                (link.folder / "stranger-ca" / "tls" / f"stranger{suffix}.pem").read_bytes()
+            )
+        localised["certificate"] = "stranger"
+    intruder = _rogue(link, bridge, server, name, **localised)
     try:
         assert intruder.client.send_and_wait(Control.RESUME, timeout=1.0) is None
         assert intruder.client.query_info(timeout=0.5) is None
+        intruder.session.put(state_key(ROBOT), b'{"spoofed": true}')
         assert intruder.states.snapshot() == [] and intruder.alive.snapshot() == []
     finally:
         intruder.close()
-    assert _accepted(server) == 0  # nothing of the intruder's reached the robot
+    counters = _counters(server)
+    assert counters.accepted + counters.refused == 0 and counters.malformed == 0  # nothing reached the robot
+    assert server.client.malformed == 0  # nor the server
     assert server.states.snapshot()[-1].held  # the replay never started
 
 
-def test_an_authenticated_observer_is_denied_the_command_keys_by_access_control(secured):
-    folder, bridge, server = secured
-    observer = Observer(
-        bridge.endpoint,
-        "fetch1",
-        config_file=localise("server.json5", folder, user="observer"),
-        server_id="observer",
-    )
+def test_an_authenticated_observer_may_watch_but_not_command_keep_alive_spoof_or_listen(secured):
+    link, bridge, server = secured
+    heard = Collector()
+    observer = _rogue(link, bridge, server, "observer", user="observer", password=link.passwords["observer"],
+                      certificate="observer")  # fmt: skip
     try:
         observer.wait_robot_alive(timeout=10.0)
-        wait_until(lambda: observer.states.snapshot(), 5.0, "state reaching the observer")  # it may watch
-        assert observer.client.send_and_wait(Control.RESUME, timeout=1.0) is None  # but not command
+        observer.states.wait_for(lambda s: True, 5.0, "state reaching the observer")  # it may watch
+        assert observer.client.query_info(timeout=2.0) is not None  # and read the robot's info
+        sub = observer.session.declare_subscriber(heartbeat_key(ROBOT), heard)
+        # command: not delivered
+        assert observer.client.send_and_wait(Control.RESUME, timeout=1.0) is None
+        # keep the robot alive: a controller token + heartbeats of its own
+        tokens = [observer.session.liveliness().declare_token(controller_alive_key(ROBOT, "observer")),
+                  observer.session.liveliness().declare_token(robot_alive_key("fake-robot"))]  # fmt: skip
+        for seq in range(5):
+            beat = Heartbeat(
+                sender="observer", seq=seq, sent_at=time.time(), protocol_version=PROTOCOL_VERSION
+            )
+            observer.session.put(heartbeat_key(ROBOT), beat.to_bytes())
+        # spoof the robot to the server: an e-stopped state far ahead in seq, and an ack
+        spoof = json.loads(server.states.snapshot()[-1].to_bytes())
+        spoof.update(estopped=True, seq=10**12)
+        observer.session.put(state_key(ROBOT), json.dumps(spoof))
+        observer.session.put(ack_key(ROBOT), json.dumps({"type": "ack", "robot_id": ROBOT, "command_id": "x",
+                                                         "seq": 1, "accepted": True, "received_at": 1.0}))  # fmt: skip
+        before = len(server.states.snapshot())
+        wait_until(lambda: len(server.states.snapshot()) > before + 10, 5.0, "more states at the server")
+        sub.undeclare()
+        for token in tokens:
+            token.undeclare()
     finally:
         observer.close()
-    assert _accepted(server) == 0
-    assert server.states.snapshot()[-1].held
+    counters = _counters(server)
+    assert counters.accepted + counters.refused == 0  # its RESUME never arrived
+    assert counters.heartbeats_ignored == 0 and counters.malformed == 0  # its heartbeats never arrived either
+    assert {s.controllers for s in server.states.snapshot()[-5:]} == {1}  # only the server's token counts
+    assert not any(s.estopped for s in server.states.snapshot())  # the spoofed state never reached the server
+    assert server.client.problem() is None  # ... nor did its seq
+    assert server.acks.snapshot() == [] and server.client.malformed == 0  # nor its ack
+    senders = {json.loads(sample.payload.to_bytes())["sender"] for sample in heard.snapshot()}
+    assert senders == {"observer"}  # it heard its own heartbeats (local delivery), never the server's
+    fake = Collector()
+    server.session.liveliness().get("handover/v1/robot/*/alive", fake, timeout=1.0)
+    wait_until(lambda: fake.snapshot(), 2.0, "the robots the server sees")
+    assert {str(r.ok.key_expr) for r in fake.snapshot() if r.ok} == {robot_alive_key(ROBOT)}  # no fake robot
