@@ -28,6 +28,7 @@ from pathlib import Path
 from robot_bridge.ros.config import load_ros_config
 from robot_bridge.ros.messages import body_pose_class, body_pose_message, joint_jog_class
 
+STAMP_EPOCH = 1.7e9  # --stamp-pose: seconds since this epoch fit a float64 keypoint to ~0.1 us
 COMMAND_TIMEOUT_S = 0.5  # Fetch's base and arm velocity controllers stop after this much silence
 # Gripper position (base_link) at each configured joint configuration (primitives.OTP_GOALS, sim.fetch).
 GRIPPER_AT = {
@@ -154,9 +155,10 @@ def run(args: argparse.Namespace) -> int:
         if now >= next_pose:
             world.step(pose_period)
             next_pose = max(next_pose + pose_period, now)
-            pose_pub.publish(
-                body_pose_message(np.asarray(world.pose()).ravel().tolist(), config.body_pose_type)
-            )
+            values = np.asarray(world.pose()).ravel().tolist()
+            if args.stamp_pose:  # the latency benchmark: keypoint 0's x carries the publish time
+                values[0] = time.time() - STAMP_EPOCH
+            pose_pub.publish(body_pose_message(values, config.body_pose_type))
         time.sleep(max(0.0, min(next_pose, now + period) - time.monotonic()))
     return 0
 
@@ -172,6 +174,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--x", type=float, default=None, help="start x in map (default: the storage desk)")
     p.add_argument("--y", type=float, default=3.20)
     p.add_argument("--yaw", type=float, default=None, help="start heading (default: toward the participant)")
+    p.add_argument(
+        "--stamp-pose", action="store_true", help="keypoint 0 x = publish time - STAMP_EPOCH (bench)"
+    )
     p.add_argument("--record", type=Path, help="append every received command to this JSON-lines file")
     args = p.parse_args(argv)
     try:

@@ -140,3 +140,18 @@ def test_ros_config_file_overrides_defaults_and_rejects_mistakes_in_one_line(tmp
         assert "\n" not in str(info.value)
     with pytest.raises(RosConfigError, match="missing.toml"):
         load_ros_config(tmp_path / "missing.toml")
+
+
+def test_ros_config_examples_in_docs_robots_load(tmp_path):
+    """Every ```toml ros block in docs/ROBOTS.md is a valid ROS backend config (server settings blocks
+    are plain ```toml and checked by tests/test_docs.py)."""
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "ROBOTS.md").read_text()
+    blocks = re.findall(r"```toml ros\n(.*?)```", text, re.S)
+    assert blocks
+    for i, block in enumerate(blocks):
+        path = tmp_path / f"ros{i}.toml"
+        path.write_text(block)
+        load_ros_config(path)
