@@ -34,6 +34,10 @@ GARBAGE = [
     b"[" * 5000,  # deeply nested
     b"x" * 100_000,  # oversized
     b'{"type": "heartbeat", "sender": "s", "seq": 1, "sent_at": 0, "protocol_version": 1, "extra": 1}',
+    # strict types: a string for an int, a non-finite float
+    b'{"type": "control", "command_id": "x", "sender": "s", "seq": "5", "issued_at": 0, "expires_at": 0,'
+    b' "control": "HOLD"}',
+    b'{"type": "heartbeat", "sender": "s", "seq": 1, "sent_at": Infinity, "protocol_version": 1}',
 ]
 
 
@@ -70,5 +74,7 @@ def test_ten_thousand_malformed_payloads_leave_the_bridge_running_and_counted(tm
         observer.close()
         bridge.stop()
     log = bridge.output()
-    # rate-limited: a handful of summary lines, not 10,000
-    assert 1 <= log.count("malformed payload") <= 20, log[-2000:]
+    # rate-limited per (key, reason), each with its reason: a few lines, not 10,000
+    assert 1 <= log.count("malformed payload") <= 40, log[-2000:]
+    assert "on cmd" in log and "control.seq: Input should be a valid integer" in log
+    assert "on heartbeat" in log and "heartbeat.sent_at: Input should be a finite number" in log
