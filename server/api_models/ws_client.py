@@ -67,6 +67,14 @@ class SetModeMsg(_ClientMsg):
     mode: Mode
 
 
+class ArmMsg(_ClientMsg):
+    """Arm (or with `armed: false` disarm) auto mode, as POST / DELETE /api/robots/{id}/arm."""
+
+    type: Literal["arm"] = "arm"
+    robot_id: str
+    armed: bool = True
+
+
 class LeaseMsg(_ClientMsg):
     type: Literal["lease"] = "lease"
     robot_id: str
@@ -81,7 +89,7 @@ class AnnotateMsg(_ClientMsg):
 
 
 ClientMessage = Annotated[
-    PingMsg | ApproveMsg | RejectMsg | VetoMsg | ControlMsg | ManualMsg | EstopMsg | EstopResetMsg | SetModeMsg | LeaseMsg | AnnotateMsg,
+    PingMsg | ApproveMsg | RejectMsg | VetoMsg | ControlMsg | ManualMsg | EstopMsg | EstopResetMsg | SetModeMsg | ArmMsg | LeaseMsg | AnnotateMsg,
     Field(discriminator="type"),
 ]  # fmt: skip
 
@@ -92,5 +100,5 @@ CLIENT_MESSAGE_ROLES: dict[str, tuple[Role, ...]] = {
     "ping": (Role.OPERATOR, Role.OBSERVER, Role.VIEWER),
     "annotate": (Role.OBSERVER, Role.OPERATOR),
     **{t: (Role.OPERATOR,) for t in (
-        "approve", "reject", "veto", "control", "manual", "estop", "estop_reset", "set_mode", "lease")},
+        "approve", "reject", "veto", "control", "manual", "estop", "estop_reset", "set_mode", "arm", "lease")},
 }  # fmt: skip

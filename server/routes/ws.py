@@ -139,6 +139,9 @@ async def _act(runtime, client_id: str, m) -> ActionResult:
     if m.type == "set_mode":
         await live.set_mode(client_id, m.mode)
         return ActionResult(detail=f"mode {m.mode.value}")
+    if m.type == "arm":
+        await (live.arm(client_id) if m.armed else live.disarm(client_id))
+        return ActionResult(detail="armed" if m.armed else "disarmed")
     if m.type == "lease":
         await live.acquire_lease(client_id, m.take_over)
         return ActionResult(detail=f"lease held by {client_id}")

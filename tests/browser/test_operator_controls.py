@@ -116,3 +116,22 @@ def test_teleop_manual_primitive_by_key_runs_with_the_chosen_otp(pages, server, 
     decision = query(server, "SELECT action, executed_primitive, executed_otp FROM decisions WHERE session_id = ? ORDER BY id DESC LIMIT 1",
                      (server.robot(robot)["session_id"],))[0]  # fmt: skip
     assert tuple(decision) == ("manual", "APPROACH", "RIGHT")
+
+
+def test_the_header_says_when_recording_is_behind(pages, server, robot):
+    """A second connection holds the study record's write lock: the e-stop still works and the header says
+    "recording behind by N s" until the writer has caught up."""
+    import sqlite3
+
+    page = open_console(pages, server, robot)
+    lock = sqlite3.connect(server.db, timeout=10, isolation_level=None)
+    lock.execute("BEGIN IMMEDIATE")
+    try:
+        page.click("#estop")
+        page.wait_for_selector("#estop-text:text('robot confirmed')", timeout=10_000)
+        page.wait_for_selector("#h-recording:text('recording behind by')", timeout=10_000)
+    finally:
+        lock.execute("ROLLBACK")
+        lock.close()
+    page.wait_for_selector("#h-recording", state="hidden", timeout=10_000)
+    reset_estop(page)

@@ -69,10 +69,13 @@ def test_every_change_but_the_reset_is_refused_while_latched(server):
     }
     ws = WsClient(server)
     try:
-        ws.send({"type": "set_mode", "robot_id": ROBOT, "mode": "auto", "request_id": "m1"})
-        result = ws.wait(
-            lambda m: m["type"] == "result" and m.get("request_id") == "m1", 10, "set_mode result"
-        )
+        results = []
+        for request in ({"type": "set_mode", "mode": "auto"}, {"type": "arm", "armed": True}):
+            rid = request["type"]
+            ws.send({**request, "robot_id": ROBOT, "request_id": rid})
+            results.append(
+                ws.wait(lambda m, r=rid: m["type"] == "result" and m.get("request_id") == r, 10, rid)
+            )
     finally:
         ws.close()
     assert {k: r.status_code for k, r in refused.items()} == dict.fromkeys(refused, 409), {
@@ -81,7 +84,8 @@ def test_every_change_but_the_reset_is_refused_while_latched(server):
     assert all("e-stopped" in r.json()["detail"] for r in refused.values()), {
         k: r.text for k, r in refused.items()
     }
-    assert not result["ok"] and result["status"] == 409 and "e-stopped" in result["detail"]
+    for result in results:  # the WebSocket's actions follow the same rules
+        assert not result["ok"] and result["status"] == 409 and "e-stopped" in result["detail"], result
     robot = server.robot(ROBOT)
     assert robot["mode"] == "assist" and not robot["armed"] and robot["estop"]["latched"]
     reset(server)
