@@ -6,7 +6,10 @@ minus the frame's robot stamp (one machine, one clock). For comparison it
 replays the same arrivals through the published system's loop, which polled
 the latest pose every 0.5 s. Then times command -> ack round trips.
 
-Usage: .venv/bin/python bench/bench_pose_latency.py [--seconds 20] [--rate 30] [--commands 200]
+With `--secure` both ends run the shipped secure configs (examples/zenoh-secure: mutual TLS,
+user/password, access control on both ends) with throwaway test certificates, over tls/ on loopback.
+
+Usage: .venv/bin/python bench/bench_pose_latency.py [--seconds 20] [--rate 30] [--commands 200] [--secure]
 """
 
 from __future__ import annotations
@@ -48,9 +51,23 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--rate", type=float, default=30.0)
     parser.add_argument("--commands", type=int, default=200)
+    parser.add_argument("--secure", action="store_true", help="TLS + user/password + access control")
     args = parser.parse_args()
 
-    robot_ep = f"tcp/127.0.0.1:{free_port()}"
+    scheme, bridge_config, server_config = "tcp", [], None
+    if args.secure:
+        import tempfile
+
+        from robot_bridge.secure_setup import write_secure_link
+
+        link = write_secure_link(Path(tempfile.mkdtemp(prefix="bench-secure-")), "bench")
+        scheme, bridge_config, server_config = (
+            "tls",
+            ["--zenoh-config", str(link.robot_config)],
+            link.server_config,
+        )
+    print(f"BENCH link {'tls + usrpwd + acl' if args.secure else 'tcp'}")
+    robot_ep = f"{scheme}/127.0.0.1:{free_port()}"
     bridge = subprocess.Popen(
         [
             sys.executable,
@@ -67,10 +84,15 @@ def main() -> int:
             str(args.rate),
             "--log-level",
             "WARNING",
+            *bridge_config,
         ],
         cwd=REPO,
     )
-    session = open_session(LinkConfig(connect=(robot_ep,), listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    session = open_session(
+        LinkConfig(
+            connect=(robot_ep,), listen=(f"{scheme}/127.0.0.1:{free_port()}",), config_file=server_config
+        )
+    )
     client = RobotClient(session, "bench", server_id="bench-server")
     arrivals: list[tuple[float, float]] = []  # (received, robot stamp)
     lock = threading.Lock()
@@ -122,6 +144,10 @@ def main() -> int:
         session.close()
         bridge.terminate()
         bridge.wait(timeout=10)
+        if args.secure:
+            import shutil
+
+            shutil.rmtree(link.folder, ignore_errors=True)  # the TEST-ONLY keys
     return 0
 
 
