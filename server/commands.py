@@ -9,8 +9,10 @@ DB_HELP = "study database (default: $HANDOVER_DATABASE, else data/handover.db)"
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("import", help="bring FACT CSV sessions into the study database")
-    p.add_argument("files", nargs="+", metavar="FILE.csv")
+    p = subparsers.add_parser(
+        "import", help="bring FACT CSV sessions (or ROS 1 bags) into the study database"
+    )
+    p.add_argument("files", nargs="+", metavar="FILE.csv|SESSION.bag")
     p.add_argument("--db", help=DB_HELP + "; created if missing")
     p.add_argument("--participant", help="participant code (default: from the file name, p1_... -> p1)")
     p.add_argument(
@@ -137,6 +139,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 def _import(args: argparse.Namespace) -> int:
     from policy.fact_csv import FactFormatError
+    from robot_bridge.ros.bag_import import BagImportError, fact_file_for
     from server.fact_io import import_fact_file
     from server.store import StoreError, open_store
 
@@ -151,10 +154,11 @@ def _import(args: argparse.Namespace) -> int:
     failed = 0
     for path in args.files:
         try:
-            session_id = import_fact_file(
-                store, path, participant_code=args.participant, allow_duplicate=args.allow_duplicate
-            )
-        except FactFormatError as exc:
+            with fact_file_for(path) as fact_path:  # a ROS .bag becomes a FACT CSV first (docs/ROBOTS.md)
+                session_id = import_fact_file(
+                    store, fact_path, participant_code=args.participant, allow_duplicate=args.allow_duplicate
+                )
+        except (FactFormatError, BagImportError) as exc:
             failed += 1
             print(f"not imported: {exc}")
             continue
