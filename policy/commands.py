@@ -75,10 +75,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cv.add_argument(
         "data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them (file order = fold order)"
     )
-    cv.add_argument("--by", choices=("participant", "episode", "both"), default="both")
+    cv.add_argument(
+        "--by",
+        choices=("participant", "episode", "both", "none"),
+        default="both",
+        help="CV scheme(s); none: only the --heldout evaluation",
+    )
     cv.add_argument("--preset", choices=("fast", "paper"), default="fast")
     cv.add_argument("--seed", type=int, default=0)
     cv.add_argument("--baseline", action="store_true", help="also fit the logistic-regression baseline")
+    cv.add_argument(
+        "--models",
+        action="append",
+        choices=("logistic", "hgb", "ensemble"),
+        metavar="NAME",
+        help="also score these beside the CNN (repeatable): logistic, hgb (gradient boosting), ensemble "
+        "(mean of CNN, logistic and hgb probabilities)",
+    )
+    cv.add_argument(
+        "--heldout",
+        action="append",
+        metavar="DIR",
+        help="FACT files or folders of another population: train on all of DATA, report accuracy there too",
+    )
     cv.add_argument(
         "--classifier", action="append", metavar="NAME", help="only these classifiers (repeatable)"
     )
@@ -202,7 +221,7 @@ def run_cv(args: argparse.Namespace) -> int:
     from policy.cv import cross_validate_schemes
     from policy.folds import NUM_FOLDS
     from policy.labels import CLASSIFIERS
-    from policy.report import report_markdown, write_reports
+    from policy.report import write_reports
     from policy.train import preset_named
 
     classifiers = args.classifier or list(CLASSIFIERS)
@@ -214,11 +233,15 @@ def run_cv(args: argparse.Namespace) -> int:
         if any(not 1 <= f <= 5 for f in args.fold):
             raise _error("cv", f"--fold must be 1-5, got {args.fold}")
         folds = [f - 1 for f in args.fold]
-    schemes = ["episode", "participant"] if args.by == "both" else [args.by]
+    schemes = {"both": ["episode", "participant"], "none": []}.get(args.by, [args.by])
+    if not schemes and not args.heldout:
+        raise _error("cv", "--by none needs --heldout DIR")
+    models = sorted(set(args.models or []) | ({"logistic"} if args.baseline else set()))
     for path in (args.json, args.report):
         if path is not None and not path.parent.is_dir():
             raise _error("cv", f"{path}: folder {path.parent} does not exist")
     data = _load("cv", args.data, args.quiet)
+    heldout_data = _load("cv", args.heldout, args.quiet) if args.heldout else None
     partial_json, partial_report = _partial_path(args.json), _partial_path(args.report)
     total_fits = len(schemes) * len(classifiers) * (len(folds) if folds else NUM_FOLDS)
 
@@ -236,28 +259,63 @@ def run_cv(args: argparse.Namespace) -> int:
             print(f"handover-console cv: warning: could not write the partial report: {exc}", file=sys.stderr)
 
     try:
-        results = cross_validate_schemes(
-            data,
-            schemes,
-            preset_named(args.preset),
-            args.seed,
-            baseline=args.baseline,
-            classifiers=classifiers,
-            folds=folds,
-            progress=not args.quiet,
-            recipe=_recipe(args),
-            threads=args.threads,
-            stacked={"auto": None, "stacked": True, "separate": False}[args.trainer],
-            on_partial=save_partial if args.json or args.report else None,
+        results = (
+            []
+            if not schemes
+            else cross_validate_schemes(
+                data,
+                schemes,
+                preset_named(args.preset),
+                args.seed,
+                baseline=args.baseline,
+                classifiers=classifiers,
+                folds=folds,
+                progress=not args.quiet,
+                recipe=_recipe(args),
+                threads=args.threads,
+                stacked={"auto": None, "stacked": True, "separate": False}[args.trainer],
+                on_partial=save_partial if args.json or args.report else None,
+                models=models,
+            )
         )
+        heldout = None
+        if heldout_data is not None:
+            from policy.heldout import heldout_evaluate
+
+            heldout = heldout_evaluate(
+                data, heldout_data, preset_named(args.preset), args.seed, _recipe(args), models, classifiers,
+                args.threads, progress=not args.quiet,
+            )  # fmt: skip
     except ValueError as exc:
         raise _error("cv", str(exc)) from None
-    write_reports(results, args.json, args.report, _command_line())
+    text = _write_cv_reports(args, results, heldout)
     for path in (partial_json, partial_report):
         if path is not None:
             path.unlink(missing_ok=True)
-    print(report_markdown(results, _command_line()))
+    print(text, end="")
     return 0
+
+
+def _write_cv_reports(args: argparse.Namespace, results, heldout) -> str:
+    """The CV reports (and the held-out section, if any) to --json / --report; returns the Markdown."""
+    from policy.heldout import heldout_markdown
+    from policy.report import _replace, report_json, report_markdown
+
+    command = _command_line()
+    recipe = _recipe(args)
+    if results:
+        report, text = report_json(results), report_markdown(results, command)
+    else:
+        report = {"preset": args.preset, "seed": args.seed, "features": recipe.as_dict()}
+        text = f"### Held-out evaluation, preset `{args.preset}`\n\nCommand: `{command}`\n"
+    if heldout is not None:
+        report["heldout"] = heldout.as_dict()
+        text += "\n" + heldout_markdown(heldout)
+    if args.json:
+        _replace(args.json, json.dumps(report, indent=2) + "\n")
+    if args.report:
+        _replace(args.report, text)
+    return text
 
 
 def run_cv_compare(args: argparse.Namespace) -> int:

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from tqdm import tqdm
 
-from policy.baseline import LogisticBaseline
+from policy.comparison import check_models, compare_models
 from policy.dataset import PolicyData
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.folds import NUM_FOLDS, Scheme, episode_fifth, fold_of
@@ -32,6 +32,9 @@ class ClassifierScore:
     fold_epochs: list[int] = field(default_factory=list)
     fold_seconds: list[float] = field(default_factory=list)
     baseline_fold_accuracies: list[float] = field(default_factory=list)
+    model_fold_accuracies: dict[str, list[float]] = field(
+        default_factory=dict
+    )  # hgb, ensemble (policy.comparison)
 
     @property
     def mean_accuracy(self) -> float:
@@ -92,6 +95,7 @@ def cross_validate_schemes(
     stacked: bool | None = None,
     on_partial: Callable[[list[CvResult]], None] | None = None,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
+    models: Sequence[str] = (),
 ) -> list[CvResult]:
     """One CV per scheme. `stacked` (default: for small-batch presets such as `paper`, see
     policy.stacked) trains every fit of every scheme together in one lockstep stack, each fit
@@ -101,6 +105,7 @@ def cross_validate_schemes(
     augmentation, OTP over-sampling; `otp_oversampling` overrides its over-sampling mode)."""
     if otp_oversampling is not None:
         recipe = replace(recipe, otp_oversampling=otp_oversampling)
+    models = check_models([*models, *(["logistic"] if baseline else [])])
     folds_run = list(range(NUM_FOLDS)) if folds is None else sorted(set(folds))
     use_all_cores(threads)
     started = time.perf_counter()
@@ -137,7 +142,7 @@ def cross_validate_schemes(
                     seed + fold,
                     name=f"{result.scheme.value} CV, {classifier}, fold {fold + 1}",
                 )
-                if not baseline:  # the baseline is fitted after training, on the same training set
+                if not models:  # the other models are fitted after training, on the same training set
                     fold_data.x_train = fold_data.y_train = None
                 prepared.append(fold_data)
                 yield job
@@ -154,7 +159,7 @@ def cross_validate_schemes(
             partial = new_results()  # rebuilt in job order, so the lists keep the fold order
             for i in sorted(done):
                 _score_fold(
-                    data, prepared[i], done[i][0], False, partial[scheme_row[id(jobs[i][0])]], done[i][1]
+                    data, prepared[i], done[i][0], (), partial[scheme_row[id(jobs[i][0])]], done[i][1]
                 )
             for result in partial:
                 result.seconds = time.perf_counter() - started
@@ -163,7 +168,7 @@ def cross_validate_schemes(
         desc = f"CV by {names} ({preset.name}): {len(jobs)} fits stacked"
         trained_all = train_stacked(stack_jobs(), preset, progress=progress, desc=desc, on_done=fit_done)
         for i, ((result, _, _), fold_data, trained) in enumerate(zip(jobs, prepared, trained_all)):
-            _score_fold(data, fold_data, trained, baseline, result, done[i][1] if i in done else None)
+            _score_fold(data, fold_data, trained, models, result, done[i][1] if i in done else None)
         for result in results:  # the shared wall time of all schemes
             result.seconds = time.perf_counter() - started
     else:
@@ -182,7 +187,7 @@ def cross_validate_schemes(
                 trained = train_classifier(
                     fold_data.x_train, fold_data.y_train, fold_data.num_classes, preset, seed=seed + fold
                 )
-                _score_fold(data, fold_data, trained, baseline, result)
+                _score_fold(data, fold_data, trained, models, result)
                 result.seconds = time.perf_counter() - scheme_started
                 finished += 1
                 if on_partial is not None and finished < len(jobs):
@@ -228,7 +233,7 @@ def _predict_test(fold_data: FoldData, trained: TrainedClassifier) -> np.ndarray
 
 
 def _score_fold(
-    data: PolicyData, fold_data: FoldData, trained: TrainedClassifier, baseline: bool, result: CvResult,
+    data: PolicyData, fold_data: FoldData, trained: TrainedClassifier, models: Sequence[str], result: CvResult,
     predicted: np.ndarray | None = None,
 ) -> None:  # fmt: skip
     x_train, y_train, x_test, y_test = (
@@ -244,11 +249,16 @@ def _score_fold(
     score.fold_test_sizes.append(len(y_test))
     score.fold_epochs.append(trained.epochs)
     score.fold_seconds.append(trained.seconds)
-    if baseline and x_train is not None and y_train is not None:
-        fitted = LogisticBaseline.fit(x_train, y_train, fold_data.num_classes)
-        score.baseline_fold_accuracies.append(
-            _accuracy(fitted.predict(x_test), y_test) if len(x_test) else float("nan")
-        )
+    if models and x_train is not None and y_train is not None:
+        cnn_probs = trained.probabilities(x_test) if "ensemble" in models else None
+        seed = result.seed + fold_data.fold
+        others = compare_models(models, x_train, y_train, x_test, fold_data.num_classes, cnn_probs, seed)
+        for name, other in others.items():
+            accuracy = _accuracy(other, y_test) if len(x_test) else float("nan")
+            if name == "logistic":
+                score.baseline_fold_accuracies.append(accuracy)
+            else:
+                score.model_fold_accuracies.setdefault(name, []).append(accuracy)
     if fold_data.classifier == "otp" and len(y_test):
         # OTP test sets are not resampled, so the windows line up with the test samples.
         fifth = episode_fifth(fold_data.test, data.session_episodes)

@@ -6,6 +6,9 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
+from policy.comparison import MODELS
 from policy.cv import CvResult
 from policy.folds import Scheme
 from policy.labels import CLASSIFIERS
@@ -60,6 +63,11 @@ def report_json(results: Sequence[CvResult]) -> dict:
                     "mean_accuracy": s.baseline_mean_accuracy,
                     "fold_accuracies": s.baseline_fold_accuracies,
                 }
+            if s.model_fold_accuracies:
+                entry["models"] = {
+                    name: {"mean_accuracy": float(np.mean(values)), "fold_accuracies": values}
+                    for name, values in s.model_fold_accuracies.items()
+                }
             per_scheme[r.scheme.value] = entry
         if per_scheme:
             out[classifier] = per_scheme
@@ -104,9 +112,13 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
     if command:
         lines += ["", f"Command: `{command}`"]
     has_baseline = any(s.baseline_fold_accuracies for r in results for s in r.scores.values())
+    others = [
+        m for m in MODELS if any(m in s.model_fold_accuracies for r in results for s in r.scores.values())
+    ]
     header = ["classifier"] + [f"CNN, {s.value} CV" for s in schemes]
     if has_baseline:
         header += [f"logistic, {s.value} CV" for s in schemes]
+    header += [f"{m}, {s.value} CV" for m in others for s in schemes]
     header += [f"paper, {s.value} CV" for s in schemes]
     lines += [
         "",
@@ -130,6 +142,14 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
                 else "-"
                 for s in schemes
             ]
+        for m in others:
+            for s in schemes:
+                values = (
+                    by_scheme[s].scores[classifier].model_fold_accuracies.get(m)
+                    if classifier in by_scheme[s].scores
+                    else None
+                )
+                row.append(_pct(float(np.mean(values))) if values else "-")
         paper = PAPER_ACCURACY[classifier]
         row += [f"{paper[0] if s is Scheme.EPISODE else paper[1]:.1f}" for s in schemes]
         lines.append("| " + " | ".join(row) + " |")

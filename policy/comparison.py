@@ -1,0 +1,85 @@
+"""Other classifiers beside the CNN, fitted on the same training windows and scored on the same test
+windows: gradient boosting and a small ensemble (the logistic baseline lives in policy.baseline).
+
+- `hgb`: scikit-learn's `HistGradientBoostingClassifier` on the flattened window (500 values) plus
+  per-keypoint motion over the window (last step minus first, 75 values): at most 200 trees of
+  depth-limited leaves (31), learning rate 0.1, early stopping on a seeded 10 % validation split.
+- `ensemble`: the mean of the CNN's, the logistic baseline's and `hgb`'s class probabilities.
+
+These are for comparison in `cv` reports; bundles hold the CNN only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from policy.baseline import LogisticBaseline
+
+MODELS: tuple[str, ...] = ("logistic", "hgb", "ensemble")  # beside the CNN, in report order
+
+
+def check_models(names: Sequence[str]) -> list[str]:
+    unknown = [n for n in names if n not in MODELS]
+    if unknown:
+        raise ValueError(f"unknown model {unknown[0]!r}; expected some of {', '.join(MODELS)}")
+    return [m for m in MODELS if m in names]
+
+
+def _boosting_features(windows: np.ndarray) -> np.ndarray:
+    n, steps = windows.shape[:2]
+    k = windows.reshape(n, steps, 25, 4)
+    motion = (k[:, -1, :, :3] - k[:, 0, :, :3]).reshape(n, -1)
+    return np.concatenate([windows.reshape(n, -1), motion], axis=1)
+
+
+@dataclass
+class Boosting:
+    model: object
+
+    @classmethod
+    def fit(cls, windows: np.ndarray, labels: np.ndarray, seed: int = 0, threads: int | None = 1) -> Boosting:
+        from sklearn.ensemble import HistGradientBoostingClassifier
+        from threadpoolctl import threadpool_limits
+
+        model = HistGradientBoostingClassifier(
+            max_iter=200, learning_rate=0.1, max_leaf_nodes=31, early_stopping=True,
+            validation_fraction=0.1, n_iter_no_change=10, random_state=seed,
+        )  # fmt: skip
+        with threadpool_limits(threads):
+            model.fit(_boosting_features(windows), labels)
+        return cls(model)
+
+    def probabilities(self, windows: np.ndarray, num_classes: int) -> np.ndarray:
+        out = np.zeros((len(windows), num_classes))
+        classes = self.model.classes_
+        if len(classes) == 1:  # trained on one class only: it is certain
+            out[:, classes[0]] = 1.0
+            return out
+        out[:, classes] = self.model.predict_proba(_boosting_features(windows))  # absent classes: 0
+        return out
+
+
+def compare_models(
+    models: Sequence[str],
+    x_train: np.ndarray,
+    y_train: np.ndarray,
+    x_test: np.ndarray,
+    num_classes: int,
+    cnn_probabilities: np.ndarray,
+    seed: int = 0,
+    threads: int | None = 1,
+) -> dict[str, np.ndarray]:
+    """Predicted classes of the test windows per model asked for (the ensemble fits what it needs)."""
+    wanted = check_models(models)
+    need = set(wanted) | ({"logistic", "hgb"} if "ensemble" in wanted else set())
+    probs: dict[str, np.ndarray] = {}
+    if "logistic" in need:
+        probs["logistic"] = LogisticBaseline.fit(x_train, y_train, num_classes).probabilities(x_test)
+    if "hgb" in need:
+        probs["hgb"] = Boosting.fit(x_train, y_train, seed, threads).probabilities(x_test, num_classes)
+    if "ensemble" in need:
+        probs["ensemble"] = (cnn_probabilities + probs["logistic"] + probs["hgb"]) / 3.0
+    return {m: p.argmax(axis=1) for m, p in probs.items() if m in need}
