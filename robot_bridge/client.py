@@ -142,12 +142,22 @@ class RobotClient:
         self._subscribe_raw(pose_key(self.robot_id), PoseFrame.from_bytes, callback)
 
     def on_state(self, callback: Callable[[RobotState], None]) -> None:
-        """State messages; each one's `seq` is also checked (going backwards means two robots share the id)."""
+        """State messages in seq order: one whose `seq` is not above the last is dropped and puts the link in
+        doubt (`problem()`: two state streams share the robot id, or one is spoofed)."""
+
+        import zenoh
 
         def checked(state: RobotState) -> None:
-            self._check_state_seq(state)
-            callback(state)
+            if self._check_state_seq(state):
+                callback(state)
 
+        def on_alive(sample) -> None:
+            if sample.kind != zenoh.SampleKind.PUT:  # every bridge is gone: a new one starts a new stream
+                self._last_state_seq, self._seq_problem = None, None
+
+        self._entities.append(
+            self.session.liveliness().declare_subscriber(robot_alive_key(self.robot_id), on_alive)
+        )
         self._subscribe_json(state_key(self.robot_id), RobotState, checked)
 
     def on_event(self, callback: Callable[[ProgressEvent], None]) -> None:
@@ -163,14 +173,9 @@ class RobotClient:
         def on_sample(sample) -> None:
             callback(sample.kind == zenoh.SampleKind.PUT)
 
-        def on_alive(sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT:  # every bridge is gone: a new one starts a new stream
-                self._last_state_seq, self._seq_problem = None, None
-            on_sample(sample)
-
         self._entities.append(
             self.session.liveliness().declare_subscriber(
-                robot_alive_key(self.robot_id), on_alive, history=True
+                robot_alive_key(self.robot_id), on_sample, history=True
             )
         )
 
@@ -224,7 +229,8 @@ class RobotClient:
             self.info, self._info_problem = info, None
         return self.problem()
 
-    def _check_state_seq(self, state: RobotState) -> None:
+    def _check_state_seq(self, state: RobotState) -> bool:
+        """False (and the link in doubt) for a state whose seq is not above the last one: it is dropped."""
         last = self._last_state_seq
         self._last_state_seq = state.seq if last is None else max(last, state.seq)
         if last is not None and state.seq <= last and self._seq_problem is None:
@@ -233,6 +239,7 @@ class RobotClient:
                 "two bridges may share this robot id"
             )
             log.error("%s", self._seq_problem)
+        return last is None or state.seq > last
 
     def _note_malformed(self, where: str, exc: ProtocolError) -> None:
         key = f"{where} {exc.reason}"
