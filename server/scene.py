@@ -215,6 +215,12 @@ class LabScene:
     def url_for(self, host: str) -> str:
         return f"http://{host}:{self.port}/?key={self.gate.key}"
 
+    @property
+    def browser_url(self) -> str:
+        """The view on its own in a browser: viser's client takes its WebSocket URL (with the key) from
+        `?websocket=` (web/js/scene_link.js does the same for the console's iframe)."""
+        return f"http://{self.host}:{self.port}/?websocket=ws://{self.host}:{self.port}/?key={self.gate.key}"
+
     def node_count(self) -> int:
         """Scene nodes currently alive (for checking that updates do not add nodes)."""
         return len(self.server.scene._handle_from_node_name)

@@ -58,7 +58,7 @@ def announce(runtime, out=print) -> dict[Role, str]:
             "    tokens: those printed on first start (or set in the settings); rotate with `serve --new-tokens`"
         )
     if runtime.scene is not None:
-        out(f"    3D view:   {runtime.scene.url}")
+        out(f"    3D view:   {runtime.scene.browser_url}")
     sys.stdout.flush()
     return urls
 

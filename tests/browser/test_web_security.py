@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from tests.browser.lab import observer_url, open_console, start_robot, start_server
@@ -56,3 +58,12 @@ def test_docs_page_renders_the_api_offline_under_the_csp(pages, server):
     docs.wait_for_selector(".opblock", timeout=30_000)
     assert docs.locator(".opblock").count() >= 25
     assert docs.evaluate("window.__csp") == []
+
+
+def test_the_printed_3d_view_url_opens_the_view_and_a_keyless_one_is_refused(pages, server):
+    printed = next(m.group(1) for line in server.lines if (m := re.search(r"3D view:\s+(\S+)", line)))
+    keyed, keyless = pages.open(printed), pages.open(printed.split("?")[0])
+    # The panel's label comes from the server: only a connected client shows it.
+    keyed.get_by_text("handover-console lab").first.wait_for(state="attached", timeout=60_000)
+    keyless.wait_for_timeout(1000)
+    assert keyless.get_by_text("handover-console lab").count() == 0
