@@ -16,6 +16,7 @@ from migrations import m001_study_record  # noqa: E402,F401,I001  (one line per 
 from migrations import m002_import_hash  # noqa: E402,F401
 from migrations import m003_people_modes  # noqa: E402,F401
 from migrations import m004_record_journal  # noqa: E402,F401
+from migrations import m007_questionnaires  # noqa: E402,F401
 
 SCHEMA_VERSION = len(MIGRATIONS._migrations)
 

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "policy.commands",
     "server.learning_commands",  # after policy.commands: extends its `train`
     "robot_bridge.sim.study_commands",
+    "server.report.commands",
 )
 
 

@@ -21,7 +21,7 @@ from server.private_files import make_database_private
 
 STUDY_TABLES = (
     "participants", "sessions", "stages", "episodes", "frames", "pose_frames", "predictions",
-    "proposals", "decisions", "commands", "acks", "events", "annotations", "models",
+    "proposals", "decisions", "commands", "acks", "events", "annotations", "models", "questionnaire_answers",
 )  # fmt: skip
 
 

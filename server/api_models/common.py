@@ -21,6 +21,7 @@ class Role(str, Enum):
     OPERATOR = "operator"  # commands robots (with the lease), e-stops, runs sessions
     OBSERVER = "observer"  # labels episodes
     VIEWER = "viewer"  # read-only
+    PARTICIPANT = "participant"  # the questionnaire tablet: reads the open questionnaire, submits answers
 
 
 class Mode(str, Enum):

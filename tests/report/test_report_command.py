@@ -1,0 +1,67 @@
+"""`handover-console report` and `export-questionnaires` on the hand-built record (real SQLite file)."""
+
+import csv
+import subprocess
+import sys
+
+import pytest
+
+from server.cli import main
+from server.questionnaires import OpenQuestionnaire, store_answers
+from tests.report.hand_record import build
+
+
+@pytest.fixture
+def db(tmp_path):
+    path = tmp_path / "study.db"
+    store = build(path)
+    q = OpenQuestionnaire(1, "Assembly", ["perception"], 0.0, "op")
+    store_answers(store, q, "perception", "safety", {"sa1": 4, "sa2": 2, "sa3": 1}, "tablet")
+    store_answers(
+        store, q, "perception", "safety", {"sa1": 5, "sa2": 2, "sa3": 1}, "tablet"
+    )  # changed: newest counts
+    store.close()
+    return path
+
+
+def test_report_writes_html_png_csv(db, tmp_path):
+    out = tmp_path / "report"
+    assert main(["report", "--db", str(db), "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"index.html", "study_by_session.csv", "otp_by_fifth.csv", "timing.csv", "workload_by_condition.csv",
+            "observer_errors.csv", "models.csv", "bayes_counts.csv", "anova_durations.csv", "scale_scores.csv",
+            "wilcoxon_scales.csv", "timing_errors.png", "otp_by_fifth.png", "episode_length.png"} <= names  # fmt: skip
+    assert (out / "timing_errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = list(csv.DictReader((out / "study_by_condition.csv").open()))
+    assert {r["condition"]: r["bad_pct"] for r in rows} == {"assist": "50", "teleop": "50"}
+    scores = list(csv.DictReader((out / "scale_scores.csv").open()))
+    assert [(r["stage"], r["scale"], float(r["score"])) for r in scores] == [
+        ("Assembly", "safety", pytest.approx(4.0))
+    ]
+    html = (out / "index.html").read_text()
+    assert "User-study table by condition" in html and 'src="timing_errors.png"' in html
+    counts = list(csv.DictReader((out / "bayes_counts.csv").open()))
+    assert {r["metric"] for r in counts} >= {"episodes per hour"}
+
+
+def test_report_selectors_and_errors(db, tmp_path, capsys):
+    assert main(["report", "P02", "--db", str(db), "--out", str(tmp_path / "r")]) == 0
+    rows = list(csv.DictReader((tmp_path / "r" / "study_by_session.csv").open()))
+    assert [r["session"] for r in rows] == ["2"]
+    with pytest.raises(SystemExit, match="report: error: no session, participant or condition 'P99'"):
+        main(["report", "P99", "--db", str(db), "--out", str(tmp_path / "r")])
+    with pytest.raises(SystemExit, match="no study database at"):
+        main(["report", "--db", str(tmp_path / "none.db"), "--out", str(tmp_path / "r")])
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(SystemExit, match="exists and is not a folder"):
+        main(["report", "--db", str(db), "--out", str(tmp_path / "file")])
+
+
+def test_export_questionnaires_csv(db, tmp_path):
+    out = tmp_path / "answers.csv"
+    result = subprocess.run([sys.executable, "-m", "server.cli", "export-questionnaires", "--db", str(db), "--out",
+                             str(out)], capture_output=True, text=True, timeout=60)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert [(r["participant"], r["stage"], r["item"], r["value"], r["reverse"]) for r in rows] == [
+        ("P01", "Assembly", "sa1", "5", "0"), ("P01", "Assembly", "sa2", "2", "0"), ("P01", "Assembly", "sa3", "1", "1")]  # fmt: skip
