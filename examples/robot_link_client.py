@@ -53,7 +53,11 @@ def main() -> int:
     if not up.wait(10):
         print(f"no robot {args.robot!r} at {args.connect} (wrong endpoint, or credentials refused?)")
         return 1
-    info = client.query_info()
+    problem = client.verify()  # info answered, protocol version and robot id checked: before any command
+    if problem is not None:
+        print(f"not commanding robot {args.robot!r}: {problem}")
+        return 1
+    info = client.info
     print(
         f"robot  {info.robot_id}: {info.backend} backend, protocol v{info.protocol_version}, "
         f"{info.pose_rate_hz:.0f} Hz pose frames"
