@@ -8,7 +8,9 @@ imports only the standard library and rospy. It speaks JSON lines on stdin/stdou
   "q": [joint angles] | null}` at `command_rate_hz` (tf map->base, tf base->gripper, /joint_states);
 - out `{"k": "pose", "v": [100 floats]}` for every `/body_pose` message, as it arrives;
 - in `{"op": "move", "v": m/s, "w": rad/s, "arm": [rad/s per joint] | null}` publishes a Twist on
-  the base topic and (if `arm`) a JointJog on the arm topic; `{"op": "halt"}` publishes zeros on both.
+  the base topic and (if `arm`) a JointJog on the arm topic; `{"op": "halt"}` publishes zeros on both;
+  `{"op": "gripper", "id": n, "position": m}` sends a gripper action goal (the robot report's
+  `gripper_done` becomes n when it ends); `{"op": "gripper_cancel"}` cancels it.
 
 Safety that does not depend on the bridge: after `command_timeout_s` without a command while the last
 one moved, or when stdin closes (bridge gone), it publishes zero velocity at once.
@@ -22,7 +24,14 @@ import threading
 import time
 
 from robot_bridge.ros.config import RosConfig
-from robot_bridge.ros.messages import body_pose_class, body_pose_values, joint_jog_class, yaw_of
+from robot_bridge.ros.messages import (
+    body_pose_class,
+    body_pose_values,
+    gripper_action_class,
+    gripper_goal,
+    joint_jog_class,
+    yaw_of,
+)
 
 
 class Adapter:
@@ -34,6 +43,7 @@ class Adapter:
         self._joints: list[float] | None = None
         self._last_command = time.monotonic()
         self._moving = False
+        self._gripper_done = -1  # id of the last gripper goal that finished (any terminal state)
 
     def emit(self, message: dict) -> None:
         line = json.dumps(message, separators=(",", ":"))
@@ -70,6 +80,15 @@ class Adapter:
             self.config.body_pose_topic, body_pose_class(kind), self._on_body_pose, callback_args=kind
         )
         rospy.Subscriber(self.config.joint_states_topic, JointState, self._on_joint_states, queue_size=1)
+        self._gripper = None
+        if c.gripper_action:
+            import actionlib
+
+            self._gripper = actionlib.SimpleActionClient(c.gripper_action, gripper_action_class())
+            if not self._gripper.wait_for_server(rospy.Duration(max(0.1, deadline - time.monotonic()))):
+                raise RuntimeError(
+                    f'no gripper action server at {c.gripper_action} (set gripper_action = "" if none)'
+                )
         # A command published before the robot's controllers have connected would be lost.
         for pub, topic in ((self._base_pub, c.base_command_topic), (self._arm_pub, c.arm_command_topic)):
             while pub.get_num_connections() == 0:
@@ -125,6 +144,7 @@ class Adapter:
                         grip.rotation.w,
                     ],
                     "q": self._joints,
+                    "gripper_done": self._gripper_done,
                 }
             )
             with self._cmd_lock:
@@ -148,7 +168,23 @@ class Adapter:
             jog.velocities = [float(x) for x in arm]
             self._arm_pub.publish(jog)
 
+    def _gripper_command(self, message: dict) -> None:
+        if self._gripper is None:
+            return
+        if message["op"] == "gripper_cancel":
+            self._gripper.cancel_all_goals()
+            return
+        goal_id = int(message["id"])
+
+        def done(_state, _result) -> None:
+            self._gripper_done = goal_id
+
+        self._gripper.send_goal(gripper_goal(message["position"], self.config.gripper_effort), done_cb=done)
+
     def command(self, message: dict) -> None:
+        if message.get("op") in ("gripper", "gripper_cancel"):
+            self._gripper_command(message)
+            return
         zeros = [0.0] * len(self.config.arm_joints)
         with self._cmd_lock:
             self._last_command = time.monotonic()
@@ -167,6 +203,7 @@ class Adapter:
             except ValueError:
                 self.command({"op": "halt"})
         self.command({"op": "halt"})  # stdin closed: the bridge is gone
+        self.command({"op": "gripper_cancel"})
 
 
 def main(argv: list[str]) -> int:

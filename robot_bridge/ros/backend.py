@@ -53,7 +53,7 @@ def _clip(value: float, limit: float) -> float:
 
 @dataclass
 class Segment:
-    kind: str  # rotate (target: heading) | drive (target: map x) | arm (target: joints) | wait (target: s)
+    kind: str  # rotate (heading) | drive (map x) | arm (joints) | gripper (opening, m) | wait (s): the target
     target: object
     status: Status
     base_status: BaseStatus
@@ -88,6 +88,8 @@ class RosBackend(RobotBackend):
         self._episode = 0
         self._command = (0.0, 0.0, 0.0)  # base linear, angular, arm (signed fraction of the joint limit)
         self._pose_seen = (0, -1e9)  # (count, monotonic time it changed)
+        self._gripper_goal = 0  # id of the last gripper goal sent
+        self._gripper_sent = (0, config.gripper_closed)  # (id, position) of that goal
 
     @classmethod
     def create(cls, config: RosConfig) -> RosBackend:
@@ -147,10 +149,14 @@ class RosBackend(RobotBackend):
                     ArmStatus.STATIONARY,
                 ),
             ]
-        handover = Status.OPERATOR_HANDOVER
+        handover, still = Status.OPERATOR_HANDOVER, (BaseStatus.STATIONARY, ArmStatus.STATIONARY)
+        exchange = [seg("wait", c.exchange_s, handover, *still)]
+        if c.gripper_action:  # open for the experimenter, close on what they gave
+            exchange = [seg("gripper", c.gripper_open, handover, *still), *exchange]
+            exchange.append(seg("gripper", c.gripper_closed, handover, *still))
         return [
             seg("arm", poses["exchange"], handover, BaseStatus.STATIONARY, ArmStatus.REACHING),
-            seg("wait", c.exchange_s, handover, BaseStatus.STATIONARY, ArmStatus.STATIONARY),
+            *exchange,
             seg("arm", poses["tuck"], handover, BaseStatus.STATIONARY, ArmStatus.TUCKING),
             seg(
                 "rotate",
@@ -187,6 +193,7 @@ class RosBackend(RobotBackend):
             return
         self._held = True
         self._halt()
+        self._cancel_gripper()
 
     def resume(self) -> None:
         self._held = False
@@ -210,9 +217,21 @@ class RosBackend(RobotBackend):
 
     def stop(self) -> None:
         self._halt()
+        self._cancel_gripper(always=True)
         self._primitive, self._plan, self._stash, self._held = None, [], [], False
         if self._phase is Phase.MOVING:
             self._phase = self._phase_before  # documented: after an e-stop move the robot back by hand
+
+    def _cancel_gripper(self, always: bool = False) -> None:
+        """A held (or, `always`, e-stopped) gripper goal is cancelled; a held gripper segment sends a fresh
+        goal when it runs again."""
+        running = self._primitive is not None and self._index < len(self._plan)
+        seg = self._plan[self._index] if running else None
+        gripping = seg is not None and seg.kind == "gripper"
+        if gripping:
+            seg.start = None
+        if self.config.gripper_action and (gripping or always):
+            self.channel.send({"op": "gripper_cancel"})
 
     def reset(self) -> None:
         self._halt()
@@ -236,6 +255,10 @@ class RosBackend(RobotBackend):
             return
         if seg.start is None:
             seg.start = current
+            if seg.kind == "gripper":
+                self._gripper_goal += 1
+                self._gripper_sent = (self._gripper_goal, seg.target)
+                self.channel.send({"op": "gripper", "id": self._gripper_goal, "position": seg.target})
         seg.elapsed += dt
         v = w = 0.0
         arm = None
@@ -255,6 +278,8 @@ class RosBackend(RobotBackend):
             done = largest <= c.joint_tolerance
             scale = 0.0 if done else min(c.gain, c.max_joint_speed / largest)
             arm = [e * scale for e in errors]
+        elif seg.kind == "gripper":
+            done = obs.gripper_done == self._gripper_goal
         else:
             done = seg.elapsed >= seg.target
         arm_fraction = 0.0 if arm is None else max(abs(a) for a in arm) / c.max_joint_speed
@@ -272,6 +297,8 @@ class RosBackend(RobotBackend):
             return obs.joints
         if kind == "wait":
             return 0.0
+        if kind == "gripper":
+            return self._gripper_sent[1]  # the last commanded opening: where a reverse goes back to
         if obs.base is None:
             return None
         return obs.base[2] if kind == "rotate" else obs.base[0]

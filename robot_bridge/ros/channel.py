@@ -35,6 +35,7 @@ class RobotObservation:
     gripper: tuple[float, ...] | None = None  # 7-tuple in the base frame
     joints: tuple[float, ...] | None = None  # arm joint angles, RosConfig.arm_joints order
     received: float = 0.0  # monotonic time
+    gripper_done: int = -1  # id of the last gripper goal that ended
 
 
 class AdapterProcess:
@@ -93,6 +94,7 @@ class AdapterProcess:
                     base=_tuple(message.get("base")),
                     gripper=_tuple(message.get("grip")),
                     joints=_tuple(message.get("q")),
+                    gripper_done=int(message.get("gripper_done", -1)),
                     received=time.monotonic(),
                 )
                 with self._lock:

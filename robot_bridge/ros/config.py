@@ -47,6 +47,10 @@ class RosConfig:
     joint_states_topic: str = "/joint_states"  # sensor_msgs/JointState
     body_pose_topic: str = "/body_pose"  # 25 BlazePose keypoints, see body_pose_type
     body_pose_type: str = "float32_multiarray"  # or pose_array (geometry_msgs/PoseArray)
+    gripper_action: str = "/gripper_controller/gripper_action"  # control_msgs/GripperCommandAction; "" = none
+    gripper_open: float = 0.10  # m between the fingers
+    gripper_closed: float = 0.0
+    gripper_effort: float = 60.0  # N, max_effort of every goal
     map_frame: str = "map"
     base_frame: str = "base_link"
     gripper_frame: str = "gripper_link"

@@ -7,6 +7,7 @@ Run under the Python that has rospy and numpy (Debian's `/usr/bin/python3`):
   velocities from the arm topic (the arm joints), each zeroed after 0.5 s without a command as a Fetch's
   controllers do;
 - broadcasts tf `map -> base_link` and `base_link -> gripper_link` and publishes `/joint_states`;
+- serves the gripper action (`control_msgs/GripperCommandAction`), fingers moving at 0.1 m/s;
 - publishes the simulated participant's 25 keypoints on `/body_pose` (`robot_bridge.sim`: the person
   works at the desk and breathes; unlike the sim backend they do not react to the robot).
 
@@ -26,7 +27,12 @@ import time
 from pathlib import Path
 
 from robot_bridge.ros.config import load_ros_config
-from robot_bridge.ros.messages import body_pose_class, body_pose_message, joint_jog_class
+from robot_bridge.ros.messages import (
+    body_pose_class,
+    body_pose_message,
+    gripper_action_class,
+    joint_jog_class,
+)
 
 STAMP_EPOCH = 1.7e9  # --stamp-pose: seconds since this epoch fit a float64 keypoint to ~0.1 us
 COMMAND_TIMEOUT_S = 0.5  # Fetch's base and arm velocity controllers stop after this much silence
@@ -107,6 +113,37 @@ class FakeFetch:
         return tuple(p + fraction * (g - p) for p, g in zip(a, b, strict=True))
 
 
+GRIPPER_SPEED = 0.1  # m/s of finger opening
+
+
+def serve_gripper(fetch: FakeFetch, namespace: str):
+    """A `control_msgs/GripperCommandAction` server that moves the fingers at GRIPPER_SPEED."""
+    import actionlib
+    import rospy
+
+    action = gripper_action_class()
+    result_type = type(action().action_result.result)
+    state = {"position": fetch.config.gripper_closed}
+
+    def execute(goal) -> None:
+        target = goal.command.position
+        fetch._log("gripper", [target])
+        rate = rospy.Rate(50)
+        while abs(state["position"] - target) > 1e-6:
+            if server.is_preempt_requested() or rospy.is_shutdown():
+                fetch._log("gripper_cancelled", [state["position"]])
+                server.set_preempted(result_type(position=state["position"]))
+                return
+            step = GRIPPER_SPEED / 50
+            state["position"] += max(-step, min(step, target - state["position"]))
+            rate.sleep()
+        server.set_succeeded(result_type(position=state["position"], reached_goal=True))
+
+    server = actionlib.SimpleActionServer(namespace, action, execute_cb=execute, auto_start=False)
+    server.start()
+    return server
+
+
 def _transform(parent: str, child: str, xyz, yaw: float, stamp):
     from geometry_msgs.msg import TransformStamped
 
@@ -133,6 +170,7 @@ def run(args: argparse.Namespace) -> int:
     rospy.init_node("fake_fetch", disable_signals=True)
     rospy.Subscriber(config.base_command_topic, Twist, fetch.on_twist, queue_size=10)
     rospy.Subscriber(config.arm_command_topic, joint_jog_class(), fetch.on_jog, queue_size=10)
+    gripper = serve_gripper(fetch, config.gripper_action) if config.gripper_action else None  # noqa: F841
     tf = tf2_ros.TransformBroadcaster()
     joint_pub = rospy.Publisher(config.joint_states_topic, JointState, queue_size=10)
     pose_pub = rospy.Publisher(config.body_pose_topic, body_pose_class(config.body_pose_type), queue_size=10)

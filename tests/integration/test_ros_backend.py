@@ -87,6 +87,7 @@ def test_ros_backend_runs_a_whole_episode_on_the_fake_fetch(ros_setup):
     )
     assert (backend.phase(), ready.status) == (Phase.AT_STORAGE, Status.ROTATE_TO_PARTICIPANT)
     assert fake.commands("jog") and fake.commands("twist")
+    assert [g["values"] for g in fake.commands("gripper")] == [[config.gripper_open], [config.gripper_closed]]
 
     keypoints = backend.pose()  # the fake Fetch's simulated participant on /body_pose
     assert keypoints is not None and keypoints.shape == (25, 4) and np.isfinite(keypoints).all()

@@ -28,9 +28,15 @@ class FakeChannel:
         self.joints = list(config.arm_poses["tuck"])
         self.command = {"v": 0.0, "w": 0.0, "arm": [0.0] * len(self.joints)}
         self.sent: list[dict] = []
+        self.gripper_done = -1
+        self.gripper_finishes = True  # False: goals stay running until cancelled
 
     def send(self, message: dict) -> None:
         self.sent.append(message)
+        if message["op"].startswith("gripper"):
+            if message["op"] == "gripper" and self.gripper_finishes:
+                self.gripper_done = message["id"]
+            return
         self.command = message if message["op"] == "move" else {"v": 0.0, "w": 0.0, "arm": [0.0] * 7}
 
     def advance(self, dt: float) -> None:
@@ -46,7 +52,9 @@ class FakeChannel:
         self.joints = [q + v * dt for q, v in zip(self.joints, self.command["arm"], strict=True)]
 
     def robot(self) -> RobotObservation:
-        return RobotObservation(tuple(self.base), None, tuple(self.joints), time.monotonic())
+        return RobotObservation(
+            tuple(self.base), None, tuple(self.joints), time.monotonic(), self.gripper_done
+        )
 
     def body_pose(self):
         return [0.0] * 100, 1
@@ -155,3 +163,30 @@ def test_ros_config_examples_in_docs_robots_load(tmp_path):
         path = tmp_path / f"ros{i}.toml"
         path.write_text(block)
         load_ros_config(path)
+
+
+def test_ros_storage_exchange_opens_then_closes_the_gripper_and_a_hold_resends_the_goal(rig):
+    backend, channel, config = rig
+    backend._phase = Phase.AT_STORAGE_DESK  # as after a RETRACT
+    channel.gripper_finishes = False
+    backend.execute(Primitive.STORAGE_EXCHANGE, None)
+    goals = lambda: [m for m in channel.sent if m["op"] == "gripper"]  # noqa: E731
+    for _ in range(2000):
+        if goals():
+            break
+        backend.step(DT)
+        channel.advance(DT)
+    assert goals()[-1]["position"] == config.gripper_open
+    backend.hold()
+    assert channel.sent[-1] == {"op": "gripper_cancel"}
+    backend.resume()
+    channel.gripper_finishes = True
+    backend.step(DT)
+    assert [g["id"] for g in goals()] == [1, 2]  # a fresh goal after the cancelled one
+    run(backend, channel)
+    assert [g["position"] for g in goals()] == [
+        config.gripper_open,
+        config.gripper_open,
+        config.gripper_closed,
+    ]
+    assert backend.phase() is Phase.AT_STORAGE
