@@ -1,6 +1,6 @@
 """Policy step latency: one robot on one thread, and 16 robots batched.
 
-    .venv/bin/python bench/bench_policy_runtime.py [--bundle DIR] [--steps N]
+    .venv/bin/python bench/bench_policy_runtime.py [--bundle DIR | --features RULE] [--steps N]
 
 A step is `PolicyRunner.push` (frame checks, window update, the classifiers of
 the decision point, threshold rule and vote). START_EPISODE evaluates two
@@ -19,22 +19,27 @@ import numpy as np
 import torch
 
 from policy.bundle import PolicyBundle, default_bundle_path, load_bundle, save_bundle
+from policy.features import FEATURE_RULES, PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
 from policy.model import HandoverCNN
 from policy.runtime import BatchedPolicy, PolicyRunner
 
 
-def _bundle(path: Path | None) -> PolicyBundle:
+def _bundle(path: Path | None, rule: str | None = None) -> PolicyBundle:
+    """The bundle at `path`, else the default one; with `rule`, an untrained bundle with that feature rule."""
     if path is not None:
         return load_bundle(path)
-    if (default_bundle_path() / "manifest.json").is_file():
+    if rule is None and (default_bundle_path() / "manifest.json").is_file():
         return load_bundle(default_bundle_path())
     # Latency does not depend on the weights: an untrained bundle is as good for timing.
     classifiers = {
         n: (HandoverCNN(len(classes_of(n))).weights(), np.zeros(100), np.ones(100)) for n in CLASSIFIERS
     }
     folder = Path(tempfile.mkdtemp()) / "bundle"
-    return save_bundle(folder, classifiers, preset={"name": "untrained"}, seed=0, training_data={})
+    recipe = FeatureRecipe(rule) if rule else PUBLISHED_RECIPE
+    return save_bundle(
+        folder, classifiers, preset={"name": "untrained"}, seed=0, training_data={}, recipe=recipe
+    )
 
 
 def _frames(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -103,11 +108,16 @@ def bench_torch_forward(bundle: PolicyBundle, steps: int) -> Timer:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--bundle", type=Path)
+    parser.add_argument(
+        "--features", choices=FEATURE_RULES, help="an untrained bundle with this feature rule"
+    )
     parser.add_argument("--steps", type=int, default=5000)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    bundle = _bundle(args.bundle)
-    print(f"# bundle {bundle.version}, {args.steps} steps, 1 torch thread")
+    bundle = _bundle(args.bundle, args.features)
+    print(
+        f"# bundle {bundle.version} (feature rule {bundle.feature_rule}), {args.steps} steps, 1 torch thread"
+    )
     for point, label in (
         ("START_EPISODE", "start_episode_2clf"),
         ("TRANSFER_COMPLETE", "transfer_complete_1clf"),

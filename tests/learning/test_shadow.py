@@ -48,6 +48,7 @@ def _bundle() -> SimpleNamespace:
     )
     return SimpleNamespace(
         version="oracle-1", manifest=manifest, classifiers=names, thresholds=lambda n: thresholds[n],
+        feature_rule="raw-v1",
         numpy_models={n: _Oracle(len(classes[n])) for n in names},
     )  # fmt: skip
 
