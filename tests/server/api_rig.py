@@ -53,7 +53,10 @@ class InProcessServer:
         return self.call(wrapper())
 
     def headers(self, role: str | None = "operator", client: str = "tab1") -> dict:
-        return {"X-Client-Id": client, **({"Authorization": f"Bearer {TOKENS[role]}"} if role else {})}
+        if role is None:
+            return {"X-Client-Id": client}
+        token = TOKENS.get(role) or self.runtime.tokens.new_tokens[role]  # participant: generated at start
+        return {"X-Client-Id": client, "Authorization": f"Bearer {token}"}
 
     def stop(self) -> None:
         self.server.should_exit = True

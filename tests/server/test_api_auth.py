@@ -44,6 +44,8 @@ def test_every_state_changing_route_refuses_missing_and_wrong_role_tokens(server
     assert len(routes) >= 15
     for method, path in routes:
         allowed = {Role.OPERATOR, Role.OBSERVER} if ANNOTATION_ROUTE.search(path) else {Role.OPERATOR}
+        if path == "/api/questionnaires/answers":  # the participant's tablet answers (and nothing else)
+            allowed = {Role.OPERATOR, Role.PARTICIPANT}
         url = _fill(path)
         missing = http.request(method, url, json={}, headers=server.headers(None))
         assert missing.status_code == 401, (method, path, missing.text)
