@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from tests.integration.bridge_rig import wait_until
@@ -32,6 +34,20 @@ def start_robot(server: ServerProcess, robot_id: str) -> SimBridge:
         bridge.stop()
         raise
     return bridge
+
+
+@contextmanager
+def server_with_robot(tmp: Path, robot_id: str, **settings) -> Iterator[ServerProcess]:
+    """A server and one sim robot on it, for a module fixture: `with server_with_robot(...) as server: yield server`."""
+    server = start_server(tmp, **settings)
+    try:
+        bridge = start_robot(server, robot_id)
+        try:
+            yield server
+        finally:
+            bridge.stop()
+    finally:
+        server.stop()
 
 
 def operator_url(server: ServerProcess, robot_id: str | None = None) -> str:

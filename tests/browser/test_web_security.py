@@ -7,7 +7,7 @@ import re
 
 import pytest
 
-from tests.browser.lab import observer_url, open_console, start_robot, start_server
+from tests.browser.lab import observer_url, open_console, server_with_robot
 
 ROBOT = "b-csp"
 WATCH = """
@@ -18,11 +18,8 @@ document.addEventListener("securitypolicyviolation", (e) => window.__csp.push(`$
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory):
-    server = start_server(tmp_path_factory.mktemp("csp"), scene_enabled=True, scene_port=0)
-    bridge = start_robot(server, ROBOT)
-    yield server
-    bridge.stop()
-    server.stop()
+    with server_with_robot(tmp_path_factory.mktemp("csp"), ROBOT, scene_enabled=True, scene_port=0) as server:
+        yield server
 
 
 def watched(page):
