@@ -27,10 +27,14 @@ def _pose7(t) -> list[float]:
 
 
 def read_steps(path: str, config: RosConfig, out=sys.stdout) -> int:
+    import warnings
+
     import rosbag
     import rospy
     import tf2_py
 
+    # tf2 warns for every transform whose parts are the bag's own generated classes, not geometry_msgs'
+    warnings.filterwarnings("ignore", message=".* should be of type", category=UserWarning)
     c = config
     buffer = tf2_py.BufferCore(rospy.Duration(1e6))
     topics = {

@@ -137,6 +137,15 @@ def write_test_config(directory: Path, extra: str = "") -> Path:
     return path
 
 
+def wait_observed(backend, timeout: float = 20.0) -> None:
+    """Until tf and joint states from the (fake) robot have come through the adapter."""
+    wait_until(
+        lambda: backend.channel.robot().base and backend.channel.robot().joints,
+        timeout,
+        "tf and joint_states through the adapter",
+    )
+
+
 def wait_idle(backend, timeout: float, what: str, step_s: float = 0.02) -> None:
     """Step a backend in this thread (as the bridge does) until its primitive is over."""
     deadline = time.monotonic() + timeout

@@ -16,7 +16,13 @@ from robot_bridge.ros.config import load_ros_config
 from robot_bridge.sim.fetch import Phase
 from tests.integration import ros_rig
 from tests.integration.bridge_rig import wait_until
-from tests.integration.ros_rig import FakeFetchProcess, use_master, wait_idle, write_test_config
+from tests.integration.ros_rig import (
+    FakeFetchProcess,
+    use_master,
+    wait_idle,
+    wait_observed,
+    write_test_config,
+)
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 ros_master = ros_rig.ros_master  # the module-scoped roscore fixture
@@ -36,11 +42,7 @@ def ros_setup(ros_master, tmp_path, monkeypatch):
     try:
         config = load_ros_config(path)
         backend = RosBackend.create(config)
-        wait_until(
-            lambda: backend.channel.robot().base and backend.channel.robot().joints,
-            20.0,
-            "tf and joint_states through the adapter",
-        )
+        wait_observed(backend)
         yield backend, fake, config
     finally:
         if backend is not None:

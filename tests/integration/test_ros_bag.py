@@ -18,7 +18,7 @@ from robot_bridge.ros.backend import RosBackend
 from robot_bridge.ros.bag_import import BagImportError, bag_to_fact_session
 from robot_bridge.ros.config import load_ros_config
 from tests.integration.bridge_rig import REPO, wait_until
-from tests.integration.ros_rig import FakeFetchProcess, RosMaster, wait_idle, write_test_config
+from tests.integration.ros_rig import FakeFetchProcess, RosMaster, wait_idle, wait_observed, write_test_config
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 TOPICS = ["/tf", "/tf_static", "/joint_states", "/body_pose", "/base_controller/command"]
@@ -55,9 +55,7 @@ def recorded(tmp_path_factory):
             )
             wait_until(lambda: _recording(master), 30.0, "rosbag record subscribing", poll=0.1)
             backend = RosBackend.create(load_ros_config(config))
-            wait_until(
-                lambda: backend.channel.robot().base and backend.channel.robot().joints, 20.0, "tf and joints"
-            )
+            wait_observed(backend)
             for primitive, otp in EPISODE:
                 backend.execute(primitive, otp)
                 wait_idle(backend, 30.0, primitive.value)
