@@ -24,7 +24,7 @@ import uuid
 from collections.abc import Callable
 
 from policy.fact_schema import Otp
-from robot_bridge.link import RateLimitedLog, undeclare_all
+from robot_bridge.link import MAX_LOG_KEYS, RateLimitedLog, undeclare_all
 from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import (
     HEARTBEAT_PERIOD_S,
@@ -82,7 +82,6 @@ class RobotClient:
         self.info: RobotInfo | None = None  # set by a successful `verify()`
         self._info_problem: str | None = None  # a failed `verify()` says why (the server verifies first)
         self._bridges: set[str] = set()
-        self._watching_bridges = False
         self._last_state_seq: int | None = None
         self._seq_problem: str | None = None
         import zenoh
@@ -193,7 +192,6 @@ class RobotClient:
                 self._bridges.discard(instance)
                 self._last_state_seq, self._seq_problem = None, None  # a bridge left: judge the stream anew
 
-        self._watching_bridges = True
         self._entities.append(
             self.session.liveliness().declare_subscriber(
                 bridge_instances_key(self.robot_id), on_sample, history=True
@@ -243,6 +241,8 @@ class RobotClient:
 
     def _note_malformed(self, where: str, exc: ProtocolError) -> None:
         key = f"{where} {exc.reason}"
+        if key not in self.malformed_by_reason and len(self.malformed_by_reason) >= MAX_LOG_KEYS:
+            key = f"{where} other"  # a bounded health view, whatever a peer sends
         self.malformed += 1
         self.malformed_by_reason[key] = self.malformed_by_reason.get(key, 0) + 1
         self.last_malformed[key] = str(exc)[:300]
