@@ -28,7 +28,7 @@ from policy.dataset import PolicyData
 from policy.folds import NUM_FOLDS, Scheme
 from policy.labels import CLASSIFIERS
 from policy.stacked import StackJob, prefers_stacking, train_stacked
-from policy.train import preset_named, train_classifier, use_all_cores
+from policy.train import preset_named, set_torch_threads, train_classifier
 
 
 def main() -> None:
@@ -108,7 +108,7 @@ def main() -> None:
 def compare_stacked_with_separate(data: PolicyData, preset_name: str, epochs: int, threads: int) -> None:
     # Patience beyond the cap: every fit runs exactly `epochs` epochs in both trainers.
     preset = dataclasses.replace(preset_named(preset_name), max_epochs=epochs, patience=epochs + 1)
-    use_all_cores(threads)
+    set_torch_threads(threads)
     folds = [(c, f) for c in CLASSIFIERS for f in range(NUM_FOLDS)]
     sets = {(c, f): prepare_fold(data, Scheme.PARTICIPANT, c, f, seed=0) for c, f in folds}
     jobs = [StackJob(s.x_train, s.y_train, s.num_classes, seed=f) for (c, f), s in sets.items()]

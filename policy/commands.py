@@ -66,7 +66,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="`cv --json` report(s) to record in the manifest (repeatable, merged); read when the bundle is "
         "written, so the CV may still be running while training starts",
     )
-    train.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
+    train.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
     _add_recipe_options(train)
     train.add_argument("--quiet", action="store_true", help="no progress bars")
     train.set_defaults(func=run_train)
@@ -110,7 +110,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="ablation: train OTP without over-sampling (same as --otp-oversampling none)",
     )
     _add_recipe_options(cv)
-    cv.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
+    cv.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
     cv.add_argument(
         "--trainer",
         choices=("auto", "stacked", "separate"),

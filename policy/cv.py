@@ -21,7 +21,7 @@ from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.folds import NUM_FOLDS, Scheme, episode_fifth, fold_of
 from policy.labels import CLASSIFIERS, SampleSet, classes_of
 from policy.stacked import StackJob, prefers_stacking, train_stacked
-from policy.train import TrainedClassifier, TrainPreset, train_classifier, use_all_cores
+from policy.train import TrainedClassifier, TrainPreset, set_torch_threads, train_classifier
 
 
 @dataclass
@@ -107,7 +107,7 @@ def cross_validate_schemes(
         recipe = replace(recipe, otp_oversampling=otp_oversampling)
     models = check_models([*models, *(["logistic"] if baseline else [])])
     folds_run = list(range(NUM_FOLDS)) if folds is None else sorted(set(folds))
-    use_all_cores(threads)
+    set_torch_threads(threads)
     started = time.perf_counter()
 
     def new_results() -> list[CvResult]:

@@ -13,7 +13,7 @@ from policy.dataset import PolicyData
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
 from policy.stacked import StackJob, prefers_stacking, train_stacked
-from policy.train import TrainPreset, train_classifier, use_all_cores
+from policy.train import TrainPreset, set_torch_threads, train_classifier
 
 
 def train_bundle(
@@ -36,7 +36,7 @@ def train_bundle(
     lockstep stack (policy.stacked), each as `train_classifier` would train it alone."""
     if not data.names:
         raise ValueError("no training sessions given")
-    use_all_cores(threads)
+    set_torch_threads(threads)
     sets = {}
     for i, classifier in enumerate(classifiers):
         rng = np.random.default_rng([seed, 99, i])

@@ -18,7 +18,7 @@ from policy.comparison import check_models, compare_models
 from policy.dataset import PolicyData
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
-from policy.train import TrainPreset, train_classifier, use_all_cores
+from policy.train import TrainPreset, set_torch_threads, train_classifier
 
 
 @dataclass
@@ -57,7 +57,7 @@ def heldout_evaluate(
     if not train.names or not test.names:
         raise ValueError("held-out evaluation needs training and held-out sessions")
     models = check_models(models)
-    use_all_cores(threads)
+    set_torch_threads(threads)
     started = time.perf_counter()
     result = HeldoutResult(train.fingerprint, test.fingerprint, list(test.names))
     for classifier in tqdm(

@@ -47,7 +47,7 @@ from policy.labels import (
     session_samples,
     windows,
 )
-from policy.train import TrainPreset, train_classifier, use_all_cores
+from policy.train import TrainPreset, set_torch_threads, train_classifier
 
 
 class Source(IntEnum):
@@ -278,9 +278,9 @@ def _epoch_reporter(on_progress, classifier: str, index: int, max_epochs: int):
 
 
 def set_threads(threads: int | None) -> None:
-    """All cores by default; fewer on a shared machine, where oversubscribed OpenMP threads mostly spin."""
+    """One thread by default (policy.train.DEFAULT_THREADS); more only on a machine to itself."""
     if threads is None:
-        use_all_cores()
+        set_torch_threads()
     else:
         import torch
 

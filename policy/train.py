@@ -8,7 +8,6 @@ fits in minutes on 2 CPU cores; docs/POLICY.md compares the two.
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import asdict, dataclass
 
@@ -49,9 +48,13 @@ def training_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def use_all_cores(threads: int | None = None) -> None:
-    """All cores by default; on a CPU shared with other jobs, 1 thread is often faster (no spin-waiting)."""
-    torch.set_num_threads(threads or os.cpu_count() or 1)
+DEFAULT_THREADS = 1  # per fit: intra-op threads spin-wait and collapse on a CPU shared with other jobs
+
+
+def set_torch_threads(threads: int | None = None) -> None:
+    """`threads` torch threads (default DEFAULT_THREADS = 1: the tiny network gains little from more, and on
+    a shared CPU extra intra-op threads spin-wait; a fast CV at load 8 took 44 s on 1 thread, 166 s on 2)."""
+    torch.set_num_threads(threads or DEFAULT_THREADS)
 
 
 @dataclass

@@ -103,7 +103,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, metavar="FILE")
     p.add_argument("--plot", type=Path, metavar="FILE.png", help="bar chart of accuracy per fifth")
-    p.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
+    p.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run_personalise_eval)
 
@@ -133,7 +133,7 @@ def _extend_train(train: argparse.ArgumentParser) -> None:
         "--keep-bad", action="store_true", help="with --from-db: keep episodes the observer rated BAD"
     )
     if "--threads" not in train._option_string_actions:  # policy/commands.py may already offer it
-        group.add_argument("--threads", type=int, metavar="N", help="torch threads (default: all cores)")
+        group.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
     original = train.get_default("func")
 
     def dispatch(args: argparse.Namespace) -> int:
