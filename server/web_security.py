@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 import re
 from collections.abc import Callable
+from functools import lru_cache
 
 SECRET_IN_TEXT = re.compile(r"((?:token|key)=)[^&\s\"'#]+|(Bearer\s+)[^\s\"',]+", re.IGNORECASE)
 REDACTED = "[redacted]"
@@ -56,6 +57,7 @@ def redact_logs(logger_names: tuple[str, ...] = ("", "uvicorn", "uvicorn.error",
                 handler.addFilter(RedactSecrets())
 
 
+@lru_cache(maxsize=64)  # a handful of host names in practice; bounded for forged ones
 def content_security_policy(host: str | None, scene_port: int | None) -> str:
     own_ws = f" ws://{host} wss://{host}" if host and _HOST.match(host) else ""
     frames = f"http://*:{scene_port} https://*:{scene_port}" if scene_port else "'none'"
