@@ -30,17 +30,20 @@ class MethodAwareFallback:
     def __init__(self, openapi: Callable[[], dict], static):
         self.openapi = openapi
         self.static = static
-        self._paths: list[tuple[re.Pattern, str]] | None = None
+        self._paths: list[tuple[re.Pattern, set[str]]] | None = None
 
     def allowed(self, path: str) -> str | None:
+        """`Allow` for `path`: the methods of every documented path it matches (a literal and a templated
+        path can both match one URL), or None if it matches none."""
         if self._paths is None:
             self._paths = []
             for template, operations in self.openapi().get("paths", {}).items():
                 pattern = re.sub(r"\\\{[^}]*\\\}", "[^/]+", re.escape(template))
                 methods = {m.upper() for m in operations if m in HTTP_METHODS}
                 methods |= {"HEAD"} if "GET" in methods else set()
-                self._paths.append((re.compile(pattern + "$"), ", ".join(sorted(methods))))
-        return next((allow for pattern, allow in self._paths if pattern.match(path)), None)
+                self._paths.append((re.compile(pattern + "$"), methods))
+        methods = set().union(*(m for pattern, m in self._paths if pattern.match(path)))
+        return ", ".join(sorted(methods)) or None
 
     async def __call__(self, scope, receive, send):
         if scope["type"] == "http" and scope["path"].startswith("/api/"):

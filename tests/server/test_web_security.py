@@ -4,6 +4,7 @@ the log filter that keeps tokens out of log lines (the real-process check: tests
 from __future__ import annotations
 
 import logging
+import re
 import warnings
 
 import pytest
@@ -119,3 +120,15 @@ def test_log_filter_redacts_the_formatted_message_and_tracebacks():
     RedactSecrets().filter(record)
     text = logging.Formatter().format(record)
     assert "tok-2" not in text and "token=[redacted]" in text
+
+
+def test_options_on_every_documented_path_lists_exactly_its_methods(client):
+    for template, operations in client.get("/openapi.json").json()["paths"].items():
+        methods = {m.upper() for m in operations}
+        if "OPTIONS" in methods:
+            continue
+        r = client.options(re.sub(r"\{[^}]+\}", "1", template))
+        assert r.status_code == 405, template
+        assert set(r.headers["allow"].split(", ")) == methods | ({"HEAD"} if "GET" in methods else set()), (
+            template
+        )
