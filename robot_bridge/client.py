@@ -258,6 +258,11 @@ class RobotClient:
                 raise ProtocolError(
                     f"expected {cls.__name__} on {key}, got {message.type!r}", f"wrong key: {message.type}"
                 )
+            if message.robot_id != self.robot_id:
+                raise ProtocolError(
+                    f"{message.type} of robot {message.robot_id!r} on {self.robot_id!r}'s key",
+                    "robot_id mismatch",
+                )
             return message
 
         self._subscribe_raw(key, decode, callback)

@@ -208,21 +208,23 @@ def test_malformed_robot_input_is_counted_logged_and_recorded_per_reason(server,
             rogue.put(state_key(robot_id), infinite)
         for _ in range(3):
             rogue.put(ack_key(robot_id), ack)
+        rogue.put(state_key(robot_id), json.dumps({**state, "robot_id": "someone-else", "seq": 10**12}))
         expected = {
             "state robot_state.seq: int_type": 50,
             "state robot_state.base_x: finite_number": 50,
             "ack ack.seq: int_type": 3,
+            "state robot_id mismatch": 1,
         }
         row = wait_until(
             lambda: next(
-                (r for r in health(server)["robots"] if r["robot_id"] == robot_id and r["malformed"] >= 103),
+                (r for r in health(server)["robots"] if r["robot_id"] == robot_id and r["malformed"] >= 104),
                 None,
             ),
             10.0,
-            "103 malformed payloads counted",
+            "104 malformed payloads counted",
             poll=0.05,
         )
-        assert row["malformed_by_reason"] == expected and row["malformed"] == 103
+        assert row["malformed_by_reason"] == expected and row["malformed"] == 104
         assert row["link_problem"] is None  # malformed input is dropped, it does not make the link doubtful
 
         def recorded():
@@ -236,9 +238,9 @@ def test_malformed_robot_input_is_counted_logged_and_recorded_per_reason(server,
         found = wait_until(recorded, 12.0, "one malformed event per reason", poll=0.2)
         assert {reason: found[reason]["total"] for reason in found} == expected
         assert "Input should be a valid integer" in found["state robot_state.seq: int_type"]["latest"]
-        # logged with the robot id and the reason, once per reason (not 103 lines)
+        # logged with the robot id and the reason, once per reason (not 104 lines)
         lines = [line for line in server.lines if "malformed" in line and robot_id in line]
-        assert len(lines) == 3, lines
+        assert len(lines) == 4, lines
         assert any("robot_state.base_x" in line and "finite" in line for line in lines)
     finally:
         real.stop()
