@@ -73,34 +73,59 @@ def read_steps(path: str, config: RosConfig, out=sys.stdout) -> int:
         out.write(json.dumps(row, separators=(",", ":")) + "\n")
         steps += 1
 
+    def apply(topic: str, message, now: float) -> None:
+        nonlocal joints, pose, twist, twist_at, arm, arm_at
+        if topic in ("/tf", "/tf_static"):
+            for transform in message.transforms:
+                if topic == "/tf_static":
+                    buffer.set_transform_static(transform, "bag")
+                else:
+                    buffer.set_transform(transform, "bag")
+        elif topic == c.joint_states_topic:
+            index = {name: i for i, name in enumerate(message.name)}
+            if all(name in index for name in c.arm_joints):
+                joints = [float(message.position[index[name]]) for name in c.arm_joints]
+        elif topic == c.base_command_topic:
+            twist, twist_at = [message.linear.x, message.angular.z], now
+        elif topic == c.arm_command_topic:
+            named = dict(zip(message.joint_names, message.velocities, strict=False))
+            arm, arm_at = [float(named.get(name, 0.0)) for name in c.arm_joints], now
+        elif topic == c.body_pose_topic:
+            values = body_pose_values(message, c.body_pose_type)
+            if values is not None:
+                pose = [float(v) for v in values]
+
+    # Only the state at each 0.1 s step matters, and every handler above keeps just the latest value, so
+    # messages are read raw and only the last one of each connection (topic + publisher: a tf publisher
+    # sends a fixed set of frames) before a step is deserialised: ~10x fewer than a 100 Hz /tf holds.
+    pending: dict[tuple[str, str], tuple[float, tuple]] = {}
+
+    def flush() -> None:
+        for (topic, _), (now, raw) in sorted(pending.items(), key=lambda item: item[1][0]):
+            message = raw[4]()
+            message.deserialize(raw[1])
+            apply(topic, message, now)
+        pending.clear()
+
     with rosbag.Bag(path) as bag:
-        for topic, message, stamp in bag.read_messages(topics=sorted(topics)):
+        read = bag.read_messages(topics=sorted(topics), raw=True, return_connection_header=True)
+        for topic, raw, stamp, header in read:
             now = stamp.to_sec()
             if start is None:
                 start = next_step = now
-            while now >= next_step:  # the state at each step: everything before it
-                emit(next_step)
-                next_step = start + steps * STEP_S
-            if topic in ("/tf", "/tf_static"):
-                for transform in message.transforms:
-                    if topic == "/tf_static":
-                        buffer.set_transform_static(transform, "bag")
-                    else:
-                        buffer.set_transform(transform, "bag")
-            elif topic == c.joint_states_topic:
-                index = {name: i for i, name in enumerate(message.name)}
-                if all(name in index for name in c.arm_joints):
-                    joints = [float(message.position[index[name]]) for name in c.arm_joints]
-            elif topic == c.base_command_topic:
-                twist, twist_at = [message.linear.x, message.angular.z], now
-            elif topic == c.arm_command_topic:
-                named = dict(zip(message.joint_names, message.velocities, strict=False))
-                arm, arm_at = [float(named.get(name, 0.0)) for name in c.arm_joints], now
-            elif topic == c.body_pose_topic:
-                values = body_pose_values(message, c.body_pose_type)
-                if values is not None:
-                    pose = [float(v) for v in values]
+            if now >= next_step:
+                flush()
+                while now >= next_step:  # the state at each step: everything before it
+                    emit(next_step)
+                    next_step = start + steps * STEP_S
+            if topic == "/tf_static":  # latched, a few messages: every one counts
+                message = raw[4]()
+                message.deserialize(raw[1])
+                apply(topic, message, now)
+            else:
+                pending[(topic, header.get("callerid", ""))] = (now, raw)
         if start is not None:
+            flush()
             emit(next_step)  # the state at the last message
     return steps
 
