@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo test test-fast lint bench browser-deps clean help
+.PHONY: demo demo-secure test test-fast lint bench browser-deps ros-deps clean help
 
 help:
 	@echo "make demo   - set up .venv and run the server with a simulated Fetch and participant"
@@ -22,14 +22,22 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/handover-console demo
 
+# The demo on the secured link (mutual TLS, user/password, access control; docs/PROTOCOL.md).
+demo-secure: $(STAMP)
+	$(VENV)/bin/handover-console demo --secure
+
 browser-deps:
 	@bash scripts/install-chromium.sh
+
+# Debian's ROS 1 (roscore, rospy, rosbag) for the ROS backend and bag tests.
+ros-deps:
+	@bash scripts/install-ros.sh
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/ruff check .
 
-test: $(STAMP) browser-deps lint
+test: $(STAMP) browser-deps ros-deps lint
 	$(PY) -m pytest -q
 
 test-fast: $(STAMP)
