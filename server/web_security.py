@@ -62,7 +62,7 @@ def content_security_policy(host: str | None, scene_port: int | None) -> str:
     own_ws = f" ws://{host} wss://{host}" if host and _HOST.match(host) else ""
     frames = f"http://*:{scene_port} https://*:{scene_port}" if scene_port else "'none'"
     return (
-        "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; font-src 'self'; "
+        "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; font-src 'self'; "
         f"connect-src 'self'{own_ws}; frame-src {frames}; frame-ancestors 'none'; base-uri 'none'; "
         "form-action 'self'; object-src 'none'"
     )

@@ -74,9 +74,16 @@ class Pages:
         self.contexts.append(context)
         page = context.new_page()
         page.on("pageerror", lambda exc: self.errors.append(f"{url}: {exc}"))
+        # Chromium reports what the server's Content-Security-Policy blocked as console errors: a page
+        # that needs an inline script, a style attribute or an outside URL fails its test here.
+        page.on("console", lambda m: self._csp_violation(url, m.text))
         page.set_default_timeout(30_000)  # generous: CI machines are shared and busy
         page.goto(url)
         return page
+
+    def _csp_violation(self, url: str, text: str) -> None:
+        if "Content Security Policy" in text:
+            self.errors.append(f"{url}: {text}")
 
     def close(self) -> None:
         for context in self.contexts:
