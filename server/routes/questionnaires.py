@@ -31,7 +31,7 @@ from server.questionnaires import (
     default_instruments,
     store_answers,
 )  # fmt: skip
-from server.routes.sessions import CSV, _session_rights
+from server.routes.sessions import CSV
 from server.store import as_json
 
 router = APIRouter(tags=["questionnaires"])
@@ -57,6 +57,19 @@ def _view(runtime, q: OpenQuestionnaire | None, held: str | None = None) -> Ques
 def _held_robot(runtime, session_id: int) -> str | None:
     live = next((lv for lv in runtime.lives.values() if lv.session_id == session_id), None)
     return live.robot_id if live is not None else None
+
+
+async def _hold(live, client_id: str) -> None:
+    """Holding is stopping: like the e-stop it needs no lease, so the experimenter can open the questionnaire
+    from the tablet while the console keeps control. Auto mode is disarmed; an e-stopped or lost robot is
+    stopped already."""
+    live.disarm_now("questionnaire", client_id)
+    if live.estop.latched or not live.alive:
+        return
+    decision = live._decision(client_id, "hold")
+    decision.details["reason"] = "questionnaire"
+    await live._issue(Control.HOLD, None, decision)
+    live._publish_robot()
 
 
 def _answer_stage(session, asked: str | None) -> str:
@@ -105,13 +118,9 @@ async def open_questionnaire(
     current = _open_one(request)
     if current is not None and current.session_id != body.session_id:
         raise ActionError(409, f"a questionnaire is open for session {current.session_id}: close it first")
-    await _session_rights(runtime, body.session_id, principal.client_id)
     robot = _held_robot(runtime, body.session_id)
     if robot is not None:  # hold first: nothing moves beside a participant busy with the tablet
-        live = runtime.lives[robot]
-        live.disarm_now("questionnaire", principal.client_id)
-        if not live.estop.latched:  # an e-stopped robot is stopped already
-            await live.control(principal.client_id, Control.HOLD)
+        await _hold(runtime.lives[robot], principal.client_id)
     if session.current_stage is None or session.current_stage.name != StageName.QUESTIONNAIRE.value:
         time_s = runtime.session_time(body.session_id)
         await runtime.recorder.durable(

@@ -4,19 +4,11 @@ command the robot, and the answers land in the study record per stage."""
 
 from __future__ import annotations
 
-import re
-
 import pytest
 
 from tests.integration.bridge_rig import wait_until
 from tests.integration.server_rig import ServerProcess, SimBridge
-
-
-def participant_token(server: ServerProcess) -> str:
-    """The tablet's token, generated on the server's first start and printed in its login URL."""
-    line = wait_until(lambda: next((x for x in server.lines if "questionnaire.html?token=" in x), None), 10,
-                      "the participant's login URL")  # fmt: skip
-    return re.search(r"token=(\S+)", line)[1]
+from tests.integration.tablet import participant_token
 
 
 @pytest.fixture
