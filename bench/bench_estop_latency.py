@@ -13,7 +13,8 @@ and one reset ends the condition. Three conditions:
 - import: `handover-console import` of `--files` one-hour FACT files into the live database.
 
 Afterwards every e-stop's command row must be in the record. Figures: p50 / p99 /
-max of POST -> ack (ms), and how many e-stops were recorded.
+max of POST -> ack (ms), how many e-stops were recorded, and where the time went
+(p99 of: POST -> command stamped by the server, -> the robot had it, -> ack back).
 
     .venv/bin/python bench/bench_estop_latency.py [--trials 20] [--lock-s 30]
 """
@@ -39,6 +40,7 @@ from tests.integration.bridge_rig import wait_until  # noqa: E402
 from tests.integration.server_rig import ServerProcess, SimBridge, WsClient  # noqa: E402
 
 ROBOT = "bench1"
+POSTED: dict[str, float] = {}  # e-stop command id -> when its POST was sent (for the split below)
 
 
 def acked(command_id: str):
@@ -70,6 +72,25 @@ def approach(server: ServerProcess) -> None:
     )
 
 
+def split(name: str, ids: list[str], db: Path) -> None:
+    """Where the time went (p99, ms): POST -> command stamped by the server, stamped -> the robot had it
+    (its ack's `robot_time`), robot -> the server had the ack. One clock: everything runs on this machine."""
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute(
+            "SELECT c.id, c.issued_at, a.robot_time, a.received_at FROM commands c JOIN acks a ON a.command_id = c.id"
+            f" WHERE c.id IN ({','.join('?' * len(ids))})",
+            ids,
+        ).fetchall()
+    parts = np.array(
+        [(issued - POSTED[cid], robot - issued, back - robot) for cid, issued, robot, back in rows]
+    )
+    if len(parts):
+        p99 = np.percentile(parts * 1000, 99, axis=0)
+        print(
+            f"BENCH estop_split_{name}_p99 server {p99[0]:.1f} / to robot {p99[1]:.1f} / ack back {p99[2]:.1f} ms"
+        )
+
+
 def figures(name: str, times: list[float]) -> None:
     ms = np.array(times) * 1000
     print(f"BENCH estop_ack_{name}_trials {len(ms)}")
@@ -95,6 +116,7 @@ def estop_only(server: ServerProcess, ws: WsClient, timeout: float) -> tuple[flo
     command_id = answer.get("command_id")
     if command_id is None:
         raise RuntimeError(f"e-stop answered {answer}")
+    POSTED[command_id] = started
     return ws.wait(acked(command_id), timeout, "the e-stop's ack")["_received"] - started, command_id
 
 
@@ -136,6 +158,7 @@ def main() -> int:
         bridge = SimBridge(ROBOT, server.zenoh_endpoint, 3.0)
         ws = None
         all_ids: list[str] = []
+        groups: list[tuple[str, list[str]]] = []
         try:
             server.wait_robot(ROBOT)
             server.post("/api/sessions", {"participant_code": "B1", "condition": "teleop", "robot_id": ROBOT})
@@ -146,6 +169,7 @@ def main() -> int:
                 approach(server)
                 times, ids = zip(*[one_trial(server, ws, timeout) for _ in range(args.trials)])
                 all_ids += ids
+                groups.append(("idle", list(ids)))
                 figures("idle", list(times))
             if "lock" in only:
                 approach(server)
@@ -156,6 +180,7 @@ def main() -> int:
                 times, ids = run_while(server, ws, locker, timeout)
                 locker.join()
                 all_ids += ids
+                groups.append((f"write_lock_{args.lock_s:.0f}s", ids))
                 figures(f"write_lock_{args.lock_s:.0f}s", times)
             if "import" in only:
                 from tests.integration.bridge_rig import write_fact_file
@@ -170,6 +195,7 @@ def main() -> int:
                 times, ids = run_while(server, ws, importer, timeout)
                 importer.wait()
                 all_ids += ids
+                groups.append(("during_import", ids))
                 if times:
                     figures("during_import", times)
                 else:
@@ -178,10 +204,13 @@ def main() -> int:
             while True:
                 with sqlite3.connect(server.db) as conn:
                     found = {r[0] for r in conn.execute("SELECT id FROM commands WHERE name = 'ESTOP'")}
-                if set(all_ids) <= found or time.time() > deadline:
+                    acks = {r[0] for r in conn.execute("SELECT command_id FROM acks")}
+                if set(all_ids) <= found & acks or time.time() > deadline:
                     break
                 time.sleep(0.2)
             print(f"BENCH estop_recorded {len(set(all_ids) & found)} of {len(all_ids)}")
+            for name, ids in groups:
+                split(name, ids, server.db)
         finally:
             if ws is not None:
                 ws.close()
