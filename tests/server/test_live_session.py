@@ -346,3 +346,23 @@ def test_a_state_sent_before_the_reset_does_not_latch_again(rig):
         assert not rig.live.estop.latched
 
     asyncio.run(scenario())
+
+
+def test_a_reset_being_recorded_when_a_new_estop_goes_out_is_never_sent_after_it(rig):
+    """Order: a RESET published after a later ESTOP would clear it on the robot. It is withheld instead."""
+
+    async def scenario():
+        await rig.live.estop_now("tab1")
+        rig.link.ack()
+        reset = asyncio.create_task(rig.live.reset_estop("tab1"))
+        await asyncio.sleep(0)  # the reset's journal entry is being fsynced
+        await rig.live.estop_now("tab1")
+        with pytest.raises(ActionError) as withheld:
+            await reset
+        return withheld.value
+
+    withheld = asyncio.run(scenario())
+    assert withheld.status == 409 and "HOLD or e-stop was sent meanwhile" in withheld.detail
+    assert rig.link.names() == ["ESTOP", "ESTOP"] and rig.live.estop.latched
+    assert rows(rig, "SELECT name FROM commands ORDER BY issued_at") == [("ESTOP",), ("RESET",), ("ESTOP",)]
+    assert rows(rig, "SELECT count(*) FROM events WHERE kind = 'command_withheld'") == [(1,)]
