@@ -23,6 +23,7 @@ from policy.fact_schema import Otp  # noqa: E402
 from robot_bridge.client import RobotClient  # noqa: E402
 from robot_bridge.link import LinkConfig, open_session  # noqa: E402
 from robot_bridge.primitives import Control, Primitive  # noqa: E402
+from robot_bridge.protocol import EventKind  # noqa: E402
 
 
 def main() -> int:
@@ -44,12 +45,17 @@ def main() -> int:
     client.on_robot_liveliness(lambda alive: up.set() if alive else print("robot gone"))
     client.on_state(lambda state: latest.update(state=state))
     client.on_pose(lambda frame: latest.update(pose=frame))
-    client.on_event(
-        lambda event: print(
+    finished = threading.Event()  # the approach's DONE: wait on it, not on a guess of how long it takes
+
+    def on_event(event) -> None:
+        print(
             f"event  {event.kind.value:9} {event.primitive and event.primitive.value}"
             f" progress {event.progress:.2f} {event.hold_reason.value if event.hold_reason else ''}"
         )
-    )
+        if event.kind is EventKind.DONE:
+            finished.set()
+
+    client.on_event(on_event)
     if not up.wait(10):
         print(f"no robot {args.robot!r} at {args.connect} (wrong endpoint, or credentials refused?)")
         return 1
@@ -76,13 +82,17 @@ def main() -> int:
     for action, otp, wait_s in (
         (Primitive.APPROACH, Otp.MIDDLE, 2.0),
         (Control.HOLD, None, 1.0),
-        (Control.RESUME, None, 4.5),
+        (Control.RESUME, None, None),  # None: until the approach is done (at most 30 s)
     ):
         ack = client.send_and_wait(action, otp=otp)
         print(
             f"ack    {action.value:9} accepted={ack.accepted if ack else None} {ack.detail if ack else 'no ack'}"
         )
-        time.sleep(wait_s)
+        if wait_s is None:
+            if not finished.wait(30):
+                print("the approach did not finish within 30 s")
+        else:
+            time.sleep(wait_s)
         show(action.value)
     client.close()
     session.close()
