@@ -72,6 +72,13 @@ class SessionRecord:
     decisions: list[DecisionRecord] = field(default_factory=list)
     answers: list[AnswerRecord] = field(default_factory=list)
 
+    def episode_of(self, time_s: float, primitive: str | None) -> int | None:
+        """The episode an action belongs to. An APPROACH starts the next episode (which the record opens
+        when the robot sets off, just after the decision), anything else the episode running then."""
+        if primitive == "APPROACH":
+            return next((e.number for e in self.episodes if e.start_time_s >= time_s - 1e-9), None)
+        return self.episode_at(time_s)
+
     def episode_at(self, time_s: float) -> int | None:
         """The episode running at a session time (the last one started at or before it)."""
         current = None

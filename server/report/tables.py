@@ -8,7 +8,8 @@ Definitions (docs/REPORT.md):
   operator decisions on a proposal with an OTP where the operator kept the policy's OTP.
 - timing error: for each primitive the operator started (approve, OTP change, manual), the first proposal
   of that primitive in the same episode since its previous start, minus the operator's time (negative =
-  the policy was earlier); none = missed.
+  the policy was earlier); none = missed. An APPROACH (proposed or started) belongs to the episode it
+  starts, the next one to begin.
 - workload: proposals, approvals, rejections, vetoes, OTP corrections, manual primitives, expired
   proposals, reaction times (proposal shown -> operator acted).
 """
@@ -113,7 +114,7 @@ def otp_by_fifth(sessions: Sequence[SessionRecord]) -> tuple[list[int], list[int
                 continue
             if d.executed_otp is None:
                 continue
-            episode = s.episode_at(d.time_s)
+            episode = s.episode_of(d.time_s, d.executed_primitive or d.proposed_primitive)
             if episode is None:
                 continue
             f = fifth_of(ranks[episode], len(s.episodes))
@@ -151,13 +152,11 @@ def timing_errors(session: SessionRecord) -> list[TimingError]:
     for d in session.decisions:
         if d.action not in OPERATOR_STARTS or d.actor == "policy" or not d.executed_primitive:
             continue
-        episode, primitive = session.episode_at(d.time_s), d.executed_primitive
-        start = since.get((episode, primitive))
-        if start is None:
-            start = next((e.start_time_s for e in session.episodes if e.number == episode), -np.inf)
+        episode, primitive = session.episode_of(d.time_s, d.executed_primitive), d.executed_primitive
+        start = since.get((episode, primitive), -np.inf)  # the episode itself bounds the first one
         candidates = [
             p.time_s for p in session.proposals
-            if p.primitive == primitive and p.time_s >= start - 1e-9 and session.episode_at(p.time_s) == episode
+            if p.primitive == primitive and p.time_s >= start - 1e-9 and session.episode_of(p.time_s, primitive) == episode
         ]  # fmt: skip
         out.append(TimingError(session.id, episode, primitive, d.time_s,
                                (min(candidates) - d.time_s) if candidates else None))  # fmt: skip

@@ -8,10 +8,13 @@ from __future__ import annotations
 import pytest
 
 from server.report.record import load_record
-from server.report.tables import study_table, workload_table
+from server.report.tables import otp_fifths_table, study_table, workload_table
 from server.store import open_existing_store
 from tests.browser.lab import TOKENS, observer_url, query, start_robot, start_server, wait_robot_state
+from tests.integration.bridge_rig import wait_until
 from tests.integration.tablet import participant_token
+
+pytestmark = pytest.mark.slow  # a simulated session: about two minutes in all
 
 ROBOT = "b-report"
 SIZES = {"1366x768": {"width": 1366, "height": 768}, "1920x1080": {"width": 1920, "height": 1080}}
@@ -49,6 +52,19 @@ def _run(server, primitive: str, otp: str | None = None, until=lambda s: True, w
     _until(server, lambda s: s["primitive"] is None and until(s), 60, what or f"{primitive} done")
 
 
+def _approve(server, primitive: str, otp: str | None, until=lambda s: True) -> None:
+    """Approve the policy's proposal of `primitive` (assist mode), changing its OTP to `otp` if given."""
+
+    def pending():
+        p = server.robot(ROBOT).get("proposal")
+        return p if p and p["status"] == "pending" and p["primitive"] == primitive else None
+
+    proposal = wait_until(pending, 30, f"a {primitive} proposal")
+    _ok(server.post(f"/api/proposals/{proposal['id']}/approve", {"otp": otp} if otp else {}))
+    _until(server, lambda s: s["primitive"] == primitive, 20, f"{primitive} running")
+    _until(server, lambda s: s["primitive"] is None and until(s), 60, f"{primitive} done")
+
+
 def _back_at_storage(server) -> None:
     """RETRACT, then the storage exchange (the sim's experimenter usually starts it; if not, the operator does)."""
     _run(server, "RETRACT", None)
@@ -76,7 +92,12 @@ def session(server):
     _ok(server.put(f"/api/robots/{ROBOT}/mode", {"mode": "teleop"}))
     _ok(server.post(f"/api/sessions/{sid}/stage", {"name": "Assembly"}))
     _cycle(server, "LEFT")
-    _cycle(server, "RIGHT")
+    # assist mode: the policy proposes (the constant policy: MIDDLE), the operator approves and corrects
+    _ok(server.put(f"/api/robots/{ROBOT}/mode", {"mode": "assist"}))
+    _approve(server, "APPROACH", None, lambda s: s["status"] == "TO PARTICIPANT")
+    _approve(server, "REACH", "RIGHT")
+    _ok(server.put(f"/api/robots/{ROBOT}/mode", {"mode": "teleop"}))
+    _back_at_storage(server)
     return sid
 
 
@@ -206,5 +227,10 @@ def test_report_page_shows_the_reports_numbers(pages, server, session, size, scr
     heads = page.eval_on_selector_all(
         "#table-workload_by_session thead th", "hs => hs.map(h => h.textContent)"
     )
-    assert dict(zip(heads, manual))["manual"] == str(work["manual"]) and work["manual"] >= 9
+    assert dict(zip(heads, manual))["manual"] == str(work["manual"]) and work["manual"] >= 7
+    fifths = otp_fifths_table(record).rows[0]
+    assert fifths["decisions"] == 2  # the approved APPROACH kept MIDDLE, the REACH was changed to RIGHT
+    shown = dict(zip(page.eval_on_selector_all("#table-otp_by_fifth thead th", "hs => hs.map(h => h.textContent)"),
+                     page.eval_on_selector_all("#table-otp_by_fifth tbody tr:first-child td", "ds => ds.map(d => d.textContent)")))  # fmt: skip
+    assert shown["decisions"] == "2"
     page.screenshot(path=str(screenshot_dir / f"report{SHOT_SIZES[size]}.png"), full_page=False)

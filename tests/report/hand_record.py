@@ -20,14 +20,14 @@ ANNOTATIONS = [(1, 0, 1, "GOOD", []), (1, 1, 1, "BAD", ["timing_early"]), (1, 2,
                (2, 0, 1, "BAD", ["no_reaction"]), (2, 1, 1, "GOOD", [])]  # fmt: skip
 # (id, time, primitive, otp, status)
 PROPOSALS = [("p1", 10, "REACH", "LEFT", "approved"), ("p2", 110, "REACH", "MIDDLE", "rejected"),
-             ("p3", 190, "REACH", "LEFT", "approved"), ("p4", 310, "APPROACH", "RIGHT", "expired"),
+             ("p3", 190, "REACH", "LEFT", "approved"), ("p4", 298, "APPROACH", "RIGHT", "expired"),
              ("p5", 400, "REACH", "RIGHT", "approved")]  # fmt: skip
 # (session, time, actor, action, proposal, proposed primitive, proposed otp, executed primitive, executed otp, reaction)
 DECISIONS = [(1, 12, "op", "approve", "p1", "REACH", "LEFT", "REACH", "LEFT", 2.0),
              (1, 113, "op", "reject", "p2", "REACH", "MIDDLE", None, None, 3.0),
              (1, 120, "op", "manual", None, None, None, "REACH", "MIDDLE", None),
              (1, 191, "op", "approve", "p3", "REACH", "LEFT", "REACH", "LEFT", 1.0),
-             (1, 320, "op", "manual", None, None, None, "APPROACH", "RIGHT", None),
+             (1, 299.5, "op", "manual", None, None, None, "APPROACH", "RIGHT", None),
              (1, 404, "op", "change_otp", "p5", "REACH", "RIGHT", "REACH", "LEFT", 4.0),
              (2, 20, "op", "manual", None, None, None, "REACH", "MIDDLE", None)]  # fmt: skip
 
