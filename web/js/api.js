@@ -83,6 +83,9 @@ export async function api(method, path, body = undefined) {
 // The live connection: reconnects with backoff, pings once a second for the round trip
 // and the server clock offset, and hands every message to `onMessage`. The server sends a
 // fresh `snapshot` after every (re)connect, so the page state recovers by itself.
+const SILENT_MS = 2500;
+const MAX_BACKOFF_MS = 1000; // a study cannot wait: recover within a second of the network coming back
+
 export class LiveSocket {
   constructor({ onMessage, onStatus }) {
     this.onMessage = onMessage;
@@ -96,6 +99,9 @@ export class LiveSocket {
     this.closedByUser = false;
     this.reconnects = 0;
     this._pingTimer = null;
+    this.lastReceivedAt = 0;
+    // Back online: try now rather than after the back-off.
+    window.addEventListener("online", () => { if (!this.connected && !this.closedByUser) this._reconnectNow(); });
   }
 
   url() {
@@ -113,14 +119,23 @@ export class LiveSocket {
     this.ws = ws;
     this.onStatus({ state: "connecting" });
     ws.onopen = () => {
+      if (this.ws !== ws) return ws.close(1000, "replaced"); // a newer attempt took over
       this.connected = true;
       this.backoff = 250;
       this.onStatus({ state: "open" });
+      this.lastReceivedAt = Date.now();
       this._ping();
       clearInterval(this._pingTimer);
-      this._pingTimer = setInterval(() => this._ping(), 1000);
+      this._pingTimer = setInterval(() => {
+        // Pings are answered every second: silence past SILENT_MS is a dead network the socket has not
+        // noticed yet; drop it, so the reconnect (and its snapshot) comes as soon as the network does.
+        if (Date.now() - this.lastReceivedAt > SILENT_MS) this._abandon(ws);
+        else this._ping();
+      }, 1000);
     };
     ws.onmessage = (event) => {
+      if (this.ws !== ws) return;
+      this.lastReceivedAt = Date.now();
       let message;
       try {
         message = JSON.parse(event.data);
@@ -139,9 +154,28 @@ export class LiveSocket {
       this.onStatus({ state: fatal ? "refused" : "closed", code: event.code, reason: event.reason });
       if (this.closedByUser || fatal) return;
       this.reconnects += 1;
-      setTimeout(() => this.connect(), this.backoff);
-      this.backoff = Math.min(this.backoff * 2, 4000);
+      this._retry = setTimeout(() => this.connect(), this.backoff);
+      this.backoff = Math.min(this.backoff * 2, MAX_BACKOFF_MS);
     };
+  }
+
+  // Give up on a silent socket at once (a close handshake cannot finish on a dead network) and retry.
+  _abandon(ws) {
+    clearInterval(this._pingTimer);
+    ws.onclose = null;
+    ws.onmessage = null;
+    ws.close(4000, "silent");
+    this.ws = null;
+    this.connected = false;
+    this.onStatus({ state: "closed", code: 4000, reason: "no data from the server" });
+    this.reconnects += 1;
+    this._retry = setTimeout(() => this.connect(), this.backoff);
+    this.backoff = Math.min(this.backoff * 2, MAX_BACKOFF_MS);
+  }
+
+  _reconnectNow() {
+    clearTimeout(this._retry);
+    this.connect();
   }
 
   send(message) {

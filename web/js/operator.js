@@ -1,13 +1,14 @@
 // The operator console: wires the live state to the panels, the buttons and the keys.
 
 import { LiveSocket, readToken } from "./api.js";
-import { $, h, setText } from "./dom.js";
+import { $, h, LABELS, setText } from "./dom.js";
 import { createActions } from "./operator/actions.js";
 import { renderEpisodes, renderSession, wireSession } from "./operator/episodes.js";
 import { wireKeys } from "./operator/keys.js";
 import { renderModel, wireModel } from "./operator/model.js";
 import {
-  holdsLease, renderClassifiers, renderCountdown, renderEstop, renderHeader, renderProposal, renderRunning, renderTimeline,
+  dataAgeS, holdsLease, isStale, personOf, renderClassifiers, renderCountdown, renderEstop, renderHeader, renderProposal,
+  renderRefusal, renderRunning, renderStale, renderTimeline,
 } from "./operator/panels.js";
 import { applyMessage, createState, pendingProposal } from "./state.js";
 import { renderPerson } from "./person.js";
@@ -27,6 +28,9 @@ const ctx = {
   estopRequested: false, // pressed, not yet latched on the server
   estopFailed: null, // why the last press did not reach the server
   annotationRevisions: new Map(),
+  approvedOtp: new Map(), // proposal id -> the OTP this page approved it with
+  refusal: null, // {text, at}: the newest refusal, shown near the controls until dismissed or superseded
+  leaseHolder: undefined, // the lease holder last seen, to say when another operator takes control
   // Live proposals -> on screen, for bench/bench_dom_latency.py and the browser tests.
   proposalsShown: [],
 };
@@ -54,7 +58,34 @@ function notify(text, kind = "info") {
   toastTimer = setTimeout(() => { toast.hidden = true; }, kind === "error" ? 6000 : 2500);
 }
 
-const actions = createActions(ctx, notify);
+// A refusal stays on screen near the controls (not only a toast) until dismissed or the next accepted action.
+// `refuse(null, before)` clears only a refusal older than `before` (s): the robot's refusal of the very
+// command whose REST call just succeeded stays.
+function refuse(text, before = Infinity) {
+  if (!text && (!ctx.refusal || ctx.refusal.at >= before)) return;
+  ctx.refusal = text ? { text, at: nowS() } : null;
+  renderRefusal(ctx);
+}
+
+const actions = createActions(ctx, notify, refuse);
+
+// The robot's own refusal of a command (the command view's ack_reason and ack_detail, docs/API.md).
+function robotRefusal(command) {
+  const name = LABELS.primitive[command.name] || command.name;
+  const detail = [command.ack_reason, command.ack_detail].filter(Boolean).join(": ");
+  refuse(`The robot refused ${name}${command.otp ? " → " + command.otp : ""}: ${detail || "no reason given"}`);
+}
+
+// Losing the lease to another console is said where the operator looks, not only in the header pill.
+function noticeLease() {
+  const robot = ctx.state.robots.get(ctx.robotId);
+  const holder = robot && robot.lease ? robot.lease.holder : null;
+  const before = ctx.leaseHolder;
+  ctx.leaseHolder = holder;
+  if (before === ctx.state.clientId && holder && holder !== ctx.state.clientId) {
+    refuse(`${personOf(robot, holder)} took control: you are watching (Take over to get it back)`);
+  }
+}
 
 function chooseRobot() {
   const ids = [...ctx.state.robots.keys()].sort();
@@ -76,6 +107,8 @@ function renderAll() {
   renderEpisodes(ctx);
   renderSession(ctx);
   renderModel(ctx);
+  renderStale(ctx);
+  renderRefusal(ctx);
   const scene = $("#scene");
   const src = sceneSrc(ctx.state.config);
   if (src && scene.dataset.src !== src) {
@@ -101,7 +134,11 @@ function onMessage(message) {
     if (ctx.state.role !== "operator") notify(`signed in as ${ctx.state.role}: watching only`, "info");
     maybeTakeFreeLease();
   }
-  if (kind === "snapshot" || kind === "robot") ctx.onRobotChanged();
+  if (kind === "snapshot" || kind === "robot") {
+    ctx.onRobotChanged();
+    noticeLease();
+  }
+  if (kind === "command" && message.command.acked === false && message.command.robot_id === ctx.robotId) robotRefusal(message.command);
   if (URGENT.has(kind)) {
     const robot = ctx.state.robots.get(ctx.robotId);
     if (robot && robot.estop && robot.estop.latched) {
@@ -126,6 +163,14 @@ function currentProposal() {
   return pendingProposal(ctx.state, ctx.robotId);
 }
 
+// Commands that act on where the robot and participant are now wait for fresh data (keys included).
+function notStale(what) {
+  if (!isStale(ctx)) return true;
+  const age = dataAgeS(ctx);
+  refuse(`${what} not sent: the page is not live (${Number.isFinite(age) ? "data " + age.toFixed(1) + " s old" : "no data"})`);
+  return false;
+}
+
 const handlers = {
   async estop() {
     if (!ctx.robotId) return;
@@ -137,12 +182,13 @@ const handlers = {
       ctx.estopRequested = false;
       ctx.estopFailed = failure;
       notify(`E-STOP NOT SENT: ${failure}`, "error");
+      refuse(`E-STOP NOT SENT: ${failure}`);
     }
     renderEstop(ctx);
   },
   approve() {
     const proposal = currentProposal();
-    if (proposal) actions.approve(proposal, ctx.selectedOtp);
+    if (proposal && notStale("Approve")) actions.approve(proposal, ctx.selectedOtp);
   },
   reject() {
     const proposal = currentProposal();
@@ -164,12 +210,15 @@ const handlers = {
     if (holdsLease(ctx, ctx.state.robots.get(ctx.robotId))) actions.veto();
   },
   manual(primitive) {
-    if (holdsLease(ctx, ctx.state.robots.get(ctx.robotId))) actions.manual(primitive, ctx.manualOtp);
+    if (holdsLease(ctx, ctx.state.robots.get(ctx.robotId)) && notStale(`Manual ${LABELS.primitive[primitive]}`)) {
+      actions.manual(primitive, ctx.manualOtp);
+    }
   },
 };
 
 function wireButtons() {
   $("#estop").addEventListener("click", handlers.estop);
+  $("#refusal-dismiss").addEventListener("click", () => refuse(null));
   $("#approve").addEventListener("click", handlers.approve);
   $("#reject").addEventListener("click", handlers.reject);
   for (const b of document.querySelectorAll("#otp-choice button")) b.addEventListener("click", () => handlers.chooseOtp(b.dataset.otp));
@@ -250,11 +299,20 @@ function start() {
   renderPerson($("#person"), () => ctx.socket.drop()); // a new name: reconnect so the WebSocket carries it
   ctx.socket.connect();
   // Ages and countdowns move even when no message arrives.
+  // The page going stale (or live again) redraws the panels whose buttons depend on fresh data.
+  let wasStale = null;
   setInterval(() => {
     renderHeader(ctx);
+    renderStale(ctx);
     renderCountdown(ctx, currentProposal());
     renderSession(ctx);
-  }, 250);
+    const stale = isStale(ctx);
+    if (stale !== wasStale) {
+      wasStale = stale;
+      renderProposal(ctx);
+      renderRunning(ctx);
+    }
+  }, 100);
   window.__console = ctx; // for the browser tests and benchmarks
 }
 

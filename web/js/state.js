@@ -23,6 +23,8 @@ export function createState() {
     proposals: new Map(), // proposal id -> ProposalView (newest status)
     phases: new Map(), // robot_id -> {episode, items: [{t, status}]}
     decisions: [],
+    decisionOf: new Map(), // proposal id -> the decision that resolved it (approve, change_otp, auto_execute, ...)
+    refusals: new Map(), // robot_id -> {command, at}: the robot's newest refusal of a command
     commands: [],
     lastSeq: 0,
     seqGaps: 0,
@@ -156,15 +158,22 @@ export function applyMessage(state, msg) {
       }
       break;
     }
-    case "decision":
-      remember(state.decisions, msg.decision);
+    case "decision": {
+      const d = msg.decision;
+      remember(state.decisions, d);
+      if (d.proposal_id) {
+        state.decisionOf.set(d.proposal_id, d);
+        if (state.decisionOf.size > MAX_LIST) state.decisionOf.delete(state.decisionOf.keys().next().value);
+      }
       break;
+    }
     case "command": {
       const i = state.commands.findIndex((c) => c.command_id === msg.command.command_id);
       if (i >= 0) state.commands[i] = msg.command;
       else remember(state.commands, msg.command);
       const robot = state.robots.get(msg.command.robot_id);
       if (robot) robot.last_command = msg.command;
+      if (msg.command.acked === false) state.refusals.set(msg.command.robot_id, { command: msg.command, at: msg.server_time });
       break;
     }
     case "episode":
@@ -188,6 +197,43 @@ export function pendingProposal(state, robotId) {
   const robot = state.robots.get(robotId);
   const proposal = robot && robot.proposal;
   return proposal && proposal.status === "pending" ? proposal : null;
+}
+
+// One OTP and one confidence, defined once (docs/UI.md "One OTP, one confidence") and shown the same by
+// the proposal card, the Policy panel's OTP row and estimate line:
+// - while a proposal with an OTP is pending: the proposal's OTP, with the OTP classifier's probability of it
+//   in the frame that triggered the proposal;
+// - else the OTP classifier's decision (the majority over its vote window, the smoothed estimate the policy
+//   acts on and the 3D view labels), with its newest probability;
+// - else the OTP the robot reports.
+export function otpView(state, robotId) {
+  const entry = state.predictions.get(robotId);
+  const c = entry && entry.classifiers.otp;
+  const classes = c ? c.classes : ["LEFT", "MIDDLE", "RIGHT"];
+  const proposal = pendingProposal(state, robotId);
+  if (proposal && proposal.otp) {
+    const probs = proposal.probabilities && proposal.probabilities.otp;
+    const i = classes.indexOf(proposal.otp);
+    return { otp: proposal.otp, p: probs && i >= 0 ? probs[i] : null, source: "proposal" };
+  }
+  if (c && c.decision) return { otp: c.decision, p: c.probabilities[classes.indexOf(c.decision)], source: "policy" };
+  const robot = state.robots.get(robotId);
+  if (robot && robot.state && robot.state.otp) return { otp: robot.state.otp, p: null, source: "robot" };
+  return null;
+}
+
+// How a resolved proposal ended, as the card shows it: what the robot was told to do, not what was proposed.
+// `approvedOtp`: the OTP this page approved it with, until the decision message arrives.
+export function proposalOutcome(state, proposal, approvedOtp = null) {
+  if (!proposal || proposal.status === "pending") return null;
+  const d = state.decisionOf.get(proposal.id);
+  const auto = (d && d.action === "auto_execute") || (!d && proposal.mode === "auto" && proposal.status === "approved");
+  if (auto) return { status: "auto-executed", otp: (d && d.executed_otp) || proposal.otp };
+  if (proposal.status === "approved") {
+    const otp = d ? d.executed_otp : approvedOtp || proposal.otp;
+    return { status: otp && otp !== proposal.otp ? `approved as ${otp}` : "approved", otp };
+  }
+  return { status: proposal.status, otp: proposal.otp };
 }
 
 export function sessionOfRobot(state, robotId) {

@@ -1,19 +1,29 @@
-// Every operator action, as the REST call docs/API.md gives for it. Results and refusals
-// are reported through `notify(text, kind)`; the new state arrives on the WebSocket.
+// Every operator action, as the REST call docs/API.md gives for it. Results are reported through
+// `notify(text, kind)` (a toast), refusals through `refuse(text)` (the persistent notice near the controls);
+// the new state arrives on the WebSocket.
 
 import { api } from "../api.js";
 import { LABELS } from "../dom.js";
 
-export function createActions(ctx, notify) {
+// The server's words for "nothing to veto" said plainly.
+function refusalText(what, detail) {
+  if (/nothing to veto/.test(detail)) return "Nothing to veto: no proposal is open and nothing is moving";
+  return `${what} refused by the server: ${detail}`;
+}
+
+export function createActions(ctx, notify, refuse) {
   const robotPath = () => `/api/robots/${encodeURIComponent(ctx.robotId)}`;
 
-  async function run(label, call, { quiet = false } = {}) {
+  // `what`: the action as a noun for a refusal ("Veto", "Manual Storage exchange").
+  async function run(label, call, { what = label } = {}) {
+    const sentAt = Date.now() / 1000;
     try {
       const result = await call();
-      if (!quiet) notify(label, "info");
+      notify(label, "info");
+      refuse(null, sentAt); // accepted: a refusal from before it no longer describes the situation
       return result;
     } catch (err) {
-      notify(`${label} refused: ${err.detail || err.message}`, "error");
+      refuse(refusalText(what, err.detail || err.message));
       return null;
     }
   }
@@ -22,21 +32,24 @@ export function createActions(ctx, notify) {
     approve(proposal, otp) {
       const body = otp && otp !== proposal.otp ? { otp } : {};
       const what = `${LABELS.primitive[proposal.primitive] || proposal.primitive}${otp || proposal.otp ? " → " + (otp || proposal.otp) : ""}`;
-      return run(`Approved ${what}`, () => api("POST", `/api/proposals/${encodeURIComponent(proposal.id)}/approve`, body));
+      ctx.approvedOtp.set(proposal.id, otp || proposal.otp);
+      return run(`Approved ${what}`, () => api("POST", `/api/proposals/${encodeURIComponent(proposal.id)}/approve`, body), { what: `Approve ${what}` });
     },
     reject(proposal) {
-      return run("Rejected (not now)", () => api("POST", `/api/proposals/${encodeURIComponent(proposal.id)}/reject`));
+      return run("Rejected (not now)", () => api("POST", `/api/proposals/${encodeURIComponent(proposal.id)}/reject`), { what: "Reject" });
     },
     veto() {
-      return run("Vetoed", () => api("POST", `${robotPath()}/veto`));
+      return run("Vetoed", () => api("POST", `${robotPath()}/veto`), { what: "Veto" });
     },
     control(control) {
-      return run(control.charAt(0) + control.slice(1).toLowerCase(), () => api("POST", `${robotPath()}/control`, { control }));
+      const name = control.charAt(0) + control.slice(1).toLowerCase();
+      return run(name, () => api("POST", `${robotPath()}/control`, { control }), { what: name });
     },
     manual(primitive, otp) {
       const needsOtp = primitive === "APPROACH" || primitive === "REACH";
       const body = needsOtp ? { primitive, otp } : { primitive };
-      return run(`Manual ${LABELS.primitive[primitive]}${needsOtp ? " → " + otp : ""}`, () => api("POST", `${robotPath()}/primitive`, body));
+      const what = `Manual ${LABELS.primitive[primitive]}${needsOtp ? " → " + otp : ""}`;
+      return run(what, () => api("POST", `${robotPath()}/primitive`, body), { what });
     },
     async estop() {
       // No lease needed and no confirmation: it must work from any operator tab at once.

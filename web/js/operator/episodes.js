@@ -76,6 +76,8 @@ export function renderSession(ctx) {
   nextButton.disabled = !operator || !next;
 }
 
+const CONFIRM_S = 10;
+
 // Session form and stage buttons; "End session" asks once more on the button itself.
 export function wireSession(ctx, actions) {
   $("#session-form").addEventListener("submit", (event) => {
@@ -96,18 +98,32 @@ export function wireSession(ctx, actions) {
     if (session && next) actions.setStage(session.id, next);
   });
   const end = $("#session-end");
+  // The confirmation stays armed for CONFIRM_S (with a countdown on the button), then reverts.
   let armedUntil = 0;
+  let timer = null;
+  const disarm = () => {
+    armedUntil = 0;
+    clearInterval(timer);
+    end.classList.remove("armed");
+    end.textContent = "End session…";
+  };
   end.addEventListener("click", () => {
     const session = sessionOfRobot(ctx.state, ctx.robotId);
     if (!session) return;
     if (Date.now() < armedUntil) {
-      armedUntil = 0;
-      end.textContent = "End session…";
+      disarm();
       actions.endSession(session.id);
       return;
     }
-    armedUntil = Date.now() + 4000;
-    end.textContent = "Click again to end";
-    setTimeout(() => { if (Date.now() >= armedUntil) end.textContent = "End session…"; }, 4100);
+    armedUntil = Date.now() + CONFIRM_S * 1000;
+    end.classList.add("armed");
+    const tick = () => {
+      const left = Math.ceil((armedUntil - Date.now()) / 1000);
+      if (left <= 0) disarm();
+      else end.textContent = `Click again to end (${left} s)`;
+    };
+    tick();
+    clearInterval(timer);
+    timer = setInterval(tick, 250);
   });
 }

@@ -2,7 +2,7 @@
 // one panel and writes only what changed, so calling them at the data rate is cheap.
 
 import { $, clock, h, LABELS, pct, replaceChildren, setClass, setText, wallTime } from "../dom.js";
-import { pendingProposal, sessionOfRobot } from "../state.js";
+import { otpView, pendingProposal, proposalOutcome, sessionOfRobot } from "../state.js";
 
 const OTPS = ["LEFT", "MIDDLE", "RIGHT"];
 const CLASSIFIERS = [
@@ -17,6 +17,41 @@ export const PHASES = [
 ];
 const phaseClass = (status) => "phase-" + (status ? status.replaceAll(" ", "_") : "NONE");
 const STALE_PREDICTION_S = 2.0;
+export const STALE_DATA_S = 1.0; // past this data age the page is not live: approve and manual commands are off
+
+// How old the page's picture of the robot is (s): the newest robot state's age on the server clock, or the
+// time since any message arrived (a dead network keeps a WebSocket "open" with nothing coming), whichever is
+// older; Infinity without a connection or a robot state.
+export function dataAgeS(ctx) {
+  const robot = ctx.state.robots.get(ctx.robotId);
+  if (ctx.wsStatus !== "open" || !robot || !robot.state) return Infinity;
+  const stateAge = ctx.socket.serverNow() - robot.state.received_at;
+  const quiet = (Date.now() - ctx.state.lastMessageAt) / 1000;
+  return Math.max(0, stateAge, quiet);
+}
+
+export const isStale = (ctx) => dataAgeS(ctx) > STALE_DATA_S;
+
+// "NOT LIVE" loudly, in the strip under the header (its place is kept, so nothing shifts).
+export function renderStale(ctx) {
+  const age = dataAgeS(ctx);
+  const stale = age > STALE_DATA_S;
+  const el = $("#stale");
+  el.hidden = !stale;
+  setClass(document.body, "stale", stale);
+  if (!stale) return;
+  const why = ctx.wsStatus !== "open" ? `connection ${ctx.wsStatus}` : Number.isFinite(age) ? `data ${age.toFixed(1)} s old` : "no robot data";
+  setText(el, `NOT LIVE · ${why} · approve and manual commands are off until data flows again`);
+}
+
+// The newest refusal (server, robot or e-stop) near the controls, until dismissed or the next accepted action.
+export function renderRefusal(ctx) {
+  const r = ctx.refusal;
+  const el = $("#refusal");
+  setClass(el, "empty", !r); // its place is kept: nothing below moves when one appears
+  if (!r) return setText($("#refusal-text"), "");
+  setText($("#refusal-text"), `${wallTime(r.at)} · ${r.text}`);
+}
 
 // A client id as the person behind it (the name given at login), else the id itself.
 export function personOf(robot, clientId) {
@@ -50,12 +85,14 @@ export function renderHeader(ctx) {
   recording.hidden = behind < 1;
   setText(recording, `recording behind by ${Math.round(behind)} s`);
   const alive = $("#h-robot");
-  setText(alive, robot ? (robot.alive ? "robot alive" : "robot LOST") : "no robot");
-  alive.className = "pill " + (robot && robot.alive ? "ok" : "bad");
+  // "alive" only while data is fresh: an old liveliness token says nothing about the robot now.
+  const stale = isStale(ctx);
+  setText(alive, robot ? (!robot.alive ? "robot LOST" : stale ? "robot ?" : "robot alive") : "no robot");
+  alive.className = "pill " + (robot && robot.alive && !stale ? "ok" : "bad");
   const age = $("#h-age");
   const st = robot && robot.state;
   if (st) {
-    const ms = Math.max(0, (socket.serverNow() - st.received_at) * 1000);
+    const ms = Math.max(0, dataAgeS(ctx) * 1000);
     setText(age, `age ${ms < 10000 ? Math.round(ms) + " ms" : "> 10 s"}`);
     age.className = "pill " + (ms < 300 ? "ok" : ms < 1000 ? "warn" : "bad");
   } else {
@@ -66,8 +103,8 @@ export function renderHeader(ctx) {
   setText(rtt, socket.rttMs === null ? "rtt –" : `rtt ${Math.round(socket.rttMs)} ms`);
   rtt.className = "pill " + (socket.rttMs === null ? "" : socket.rttMs < 100 ? "ok" : socket.rttMs < 500 ? "warn" : "bad");
   const ws = $("#h-ws");
-  setText(ws, ctx.wsStatus === "open" ? "live" : ctx.wsStatus);
-  ws.className = "pill " + (ctx.wsStatus === "open" ? "ok" : "bad");
+  setText(ws, ctx.wsStatus !== "open" ? ctx.wsStatus : stale ? "NOT LIVE" : "live");
+  ws.className = "pill " + (ctx.wsStatus === "open" && !stale ? "ok" : "bad");
 
   const holder = robot && robot.lease ? robot.lease.holder : null;
   const mine = holdsLease(ctx, robot);
@@ -123,14 +160,21 @@ export function renderProposal(ctx) {
   const idleText = teleop ? "Teleop: you command (manual buttons)" : "no proposal";
   setText($("#proposal-primitive"), proposal ? LABELS.primitive[proposal.primitive] || proposal.primitive : idleText);
   setText($("#proposal-point"), proposal ? LABELS.decisionPoint[proposal.decision_point] || proposal.decision_point : "");
-  setText($("#proposal-otp"), proposal && proposal.otp ? proposal.otp : "–");
+  // After the decision the card shows what the robot was told (docs/UI.md "One OTP, one confidence").
+  const outcome = proposalOutcome(ctx.state, proposal, proposal && ctx.approvedOtp.get(proposal.id));
+  const otp = pending ? otpView(ctx.state, ctx.robotId) : null;
+  const shownOtp = pending ? (otp && otp.source === "proposal" ? otp.otp : null) : outcome && outcome.otp;
+  setText($("#proposal-otp"), shownOtp || "–");
   setText($("#proposal-confidence"), proposal ? pct(proposal.confidence) : "–");
-  setText($("#proposal-status"), proposal ? (pending ? (pending.mode === "auto" ? "auto: executes unless vetoed" : "waiting for you") : proposal.status) : "–");
+  const timing = proposal ? CLASSIFIERS.find(([name]) => proposal.probabilities && name in proposal.probabilities && name !== "otp") : null;
+  $("#proposal-confidence").title = timing ? `${timing[1]} "go" probability in the frame that made the proposal` : "";
+  setText($("#proposal-status"), proposal ? (pending ? (pending.mode === "auto" ? "auto: executes unless vetoed" : "waiting for you") : outcome.status) : "–");
   card.dataset.proposalId = proposal ? proposal.id : "";
   card.dataset.status = proposal ? proposal.status : "";
+  card.dataset.outcome = outcome ? outcome.status : "";
   renderCountdown(ctx, pending);
 
-  const canAct = Boolean(pending) && holdsLease(ctx, robot) && !(robot.estop && robot.estop.latched);
+  const canAct = Boolean(pending) && holdsLease(ctx, robot) && !(robot.estop && robot.estop.latched) && !isStale(ctx);
   const otpMatters = Boolean(pending && pending.otp);
   for (const button of document.querySelectorAll("#otp-choice button")) {
     const otp = button.dataset.otp;
@@ -172,7 +216,8 @@ export function renderRunning(ctx) {
   $("#resume").disabled = !mine || latched || !running || !st.held;
   $("#reverse").disabled = !mine || latched || !running;
   $("#veto").disabled = !mine || latched || !robot || robot.mode !== "auto";
-  for (const button of document.querySelectorAll(".manual [data-primitive]")) button.disabled = !mine || latched;
+  const stale = isStale(ctx); // manual primitives act on where the robot and participant are now
+  for (const button of document.querySelectorAll(".manual [data-primitive]")) button.disabled = !mine || latched || stale;
   for (const button of document.querySelectorAll("#manual-otp button")) {
     button.setAttribute("aria-checked", ctx.manualOtp === button.dataset.otp ? "true" : "false");
   }
@@ -194,6 +239,12 @@ function bar(p, threshold) {
 export function renderClassifiers(ctx) {
   const entry = ctx.state.predictions.get(ctx.robotId);
   const now = ctx.socket.serverNow();
+  const otp = otpView(ctx.state, ctx.robotId);
+  const pending = pendingProposal(ctx.state, ctx.robotId);
+  // The classifier that made the open proposal carries the proposal's confidence next to its live bar.
+  const atProposal = (name) => (pending && name !== "otp" && pending.probabilities && name in pending.probabilities
+    ? h("small", { class: "at-proposal", title: "its probability in the frame that made the proposal (the card's confidence)" }, `proposal ${pct(pending.confidence)}`)
+    : null);
   const rows = CLASSIFIERS.map(([name, label]) => {
     const c = entry && entry.classifiers[name];
     const fresh = c && now - c.at < STALE_PREDICTION_S;
@@ -201,20 +252,31 @@ export function renderClassifiers(ctx) {
     if (name === "otp") {
       const split = h("div", { class: "otp-split" }, c.classes.map((cls, i) =>
         h("div", {}, h("div", { class: "cls" }, `${cls} ${pct(c.probabilities[i])}`), bar(c.probabilities[i], c.thresholds[i]))));
-      return h("div", { class: "bar-row" + (fresh ? "" : " idle"), dataset: { classifier: name } }, h("span", { class: "bar-name" }, label), split, h("span", { class: "bar-value" }, c.decision || "–"));
+      return h("div", { class: "bar-row" + (fresh ? "" : " idle"), dataset: { classifier: name } }, h("span", { class: "bar-name" }, label), split, h("span", { class: "bar-value" }, otp ? otp.otp : "–"));
     }
     const i = positiveIndex(c.classes);
     return h("div", { class: "bar-row" + (fresh ? "" : " idle"), dataset: { classifier: name } },
-      h("span", { class: "bar-name" }, label), bar(c.probabilities[i], c.thresholds[i]), h("span", { class: "bar-value" }, pct(c.probabilities[i])));
+      h("span", { class: "bar-name" }, label, atProposal(name)), bar(c.probabilities[i], c.thresholds[i]), h("span", { class: "bar-value" }, pct(c.probabilities[i])));
   });
   replaceChildren($("#classifier-bars"), rows);
   setText($("#policy-note"), entry ? `${LABELS.decisionPoint[entry.decisionPoint] || "no decision point"} · ${entry.modelVersion || ""}` : "no predictions yet");
-  const estimate = ctx.state.otpEstimate.get(ctx.robotId);
-  const robot = ctx.state.robots.get(ctx.robotId);
-  if (estimate) {
-    const [best, p] = Object.entries(estimate.probabilities).sort((a, b) => b[1] - a[1])[0];
-    setText($("#otp-estimate"), `${best} ${pct(p)}`);
-  } else setText($("#otp-estimate"), robot && robot.state && robot.state.otp ? `${robot.state.otp} (robot)` : "–");
+  const source = { proposal: "the proposal's", policy: "vote over the window", robot: "the robot's" };
+  setText($("#otp-estimate"), otp ? `${otp.otp}${otp.p == null ? "" : " " + pct(otp.p)}` : "–");
+  setText($("#otp-source"), otp ? `(${source[otp.source]})` : "");
+}
+
+const LABEL_PX_PER_CHAR = 7; // .75rem bold
+let barWidth = 0;
+let observed = false;
+// The bar's width, kept by a ResizeObserver so the data-rate redraw never forces a layout.
+function timelineWidth() {
+  if (!observed) {
+    observed = true;
+    const bar = $("#timeline-bar");
+    barWidth = bar.clientWidth;
+    new ResizeObserver(() => { barWidth = bar.clientWidth; }).observe(bar);
+  }
+  return barWidth;
 }
 
 export function renderTimeline(ctx) {
@@ -226,15 +288,20 @@ export function renderTimeline(ctx) {
   const at = track && track.episode != null ? ` · session ${clock(track.now)}` : "";
   setText($("#timeline-phase"), st ? `${st.status || "idle"}${st.primitive ? " · " + (LABELS.primitive[st.primitive] || st.primitive) : ""}${at}` : "");
   const items = track ? track.items : [];
+  const ends = items.map((item, i) => (i + 1 < items.length ? items[i + 1].t : track.now));
+  const durations = items.map((item, i) => Math.max(ends[i] - item.t, 0.05));
+  const total = durations.reduce((a, b) => a + b, 0);
+  const width = timelineWidth();
   const segs = items.map((item, i) => {
-    const end = i + 1 < items.length ? items[i + 1].t : track.now;
-    const duration = Math.max(end - item.t, 0.05);
     const current = i === items.length - 1;
+    const label = (item.status || "idle").toLowerCase();
+    // A label only where it fits whole (the legend names every colour): never cut, never overlapping.
+    const fits = (durations[i] / total) * width >= label.length * LABEL_PX_PER_CHAR + 10;
     return h("div", {
       class: `seg ${phaseClass(item.status)}${current ? " current" : ""}`,
-      style: `flex:${duration.toFixed(2)} 1 0`,
-      title: `${item.status || "idle"} ${duration.toFixed(1)} s`,
-    }, duration > 2 ? (item.status || "idle").toLowerCase() : "");
+      style: `flex:${durations[i].toFixed(2)} 1 0`,
+      title: `${item.status || "idle"} ${durations[i].toFixed(1)} s`,
+    }, fits ? label : "");
   });
   replaceChildren($("#timeline-bar"), segs);
   if (!$("#timeline-legend").childElementCount) {
