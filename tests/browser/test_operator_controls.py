@@ -105,7 +105,7 @@ def test_an_estop_that_cannot_reach_the_server_says_so_and_can_be_pressed_again(
 def test_teleop_manual_primitive_by_key_runs_with_the_chosen_otp(pages, server, robot):
     page = open_console(pages, server, robot)
     page.click("#mode-switch [data-mode='teleop']")
-    page.wait_for_selector("#proposal-primitive:text('Teleop: you command')")
+    page.wait_for_selector("#proposal-primitive:text('Teleop: manual buttons')")
     page.keyboard.press("3")
     assert page.get_attribute("#manual-otp [data-otp='RIGHT']", "aria-checked") == "true"
     page.keyboard.press("a")  # manual approach

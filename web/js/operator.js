@@ -61,9 +61,9 @@ function notify(text, kind = "info") {
 // A refusal stays on screen near the controls (not only a toast) until dismissed or the next accepted action.
 // `refuse(null, before)` clears only a refusal older than `before` (s): the robot's refusal of the very
 // command whose REST call just succeeded stays.
-function refuse(text, before = Infinity) {
+function refuse(text, before = Infinity, notice = false) {
   if (!text && (!ctx.refusal || ctx.refusal.at >= before)) return;
-  ctx.refusal = text ? { text, at: nowS() } : null;
+  ctx.refusal = text ? { text, at: nowS(), notice } : null;
   renderRefusal(ctx);
 }
 
@@ -83,7 +83,7 @@ function noticeLease() {
   const before = ctx.leaseHolder;
   ctx.leaseHolder = holder;
   if (before === ctx.state.clientId && holder && holder !== ctx.state.clientId) {
-    refuse(`${personOf(robot, holder)} took control: you are watching (Take over to get it back)`);
+    refuse(`${personOf(robot, holder)} took control: you are watching (Take over to get it back)`, Infinity, true);
   }
 }
 

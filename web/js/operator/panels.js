@@ -50,6 +50,7 @@ export function renderRefusal(ctx) {
   const el = $("#refusal");
   setClass(el, "empty", !r); // its place is kept: nothing below moves when one appears
   if (!r) return setText($("#refusal-text"), "");
+  setText($("#refusal-label"), r.notice ? "NOTICE" : "REFUSED");
   setText($("#refusal-text"), `${wallTime(r.at)} · ${r.text}`);
 }
 
@@ -157,7 +158,7 @@ export function renderProposal(ctx) {
     ctx.shownProposalId = proposal.id;
     ctx.selectedOtp = proposal.otp;
   }
-  const idleText = teleop ? "Teleop: you command (manual buttons)" : "no proposal";
+  const idleText = teleop ? "Teleop: manual buttons" : "no proposal";
   setText($("#proposal-primitive"), proposal ? LABELS.primitive[proposal.primitive] || proposal.primitive : idleText);
   setText($("#proposal-point"), proposal ? LABELS.decisionPoint[proposal.decision_point] || proposal.decision_point : "");
   // After the decision the card shows what the robot was told (docs/UI.md "One OTP, one confidence").
@@ -265,7 +266,7 @@ export function renderClassifiers(ctx) {
   setText($("#otp-source"), otp ? `(${source[otp.source]})` : "");
 }
 
-const LABEL_PX_PER_CHAR = 7; // .75rem bold
+const LABEL_PX_PER_CHAR = 8.5; // .75rem bold, with room to spare
 let barWidth = 0;
 let observed = false;
 // The bar's width, kept by a ResizeObserver so the data-rate redraw never forces a layout.
@@ -296,7 +297,7 @@ export function renderTimeline(ctx) {
     const current = i === items.length - 1;
     const label = (item.status || "idle").toLowerCase();
     // A label only where it fits whole (the legend names every colour): never cut, never overlapping.
-    const fits = (durations[i] / total) * width >= label.length * LABEL_PX_PER_CHAR + 10;
+    const fits = (durations[i] / total) * width >= label.length * LABEL_PX_PER_CHAR + 14;
     return h("div", {
       class: `seg ${phaseClass(item.status)}${current ? " current" : ""}`,
       style: `flex:${durations[i].toFixed(2)} 1 0`,
