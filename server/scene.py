@@ -126,17 +126,19 @@ class LabScene:
         self._goal = scene.add_frame(
             "/fetch/handover_goal", axes_length=0.12, axes_radius=0.008, origin_radius=0.02
         )
+        # The OTP targets are where the handover happens, in front of the participant (the goals of
+        # OTP_GOALS from the robot's stop at the work desk), wherever the robot is now.
         self._otp = {
             name: scene.add_icosphere(
-                f"/fetch/otp/{name}", radius=1.0, color=(120, 120, 130), subdivisions=2, opacity=0.85,
-                position=OTP_GOALS[name][0], scale=0.03,  # type: ignore[index]
+                f"/lab/otp/{name}", radius=1.0, color=(120, 120, 130), subdivisions=2, opacity=0.85,
+                position=self.otp_position(name), scale=0.03,
             )
             for name in OTP_NAMES
         }  # fmt: skip
         # One label, over the predicted target (three would overlap in most views).
         self._otp_label = scene.add_label(
-            "/fetch/otp/label", "OTP", position=np.array(OTP_GOALS["MIDDLE"][0]) + (0, 0, 0.14), visible=False
-        )  # type: ignore[index]
+            "/lab/otp/label", "OTP", position=self.otp_position("MIDDLE", above=0.14), visible=False
+        )
         self._status = scene.add_label("/fetch/status", "waiting for the robot", position=(0.0, 0.0, 1.75))
         self._path_lines = scene.add_line_segments(
             "/lab/base_path", np.zeros((PATH_POINTS - 1, 2, 3)), (70, 160, 255), thickness=0.015
@@ -184,6 +186,12 @@ class LabScene:
         """OTP estimate: targets sized by probability, the predicted one highlighted."""
         if self._ours(robot_id):
             self._set_pending("otp", (probabilities, predicted))
+
+    def otp_position(self, name: str, above: float = 0.0) -> tuple[float, float, float]:
+        """An OTP target in the lab frame: its OTP_GOALS goal taken from the robot's stop at the work desk."""
+        (gx, gy, gz), _ = OTP_GOALS[name]  # type: ignore[index]
+        x, y = _along(self.layout.work_stop, gx, gy)
+        return (float(x), float(y), gz + above)
 
     def follow(self, robot_id: str) -> None:
         """Show this robot from now on (its next state moves the Fetch there)."""
@@ -419,5 +427,5 @@ class LabScene:
             return
         p = probs.get(chosen)
         self._otp_label.text = f"OTP {chosen}" + ("" if p is None else f" {round(100 * p)}%")
-        self._otp_label.position = tuple(np.array(OTP_GOALS[chosen][0]) + (0, 0, 0.14))  # type: ignore[index]
+        self._otp_label.position = self.otp_position(chosen, above=0.14)
         self._otp_label.visible = True

@@ -85,6 +85,33 @@ def test_predicted_otp_is_highlighted_and_sized_by_probability(scene: LabScene) 
     assert scene._otp_label.text == "OTP RIGHT 70%" and scene._otp_label.visible
 
 
+def test_otp_targets_stay_at_the_participant_while_the_robot_is_at_storage(scene: LabScene) -> None:
+    lay = scene.layout
+    at_storage = {
+        "base_x": lay.storage_stop[0],
+        "base_y": lay.storage_stop[1],
+        "base_theta": lay.storage_stop[2],
+    }
+    scene.update_robot(at_storage)
+    scene.update_otp({"LEFT": 0.7, "MIDDLE": 0.2, "RIGHT": 0.1}, "LEFT")
+    scene.flush()
+    stop, seat = np.array(lay.work_stop[:2]), np.array(scene._seat[0])
+    for name in ("LEFT", "MIDDLE", "RIGHT"):
+        target = np.array(scene._otp[name].position)
+        # Between the robot's work-desk stop and the seat (OTP_GOALS x = 0.85 m ahead of the stop), not at storage.
+        assert np.linalg.norm(target[:2] - stop) == pytest.approx(
+            math.hypot(*OTP_GOALS[name][0][:2]), abs=1e-6
+        )
+        assert np.linalg.norm(target[:2] - seat) < lay.seat_distance
+        assert target[2] == pytest.approx(OTP_GOALS[name][0][2])
+    # LEFT is on the robot's left when it faces the participant (+y of its base frame).
+    heading = lay.work_stop[2]
+    left = np.array([-math.sin(heading), math.cos(heading)])
+    offset = np.array(scene._otp["LEFT"].position[:2]) - np.array(scene._otp["MIDDLE"].position[:2])
+    assert float(offset @ left) == pytest.approx(OTP_GOALS["LEFT"][0][1], abs=1e-6)
+    assert np.allclose(scene._otp_label.position[:2], scene._otp["LEFT"].position[:2])
+
+
 def test_participant_skeleton_faces_the_robot_with_confidence_colours(scene: LabScene) -> None:
     pose = np.zeros((25, 4))
     pose[:, 3] = 1.0
