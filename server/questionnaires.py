@@ -41,8 +41,8 @@ def default_instruments(stage: str) -> list[str]:
 def check_instruments(ids: list[str]) -> None:
     known = instruments()
     unknown = [i for i in ids if i not in known]
-    if unknown:
-        raise ActionError(422, f"unknown instrument(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    if unknown:  # 404: a well-formed id that names no instrument file
+        raise ActionError(404, f"no instrument {', '.join(unknown)}; known: {', '.join(known)}")
     if not ids:
         raise ActionError(422, "no instrument to show")
 

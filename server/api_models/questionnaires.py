@@ -2,12 +2,23 @@
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, StrictInt
+from pydantic import BeforeValidator, Field
 
 from server.api_models.common import _Model
 
+
+def _whole_number(value: object) -> object:
+    """JSON's integer: 5 and 5.0, never "5" or true (a schema-valid 5.0 is not refused; a string is)."""
+    if isinstance(value, bool | str):
+        raise ValueError("must be a whole number")
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    return value
+
+
+Whole = Annotated[int, BeforeValidator(_whole_number)]
 Id = Annotated[str, Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_-]+$")]
 
 
@@ -36,13 +47,12 @@ class InstrumentView(_Model):
 
 
 class QuestionnaireOpenIn(_Model):
-    session_id: StrictInt = Field(ge=1, le=2**53)
+    session_id: Whole = Field(ge=1, le=2**53)
     # The stage the answers belong to: a task stage name, `before` or `end`; default: the session's
     # current task stage (the one before the Questionnaire pause), or `before` if none has started.
-    stage: str | None = Field(None, min_length=1, max_length=32, pattern=r"^[A-Za-z0-9 _-]+$")
-    instruments: list[str] | None = Field(
-        None, max_length=20
-    )  # default: those for the stage (docs/REPORT.md)
+    stage: Literal["before", "Preparation", "Assembly", "Painting", "end"] | None = None
+    # default: the instruments for the stage (docs/REPORT.md)
+    instruments: list[Id] | None = Field(None, min_length=1, max_length=20)
 
 
 class QuestionnaireView(_Model):
@@ -59,7 +69,7 @@ class QuestionnaireView(_Model):
 class AnswersIn(_Model):
     instrument: Id
     scale: Id
-    values: dict[str, StrictInt] = Field(max_length=50)  # item id -> 1..points
+    values: dict[str, Whole] = Field(max_length=50)  # item id -> 1..points
 
 
 class TableView(_Model):

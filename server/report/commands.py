@@ -22,6 +22,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--db", help=DB_HELP)
     p.add_argument("--seed", type=int, default=0, help="seed of the Bayesian tests' posterior draws")
+    p.add_argument("--model", metavar="BUNDLE_DIR|VERSION",
+                   help="also replay the sessions through this model (policy.shadow): its timing against the operator")  # fmt: skip
     p.set_defaults(func=run_report)
     q = subparsers.add_parser(
         "export-questionnaires",
@@ -59,19 +61,53 @@ def run_report(args: argparse.Namespace) -> int:
     from server.report.record import load_session
 
     _check_out("report", args.out, folder=True)
+    bundle = _bundle(args) if args.model else None
     store, ids = _open("report", args)
     try:
         sessions = [load_session(store, i) for i in ids]
+        shadow = None
+        if bundle is not None:
+            from server.report.shadow_timing import shadow_report
+
+            shadow = shadow_report(store, ids, bundle)
+            if shadow is None:
+                print("report: --model: none of the sessions has FACT frames to replay")
     finally:
         store.close()
     try:
-        written = write_report(sessions, args.out, seed=args.seed)
+        written = write_report(sessions, args.out, seed=args.seed, shadow=shadow)
     except OSError as exc:
         raise SystemExit(
             f"handover-console report: error: {args.out}: cannot write ({exc.strerror})"
         ) from None
     print(f"report of {len(sessions)} session(s): {written[0]} ({len(written)} files)")
     return 0
+
+
+def _bundle(args: argparse.Namespace):
+    from policy.bundle import BundleError, load_bundle
+    from server.commands import database_arg
+
+    path = Path(args.model)
+    if not path.is_dir():
+        from server.store import StoreError, open_existing_store
+
+        try:
+            store = open_existing_store(database_arg("report", args.db))
+        except StoreError as exc:
+            raise SystemExit(f"handover-console report: error: {exc}") from None
+        try:
+            found = store.db.execute("SELECT path FROM models WHERE version = ?", [args.model]).fetchone()
+        finally:
+            store.close()
+        if not found:
+            raise SystemExit(f"handover-console report: error: --model {args.model!r}: neither a bundle folder"
+                             " nor a registered model version")  # fmt: skip
+        path = Path(found[0])
+    try:
+        return load_bundle(path)
+    except BundleError as exc:
+        raise SystemExit(f"handover-console report: error: --model: {exc}") from None
 
 
 def run_export_questionnaires(args: argparse.Namespace) -> int:

@@ -59,24 +59,33 @@ STYLE = ("body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{b
          "th{background:#f2f2f2}td:first-child{text-align:left}img{max-width:100%}")  # fmt: skip
 
 
-def write_report(sessions: Sequence[SessionRecord], out: str | Path, seed: int = 0) -> list[Path]:
-    """index.html + one CSV per table + one PNG per plot in `out`; returns the files written."""
+def write_report(
+    sessions: Sequence[SessionRecord], out: str | Path, seed: int = 0, shadow=None
+) -> list[Path]:
+    """index.html + one CSV per table + one PNG per plot in `out`; returns the files written. `shadow`: a
+    `policy.shadow.ShadowReport` of the same sessions (`report --model`), added as a table and a plot."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     written = []
     tables = report_tables(sessions, seed)
+    plots = {name: (lambda n=name: plot_png(n, sessions)) for name in PLOTS}
+    if shadow is not None:
+        from server.report.shadow_timing import shadow_png, shadow_table
+
+        tables.insert(tables.index(next(t for t in tables if t.name == "timing")) + 1, shadow_table(shadow))
+        plots["shadow_timing"] = lambda: shadow_png(shadow)
     for table in tables:
         path = out / f"{table.name}.csv"
         path.write_text(table_csv(table), encoding="utf-8")
         written.append(path)
-    for name in PLOTS:
+    for name, draw in plots.items():
         path = out / f"{name}.png"
-        path.write_bytes(plot_png(name, sessions))
+        path.write_bytes(draw())
         written.append(path)
     ids = ", ".join(str(s.id) for s in sessions)
     page = (f'<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Study report</title>'
             f"<style>{STYLE}</style></head><body><h1>Study report: sessions {html.escape(ids)}</h1>"
-            + "".join(f'<figure><img src="{n}.png" alt="{n}"></figure>' for n in PLOTS)
+            + "".join(f'<figure><img src="{n}.png" alt="{n}"></figure>' for n in plots)
             + "".join(_html_table(t) for t in tables) + "</body></html>")  # fmt: skip
     index = out / "index.html"
     index.write_text(page, encoding="utf-8")

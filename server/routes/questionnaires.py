@@ -23,7 +23,6 @@ from server.deps import AnyRole, Operator, RuntimeDep, _require
 from server.hub_messages import announce_session
 from server.instruments import instruments
 from server.questionnaires import (
-    STAGES_OUTSIDE,
     OpenQuestionnaire,
     answers_csv,
     check_answers,
@@ -106,12 +105,6 @@ async def open_questionnaire(
     session = runtime.read(lambda s: study.session_view(s, body.session_id))  # 404 first
     if session.ended_at is not None:
         raise ActionError(409, f"session {body.session_id} has ended")
-    if (
-        body.stage is not None
-        and body.stage not in STAGES_OUTSIDE
-        and body.stage not in {n.value for n in StageName if n != StageName.QUESTIONNAIRE}
-    ):
-        raise ActionError(422, f"stage {body.stage!r}: give a task stage name, 'before' or 'end'")
     stage = _answer_stage(session, body.stage)
     chosen = body.instruments if body.instruments is not None else default_instruments(stage)
     check_instruments(chosen)

@@ -65,3 +65,45 @@ def test_export_questionnaires_csv(db, tmp_path):
     rows = list(csv.DictReader(out.open()))
     assert [(r["participant"], r["stage"], r["item"], r["value"], r["reverse"]) for r in rows] == [
         ("P01", "Assembly", "sa1", "5", "0"), ("P01", "Assembly", "sa2", "2", "0"), ("P01", "Assembly", "sa3", "1", "1")]  # fmt: skip
+
+
+def test_shadow_table_from_a_hand_made_shadow_report():
+    import numpy as np
+
+    from policy.shadow import PointSummary, ShadowReport
+    from server.report.shadow_timing import shadow_table
+
+    point = PointSummary(decisions=4, agree=2, early=1, late=0, missed=1, errors_s=[-1.0, 0.1, -0.1])
+    table = shadow_table(ShadowReport("m1", ["s1"], 0.5, {"START_EPISODE": point}, np.zeros((3, 3)), []))
+    row = table.rows[0]
+    assert (row["decisions"], row["agree_pct"], row["early"], row["missed"]) == (4, 50.0, 1, 1)
+    assert row["median_error_s"] == pytest.approx(-0.1)
+    assert "model m1" in table.title
+
+
+@pytest.mark.slow
+def test_report_with_model_replays_a_simulated_session(tmp_path):
+    """synth -> import -> report --model: the shadow table is policy.shadow's own figures for that session."""
+    from policy.bundle import load_bundle
+    from policy.shadow import shadow_evaluate
+    from server.store import open_existing_store
+    from server.training_data import decision_logs
+
+    db, out = tmp_path / "sim.db", tmp_path / "report"
+    assert main(["synth", "--participants", "1", "--minutes", "2", "--out", str(tmp_path / "synth")]) == 0
+    assert main(["import", str(next((tmp_path / "synth").glob("*.csv"))), "--db", str(db)]) == 0
+    model = "policy/bundles/default"
+    assert main(["report", "--db", str(db), "--out", str(out), "--model", model]) == 0
+    rows = list(csv.DictReader((out / "shadow_timing.csv").open()))
+    store = open_existing_store(db)
+    try:
+        expected = shadow_evaluate(load_bundle(model), decision_logs(store, ["1"]), late_slack_s=3.0)
+    finally:
+        store.close()
+    assert {r["decision_point"]: int(r["decisions"]) for r in rows} == {
+        k: p.decisions for k, p in expected.points.items()
+    }
+    assert sum(int(r["decisions"]) for r in rows) >= 3
+    assert (out / "shadow_timing.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(SystemExit, match="--model 'nope': neither a bundle folder"):
+        main(["report", "--db", str(db), "--out", str(out), "--model", "nope"])
