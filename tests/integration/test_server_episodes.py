@@ -45,8 +45,9 @@ class Driver:
     def control(self, name: str) -> None:
         self.post(f"/api/robots/{self.robot_id}/control", {"control": name})
 
-    def state(self, predicate, what: str, timeout: float = 15.0) -> dict:
-        """The first state after the last one waited for that matches (the robot's story in order)."""
+    def state(self, predicate, what: str, timeout: float = 60.0) -> dict:
+        """The first state after the last one waited for that matches (the robot's story in order).
+        The deadline is generous: the sim's return leg alone takes ~14 s at 2x, more on a loaded CPU."""
         match, start = robot_state(self.robot_id, predicate), self.mark
 
         def find():
