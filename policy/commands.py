@@ -31,7 +31,7 @@ def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
         "--otp-oversampling",
         choices=OTP_OVERSAMPLING,
         help="published: LEFT doubled + mirrored into RIGHT; left: LEFT doubled only; none "
-        "(default: published for paper, left otherwise)",
+        "(default: published for paper, none otherwise)",
     )
 
 

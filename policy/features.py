@@ -159,10 +159,11 @@ class FeatureRecipe:
         return out
 
 
-# The published recipe (preset `paper`) and the default one (preset `fast`; chosen by participant CV
-# on the training population, docs/POLICY.md).
+# The published recipe (preset `paper`) and the default one (preset `fast`), chosen by participant CV
+# on the `train` population only (docs/POLICY.md, "Generalisation"): body-v1 and augmentation beat
+# raw-v1 and no augmentation, and OTP without over-sampling beat both `left` and `published`.
 PUBLISHED_RECIPE = FeatureRecipe(RAW_V1, augment=False, otp_oversampling="published")
-DEFAULT_RECIPE = FeatureRecipe(BODY_V1, augment=True, otp_oversampling="left")
+DEFAULT_RECIPE = FeatureRecipe(BODY_V1, augment=True, otp_oversampling="none")
 
 
 def recipe_for_preset(preset_name: str) -> FeatureRecipe:
