@@ -86,7 +86,7 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     console.wait_for_selector(
         "#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000
     )
-    console.wait_for_function("document.querySelector('#scene').src.startsWith('http')")
+    console.wait_for_function("() => document.querySelector('#scene').src.startsWith('http')")
     dismiss_viser_notice(console.frame_locator("#scene"))
     at_storage = shot_until_rendered(console, "#scene")
 
@@ -94,7 +94,7 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     box = console.locator("#scene").bounding_box()
     console.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
     console.mouse.move(box["x"] - 20, box["y"] + 50, steps=4)
-    console.wait_for_function("document.activeElement !== document.querySelector('#scene')")
+    console.wait_for_function("() => document.activeElement !== document.querySelector('#scene')")
     console.keyboard.press("1")
     console.keyboard.press("Enter")
     wait_robot_state(
