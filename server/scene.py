@@ -97,6 +97,7 @@ class LabScene:
         max_rate_hz: float = 30.0,
         rich_lighting: bool = False,
         allowed_origins: Iterable[str] = (),
+        mjcf_fetch: bool = True,
     ):
         self.layout = layout or LabLayout()
         self.server = viser.ViserServer(host=host, port=port, label="handover-console lab", verbose=False)
@@ -121,7 +122,7 @@ class LabScene:
         self._build_lab(scene)
         self._robot = scene.add_frame("/fetch", show_axes=False)
         self.fetch, self.fetch_kind = build_fetch(
-            self.server, "/fetch", Path(urdf_path) if urdf_path else None
+            self.server, "/fetch", Path(urdf_path) if urdf_path else None, mjcf=mjcf_fetch
         )
         self._goal = scene.add_frame(
             "/fetch/handover_goal", axes_length=0.12, axes_radius=0.008, origin_radius=0.02

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -275,12 +276,28 @@ class UrdfFetch:
         self._urdf.update_cfg(np.array([values.get(name, 0.0) for name in self._names]))
 
 
-def build_fetch(server: viser.ViserServer, root: str, urdf_path: Path | None) -> tuple[FetchView, str]:
-    """The URDF Fetch when a usable URDF is given, else the primitive one; returns (view, kind)."""
+def build_fetch(
+    server: viser.ViserServer, root: str, urdf_path: Path | None, mjcf: bool = True
+) -> tuple[FetchView, str]:
+    """The user's URDF Fetch when one is given and usable, else the real Fetch from the gymnasium-robotics
+    wheel's MJCF and meshes when that is installed (server/scene_mjcf.py), else the primitive one;
+    returns (view, kind): "urdf", "mjcf" or "primitive"."""
     if urdf_path is not None:
         try:
             return UrdfFetch(server, root, urdf_path), "urdf"
         except RuntimeError as exc:
-            # A bad URDF must not take the console down: show the primitive Fetch and say why.
-            log.warning("3D view: %s; showing the simplified Fetch", exc)
+            # A bad URDF must not take the console down: show another Fetch and say why.
+            log.warning("3D view: %s; showing the built-in Fetch", exc)
+    if mjcf:
+        from server.scene_mjcf import MjcfFetch, find_fetch_assets
+
+        assets = find_fetch_assets()
+        if assets is None:
+            log.info("3D view: gymnasium-robotics is not installed; showing the simplified Fetch")
+        else:
+            try:
+                return MjcfFetch(server.scene, root, assets), "mjcf"
+            except (OSError, ValueError, ET.ParseError) as exc:
+                log.warning("3D view: the gymnasium-robotics Fetch in %s is unusable (%s); showing the simplified Fetch",
+                            assets, exc)  # fmt: skip
     return PrimitiveFetch(server.scene, root), "primitive"

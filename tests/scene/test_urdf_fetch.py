@@ -54,9 +54,9 @@ def test_a_urdf_fetch_is_loaded_and_follows_the_robot(tmp_path) -> None:
 def test_a_missing_urdf_falls_back_to_the_primitive_fetch(tmp_path, caplog) -> None:
     from server.scene import LabScene
 
-    scene = LabScene(urdf_path=tmp_path / "nope.urdf")
+    scene = LabScene(urdf_path=tmp_path / "nope.urdf", mjcf_fetch=False)
     try:
         assert scene.fetch_kind == "primitive"
-        assert "simplified Fetch" in caplog.text
+        assert "built-in Fetch" in caplog.text
     finally:
         scene.close()
