@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 import viser
+from viser._messages import RemoveNotificationMessage  # viser 1.1: what NotificationHandle.remove sends
 
 from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES, VALUES_PER_KEYPOINT
 from robot_bridge.primitives import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS
@@ -36,6 +37,8 @@ from server.scene_fetch import build_fetch, quat_wxyz_from_xyzw, quat_yaw, solve
 log = logging.getLogger(__name__)
 
 OTP_NAMES = ("LEFT", "MIDDLE", "RIGHT")
+SOFTWARE_WEBGL_NOTICE = "webgl-software-rendering"  # the id viser's client gives that notification
+NOTICE_HIDE_DELAYS_S = (1.5, 4.0)
 PATH_POINTS = 600  # ring buffer of base positions, one per 2 cm moved: the last few trips
 PATH_MIN_STEP_M = 0.02
 
@@ -114,6 +117,7 @@ class LabScene:
         self._period = 1.0 / max_rate_hz
         self._path: deque[np.ndarray] = deque(maxlen=PATH_POINTS)
 
+        self.server.on_client_connect(self._hide_software_webgl_notice)
         scene = self.server.scene
         scene.set_up_direction("+z")
         self.server.gui.configure_theme(show_logo=False, show_share_button=False, dark_mode=True)
@@ -187,6 +191,26 @@ class LabScene:
         """OTP estimate: targets sized by probability, the predicted one highlighted."""
         if self._ours(robot_id):
             self._set_pending("otp", (probabilities, predicted))
+
+    @staticmethod
+    def _hide_software_webgl_notice(client: viser.ClientHandle) -> None:
+        """viser's client shows "Software WebGL rendering detected" over the top left of the view on every
+        load in a machine without a GPU (the lab's laptops, headless Chromium) and keeps it until closed:
+        hide it by its id (`notifications.hide`) when the client connects and twice more, as the client
+        may show it just after connecting. The console says nothing is wrong; the frame rate is in
+        docs/BENCHMARKS.md."""
+
+        def hide() -> None:
+            try:
+                client._websock_connection.queue_message(RemoveNotificationMessage(SOFTWARE_WEBGL_NOTICE))
+            except Exception as exc:  # a client gone meanwhile: nothing to hide
+                log.debug("3D view: could not hide the WebGL notice: %s", exc)
+
+        hide()
+        for delay in NOTICE_HIDE_DELAYS_S:
+            timer = threading.Timer(delay, hide)
+            timer.daemon = True
+            timer.start()
 
     def otp_position(self, name: str, above: float = 0.0) -> tuple[float, float, float]:
         """An OTP target in the lab frame: its OTP_GOALS goal taken from the robot's stop at the work desk."""

@@ -42,13 +42,10 @@ def is_rendered(img: np.ndarray) -> bool:
     return float(img.std()) > 12.0 and colours > 60 and float(img.mean()) > 45.0
 
 
-def dismiss_viser_notice(frame) -> None:
-    # Viser warns about software WebGL (SwiftShader) in a closable notification.
-    close = frame.locator("#webgl-software-rendering .mantine-Notification-closeButton")
-    try:
-        close.click(timeout=20_000)
-    except Exception:
-        pass  # a real GPU: no notice
+def viser_notice_shown(frame) -> bool:
+    # viser's client warns about software WebGL (SwiftShader) in a notification over the view's top left;
+    # LabScene hides it (server/scene.py, _hide_software_webgl_notice).
+    return frame.locator("#webgl-software-rendering").is_visible()
 
 
 def shot(page, selector: str) -> np.ndarray:
@@ -87,7 +84,6 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
         "#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000
     )
     console.wait_for_function("() => document.querySelector('#scene').src.startsWith('http')")
-    dismiss_viser_notice(console.frame_locator("#scene"))
     at_storage = shot_until_rendered(console, "#scene")
 
     # An operator who clicked into the 3D view gets the keys back once the pointer leaves it.
@@ -125,6 +121,9 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
         == 201
     )
     console.wait_for_selector("#episode-rows tr[data-episode='0'] .badge.GOOD")
+    assert not viser_notice_shown(console.frame_locator("#scene")), (
+        "the software-WebGL notice covers the view"
+    )
     console.keyboard.press("1")  # the operator is about to change the reach to LEFT
     console.screenshot(path=str(screenshot_dir / "console.png"), full_page=True)
 
