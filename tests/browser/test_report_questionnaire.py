@@ -193,6 +193,9 @@ def test_observer_labels_an_ended_session(pages, server, session, size, screensh
     rows = query(server, "SELECT quality FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision DESC",
                  (session, first))  # fmt: skip
     assert rows[0]["quality"] == "GOOD"
+    page.click("#obs-report")  # same tab: the observer's token comes along (sessionStorage)
+    page.wait_for_selector("#r-status:has-text('session(s)')")
+    assert page.query_selector("#table-study_by_session tbody tr") is not None
 
 
 @pytest.mark.parametrize("size", SIZES)
