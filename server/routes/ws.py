@@ -18,7 +18,10 @@ from server.people import clean_person
 
 log = logging.getLogger(__name__)
 router = APIRouter()
-CLOSE_BAD_TOKEN, CLOSE_BAD_ORIGIN = 4401, 4403
+CLOSE_BAD_TOKEN, CLOSE_BAD_ORIGIN, CLOSE_WRONG_ROLE = 4401, 4403, 4403
+# The participant's tablet sees only its questionnaire: the live stream (robot, policy, other people's
+# labels) is for the study team.
+WEBSOCKET_ROLES = frozenset({Role.OPERATOR, Role.OBSERVER, Role.VIEWER})
 
 
 @router.websocket("/ws")
@@ -35,6 +38,9 @@ async def websocket_endpoint(
         return
     if role is None:
         await websocket.close(code=CLOSE_BAD_TOKEN, reason="missing or unknown token")
+        return
+    if role not in WEBSOCKET_ROLES:
+        await websocket.close(code=CLOSE_WRONG_ROLE, reason=f"the {role.value} role has no live stream")
         return
     cid = caller_of(token, client_id_or_default(client_id, role))  # the lease binds id + credential
     runtime.people.note(cid, clean_person(person))  # the name given at login (server/people.py)

@@ -115,6 +115,17 @@ def test_bad_websocket_messages_get_a_reason_and_the_socket_stays_open(server):
         assert (reply["id"], reply["client_time"]) == (7, 1.5)
 
 
+def test_the_participant_tablet_gets_no_live_stream(server):
+    from websockets.exceptions import ConnectionClosed
+    from websockets.sync.client import connect
+
+    token = server.headers("participant")["Authorization"].removeprefix("Bearer ")
+    with connect(f"ws://127.0.0.1:{server.runtime.port}/ws?token={token}&client_id=tablet") as ws:
+        with pytest.raises(ConnectionClosed) as closed:
+            ws.recv(timeout=5)
+    assert closed.value.rcvd.code == 4403 and "participant" in closed.value.rcvd.reason
+
+
 def test_the_console_pages_are_served_without_a_token(server, http):
     for page in ("/", "/observer.html"):
         r = http.get(page)
