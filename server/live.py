@@ -96,6 +96,9 @@ class LiveSession(OperatorActions):
         self._reset_robot_time = 0.0  # robot clock when it accepted our last RESET
         self.armed_at: float | None = None  # auto mode acts only once the operator armed it (never by itself)
         self.armed_by: str | None = None
+        # Why the robot must stay still (e.g. "a questionnaire is open"): nothing but HOLD and the e-stop
+        # goes out until it is cleared (server/routes/questionnaires.py sets and clears it).
+        self.motion_paused_for: str | None = None
 
     # ------------------------------------------------------------ session binding
 

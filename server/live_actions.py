@@ -55,6 +55,13 @@ class OperatorActions:
                 409, f"robot {self.robot_id} is e-stopped: {what} is refused until the e-stop is reset"
             )
 
+    def refuse_if_paused(self, what: str) -> None:
+        """While a pause holds the robot (a questionnaire open beside the participant), nothing moves it."""
+        if self.motion_paused_for is not None:
+            raise ActionError(
+                409, f"robot {self.robot_id} is held because {self.motion_paused_for}: {what} is refused"
+            )
+
     async def session_rights(self, client_id: str, latched_refuses: str | None = None) -> None:
         """Session changes (start, stage, end) need the lease like commands; starting one also not while latched."""
         await self._command_rights(client_id)
@@ -78,6 +85,7 @@ class OperatorActions:
         window and votes start again, so no proposal comes from a window that began before it."""
         await self._command_rights(client_id)
         self.refuse_if_latched("arming")
+        self.refuse_if_paused("arming")
         if self.mode != Mode.AUTO:
             raise ActionError(
                 409, f"robot {self.robot_id} is in {self.mode.value} mode: only auto mode is armed"
@@ -164,11 +172,14 @@ class OperatorActions:
         await self._command_rights(client_id)
         if control not in (Control.HOLD, Control.RESUME, Control.REVERSE):
             raise ActionError(422, f"{control.value} is not a primitive control; use the e-stop routes")
+        if control is not Control.HOLD:
+            self.refuse_if_paused(control.value)
         return await self._issue(control, None, self._decision(client_id, control.value.lower()))
 
     async def manual(self, client_id: str, primitive: Primitive, otp: Otp | None) -> ActionResult:
         """Wizard-of-Oz: any primitive, any mode. A pending proposal is superseded and recorded as corrected."""
         await self._command_rights(client_id)
+        self.refuse_if_paused(primitive.value)
         otp = (otp or Otp.MIDDLE) if primitive in NEEDS_OTP else None
         pending = self.proposal if self.proposal and self.proposal.status == ProposalStatus.PENDING else None
         decision = self._decision(client_id, "manual", pending, primitive, otp)
@@ -249,6 +260,7 @@ class OperatorActions:
             self._auto_task = None
 
     async def _execute(self, p: ProposalView, actor: str, action: str, otp: Otp | None) -> ActionResult:
+        self.refuse_if_paused(p.primitive.value)
         age = math.inf if self.last_prediction_at is None else time.time() - self.last_prediction_at
         if age > self.settings.max_prediction_age_s:
             raise ActionError(

@@ -1,9 +1,10 @@
 """The questionnaire tablet: instruments, the open questionnaire, answers, the CSV export (docs/REPORT.md).
 
 The operator opens a questionnaire for a session and stage: the session's robot is held (a HOLD recorded
-as the operator's decision), auto mode is disarmed, and the Questionnaire pause stage starts. The
-participant's tablet (role `participant`: nothing else is open to it) reads it and submits one scale at
-a time. Closing leaves the robot held; the operator resumes it.
+as the operator's decision), auto mode is disarmed, and the Questionnaire pause stage starts; while it is
+open RESUME, REVERSE, primitives, approvals and arming are refused (409). The participant's tablet (role
+`participant`: nothing else is open to it) reads it and submits one scale at a time. Closing leaves the
+robot held; the operator resumes it.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ async def _hold(live, client_id: str) -> None:
     from the tablet while the console keeps control. Auto mode is disarmed; an e-stopped or lost robot is
     stopped already."""
     live.disarm_now("questionnaire", client_id)
+    live.motion_paused_for = "a questionnaire is open"  # resume, primitives and arming wait for the close
     if live.estop.latched or not live.alive:
         return
     decision = live._decision(client_id, "hold")
@@ -154,6 +156,9 @@ async def close_questionnaire(
     if q is None:
         raise ActionError(409, "no questionnaire is open")
     request.app.state.questionnaire = None
+    robot = _held_robot(runtime, q.session_id)
+    if robot is not None:  # the robot stays held; the operator may resume it now
+        runtime.lives[robot].motion_paused_for = None
     await _record(runtime, q.session_id, "close", {"stage": q.stage, "answered": sorted(f"{i}/{s}" for i, s in q.answered),
                                                    "by": principal.client_id})  # fmt: skip
     return QuestionnaireView(open=False, session_id=q.session_id, stage=q.stage)

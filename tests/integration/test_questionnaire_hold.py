@@ -61,11 +61,23 @@ def test_robot_held_while_the_questionnaire_is_open(rig):
     bad = server.http.post("/api/questionnaires/answers", headers=tablet,
                            json={**answer, "values": {"sa1": 9, "sa2": 2, "sa3": 1}})  # fmt: skip
     assert bad.status_code == 422 and "1..5" in bad.json()["detail"]
+    # the operator cannot move the robot either while the participant is busy with the tablet
+    for path, body in (("/api/robots/r1/control", {"control": "RESUME"}),
+                       ("/api/robots/r1/control", {"control": "REVERSE"}),
+                       ("/api/robots/r1/primitive", {"primitive": "RETRACT"})):  # fmt: skip
+        refused = server.post(path, body)
+        assert refused.status_code == 409 and "questionnaire is open" in refused.json()["detail"], (
+            refused.text
+        )
+    assert server.post("/api/robots/r1/control", {"control": "HOLD"}).status_code == 200  # stopping is fine
     assert server.robot("r1")["state"]["held"]  # still held after all of that
 
     closed = server.post("/api/questionnaires/close")
     assert closed.status_code == 200 and not closed.json()["open"]
     assert server.robot("r1")["state"]["held"]  # closing does not move the robot: the operator resumes
+    resumed = server.post("/api/robots/r1/control", {"control": "RESUME"})
+    assert resumed.status_code == 200, resumed.text
+    wait_until(lambda: not server.robot("r1")["state"]["held"], 5, "the robot resumed after the close")
     assert not server.http.get("/api/questionnaires/current", headers=tablet).json()["open"]
     csv = server.get(f"/api/questionnaires/export.csv?sessions={sid}").text.splitlines()
     assert csv[0].startswith("session,participant,condition,stage") and len(csv) == 4
