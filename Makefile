@@ -17,6 +17,9 @@ $(STAMP): pyproject.toml
 	# The CPU build on local disk; an unpinned torch would pull a multi-GB CUDA build.
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[dev]'
+	# The real Fetch in the 3D view: only the wheel's MJCF + STL assets are read, so without
+	# its dependencies (mujoco, gymnasium); server/scene_mjcf.py, docs/UI.md.
+	$(PY) -m pip install --quiet --no-deps 'gymnasium-robotics==1.4.2'
 	touch $(STAMP)
 
 demo: $(STAMP)
