@@ -164,8 +164,4 @@ def stop_process(process: subprocess.Popen, timeout: float = 5.0) -> None:
         process.wait(timeout)
 
 
-def default_demo_db() -> str:
-    return os.environ.get("HANDOVER_DEMO_DB", "data/demo.db")
-
-
 __all__ = ["serve", "demo", "announce", "free_port", "stop_process"]

@@ -2,9 +2,11 @@
 
 `open_store(path)` applies pending migrations and returns a `Store`. Each
 thread that writes opens its own `Store` (sqlite3 connections are not shared
-across threads). Telemetry connections use `synchronous=NORMAL`; decisions,
-commands and e-stops go through a `durable=True` store (`synchronous=FULL`),
-so they are on disk before they are acted on.
+across threads). The live record's writer thread (server/recorder.py) writes
+everything through one `durable=True` store (`synchronous=FULL`); decisions,
+commands and e-stops reach its journal (server/journal.py) first, so they are
+on disk before they are acted on. Other connections (imports, reads) use
+`synchronous=NORMAL`.
 """
 
 from __future__ import annotations
