@@ -28,11 +28,6 @@ INSERT_ACK = "INSERT INTO acks (command_id, robot_id, received_at, accepted, rea
 INSERT_EVENT = (
     "INSERT INTO events (session_id, robot_id, created_at, time_s, kind, details) VALUES (?, ?, ?, ?, ?, ?)"
 )
-INSERT_EPISODE = "INSERT OR IGNORE INTO episodes (session_id, number, start_time_s) VALUES (?, ?, ?)"
-FINISH_EPISODE = (
-    "UPDATE episodes SET end_time_s = ?, handover_type = ?, otp = ?, length_s = ?, pause_work_s = ?, pause_storage_s = ?"
-    " WHERE session_id = ? AND number = ?"
-)
 
 
 @dataclass
