@@ -185,3 +185,21 @@ def start_bridge_and_observer(
         bridge.stop()
         raise
     return bridge, observer
+
+
+def start_server_stub(
+    bridge: BridgeProcess, primitive: str = "APPROACH", otp: str = "LEFT"
+) -> subprocess.Popen:
+    """tests/integration/bridge_server_stub.py commanding `primitive` on the bridge's robot, once it reports
+    MOVING (the caller kills it to play a lost server). A stub that fails to start is killed here."""
+    stub = subprocess.Popen(
+        [sys.executable, "-m", "tests.integration.bridge_server_stub", bridge.endpoint, "fetch1", primitive, otp],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    line = stub.stdout.readline().strip()  # blocks until the stub reports (or dies)
+    if line != "MOVING":
+        said = stub.stdout.read() if stub.poll() is not None else ""
+        stub.kill()
+        stub.wait()
+        raise AssertionError(f"server stub said {line!r}: {said}")
+    return stub

@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import os
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
 
 from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import EventKind, HoldReason
-from tests.integration.bridge_rig import REPO, STARTUP_TIMEOUT_S, start_bridge_and_observer, wait_until
+from tests.integration.bridge_rig import (
+    STARTUP_TIMEOUT_S,
+    start_bridge_and_observer,
+    start_server_stub,
+    wait_until,
+)
 
 pytestmark = pytest.mark.integration
 HOLD_BUDGET_S = 0.5
@@ -26,26 +29,8 @@ def moving_sim_robot(request):
     """
     extra = getattr(request, "param", ())
     bridge, observer = start_bridge_and_observer("fetch1", "sim", "--rate", "30", "--seed", "3", *extra)
-    stub = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tests.integration.bridge_server_stub",
-            bridge.endpoint,
-            "fetch1",
-            "APPROACH",
-            "LEFT",
-        ],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
+    stub = start_server_stub(bridge)
     try:
-        line = stub.stdout.readline().strip()  # blocks until the stub reports (or dies)
-        assert line == "MOVING", (
-            f"server stub said {line!r}: {stub.stdout.read() if stub.poll() is not None else ''}"
-        )
         observer.states.wait_for(
             lambda s: (
                 s.primitive is Primitive.APPROACH and not s.held and s.base_linear != 0 and s.controllers == 1

@@ -16,7 +16,13 @@ from policy.fact_schema import Otp
 from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import EventKind, HoldReason, RefusalReason
 from tests.integration import ros_rig
-from tests.integration.bridge_rig import REPO, STARTUP_TIMEOUT_S, start_bridge_and_observer, wait_until
+from tests.integration.bridge_rig import (
+    REPO,
+    STARTUP_TIMEOUT_S,
+    start_bridge_and_observer,
+    start_server_stub,
+    wait_until,
+)
 from tests.integration.ros_rig import FakeFetchProcess, use_master, write_test_config
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -45,29 +51,6 @@ def ros_bridge(ros_master, tmp_path, monkeypatch):
         fake.stop()
 
 
-def _start_stub(bridge) -> subprocess.Popen:
-    stub = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "tests.integration.bridge_server_stub",
-            bridge.endpoint,
-            "fetch1",
-            "APPROACH",
-            "LEFT",
-        ],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    line = stub.stdout.readline().strip()
-    assert line == "MOVING", (
-        f"server stub said {line!r}: {stub.stdout.read() if stub.poll() is not None else ''}"
-    )
-    return stub
-
-
 def _driving(observer):
     observer.states.wait_for(
         lambda s: s.primitive is Primitive.APPROACH and not s.held and s.base_linear != 0,
@@ -80,7 +63,7 @@ def test_ros_bridge_holds_the_fetch_within_half_a_second_of_losing_the_server(ro
     bridge, observer, fake, _ = ros_bridge
     info = observer.client.query_info(timeout=5.0)
     assert info is not None and info.backend == "ros"
-    stub = _start_stub(bridge)
+    stub = start_server_stub(bridge)
     try:
         _driving(observer)
         killed_at = time.time()
@@ -124,7 +107,7 @@ def test_ros_bridge_estop_latches_until_reset(ros_bridge):
 
 def test_ros_bridge_killed_stops_the_fetch_and_leaves_no_node(ros_bridge):
     bridge, observer, fake, master = ros_bridge
-    stub = _start_stub(bridge)
+    stub = start_server_stub(bridge)
     try:
         _driving(observer)
         killed_at = time.time()
