@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "server.learning_commands",  # after policy.commands: extends its `train`
     "robot_bridge.sim.study_commands",
     "server.report.commands",
+    "server.mcap_commands",
 )
 
 

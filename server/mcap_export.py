@@ -1,0 +1,226 @@
+"""A session as an MCAP file for Foxglove (`handover-console export-mcap`): robot state, participant pose,
+predictions, proposals, decisions and events, each on its own topic (docs/DATA.md, "MCAP export").
+
+The base and gripper poses are ROS 1 `geometry_msgs/PoseStamped` (serialised here: two fixed layouts, so a
+lab's ROS tools and Foxglove's 3D panel read them as they read their own bags); the rest are JSON channels
+with a JSON schema. Every message is logged at `sessions.started_at + time_s` (nanoseconds).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from migrations.m001_study_record import ROBOT_STATE_COLUMNS
+from policy.keypoints import KEYPOINT_FIELDS, KEYPOINT_NAMES
+from server.fact_io import check_output_path, output_files
+from server.store import Store, StoreError
+
+POSE_STAMPED = "geometry_msgs/PoseStamped"
+# geometry_msgs/PoseStamped with its dependencies, as `gendeps --cat` prints it (the ros1msg schema)
+POSE_STAMPED_DEFINITION = """std_msgs/Header header
+geometry_msgs/Pose pose
+
+================================================================================
+MSG: std_msgs/Header
+uint32 seq
+time stamp
+string frame_id
+
+================================================================================
+MSG: geometry_msgs/Pose
+Point position
+Quaternion orientation
+
+================================================================================
+MSG: geometry_msgs/Point
+float64 x
+float64 y
+float64 z
+
+================================================================================
+MSG: geometry_msgs/Quaternion
+float64 x
+float64 y
+float64 z
+float64 w
+"""
+BASE_FRAME, ROBOT_FRAME = "map", "base_link"
+
+_NUMBER = {"type": ["number", "null"]}
+_TEXT = {"type": ["string", "null"]}
+_TIME = {"time_s": {"type": "number", "description": "session time (s)"}}
+
+
+def _schema(title: str, properties: dict) -> dict:
+    return {"title": title, "type": "object", "properties": {**_TIME, **properties}}
+
+
+# topic -> (JSON schema name, JSON schema); the two PoseStamped topics are listed in TOPICS too
+JSON_TOPICS = {
+    "/robot/state": _schema("handover_console/RobotState", {
+        "episode": {"type": "integer"}, "status": _TEXT, "arm_status": _TEXT, "base_status": _TEXT,
+        "handover_status": _TEXT, "handover_type": _TEXT, "handover_quality": _TEXT,
+        **{c: _NUMBER for c in ROBOT_STATE_COLUMNS}}),
+    "/participant/pose": _schema("handover_console/BodyPose", {
+        "keypoints": {"type": "array", "items": {"type": "object", "properties": {
+            "name": {"type": "string"}, **{f: _NUMBER for f in KEYPOINT_FIELDS}}}}}),
+    "/policy/predictions": _schema("handover_console/Prediction", {
+        "model_version": _TEXT, "decision_point": _TEXT, "classifier": _TEXT,
+        "probabilities": {"type": "array"}, "thresholds": {"type": "array"}, "vote_window_s": _NUMBER,
+        "decision": _TEXT}),
+    "/policy/proposals": _schema("handover_console/Proposal", {
+        "id": {"type": "string"}, "decision_point": _TEXT, "primitive": _TEXT, "otp": _TEXT,
+        "confidence": _NUMBER, "probabilities": {"type": "object"}, "model_version": _TEXT, "mode": _TEXT,
+        "status": _TEXT}),
+    "/operator/decisions": _schema("handover_console/Decision", {
+        "proposal_id": _TEXT, "actor": _TEXT, "action": _TEXT, "proposed_primitive": _TEXT,
+        "proposed_otp": _TEXT, "executed_primitive": _TEXT, "executed_otp": _TEXT,
+        "reaction_time_s": _NUMBER, "details": {"type": "object"}}),
+    "/session/events": _schema("handover_console/Event", {
+        "kind": {"type": "string"}, "robot_id": _TEXT, "details": {"type": "object"}}),
+}  # fmt: skip
+TOPICS = ("/robot/base_pose", "/robot/gripper_pose", *JSON_TOPICS)
+
+_FRAMES = (
+    "SELECT time_s, episode, status, arm_status, base_status, handover_status, handover_type, "
+    f"handover_quality, {', '.join(ROBOT_STATE_COLUMNS)}, pose FROM frames WHERE session_id = ? ORDER BY step"
+)
+_ROWS = {  # topic -> (query, columns decoded from JSON text)
+    "/policy/predictions": (
+        "SELECT time_s, model_version, decision_point, classifier, probabilities, thresholds, vote_window_s, "
+        "decision FROM predictions WHERE session_id = ? ORDER BY time_s, id",
+        ("probabilities", "thresholds"),
+    ),
+    "/policy/proposals": (
+        "SELECT time_s, id, decision_point, primitive, otp, confidence, probabilities, model_version, mode, "
+        "status FROM proposals WHERE session_id = ? ORDER BY time_s, created_at",
+        ("probabilities",),
+    ),
+    "/operator/decisions": (
+        "SELECT time_s, proposal_id, actor, action, proposed_primitive, proposed_otp, executed_primitive, "
+        "executed_otp, reaction_time_s, details FROM decisions WHERE session_id = ? ORDER BY time_s, id",
+        ("details",),
+    ),
+    "/session/events": (
+        "SELECT time_s, kind, robot_id, details FROM events WHERE session_id = ? AND time_s IS NOT NULL "
+        "ORDER BY time_s, id",
+        ("details",),
+    ),
+}
+_HEADER = struct.Struct("<III")
+_POSE = struct.Struct("<7d")
+
+
+def pose_stamped(seq: int, stamp_ns: int, frame_id: str, xyz: tuple, quaternion: tuple) -> bytes:
+    """ROS 1 serialisation of a geometry_msgs/PoseStamped."""
+    frame = frame_id.encode()
+    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    return (
+        _HEADER.pack(seq, sec, nsec) + struct.pack("<I", len(frame)) + frame + _POSE.pack(*xyz, *quaternion)
+    )
+
+
+def _finite(value):
+    return None if isinstance(value, float) and not math.isfinite(value) else value
+
+
+def _json(record: dict) -> bytes:
+    return json.dumps(record, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _frame_messages(store: Store, session_id: int) -> Iterator[tuple[str, float, bytes | dict]]:
+    names = ("episode", "status", "arm_status", "base_status", "handover_status", "handover_type",
+             "handover_quality", *ROBOT_STATE_COLUMNS)  # fmt: skip
+    for row in store.db.execute(_FRAMES, [session_id]):
+        time_s, fields, blob = row[0], row[1:-1], row[-1]
+        state = dict(zip(names, fields))
+        yield "/robot/state", time_s, {"time_s": time_s, **{k: _finite(v) for k, v in state.items()}}
+        yield "/robot/base_pose", time_s, state
+        yield "/robot/gripper_pose", time_s, state
+        pose = np.frombuffer(blob, "<f8").reshape(len(KEYPOINT_NAMES), len(KEYPOINT_FIELDS))
+        keypoints = [
+            {"name": name, **{f: _finite(float(v)) for f, v in zip(KEYPOINT_FIELDS, values)}}
+            for name, values in zip(KEYPOINT_NAMES, pose.tolist())
+        ]
+        yield "/participant/pose", time_s, {"time_s": time_s, "keypoints": keypoints}
+
+
+def _pose_bytes(topic: str, seq: int, stamp_ns: int, s: dict) -> bytes | None:
+    if topic == "/robot/base_pose":
+        x, y, theta = s["base_x"], s["base_y"], s["base_theta"]
+        if None in (x, y, theta) or not all(map(math.isfinite, (x, y, theta))):
+            return None
+        return pose_stamped(
+            seq, stamp_ns, BASE_FRAME, (x, y, 0.0), (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
+        )
+    values = [
+        s[c]
+        for c in (
+            "gripper_x",
+            "gripper_y",
+            "gripper_z",
+            "gripper_qx",
+            "gripper_qy",
+            "gripper_qz",
+            "gripper_qw",
+        )
+    ]
+    if None in values or not all(map(math.isfinite, values)):
+        return None
+    return pose_stamped(seq, stamp_ns, ROBOT_FRAME, tuple(values[:3]), tuple(values[3:]))  # fmt: skip
+
+
+def _row_messages(store: Store, session_id: int, topic: str) -> Iterator[tuple[str, float, dict]]:
+    query, json_columns = _ROWS[topic]
+    cursor = store.db.execute(query, [session_id])
+    columns = [d[0] for d in cursor.description]
+    for values in cursor:
+        record = {c: _finite(v) for c, v in zip(columns, values)}
+        for c in json_columns:
+            record[c] = json.loads(record[c]) if record[c] is not None else None
+        yield topic, record["time_s"], record
+
+
+def write_mcap(store: Store, session_id: int, out: str | Path) -> dict[str, int]:
+    """Write session `session_id` to `out` (checked first; the file appears only when complete).
+    Returns the number of messages per topic. StoreError for an unknown session or one without frames."""
+    out = check_output_path(out)
+    meta = store.session(session_id)
+    if store.db.execute("SELECT 1 FROM frames WHERE session_id = ? LIMIT 1", [session_id]).fetchone() is None:
+        raise StoreError(f"session {session_id} has no frames to export")
+    start_ns = round(meta["started_at"] * 1e9)
+    counts = dict.fromkeys(TOPICS, 0)
+    with output_files(out) as (temp,), temp.open("wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start(profile="", library="handover-console")
+        pose_schema = writer.register_schema(POSE_STAMPED, "ros1msg", POSE_STAMPED_DEFINITION.encode())
+        channels = {
+            topic: writer.register_channel(topic, "ros1", pose_schema)
+            for topic in ("/robot/base_pose", "/robot/gripper_pose")
+        }
+        for topic, schema in JSON_TOPICS.items():
+            schema_id = writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
+            channels[topic] = writer.register_channel(topic, "json", schema_id)
+        writer.add_metadata("session", {k: str(meta[k]) for k in ("id", "condition", "robot_id", "source",
+                                                                      "source_name", "started_at")})  # fmt: skip
+        sources = [_frame_messages(store, session_id), *(_row_messages(store, session_id, t) for t in _ROWS)]
+        for source in sources:
+            for topic, time_s, record in source:
+                stamp = start_ns + round(time_s * 1e9)
+                if topic in ("/robot/base_pose", "/robot/gripper_pose"):
+                    data = _pose_bytes(topic, counts[topic], stamp, record)
+                    if data is None:
+                        continue
+                else:
+                    data = _json(record)
+                writer.add_message(channels[topic], stamp, data, stamp, sequence=counts[topic])
+                counts[topic] += 1
+        writer.finish()
+    return counts
