@@ -27,6 +27,7 @@ from robot_bridge.protocol import (
     ack_key,
     bridge_instance_key,
     bridge_instances_key,
+    camera_key,
     command_key,
     controllers_key,
     event_key,
@@ -53,8 +54,11 @@ class BridgeConfig:
     pose_dtype: Literal["float32", "float64"] = "float64"
     speed: float = 1.0  # backend time per wall-clock second (replay faster than real time)
     heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S
+    camera_hz: float = 4.0  # camera frames of a backend that has cameras (0: none are published)
 
     def __post_init__(self) -> None:
+        if self.camera_hz and not 0.1 <= self.camera_hz <= 60.0:
+            raise ValueError(f"camera rate {self.camera_hz} Hz: expected 0 (off) or 0.1-60 Hz")
         if not 1.0 <= self.rate_hz <= 200.0:
             raise ValueError(f"pose rate {self.rate_hz} Hz: expected 1-200 Hz")
         if not 0.01 <= self.speed <= 1000.0:
@@ -79,6 +83,8 @@ class Bridge:
         self._session = None
         self._entities: list = []
         self._event_pub = None
+        self._camera_pubs: dict[str, object] = {}
+        self._cameras = None  # the CameraPublisher thread, when the backend has cameras
         self._next_publish = 0.0  # monotonic time of the next pose + state publish
         self._stop = threading.Event()
         self.instance = ""
@@ -125,9 +131,37 @@ class Bridge:
             liveliness.declare_subscriber(controllers_key(rid), self._on_controller, history=True),
             liveliness.declare_token(robot_alive_key(rid)),  # last: announce only when ready
         ]
+        self._start_cameras()
         log.info("bridge for robot %s (%s backend) is up", rid, self.backend.name)
 
+    def _start_cameras(self) -> None:
+        """Camera frames (robot_bridge/camera.py) from their own thread: never a wait in the safety loop."""
+        make_source = getattr(self.backend, "camera_source", None)
+        if make_source is None or not self.config.camera_hz:
+            return
+        from robot_bridge.camera import CameraPublisher
+
+        self._cameras = CameraPublisher(
+            make_source(self.runtime._lock), self._put_camera, self.config.camera_hz
+        )
+        self._cameras.start()
+
+    def _put_camera(self, camera: str, payload: bytes) -> None:
+        import zenoh
+
+        pub = self._camera_pubs.get(camera)
+        if pub is None:  # newest wins: dropped under congestion, below every other stream's priority
+            pub = self._session.declare_publisher(
+                camera_key(self.config.robot_id, camera), express=True,
+                congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.BACKGROUND,
+            )  # fmt: skip
+            self._camera_pubs[camera] = pub
+            self._entities.insert(0, pub)
+        pub.put(payload)
+
     def close(self) -> None:
+        if self._cameras is not None:
+            self._cameras.stop()
         undeclare_all(self._entities)
         if self._session is not None:
             self._session.close()

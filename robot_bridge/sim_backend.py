@@ -87,6 +87,12 @@ class SimBackend(RobotBackend):
             held=bool(r.held),
         )
 
+    def camera_source(self, lock):
+        """The simulated head and room cameras (robot_bridge/camera.py), drawn from the world under `lock`."""
+        from robot_bridge.camera import SimCameras
+
+        return SimCameras(self.world, lock=lock).frames
+
     def pose(self) -> np.ndarray | None:
         keypoints = np.asarray(self.world.pose(), dtype=np.float64)
         return None if not keypoints.any() else keypoints

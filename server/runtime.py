@@ -21,6 +21,7 @@ from robot_bridge.protocol import PROTOCOL_VERSION, all_robots_alive_key, robot_
 from server import live_record as rec
 from server.api_models import Mode
 from server.auth import TokenBook, prepare_tokens
+from server.cameras import CameraCache
 from server.control import ActionError
 from server.hub import Hub
 from server.live import CommandLink, LiveSession
@@ -47,6 +48,7 @@ class ServerRuntime:
         self.rotate_tokens = rotate_tokens
         self.server_id = settings.server_id or f"server-{uuid.uuid4().hex[:8]}"
         self.hub = Hub()
+        self.cameras = CameraCache()  # the newest frame per robot camera (server/cameras.py)
         self.recorder = Recorder(settings.database, settings.telemetry_flush_s)
         self.retrain_jobs = RetrainJobs(
             settings.database, settings.resolved_models_dir(), self.recorder, settings.retrain_threads
@@ -217,6 +219,7 @@ class ServerRuntime:
             client.on_ack(to_loop(self.loop, live.on_ack))
             client.on_robot_liveliness(to_loop(self.loop, live.on_alive))
             client.attach(None)  # heartbeats come from the ticker: if the event loop hangs, the robot holds
+            self._entities.append(self.cameras.subscribe(self.zenoh_session, robot_id))
             live.on_alive(True)
             log.info("robot %s found", robot_id)
         except Exception:

@@ -34,7 +34,7 @@ def test_protocol_module_lists_every_message_class():
         for name, obj in vars(p).items()
         if inspect.isclass(obj)
         and obj.__module__ == p.__name__
-        and (issubclass(obj, p._Message) and obj is not p._Message or obj is p.PoseFrame)
+        and (issubclass(obj, p._Message) and obj is not p._Message or obj in (p.PoseFrame, p.CameraFrame))
     }
     assert defined == {cls.__name__ for cls in p.MESSAGE_CLASSES}
 
