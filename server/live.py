@@ -418,6 +418,7 @@ class LiveSession(OperatorActions):
 
     def _publish_robot(self) -> None:
         self.hub.publish(RobotMsg(robot=self.view()))
+        self._scene_proposal_otp()
 
     def _scene(self, method: str, *args) -> None:
         if self.scene is None:
@@ -426,6 +427,20 @@ class LiveSession(OperatorActions):
             getattr(self.scene, method)(*args)
         except Exception:  # the 3D view must never stop the live loop
             log.exception("scene.%s failed", method)
+
+    def _scene_proposal_otp(self) -> None:
+        """The 3D label shows the console's one OTP (web/js/state.js `otpView`): while a proposal with an OTP
+        is pending, its OTP with the OTP classifier's probability of it in the proposal's frame."""
+        p = self.proposal
+        if self.scene is None or p is None or p.status != ProposalStatus.PENDING or p.otp is None:
+            self._scene("update_proposal_otp", None)
+            return
+        probabilities = (p.probabilities or {}).get("otp")
+        shown = self.last_prediction.classifiers if self.last_prediction is not None else []
+        classes = next((list(c.classes) for c in shown if c.name == "otp"), [o.value for o in Otp])
+        i = classes.index(p.otp.value) if p.otp.value in classes else -1
+        probability = probabilities[i] if probabilities and 0 <= i < len(probabilities) else None
+        self._scene("update_proposal_otp", p.otp, probability)
 
     def view(self) -> RobotView:
         return RobotView(

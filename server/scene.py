@@ -116,6 +116,8 @@ class LabScene:
         self._pending: dict[str, Any] = {}
         self._period = 1.0 / max_rate_hz
         self._path: deque[np.ndarray] = deque(maxlen=PATH_POINTS)
+        self._estimate: tuple[Mapping[Any, float] | None, Any | None] = (None, None)  # newest update_otp
+        self._proposal_otp: tuple[str | None, float | None] = (None, None)  # update_proposal_otp
 
         self.server.on_client_connect(self._hide_software_webgl_notice)
         scene = self.server.scene
@@ -188,9 +190,30 @@ class LabScene:
     def update_otp(
         self, probabilities: Mapping[Any, float] | None, predicted: Any | None, robot_id: str | None = None
     ) -> None:
-        """OTP estimate: targets sized by probability, the predicted one highlighted."""
+        """OTP estimate: targets sized by probability, the predicted one highlighted (and labelled unless a
+        proposal's OTP is shown, see `update_proposal_otp`). Without probabilities and prediction (the OTP
+        classifier did not run at this decision point) the last estimate stays, as in the console's panel."""
+        if probabilities is None and predicted is None:
+            return
         if self._ours(robot_id):
             self._set_pending("otp", (probabilities, predicted))
+
+    def update_proposal_otp(
+        self, otp: Any | None, probability: float | None = None, robot_id: str | None = None
+    ) -> None:
+        """The open proposal's OTP (None: no proposal with an OTP is open). While one is open the label and
+        the highlighted target show it, as the console's OTP does (web/js/state.js `otpView`); the targets'
+        sizes stay the live estimate. Repeating the same value sends nothing."""
+        if not self._ours(robot_id):
+            return
+        value = (_text(otp), None if probability is None else float(probability))
+        if value[0] is not None and value[0] not in OTP_NAMES:
+            raise ValueError(f"unknown proposal OTP {value[0]!r}")
+        with self._lock:
+            if value == self._proposal_otp:
+                return
+            self._proposal_otp = value
+            self._pending.setdefault("otp", self._estimate)
 
     @staticmethod
     def _hide_software_webgl_notice(client: viser.ClientHandle) -> None:
@@ -442,15 +465,20 @@ class LabScene:
         chosen = _text(predicted)
         if chosen is not None and chosen not in OTP_NAMES:
             raise ValueError(f"unknown predicted OTP {chosen!r}")
+        self._estimate = value
+        p = probs.get(chosen)
+        proposed, proposed_p = self._proposal_otp
+        if proposed is not None:  # the console's one OTP: the open proposal's, with its frame's probability
+            chosen, p = proposed, proposed_p
         for name in OTP_NAMES:
-            p = probs.get(name)
+            size = probs.get(name)
             handle = self._otp[name]
-            handle.scale = 0.03 + 0.07 * (p if p is not None else 0.0)
+            handle.scale = 0.03 + 0.07 * (size if size is not None else 0.0)
             handle.color = (255, 200, 40) if name == chosen else (120, 120, 130)
         if chosen is None:
             self._otp_label.visible = False
             return
-        p = probs.get(chosen)
-        self._otp_label.text = f"OTP {chosen}" + ("" if p is None else f" {round(100 * p)}%")
+        # Rounded half up, as the console's pct() (Math.round), so the label and the panel read alike.
+        self._otp_label.text = f"OTP {chosen}" + ("" if p is None else f" {math.floor(100 * p + 0.5)}%")
         self._otp_label.position = self.otp_position(chosen, above=0.14)
         self._otp_label.visible = True

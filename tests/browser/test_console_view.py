@@ -9,11 +9,13 @@ from __future__ import annotations
 import io
 import time
 
+import msgspec
 import numpy as np
 import PIL.Image as PIL
 import pytest
+import zstandard
 
-from tests.browser.lab import log_in, open_console, start_robot, start_server, wait_robot_state
+from tests.browser.lab import log_in, operator_url, start_robot, start_server, wait_robot_state
 from tests.integration.bridge_rig import wait_until
 
 ROBOT = "b-viewed"
@@ -73,8 +75,56 @@ def shot_until_rendered(page, selector: str, timeout: float = 60.0) -> np.ndarra
     return images[-1]
 
 
+class SceneLabels:
+    """The 3D view's label texts as viser's client in the page received them over its WebSocket.
+
+    viser draws labels into the WebGL canvas (no DOM text), so the test reads what the client was told to
+    draw: each binary frame is [8 B size][8 B compressed size][zstd msgpack {"messages": [...]}][buffers]
+    (viser/infra/_infra.py); a LabelMessage creates a label, a SceneNodeUpdateMessage changes its text.
+    """
+
+    def __init__(self, page) -> None:
+        self.text: dict[str, str] = {}
+        page.on("websocket", self._attach)
+
+    def _attach(self, ws) -> None:
+        if "key=" in ws.url:  # the view's socket (the console's own carries no scene key)
+            ws.on("framereceived", self._frame)
+
+    def _frame(self, payload) -> None:
+        if not isinstance(payload, bytes) or len(payload) < 16:
+            return
+        size, compressed = int.from_bytes(payload[:8], "little"), int.from_bytes(payload[8:16], "little")
+        inner = zstandard.ZstdDecompressor().decompress(payload[16 : 16 + compressed], max_output_size=size)
+        for m in msgspec.msgpack.decode(inner)["messages"]:
+            if m.get("type") == "LabelMessage":
+                self.text[m["name"]] = m["props"]["text"]
+            elif m.get("type") == "SceneNodeUpdateMessage" and "text" in m.get("updates", {}):
+                self.text[m["name"]] = m["updates"]["text"]
+
+
+def assert_3d_otp_agrees_with_the_panel(console, labels: SceneLabels, timeout: float = 20.0) -> None:
+    """While a proposal is open the panel shows its OTP ("MIDDLE 80%"), and the 3D label the same."""
+    seen: list[tuple[str, str, str | None]] = []
+
+    def agree() -> bool:
+        panel = console.inner_text("#otp-estimate").strip()
+        seen.append((panel, console.inner_text("#otp-source").strip(), labels.text.get("/lab/otp/label")))
+        return seen[-1][2] == f"OTP {panel}"
+
+    wait_until(
+        agree, timeout, f"the 3D OTP label to read as the panel's OTP (last seen {seen[-1:]})", poll=0.3
+    )
+    panel, source, _ = seen[-1]
+    assert source == "(the proposal's)", f"the panel's OTP is not the open proposal's: {panel} {source}"
+    card = console.inner_text("#proposal-otp").strip()
+    assert panel.startswith(card), f"the card's OTP {card!r} differs from the panel's {panel!r}"
+
+
 def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot_dir):
-    console = open_console(pages, server, ROBOT)
+    console = pages.open(operator_url(server, ROBOT))
+    labels = SceneLabels(console)  # before the view's client connects (it loads after the page)
+    console.wait_for_selector("#lease-text:text('You have control')")
     log_in(console, "Ada Lovelace")
     console.fill("#participant-code", "P07")
     console.click("#session-form button[type=submit]")
@@ -105,6 +155,7 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     )
     time.sleep(1.0)  # the scene flushes at 30 Hz; the browser needs a few frames
     at_participant = shot_until_rendered(console, "#scene")
+    assert_3d_otp_agrees_with_the_panel(console, labels)  # the Reach proposal is open
 
     # The robot drove ~1.5 m: pixels changed where it was and where it is now, and the
     # changed area holds the Fetch's white shell (bright, unsaturated pixels).
