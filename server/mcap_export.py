@@ -135,49 +135,54 @@ def _json(record: dict) -> bytes:
     return json.dumps(record, separators=(",", ":"), allow_nan=False).encode()
 
 
-def _frame_messages(store: Store, session_id: int) -> Iterator[tuple[str, float, bytes | dict]]:
-    names = ("episode", "status", "arm_status", "base_status", "handover_status", "handover_type",
-             "handover_quality", *ROBOT_STATE_COLUMNS)  # fmt: skip
-    for row in store.db.execute(_FRAMES, [session_id]):
+def _number(value: float) -> str:
+    return repr(value) if math.isfinite(value) else "null"
+
+
+# one frame's /participant/pose message with %s for its time and 100 numbers (faster than json.dumps)
+_POSE_JSON = (
+    '{"time_s":%s,"keypoints":['
+    + ",".join(
+        '{"name":"' + name + '",' + ",".join(f'"{field}":%s' for field in KEYPOINT_FIELDS) + "}"
+        for name in KEYPOINT_NAMES
+    )
+    + "]}"
+)
+_STATE_NAMES = ("episode", "status", "arm_status", "base_status", "handover_status", "handover_type",
+                "handover_quality", *ROBOT_STATE_COLUMNS)  # fmt: skip
+_BASE = [_STATE_NAMES.index(c) for c in ("base_x", "base_y", "base_theta")]
+_GRIPPER = [_STATE_NAMES.index(f"gripper_{c}") for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
+
+
+def _all_finite(values) -> bool:
+    return None not in values and all(map(math.isfinite, values))
+
+
+def _frame_messages(store: Store, session_id: int, start_ns: int) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log time, message bytes) for the four per-frame topics, frame by frame."""
+    for n, row in enumerate(store.db.execute(_FRAMES, [session_id])):
         time_s, fields, blob = row[0], row[1:-1], row[-1]
-        state = dict(zip(names, fields))
-        yield "/robot/state", time_s, {"time_s": time_s, **{k: _finite(v) for k, v in state.items()}}
-        yield "/robot/base_pose", time_s, state
-        yield "/robot/gripper_pose", time_s, state
-        pose = np.frombuffer(blob, "<f8").reshape(len(KEYPOINT_NAMES), len(KEYPOINT_FIELDS))
-        keypoints = [
-            {"name": name, **{f: _finite(float(v)) for f, v in zip(KEYPOINT_FIELDS, values)}}
-            for name, values in zip(KEYPOINT_NAMES, pose.tolist())
-        ]
-        yield "/participant/pose", time_s, {"time_s": time_s, "keypoints": keypoints}
-
-
-def _pose_bytes(topic: str, seq: int, stamp_ns: int, s: dict) -> bytes | None:
-    if topic == "/robot/base_pose":
-        x, y, theta = s["base_x"], s["base_y"], s["base_theta"]
-        if None in (x, y, theta) or not all(map(math.isfinite, (x, y, theta))):
-            return None
-        return pose_stamped(
-            seq, stamp_ns, BASE_FRAME, (x, y, 0.0), (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
+        stamp = start_ns + round(time_s * 1e9)
+        state = {"time_s": time_s, **{k: _finite(v) for k, v in zip(_STATE_NAMES, fields)}}
+        yield "/robot/state", stamp, _json(state)
+        base = [fields[k] for k in _BASE]
+        if _all_finite(base):
+            x, y, theta = base
+            quaternion = (0.0, 0.0, math.sin(theta / 2), math.cos(theta / 2))
+            yield "/robot/base_pose", stamp, pose_stamped(n, stamp, BASE_FRAME, (x, y, 0.0), quaternion)
+        gripper = [fields[k] for k in _GRIPPER]
+        if _all_finite(gripper):
+            yield "/robot/gripper_pose", stamp, pose_stamped(n, stamp, ROBOT_FRAME, gripper[:3], gripper[3:])
+        pose = np.frombuffer(blob, "<f8")
+        numbers = (
+            map(float.__repr__, pose.tolist()) if np.isfinite(pose).all() else map(_number, pose.tolist())
         )
-    values = [
-        s[c]
-        for c in (
-            "gripper_x",
-            "gripper_y",
-            "gripper_z",
-            "gripper_qx",
-            "gripper_qy",
-            "gripper_qz",
-            "gripper_qw",
-        )
-    ]
-    if None in values or not all(map(math.isfinite, values)):
-        return None
-    return pose_stamped(seq, stamp_ns, ROBOT_FRAME, tuple(values[:3]), tuple(values[3:]))  # fmt: skip
+        yield "/participant/pose", stamp, (_POSE_JSON % (repr(time_s), *numbers)).encode()
 
 
-def _row_messages(store: Store, session_id: int, topic: str) -> Iterator[tuple[str, float, dict]]:
+def _row_messages(
+    store: Store, session_id: int, topic: str, start_ns: int
+) -> Iterator[tuple[str, int, bytes]]:
     query, json_columns = _ROWS[topic]
     cursor = store.db.execute(query, [session_id])
     columns = [d[0] for d in cursor.description]
@@ -185,7 +190,7 @@ def _row_messages(store: Store, session_id: int, topic: str) -> Iterator[tuple[s
         record = {c: _finite(v) for c, v in zip(columns, values)}
         for c in json_columns:
             record[c] = json.loads(record[c]) if record[c] is not None else None
-        yield topic, record["time_s"], record
+        yield topic, start_ns + round(record["time_s"] * 1e9), _json(record)
 
 
 def write_mcap(store: Store, session_id: int, out: str | Path) -> dict[str, int]:
@@ -210,16 +215,10 @@ def write_mcap(store: Store, session_id: int, out: str | Path) -> dict[str, int]
             channels[topic] = writer.register_channel(topic, "json", schema_id)
         writer.add_metadata("session", {k: str(meta[k]) for k in ("id", "condition", "robot_id", "source",
                                                                       "source_name", "started_at")})  # fmt: skip
-        sources = [_frame_messages(store, session_id), *(_row_messages(store, session_id, t) for t in _ROWS)]
+        sources = [_frame_messages(store, session_id, start_ns)]
+        sources += [_row_messages(store, session_id, topic, start_ns) for topic in _ROWS]
         for source in sources:
-            for topic, time_s, record in source:
-                stamp = start_ns + round(time_s * 1e9)
-                if topic in ("/robot/base_pose", "/robot/gripper_pose"):
-                    data = _pose_bytes(topic, counts[topic], stamp, record)
-                    if data is None:
-                        continue
-                else:
-                    data = _json(record)
+            for topic, stamp, data in source:
                 writer.add_message(channels[topic], stamp, data, stamp, sequence=counts[topic])
                 counts[topic] += 1
         writer.finish()

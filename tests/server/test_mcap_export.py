@@ -62,6 +62,11 @@ def study(tmp_path):
                 "VALUES (?, 'fetch1', 0, 3.0, 'estop', '{}')",
                 [session_id],
             )
+            gap = np.frombuffer(
+                store.db.execute("SELECT pose FROM frames WHERE step = 5").fetchone()[0], "<f8"
+            ).copy()
+            gap[0] = np.nan  # a keypoint the estimator lost, and a step without base odometry
+            store.db.execute("UPDATE frames SET base_x = NULL, pose = ? WHERE step = 5", [gap.tobytes()])
         frames = store.db.execute(
             "SELECT time_s, base_x, base_y, base_theta, gripper_z, pose FROM frames WHERE session_id = ? "
             "ORDER BY step",
@@ -99,14 +104,14 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     counts, messages = read_back(out)
     assert set(counts) == set(TOPICS)
     assert counts == {
-        "/robot/base_pose": ROWS, "/robot/gripper_pose": ROWS, "/robot/state": ROWS, "/participant/pose": ROWS,
+        "/robot/base_pose": ROWS - 1, "/robot/gripper_pose": ROWS, "/robot/state": ROWS, "/participant/pose": ROWS,
         "/policy/predictions": 1, "/policy/proposals": 1, "/operator/decisions": 2, "/session/events": 1,
     }  # fmt: skip
     assert messages["/session/events"][0][1]["kind"] == "estop"
 
     k = 37  # one step, checked on every frame topic against the study record
     time_s, x, y, theta, gripper_z, pose_blob = frames[k]
-    message, base = messages["/robot/base_pose"][k]
+    message, base = messages["/robot/base_pose"][k - 1]  # step 5 has none
     assert message.log_time == round(started_at * 1e9) + round(time_s * 1e9)
     assert base._type == "geometry_msgs/PoseStamped" and base.header.frame_id == "map"
     assert (base.pose.position.x, base.pose.position.y) == (x, y)
@@ -121,6 +126,8 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
         and [keypoints[11][f] for f in ("x", "y", "z")] == pose[11, :3].tolist()
     )
     assert messages["/robot/state"][k][1]["base_x"] == x
+    assert messages["/robot/state"][5][1]["base_x"] is None
+    assert messages["/participant/pose"][5][1]["keypoints"][0]["x"] is None  # NaN: null, still valid JSON
 
     proposal = messages["/policy/proposals"][0][1]
     assert (proposal["id"], proposal["primitive"], proposal["otp"]) == ("prop-1", "APPROACH", "LEFT")
