@@ -17,7 +17,7 @@ COMMAND_MODULES = (
     "robot_bridge.sim.commands",
     "policy.commands",
     "server.learning_commands",  # after policy.commands: extends its `train`
-    "robot_bridge.sim.study_commands",
+    "server.simstudy_commands",
     "server.report.commands",
     "server.mcap_commands",
 )

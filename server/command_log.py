@@ -21,8 +21,10 @@ KEEP_COMMANDS = 500  # views kept for matching acks (the record keeps all)
 
 
 class CommandLog:
-    def __init__(self, robot_id: str, link, recorder, publish: Callable[[object], None]):
+    def __init__(self, robot_id: str, link, recorder, publish: Callable[[object], None],
+                 clock: Callable[[], float] = time.time):  # fmt: skip
         self.robot_id, self.link, self.recorder, self.publish = robot_id, link, recorder, publish
+        self.clock = clock
         self.views: dict[str, CommandView] = {}
         self.last: CommandView | None = None
         self.sent_at = 0.0
@@ -41,7 +43,7 @@ class CommandLog:
         it is published right after the entry is written (a kill -9 cannot lose it) and fsynced after.
         Returns (command, decision id, time of the record, whether it was sent)."""
         command = self.link.make_command(action, otp)
-        now = time.time()
+        now = self.clock()
         decision_id = self.recorder.new_decision_id() if session_id is not None else None
         items = [*rec.decision_items(decision, now, decision_id),
                  [rec.INSERT_COMMAND, rec.command_row(command, self.robot_id, session_id, decision_id)],
@@ -66,7 +68,7 @@ class CommandLog:
     def _send(self, command: Command, otp: Otp | None) -> None:
         """Publish, and keep the view its ack will update (before any await: the ack may come at once)."""
         self.link.publish(command)
-        self.sent_at = time.time()
+        self.sent_at = self.clock()
         view = CommandView(
             command_id=command.command_id, robot_id=self.robot_id, kind=command.type,
             name=command.primitive.value if isinstance(command, PrimitiveCommand) else command.control.value,
@@ -93,7 +95,7 @@ class CommandLog:
         if self.last and self.last.command_id == ack.command_id:
             self.last = view
         reason = f"{ack.reason.value}: {ack.detail}" if ack.reason else ack.detail
-        self.recorder.telemetry(rec.INSERT_ACK, (ack.command_id, self.robot_id, time.time(), int(ack.accepted), reason,
+        self.recorder.telemetry(rec.INSERT_ACK, (ack.command_id, self.robot_id, self.clock(), int(ack.accepted), reason,
                                                  ack.received_at))  # fmt: skip
         self.publish(CommandMsg(command=view))
         return view

@@ -58,6 +58,12 @@ TIMING_CLASSIFIER = {
 }
 
 
+def _go_probability(step, point: DecisionPoint) -> float:
+    """The timing classifier's "go" probability at `point` (a proposal's confidence)."""
+    timing = step.outputs[TIMING_CLASSIFIER[point]]
+    return float(timing.probabilities[timing.classes.index("go")])
+
+
 class CommandLink(Protocol):
     """The server's end of a robot link (robot_bridge.client.RobotClient)."""
 
@@ -68,7 +74,9 @@ class CommandLink(Protocol):
 
 class LiveSession(OperatorActions):
     def __init__(self, robot_id: str, *, settings, recorder, hub, policy, link: CommandLink, scene=None,
-                 model_version: str | None = None, people: PersonBook | None = None):  # fmt: skip
+                 model_version: str | None = None, people: PersonBook | None = None,
+                 clock: Callable[[], float] = time.time):  # fmt: skip
+        self.clock = clock  # wall time; a simulated study (server/simstudy.py) passes its own
         self.robot_id, self.settings, self.recorder, self.hub = robot_id, settings, recorder, hub
         self.policy, self.link, self.scene = policy, link, scene
         self.people = people or PersonBook()  # client id -> name given at login
@@ -83,8 +91,11 @@ class LiveSession(OperatorActions):
         self.running_command: str | None = None
         self.last_prediction: PredictionView | None = None
         self.last_prediction_at: float | None = None
-        self.commands = CommandLog(robot_id, link, recorder, hub.publish)
+        self.commands = CommandLog(robot_id, link, recorder, hub.publish, clock)
         self.cooldown_until = 0.0
+        # Hysteresis: after a reject / veto / expiry at this decision point, no new proposal there until the
+        # timing classifier's "go" probability has fallen below `settings.proposal_rearm_p` (and risen again).
+        self.rearm_point: DecisionPoint | None = None
         self.session_id: int | None = None
         self.session_started_at = 0.0
         self.log: SessionLog | None = None
@@ -103,7 +114,7 @@ class LiveSession(OperatorActions):
     # ------------------------------------------------------------ session binding
 
     def session_time(self, now: float | None = None) -> float:
-        return ((now or time.time()) - self.session_started_at) if self.session_id is not None else 0.0
+        return ((now or self.clock()) - self.session_started_at) if self.session_id is not None else 0.0
 
     def bind_session(self, session_id: int, started_at: float, condition: str | None = None) -> None:
         if self.proposal is not None and self.proposal.status == ProposalStatus.PENDING:
@@ -140,7 +151,7 @@ class LiveSession(OperatorActions):
         self._publish_robot()
 
     def on_state(self, state: RobotState) -> None:
-        now = time.time()
+        now = self.clock()
         self.state, self.state_received_at = state, now
         stale = state.stamp <= self._reset_robot_time  # sent before the robot handled our RESET
         if state.estopped and not stale and not (self.estop.latched and self.estop.robot_confirmed):
@@ -170,7 +181,7 @@ class LiveSession(OperatorActions):
         self._scene("update_robot", state)
 
     def on_pose(self, frame: PoseFrame) -> None:
-        now = time.time()
+        now = self.clock()
         self.pose = frame.keypoints
         if self.session_id is not None:
             self.recorder.telemetry(
@@ -222,12 +233,12 @@ class LiveSession(OperatorActions):
 
     def tick(self, now: float | None = None) -> None:
         """Expiry, the auto-mode grace period and the 10 Hz FACT rows."""
-        now = now or time.time()
+        now = now or self.clock()
         p = self.proposal
         if p is not None and p.status == ProposalStatus.PENDING:
             if p.expires_at is not None and now >= p.expires_at:
                 self._resolve_proposal(ProposalStatus.EXPIRED, decision="expire", actor="server")
-                self.cooldown_until = now + self.settings.reject_cooldown_s
+                self.turned_down(p, now)
             elif p.execute_at is not None and now >= p.execute_at and self._auto_task is None:
                 self._auto_task = asyncio.get_running_loop().create_task(self._auto_execute(p.id))
         if self.log is not None:
@@ -254,16 +265,29 @@ class LiveSession(OperatorActions):
                     as_json(list(o.probabilities)), as_json(list(o.thresholds)), step.vote_window_s, o.decision))  # fmt: skip
         self.hub.publish(PredictionMsg(prediction=self.last_prediction))
         self._scene("update_otp", self.last_prediction.otp_probabilities, step.otp)
+        if self.rearm_point is not None and (
+            point != self.rearm_point or _go_probability(step, point) < self.settings.proposal_rearm_p
+        ):
+            self.rearm_point = None  # the robot moved on, or the classifier let go: the next "go" may propose
         if point is not None and step.go:
             self._propose(point, step, frame.stamp)
 
+    def turned_down(self, p: ProposalView, now: float | None = None) -> None:
+        """A reject, veto or expiry: the cooldown, and (with `proposal_rearm_p` > 0) the hysteresis."""
+        self.cooldown_until = (now or self.clock()) + self.settings.reject_cooldown_s
+        if self.settings.proposal_rearm_p > 0:
+            self.rearm_point = p.decision_point
+
     def _propose(self, point: DecisionPoint, step, frame_stamp: float) -> None:
-        now = time.time()
+        now = self.clock()
         if (self.mode == Mode.TELEOP or self.estop.latched or self.proposal is not None or now < self.cooldown_until
-                or self.running_command is not None or (self.mode == Mode.AUTO and self.armed_at is None)):  # fmt: skip
+                or self.running_command is not None or (self.mode == Mode.AUTO and self.armed_at is None)
+                or point == self.rearm_point):  # fmt: skip
             return  # auto mode unarmed: predictions are hints, as in teleop
+        confidence = _go_probability(step, point)
+        if confidence < self.settings.proposal_min_confidence:
+            return  # the confidence floor: a "go" this unsure is not worth the operator's attention
         primitive = PRIMITIVE_FOR_DECISION[point]
-        timing = step.outputs[TIMING_CLASSIFIER[point]]
         otp = (
             Otp(step.otp)
             if primitive in NEEDS_OTP and step.otp
@@ -271,7 +295,7 @@ class LiveSession(OperatorActions):
         )
         self.proposal = ProposalView(
             id=uuid.uuid4().hex, robot_id=self.robot_id, session_id=self.session_id, decision_point=point,
-            primitive=primitive, otp=otp, confidence=float(timing.probabilities[timing.classes.index("go")]),
+            primitive=primitive, otp=otp, confidence=confidence,
             probabilities={o.classifier: list(o.probabilities) for o in step.outputs.values()},
             model_version=step.model_version, mode=self.mode, created_at=now,
             expires_at=now + self.settings.proposal_expiry_s if self.mode == Mode.ASSIST else None,
@@ -294,7 +318,7 @@ class LiveSession(OperatorActions):
         if p is None:
             return
         self.proposal = None
-        now = time.time()
+        now = self.clock()
         p = p.model_copy(update={"status": status, "resolved_at": now})
         if self.session_id is not None:
             items = [[rec.UPDATE_PROPOSAL, [status.value, now, p.id]]]
@@ -308,7 +332,7 @@ class LiveSession(OperatorActions):
     async def _resolve_durably(
         self, p: ProposalView, status: ProposalStatus, decision: rec.DecisionRow
     ) -> int | None:
-        now = time.time()
+        now = self.clock()
         if self.proposal is not None and self.proposal.id == p.id:
             self.proposal = None  # at once: nothing may execute it while the decision is written
 
@@ -329,7 +353,7 @@ class LiveSession(OperatorActions):
 
     def _decision(self, actor: str, action: str, p: ProposalView | None = None, primitive: Primitive | Control | None = None,
                   otp: Otp | None = None) -> rec.DecisionRow:  # fmt: skip
-        now = time.time()
+        now = self.clock()
         details: dict[str, Any] = {"mode": self.mode.value, "person": self.people.name(actor)}
         if (
             self.last_prediction is not None

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import math
-import time
 
 from policy.fact_schema import Otp
 from robot_bridge.primitives import Control, Primitive
@@ -97,7 +96,7 @@ class OperatorActions:
             if hasattr(self.policy, "reset"):
                 self.policy.reset()
             self._next_policy_t = -math.inf
-            self.armed_at, self.armed_by = time.time(), str(client_id)
+            self.armed_at, self.armed_by = self.clock(), str(client_id)
             await self.recorder.synced(self.record_event("armed", {"by": client_id}))
         self._publish_robot()
 
@@ -206,7 +205,7 @@ class OperatorActions:
         decision_id = await self._resolve_durably(
             p, ProposalStatus.REJECTED, self._decision(client_id, "reject", p)
         )
-        self.cooldown_until = time.time() + self.settings.reject_cooldown_s
+        self.turned_down(p)
         return ActionResult(decision_id=decision_id, detail="rejected")
 
     async def veto(self, client_id: str) -> ActionResult:
@@ -217,7 +216,7 @@ class OperatorActions:
             decision_id = await self._resolve_durably(
                 p, ProposalStatus.VETOED, self._decision(client_id, "veto", p)
             )
-            self.cooldown_until = time.time() + self.settings.reject_cooldown_s
+            self.turned_down(p)
             return ActionResult(decision_id=decision_id, detail="vetoed before execution")
         moving = self.state is not None and self.state.primitive is not None and not self.state.held
         if p is None and not moving and self.running_command is None:
@@ -261,7 +260,7 @@ class OperatorActions:
 
     async def _execute(self, p: ProposalView, actor: str, action: str, otp: Otp | None) -> ActionResult:
         self.refuse_if_paused(p.primitive.value)
-        age = math.inf if self.last_prediction_at is None else time.time() - self.last_prediction_at
+        age = math.inf if self.last_prediction_at is None else self.clock() - self.last_prediction_at
         if age > self.settings.max_prediction_age_s:
             raise ActionError(
                 409,

@@ -1,4 +1,8 @@
-"""`handover-console simstudy`: closed-loop simulated study (a thin layer over robot_bridge.sim.study_report)."""
+"""`handover-console simstudy`: closed-loop simulated study (a thin layer over robot_bridge.sim.study_report).
+
+Auto and assist run through the console's own `LiveSession` (server/simstudy.py) unless `--own-loop`
+(or an option only the simulator's loop has: `--blind-retract`, `--personalise-every`) asks for
+robot_bridge/sim/study.py's re-implementation of the modes."""
 
 from __future__ import annotations
 
@@ -32,6 +36,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="MIN",
         help="adapt the OTP classifier online every MIN minutes and hot-swap it (0: off)",
     )
+    p.add_argument(
+        "--own-loop",
+        action="store_true",
+        help="the simulator's own re-implementation of auto/assist instead of the console's LiveSession",
+    )
+    p.add_argument("--min-confidence", type=float, default=0.0, metavar="P",
+                   help="console loop: the proposal confidence floor (setting proposal_min_confidence; 0: off)")  # fmt: skip
+    p.add_argument("--rearm-p", type=float, default=0.0, metavar="P",
+                   help="console loop: after a reject, no new proposal there until 'go' fell below P (proposal_rearm_p)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", type=Path, metavar="FILE", help="also write per-session results as JSON")
@@ -63,23 +76,27 @@ def _model_path(model: str | None, condition: str) -> Path | None:
 def run_simstudy(args: argparse.Namespace) -> int:
     import time
 
-    from robot_bridge.sim.study import StudyConfig
+    from robot_bridge.sim.study import StudyConfig, run_session
     from robot_bridge.sim.study_report import run_study, study_markdown, summary_row
+    from server.simstudy import run_console_session
 
     try:
         config = StudyConfig(condition=args.condition, minutes=args.minutes, interruptible=not args.blind_retract,
-                             personalise_every_min=args.personalise_every)  # fmt: skip
+                             personalise_every_min=args.personalise_every, min_confidence=args.min_confidence,
+                             rearm_p=args.rearm_p)  # fmt: skip
+        own = (
+            args.own_loop or args.blind_retract or bool(args.personalise_every) or args.condition == "teleop"
+        )
         model = _model_path(args.model, args.condition)
         started = time.perf_counter()
-        results = run_study(
-            args.participants, model, config, args.seed, args.workers, progress=not args.quiet
-        )
+        results = run_study(args.participants, model, config, args.seed, args.workers, progress=not args.quiet,
+                            session=run_session if own else run_console_session)  # fmt: skip
     except ValueError as exc:
         raise SystemExit(f"handover-console simstudy: error: {exc}") from None
     wall_s = time.perf_counter() - started
     label = args.label or f"{args.condition}" + (" blind retract" if args.blind_retract else "") + (
         f" personalised/{args.personalise_every:g} min" if args.personalise_every else ""
-    )
+    ) + (" (own loop)" if args.own_loop and args.condition != "teleop" else "")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"label": label, "model": str(model) if model else None,

@@ -85,6 +85,10 @@ class StudyConfig:
     cue_perception_s: float = 0.5  # assist operator: a cue counts once it has been visible this long
     manual_after_s: float = 3.0  # assist operator: a cue this long with no proposal -> manual primitive
     otp_error_prob: float = 0.05  # assist operator's slips
+    # The console's proposal rules (server/simstudy.py, the console loop only): settings
+    # proposal_min_confidence and proposal_rearm_p; 0 is off, the console's default.
+    min_confidence: float = 0.0
+    rearm_p: float = 0.0
 
     def __post_init__(self) -> None:
         if self.condition not in CONDITIONS:

@@ -10,6 +10,7 @@ desk) and 25.6 s (storage desk).
 from __future__ import annotations
 
 import multiprocessing
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -28,6 +29,9 @@ class StudyJob:
     config: StudyConfig
     seed: int
     personalise: bool
+    session: Callable[..., SessionResult] = (
+        run_session  # server.simstudy.run_console_session: the console's loop
+    )
 
 
 def _run(job: StudyJob) -> SessionResult:
@@ -41,7 +45,7 @@ def _run(job: StudyJob) -> SessionResult:
         from policy.personalise import PersonaliseConfig
 
         personalise_config = PersonaliseConfig(threads=1, max_seconds=10.0)
-    return run_session(job.index, bundle, job.config, job.seed, personalise_config)
+    return job.session(job.index, bundle, job.config, job.seed, personalise_config)
 
 
 def run_study(
@@ -51,6 +55,7 @@ def run_study(
     seed: int = 0,
     workers: int = 2,
     progress: bool = True,
+    session: Callable[..., SessionResult] = run_session,
 ) -> list[SessionResult]:
     """Every participant's session (in parallel processes); results in participant order."""
     if participants < 1:
@@ -59,7 +64,8 @@ def run_study(
         raise ValueError(f"condition {config.condition!r} needs a model")
     personalise = config.personalise_every_min > 0
     jobs = [
-        StudyJob(i, str(model) if model else None, config, seed, personalise) for i in range(participants)
+        StudyJob(i, str(model) if model else None, config, seed, personalise, session)
+        for i in range(participants)
     ]
     from tqdm import tqdm
 
@@ -124,8 +130,18 @@ def summary_row(results: list[SessionResult]) -> dict:
             name: _pct(sum(r.interruptions.get(name, 0) for r in results), episodes) for name in DECISIONS
         },
         "actions": actions,
+        "workload": workload(actions, episodes),
         "sim_seconds": float(sum(r.seconds for r in results)),
     }
+
+
+def workload(actions: dict[str, int], episodes: int) -> dict[str, float | None]:
+    """The operator's work per episode: proposals answered, rejections, OTP corrections, manual commands;
+    and the % of proposals rejected."""
+    per = {key: (actions.get(key, 0) / episodes if episodes else None)
+           for key in ("proposals", "rejected", "otp_changed", "manual")}  # fmt: skip
+    return {**{f"{k}_per_episode": v for k, v in per.items()},
+            "rejected_pct": _pct(actions.get("rejected", 0), actions.get("proposals", 0))}  # fmt: skip
 
 
 def _cell(v: float | None, digits: int = 1) -> str:
@@ -172,16 +188,31 @@ def actions_row(label: str, row: dict) -> str:
     return f"| {label} | {where} | {lead_cell} | {_cell(row.get('started_while_crafting_pct'))} | {counts} |"
 
 
+WORKLOAD_HEAD = (
+    "| run | proposals / episode | rejections / episode | OTP corrections / episode | manual / episode "
+    "| proposals rejected % |"
+)
+
+
+def workload_row(label: str, row: dict) -> str:
+    w = row.get("workload") or workload(row.get("actions", {}), row["episodes"])
+    return (f"| {label} | {_cell(w['proposals_per_episode'], 2)} | {_cell(w['rejected_per_episode'], 2)} "
+            f"| {_cell(w['otp_changed_per_episode'], 2)} | {_cell(w['manual_per_episode'], 2)} "
+            f"| {_cell(w['rejected_pct'])} |")  # fmt: skip
+
+
 def comparison_markdown(rows: list[tuple[str, dict]]) -> str:
-    """The study table and the timing/actions table for several runs (label, summary_row) side by side."""
+    """The study table, the timing/actions table and the operator's workload for several runs side by side."""
     lines = [TABLE_HEAD, "|---" * 12 + "|", paper_row()] + [table_row(label, row) for label, row in rows]
     lines += ["", ACTIONS_HEAD, "|---" * 12 + "|"] + [actions_row(label, row) for label, row in rows]
+    lines += ["", WORKLOAD_HEAD, "|---" * 6 + "|"] + [workload_row(label, row) for label, row in rows]
     return "\n".join(lines) + "\n"
 
 
 def study_markdown(label: str, results: list[SessionResult], per_session: bool = True) -> str:
     lines = [TABLE_HEAD, "|---" * 12 + "|", paper_row(), table_row(label, summary_row(results))]
     lines += ["", ACTIONS_HEAD, "|---" * 12 + "|", actions_row(label, summary_row(results))]
+    lines += ["", WORKLOAD_HEAD, "|---" * 6 + "|", workload_row(label, summary_row(results))]
     if per_session:
         lines += ["", TABLE_HEAD.replace("| run |", "| participant |"), "|---" * 12 + "|"]
         lines += [table_row(r.participant, summary_row([r])) for r in results]

@@ -1,0 +1,88 @@
+"""`simstudy` through the console: the real LiveSession's rules decide what the simulated robot does."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from policy.bundle import load_bundle
+from robot_bridge.sim.study import SessionResult, StudyConfig
+from robot_bridge.sim.study_report import study_markdown, summary_row
+from server.cli import main
+from server.simstudy import console_settings, run_console_session
+from tests.learning.bundles import eager_bundle
+
+
+@pytest.fixture(scope="module")
+def bundle_dir(tmp_path_factory):
+    return eager_bundle(tmp_path_factory.mktemp("bundle") / "untrained")
+
+
+@pytest.fixture(scope="module")
+def bundle(bundle_dir):
+    return load_bundle(bundle_dir)
+
+
+def test_the_console_grace_period_decides_when_the_simulated_robot_sets_off(bundle):
+    """Auto mode: a proposal executes at created + grace_period_s (LiveSession's rule, not the simulator's).
+    Everything before the first proposal is the same in both runs, so the first start moves by the difference."""
+    config = StudyConfig(condition="auto", minutes=2)
+    short = run_console_session(
+        1, bundle, config, seed=3, settings=console_settings(config, grace_period_s=1.0)
+    )
+    long = run_console_session(
+        1, bundle, config, seed=3, settings=console_settings(config, grace_period_s=9.0)
+    )
+    assert short.actions["arms"] >= 1 and short.actions["proposals_executed"] >= 1
+    assert long.start_minus_ready_s[0] - short.start_minus_ready_s[0] == pytest.approx(8.0, abs=0.11)
+
+
+def test_assist_counts_match_the_console_resolutions(bundle):
+    """What the simulated operator did is what the console recorded as the proposals' statuses."""
+    result = run_console_session(2, bundle, StudyConfig(condition="assist", minutes=4), seed=3)
+    a = result.actions
+    assert a["proposals"] > 0 and a["rejected"] > 0
+    assert a["rejected"] == a["proposals_rejected"]
+    assert a["proposals"] == sum(v for k, v in a.items() if k.startswith("proposals_"))
+    assert a["approved"] + a["otp_changed"] <= a["proposals_executed"] + a["proposals_superseded"]
+
+
+def test_the_rejection_hysteresis_lowers_the_operators_work_in_the_loop(bundle):
+    plain = run_console_session(2, bundle, StudyConfig(condition="assist", minutes=4), seed=3)
+    rearm = run_console_session(2, bundle, StudyConfig(condition="assist", minutes=4, rearm_p=0.2), seed=3)
+    assert rearm.actions["proposals"] < plain.actions["proposals"]
+
+
+def test_workload_per_episode_from_hand_counted_sessions():
+    def session(episodes, proposals, rejected, otp_changed, manual):
+        return SessionResult("p", "m", "assist", episodes, 0, 0, 0, 0, 0, 0, {}, [], [], [],
+                             actions={"proposals": proposals, "rejected": rejected, "otp_changed": otp_changed,
+                                      "manual": manual})  # fmt: skip
+
+    row = summary_row([session(4, 10, 3, 1, 0), session(6, 5, 2, 1, 2)])
+    assert row["workload"] == {"proposals_per_episode": 1.5, "rejected_per_episode": 0.5,
+                               "otp_changed_per_episode": 0.2, "manual_per_episode": 0.2,
+                               "rejected_pct": pytest.approx(100 / 3)}  # fmt: skip
+    assert "| assist | 1.50 | 0.50 | 0.20 | 0.20 | 33.3 |" in study_markdown("assist", [session(4, 10, 3, 1, 0),
+                                                                                 session(6, 5, 2, 1, 2)])  # fmt: skip
+
+
+def test_the_console_loop_runs_auto_and_assist_only(bundle):
+    with pytest.raises(ValueError, match="auto or assist, not 'teleop'"):
+        run_console_session(0, bundle, StudyConfig(condition="teleop", minutes=1))
+    with pytest.raises(ValueError, match="personalisation is not available in the console loop"):
+        run_console_session(0, bundle, StudyConfig(condition="assist", minutes=1, personalise_every_min=1))
+
+
+def test_simstudy_uses_the_console_unless_asked_for_its_own_loop(bundle_dir, tmp_path, capsys):
+    model = str(bundle_dir)
+    common = ["simstudy", "--participants", "1", "--condition", "assist", "--minutes", "2", "--workers", "1",
+              "--quiet", "--model", model]  # fmt: skip
+    assert main([*common, "--json", str(tmp_path / "console.json"), "--rearm-p", "0.3"]) == 0
+    assert main([*common, "--json", str(tmp_path / "own.json"), "--own-loop"]) == 0
+    out = capsys.readouterr().out
+    assert "| assist (own loop) | 1 |" in out and "proposals rejected %" in out
+    console = json.loads((tmp_path / "console.json").read_text())["sessions"][0]["actions"]
+    own = json.loads((tmp_path / "own.json").read_text())["sessions"][0]["actions"]
+    assert "proposals_rejected" in console and "proposals_rejected" not in own
