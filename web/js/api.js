@@ -50,13 +50,19 @@ function detailText(body) {
   return JSON.stringify(body.detail);
 }
 
-// One REST call; resolves to the parsed JSON body, rejects with an ApiError naming the problem.
-export async function api(method, path, body = undefined) {
+// The headers every REST call carries: this tab's client id, the person's name and the role token.
+export function authHeaders() {
   const headers = { "X-Client-Id": clientId() };
   const person = personName();
   if (person) headers["X-Person"] = encodeURIComponent(person);
   const token = sessionStorage.getItem(TOKEN_KEY);
   if (token) headers["Authorization"] = `Bearer ${token}`;
+  return headers;
+}
+
+// One REST call; resolves to the parsed JSON body, rejects with an ApiError naming the problem.
+export async function api(method, path, body = undefined) {
+  const headers = authHeaders();
   if (body !== undefined) headers["Content-Type"] = "application/json";
   let response;
   try {

@@ -3,6 +3,7 @@
 import { LiveSocket, readToken } from "./api.js";
 import { $, h, LABELS, setText } from "./dom.js";
 import { createActions } from "./operator/actions.js";
+import { startCameras } from "./operator/cameras.js";
 import { renderEpisodes, renderSession, wireSession } from "./operator/episodes.js";
 import { wireKeys } from "./operator/keys.js";
 import { renderModel, wireModel } from "./operator/model.js";
@@ -296,6 +297,7 @@ function start() {
   });
   wireButtons();
   pollRecording();
+  startCameras(ctx);
   renderPerson($("#person"), () => ctx.socket.drop()); // a new name: reconnect so the WebSocket carries it
   ctx.socket.connect();
   // Ages and countdowns move even when no message arrives.
