@@ -96,6 +96,7 @@ class LiveSession(OperatorActions):
         # Hysteresis: after a reject / veto / expiry at this decision point, no new proposal there until the
         # timing classifier's "go" probability has fallen below `settings.proposal_rearm_p` (and risen again).
         self.rearm_point: DecisionPoint | None = None
+        self.turned_down_in_a_row = 0  # turn-downs since the last primitive was sent (the growing cooldown)
         self.session_id: int | None = None
         self.session_started_at = 0.0
         self.log: SessionLog | None = None
@@ -273,8 +274,11 @@ class LiveSession(OperatorActions):
             self._propose(point, step, frame.stamp)
 
     def turned_down(self, p: ProposalView, now: float | None = None) -> None:
-        """A reject, veto or expiry: the cooldown, and (with `proposal_rearm_p` > 0) the hysteresis."""
-        self.cooldown_until = (now or self.clock()) + self.settings.reject_cooldown_s
+        """A reject, veto or expiry: the cooldown (times `reject_cooldown_growth` for each earlier turn-down
+        since the last command went out), and (with `proposal_rearm_p` > 0) the hysteresis."""
+        growth = self.settings.reject_cooldown_growth**self.turned_down_in_a_row
+        self.turned_down_in_a_row += 1
+        self.cooldown_until = (now or self.clock()) + self.settings.reject_cooldown_s * growth
         if self.settings.proposal_rearm_p > 0:
             self.rearm_point = p.decision_point
 
@@ -407,6 +411,8 @@ class LiveSession(OperatorActions):
             action, otp, decision, self.session_id, extra_items, still_allowed, send_first=action in STOPPING)  # fmt: skip
         if not sent:
             raise ActionError(409, f"robot {self.robot_id}: command withheld ({withheld[0]})")
+        if isinstance(action, Primitive):
+            self.turned_down_in_a_row = 0  # the robot acted: the next turn-down starts the cooldown afresh
         if (
             proposal_status is not None
             and self.proposal is not None

@@ -56,6 +56,7 @@ class Settings(BaseModel):
     grace_period_s: float = Field(2.0, ge=0, le=30)  # auto: proposal -> execution unless vetoed
     proposal_expiry_s: float = Field(10.0, gt=0, le=600)  # assist: unanswered proposals expire
     reject_cooldown_s: float = Field(2.0, ge=0, le=60)  # no new proposal this long after "not now"
+    reject_cooldown_growth: float = Field(1.0, ge=1, le=10)  # each further turn-down before a command: x this
     # no new proposal at a decision point turned down (reject / veto / expiry) until the timing classifier's
     # "go" probability fell below this and rose again; 0: off (the cooldown alone)
     proposal_rearm_p: float = Field(0.0, ge=0, lt=1)

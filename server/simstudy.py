@@ -125,7 +125,8 @@ class ProposalCounter:
 def console_settings(config: StudyConfig, **overrides) -> Settings:
     """The console's default settings for the study's condition, with the study's proposal rules."""
     values = dict(database=":memory:", zenoh_enabled=False, scene_enabled=False, default_mode=config.condition,
-                  proposal_min_confidence=config.min_confidence, proposal_rearm_p=config.rearm_p)  # fmt: skip
+                  proposal_min_confidence=config.min_confidence, proposal_rearm_p=config.rearm_p,
+                  reject_cooldown_growth=config.cooldown_growth)  # fmt: skip
     return Settings(**{**values, **overrides})
 
 

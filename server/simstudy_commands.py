@@ -45,6 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="console loop: the proposal confidence floor (setting proposal_min_confidence; 0: off)")  # fmt: skip
     p.add_argument("--rearm-p", type=float, default=0.0, metavar="P",
                    help="console loop: after a reject, no new proposal there until 'go' fell below P (proposal_rearm_p)")  # fmt: skip
+    p.add_argument("--cooldown-growth", type=float, default=1.0, metavar="X",
+                   help="console loop: each further reject before a command multiplies the cooldown by X")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", type=Path, metavar="FILE", help="also write per-session results as JSON")
@@ -83,7 +85,7 @@ def run_simstudy(args: argparse.Namespace) -> int:
     try:
         config = StudyConfig(condition=args.condition, minutes=args.minutes, interruptible=not args.blind_retract,
                              personalise_every_min=args.personalise_every, min_confidence=args.min_confidence,
-                             rearm_p=args.rearm_p)  # fmt: skip
+                             rearm_p=args.rearm_p, cooldown_growth=args.cooldown_growth)  # fmt: skip
         own = (
             args.own_loop or args.blind_retract or bool(args.personalise_every) or args.condition == "teleop"
         )

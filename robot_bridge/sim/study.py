@@ -86,9 +86,10 @@ class StudyConfig:
     manual_after_s: float = 3.0  # assist operator: a cue this long with no proposal -> manual primitive
     otp_error_prob: float = 0.05  # assist operator's slips
     # The console's proposal rules (server/simstudy.py, the console loop only): settings
-    # proposal_min_confidence and proposal_rearm_p; 0 is off, the console's default.
+    # proposal_min_confidence, proposal_rearm_p, reject_cooldown_growth; the defaults are the console's.
     min_confidence: float = 0.0
     rearm_p: float = 0.0
+    cooldown_growth: float = 1.0  # reject_cooldown_growth
 
     def __post_init__(self) -> None:
         if self.condition not in CONDITIONS:

@@ -6,7 +6,7 @@ import asyncio
 
 import pytest
 
-from robot_bridge.primitives import DecisionPoint
+from robot_bridge.primitives import DecisionPoint, Primitive
 from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, Rig, make_settings
 
 
@@ -90,3 +90,28 @@ def test_an_expired_proposal_starts_the_hysteresis_too(make_rig):
     p = rig.live.proposal
     rig.live.tick(p.expires_at + 0.01)
     assert rig.live.proposal is None and rig.live.rearm_point == DecisionPoint.START_EPISODE
+
+
+def test_the_cooldown_grows_with_each_turn_down_until_the_robot_acts(make_rig):
+    rig = make_rig(reject_cooldown_s=0.5, reject_cooldown_growth=2.0)
+    now = [1000.0]
+    rig.live.clock = rig.live.commands.clock = lambda: now[0]
+    waits = []
+    for _ in range(3):
+        rig.feed(6, **AT_STORAGE)
+        assert rig.live.proposal is not None
+        _reject(rig)
+        waits.append(rig.live.cooldown_until - now[0])
+        rig.feed(2, **AT_STORAGE)
+        assert rig.live.proposal is None  # cooling down
+        now[0] += waits[-1] + 0.01
+    assert waits == [0.5, 1.0, 2.0]
+
+    async def manual():
+        await rig.live.manual("tab1", Primitive.APPROACH, None)
+
+    asyncio.run(manual())
+    rig.live.running_command = None  # the approach ended (its DONE event is not what this test is about)
+    rig.feed(6, **AT_STORAGE)
+    _reject(rig)
+    assert rig.live.cooldown_until - now[0] == 0.5
