@@ -33,13 +33,13 @@ class LinkConfig:
 
     connect: tuple[str, ...] = ()  # e.g. ("tcp/127.0.0.1:7447",)
     listen: tuple[str, ...] = ()  # a peer otherwise listens on every interface
-    mode: str = "peer"
+    mode: str | None = None  # None: the config file's mode, else peer (behind a router: "client" in the file)
     multicast_scouting: bool = False  # labs share networks: find peers only by explicit endpoints
     config_file: Path | None = None  # Zenoh JSON5 file (TLS, transport/auth/usrpwd, access_control)
     extra: dict[str, Any] = field(default_factory=dict)  # more `key -> JSON value` overrides
 
     def __post_init__(self) -> None:
-        if self.mode not in ("peer", "client", "router"):
+        if self.mode not in (None, "peer", "client", "router"):
             raise LinkConfigError(f"link mode {self.mode!r}: expected peer, client or router")
         for endpoint in (*self.connect, *self.listen):
             if "/" not in endpoint:
@@ -58,11 +58,9 @@ def build_zenoh_config(link: LinkConfig):
         config = zenoh.Config.from_file(str(link.config_file)) if link.config_file else zenoh.Config()
     except Exception as exc:  # zenoh raises ZError with the parser's message
         raise LinkConfigError(f"Zenoh config file {str(link.config_file)!r}: {exc}") from exc
-    settings: dict[str, Any] = {
-        "mode": link.mode,
-        "scouting/multicast/enabled": link.multicast_scouting,
-        **link.extra,
-    }
+    settings: dict[str, Any] = {"scouting/multicast/enabled": link.multicast_scouting, **link.extra}
+    if link.mode is not None or link.config_file is None:  # else the file's own mode (zenoh's default: peer)
+        settings["mode"] = link.mode or "peer"
     if link.connect:
         settings["connect/endpoints"] = list(link.connect)
     if link.listen:

@@ -20,7 +20,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "zenoh-secure"
 PLACEHOLDER_DIR = "/etc/handover-console"
 EXAMPLE_ROBOT = "fetch1"
 # certificate file (tls/<file>.pem, tls/<file>-key.pem) -> its common name: the identity access control checks
-CERTIFICATES = {"robot": EXAMPLE_ROBOT, "server": "server", "observer": "observer"}
+CERTIFICATES = {"robot": EXAMPLE_ROBOT, "server": "server", "observer": "observer", "router": "router"}
 
 
 class SecureSetupError(RuntimeError):
@@ -71,12 +71,15 @@ def localise(
     drop_usrpwd: bool = False,
     no_access_control: bool = False,
     connect: list[str] | None = None,
+    relay: str | None = None,
 ) -> Path:
     """A copy of examples/zenoh-secure/<example> with its placeholder paths pointed at `folder`.
 
     `user`/`password` replace the file's own, `certificate` names another `tls/<name>.pem` pair,
     `drop_usrpwd` removes the user/password block, `no_access_control` turns the file's own ACL off (what
-    a rogue peer would do), `connect` replaces the connect endpoints."""
+    a rogue peer would do), `connect` replaces the connect endpoints, `relay` (a router's certificate
+    common name) puts the file in client mode (a Zenoh router routes clients, not peers, since 1.9) and
+    trusts the router as the file's first access-control subject (the robot or server behind it)."""
     text = (EXAMPLES / example).read_text().replace(PLACEHOLDER_DIR, str(folder))
     if user is not None:
         text = re.sub(r'user: "[^"]*"', f'user: "{user}"', text, count=1)
@@ -97,6 +100,15 @@ def localise(
         text = re.sub(
             r"connect: \{ endpoints: \[[^\]]*\] \}", f"connect: {{ endpoints: [{endpoints}] }}", text
         )
+    if relay is not None:
+        text, n = re.subn(
+            r'cert_common_names: \["([^"]+)"\]', rf'cert_common_names: ["\1", "{relay}"]', text, count=1
+        )
+        text, m = re.subn(r'\n  mode: "peer",', '\n  mode: "client",', text, count=1)  # routers route clients
+        if n != 1 or m != 1:
+            raise SecureSetupError(
+                f"{example}: no peer mode and access-control subject to relay through {relay!r}"
+            )
     out = Path(out) if out is not None else Path(folder) / example
     out.write_text(text)
     return out
@@ -111,23 +123,37 @@ class SecureLink:
     server_config: Path
     credentials: Path
     passwords: dict[str, str]
+    router_config: Path | None = None
 
 
-def write_secure_link(folder: Path, robot_id: str = EXAMPLE_ROBOT) -> SecureLink:
+def write_secure_link(folder: Path, robot_id: str = EXAMPLE_ROBOT, via_router: bool = False) -> SecureLink:
     """Certificates, random passwords, credentials and the shipped robot/server configs, all under `folder`
-    (TEST-ONLY material: `handover-console demo --secure` and the tests). `robot_id` replaces "fetch1"."""
+    (TEST-ONLY material: `handover-console demo --secure` and the tests). `robot_id` replaces "fetch1".
+    `via_router`: also the shipped router.json5, and the robot and server trust the router (CN=router)
+    as each other (docs/NETWORK.md)."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     make_test_certificates(folder, {**CERTIFICATES, "robot": robot_id})
-    passwords = {user: secrets.token_urlsafe(18) for user in (robot_id, "server", "observer")}
+    users = (robot_id, "server", "observer", *(("router",) if via_router else ()))
+    passwords = {user: secrets.token_urlsafe(18) for user in users}
     credentials = folder / "credentials.txt"
     credentials.write_text("".join(f"{user}:{pw}\n" for user, pw in passwords.items()))
     os.chmod(credentials, 0o600)
     configs = []
-    for example, user in (("robot.json5", robot_id), ("server.json5", "server")):
-        path = localise(example, folder, user=user, password=passwords[user])
+    examples = [
+        ("robot.json5", robot_id),
+        ("server.json5", "server"),
+        *([("router.json5", "router")] if via_router else []),
+    ]
+    relay = "router" if via_router else None
+    for example, user in examples:
+        path = localise(
+            example, folder, user=user, password=passwords[user], relay=None if user == "router" else relay
+        )
         path.write_text(path.read_text().replace(f"/{EXAMPLE_ROBOT}/", f"/{robot_id}/")
                         .replace(f'"{EXAMPLE_ROBOT}"', f'"{robot_id}"'))  # fmt: skip
         os.chmod(path, 0o600)
         configs.append(path)
-    return SecureLink(folder, configs[0], configs[1], credentials, passwords)
+    return SecureLink(
+        folder, configs[0], configs[1], credentials, passwords, configs[2] if via_router else None
+    )

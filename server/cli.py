@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "server.simstudy_commands",
     "server.report.commands",
     "server.mcap_commands",
+    "robot_bridge.router",
 )
 
 

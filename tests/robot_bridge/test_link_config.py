@@ -67,3 +67,12 @@ def test_zenoh_thread_callbacks_reach_the_event_loop():
 
     late = asyncio.run(scenario())
     late(3)  # after the loop closed: dropped quietly
+
+
+def test_the_mode_comes_from_the_link_else_the_config_file_else_peer(tmp_path):
+    behind_a_router = tmp_path / "client.json5"
+    behind_a_router.write_text('{ mode: "client" }')
+    mode = lambda link: json.loads(build_zenoh_config(link).get_json("mode"))  # noqa: E731
+    assert mode(LinkConfig()) == "peer"
+    assert mode(LinkConfig(config_file=behind_a_router)) == "client"  # the file's mode is kept
+    assert mode(LinkConfig(config_file=behind_a_router, mode="router")) == "router"
