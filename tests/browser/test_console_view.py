@@ -124,6 +124,8 @@ def assert_3d_otp_agrees_with_the_panel(console, labels: SceneLabels, timeout: f
 def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot_dir):
     console = pages.open(operator_url(server, ROBOT))
     labels = SceneLabels(console)  # before the view's client connects (it loads after the page)
+    # From the first paint a still of the lab covers the view (4 s after the view's frame loads at the soonest).
+    assert console.locator("#scene-static").is_visible() and is_rendered(shot(console, "#scene"))
     console.wait_for_selector("#lease-text:text('You have control')")
     log_in(console, "Ada Lovelace")
     console.fill("#participant-code", "P07")
@@ -134,6 +136,9 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
         "#proposal-card[data-status='pending'] #proposal-primitive:text('Approach')", timeout=20_000
     )
     console.wait_for_function("() => document.querySelector('#scene').src.startsWith('http')")
+    # The still of the lab went once the live view could have painted (scene_link.js).
+    console.wait_for_selector("#scene-static", state="hidden", timeout=60_000)
+    assert not console.locator("#scene-static-note").is_visible()
     at_storage = shot_until_rendered(console, "#scene")
 
     # An operator who clicked into the 3D view gets the keys back once the pointer leaves it.

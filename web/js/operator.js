@@ -13,7 +13,7 @@ import {
 } from "./operator/panels.js";
 import { applyMessage, createState, pendingProposal } from "./state.js";
 import { renderPerson } from "./person.js";
-import { sceneSrc } from "./scene_link.js";
+import { sceneSrc, showStillUntilLive } from "./scene_link.js";
 
 const URGENT = new Set(["snapshot", "robot", "proposal", "command", "decision"]);
 const BENCH_KEEP = 2000;
@@ -114,9 +114,11 @@ function renderAll() {
   const src = sceneSrc(ctx.state.config);
   if (src && scene.dataset.src !== src) {
     scene.dataset.src = src;
+    showStillUntilLive(scene, $("#scene-static"), $("#scene-static-note"));
     scene.src = src;
   }
   setText($("#scene-note"), src ? "" : "3D view off on this server");
+  if (!src && ctx.state.config) for (const el of [$("#scene-static"), $("#scene-static-note")]) if (el) el.hidden = true;
 }
 
 // Telemetry redraws once per animation frame; decisions (proposal, robot, e-stop) at once.

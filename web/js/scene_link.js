@@ -35,3 +35,26 @@ export function sceneSrc(config) {
   }
   return url.toString();
 }
+
+// A still of the lab (web/img/lab_static.jpg: the live view of the default lab before any robot
+// reports, made by `bench/bench_scene_first_frame.py --save-still`) covers the embedded view from the
+// page's first paint (index.html) until the live view can have painted: the view's page loads its
+// client, connects, receives the scene (the Fetch's 18 meshes) and compiles its shaders, which in
+// software WebGL takes seconds during which the view would be a black box (docs/BENCHMARKS.md
+// "3D view"). The console cannot see into the view's frame (another site), so the still goes
+// `STILL_AFTER_LOAD_MS` after the frame's load event (connect -> first lit frame measured 2.9-3.7 s on
+// the loaded 2-core test machine), or at once when the pointer enters the view to use it. With the
+// 3D view off on the server the still is hidden.
+export const STILL_AFTER_LOAD_MS = 4000;
+
+export function showStillUntilLive(frame, still, note, afterLoadMs = STILL_AFTER_LOAD_MS) {
+  if (!frame || !still) return;
+  const hide = () => {
+    still.hidden = true;
+    if (note) note.hidden = true;
+  };
+  still.hidden = false;
+  if (note) note.hidden = false;
+  frame.addEventListener("load", () => setTimeout(hide, afterLoadMs), { once: true });
+  frame.addEventListener("pointerenter", hide, { once: true });
+}
