@@ -141,10 +141,10 @@ class Bridge:
             return
         from robot_bridge.camera import CameraPublisher
 
-        self._cameras = CameraPublisher(
-            make_source(self.runtime._lock), self._put_camera, self.config.camera_hz
-        )
-        self._cameras.start()
+        source = make_source(self.runtime._lock)  # None: this robot has no camera configured
+        if source is not None:
+            self._cameras = CameraPublisher(source, self._put_camera, self.config.camera_hz)
+            self._cameras.start()
 
     def _put_camera(self, camera: str, payload: bytes) -> None:
         import zenoh

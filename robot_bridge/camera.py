@@ -3,7 +3,9 @@
 The simulated Fetch has a head camera (`head`: the participant's skeleton seen from the robot) and a room
 camera (`room`: the lab from above, robot and participant). Frames are small JPEGs at a few Hz; the
 `CameraPublisher` thread renders and publishes them so the bridge's safety loop never waits on an encoder.
-A real robot's backend supplies frames from its own cameras through the same `CameraSource` shape.
+A real robot's backend supplies frames from its own cameras through the same `CameraSource` shape (the
+ROS backend: the `sensor_msgs/CompressedImage` topics of its config). Drawing needs only Pillow and numpy:
+the ROS fake Fetch uses `SimCameras` under Debian's Python too.
 """
 
 from __future__ import annotations
@@ -17,8 +19,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from robot_bridge.protocol import CameraFrame, check_camera_name
-
 log = logging.getLogger(__name__)
 
 SIM_CAMERAS = ("head", "room")
@@ -31,6 +31,29 @@ CameraSource = Callable[[], list[tuple[str, bytes, int, int, float]]]
 
 # BlazePose limbs drawn in the head camera (FACT keypoint indices, policy/keypoints.py order).
 _LIMBS = ((11, 12), (11, 13), (13, 15), (12, 14), (14, 16), (11, 23), (12, 24), (23, 24), (0, 11), (0, 12))
+
+
+def jpeg_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) from a JPEG's start-of-frame marker, or None if `data` is not a readable JPEG."""
+    if not data.startswith(b"\xff\xd8"):
+        return None
+    i = 2
+    while i + 9 < len(data):
+        if data[i] != 0xFF:
+            return None
+        marker = data[i + 1]
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # markers without a length
+            i += 2
+            continue
+        length = int.from_bytes(data[i + 2 : i + 4], "big")
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):  # SOFn: precision, height, width
+            height, width = (
+                int.from_bytes(data[i + 5 : i + 7], "big"),
+                int.from_bytes(data[i + 7 : i + 9], "big"),
+            )
+            return (width, height) if width and height else None
+        i += 2 + length
+    return None
 
 
 def encode_jpeg(image, quality: int = JPEG_QUALITY) -> bytes:
@@ -117,6 +140,8 @@ class CameraPublisher:
             self._thread.join(timeout=2.0)
 
     def publish_once(self) -> int:
+        from robot_bridge.protocol import CameraFrame, check_camera_name
+
         sent = 0
         for camera, data, width, height, stamp in self.source():
             seq = self.seq.get(check_camera_name(camera), 0)

@@ -7,6 +7,8 @@ imports only the standard library and rospy. It speaks JSON lines on stdin/stdou
 - out `{"k": "robot", "base": [x, y, yaw] | null, "grip": [x, y, z, qx, qy, qz, qw] | null,
   "q": [joint angles] | null}` at `command_rate_hz` (tf map->base, tf base->gripper, /joint_states);
 - out `{"k": "pose", "v": [100 floats]}` for every `/body_pose` message, as it arrives;
+- out `{"k": "cam", "c": name, "s": stamp, "f": format, "d": base64}` for each `sensor_msgs/CompressedImage`
+  of the config's `cameras`, at most `camera_max_hz` per camera (the others are dropped here);
 - in `{"op": "move", "v": m/s, "w": rad/s, "arm": [rad/s per joint] | null}` publishes a Twist on
   the base topic and (if `arm`) a JointJog on the arm topic; `{"op": "halt"}` publishes zeros on both;
   `{"op": "gripper", "id": n, "position": m}` sends a gripper action goal (the robot report's
@@ -18,6 +20,7 @@ one moved, or when stdin closes (bridge gone), it publishes zero velocity at onc
 
 from __future__ import annotations
 
+import base64
 import json
 import sys
 import threading
@@ -44,6 +47,7 @@ class Adapter:
         self._last_command = time.monotonic()
         self._moving = False
         self._gripper_done = -1  # id of the last gripper goal that finished (any terminal state)
+        self._camera_sent: dict[str, float] = {}  # camera -> monotonic time of its last forwarded frame
 
     def emit(self, message: dict) -> None:
         line = json.dumps(message, separators=(",", ":"))
@@ -80,6 +84,12 @@ class Adapter:
             self.config.body_pose_topic, body_pose_class(kind), self._on_body_pose, callback_args=kind
         )
         rospy.Subscriber(self.config.joint_states_topic, JointState, self._on_joint_states, queue_size=1)
+        if c.cameras:
+            from sensor_msgs.msg import CompressedImage
+
+            for name, topic in c.cameras.items():  # newest only: a queue of one, a buffer for a large frame
+                rospy.Subscriber(topic, CompressedImage, self._on_camera, callback_args=name, queue_size=1,
+                                 buff_size=4 * 1024 * 1024)  # fmt: skip
         self._gripper = None
         if c.gripper_action:
             import actionlib
@@ -104,6 +114,15 @@ class Adapter:
         values = body_pose_values(message, kind)
         if values is not None:
             self.emit({"k": "pose", "v": values})
+
+    def _on_camera(self, message, name: str) -> None:
+        now = time.monotonic()
+        if now - self._camera_sent.get(name, -1e9) < 1.0 / self.config.camera_max_hz:
+            return
+        self._camera_sent[name] = now
+        stamp = message.header.stamp.to_sec() or time.time()
+        data = base64.b64encode(bytes(message.data)).decode("ascii")
+        self.emit({"k": "cam", "c": name, "s": stamp, "f": message.format, "d": data})
 
     def _on_joint_states(self, message) -> None:
         index = {name: i for i, name in enumerate(message.name)}

@@ -361,6 +361,22 @@ class RosBackend(RobotBackend):
             return None
         return np.asarray(values, dtype=np.float64).reshape(25, 4)
 
+    def camera_source(self, lock):
+        """The config's `sensor_msgs/CompressedImage` topics as camera frames (robot_bridge/camera.py)."""
+        if not self.config.cameras:
+            return None
+        from robot_bridge.camera import jpeg_size
+
+        def frames() -> list[tuple[str, bytes, int, int, float]]:
+            out = []
+            for camera, stamp, data in self.channel.camera_frames():
+                size = jpeg_size(data)
+                if size is not None:  # not a JPEG we can read: never sent on
+                    out.append((camera, data, *size, stamp))
+            return out
+
+        return frames
+
     def close(self) -> None:
         self._halt()
         self.channel.close()

@@ -7,6 +7,8 @@ writes one JSON line. Closing stdin makes the adapter publish zero velocity and 
 
 from __future__ import annotations
 
+import base64
+import binascii
 import json
 import logging
 import os
@@ -46,6 +48,8 @@ class AdapterProcess:
         self._robot = RobotObservation()
         self._pose: list[float] | None = None
         self._pose_count = 0
+        self._cameras: dict[str, tuple[float, bytes]] = {}  # camera -> newest (stamp, JPEG) from ROS
+        self._cameras_taken: dict[str, float] = {}  # camera -> stamp of the frame `camera_frames` gave last
         self._ready = threading.Event()
         self._error: str | None = None
         self._proc: subprocess.Popen | None = None
@@ -103,6 +107,8 @@ class AdapterProcess:
                 with self._lock:
                     self._pose = message["v"]
                     self._pose_count += 1
+            elif kind == "cam":
+                self._on_camera(message)
             elif kind == "ready":
                 self._ready.set()
             elif kind == "error":
@@ -110,6 +116,29 @@ class AdapterProcess:
                 log.error("ROS adapter: %s", self._error)
         if self._ready.is_set() and not self._closing:
             log.error("the ROS adapter exited: the robot is no longer driven")
+
+    def _on_camera(self, message: dict) -> None:
+        fmt = str(message.get("f", ""))
+        if "jpeg" not in fmt.lower() and "jpg" not in fmt.lower():
+            log.warning("ROS camera %s: format %r is not JPEG; frame dropped", message.get("c"), fmt)
+            return
+        try:
+            data = base64.b64decode(message["d"], validate=True)
+            frame = (float(message["s"]), data)
+        except (KeyError, TypeError, ValueError, binascii.Error):
+            log.warning("ROS camera message without a readable frame: dropped")
+            return
+        with self._lock:
+            self._cameras[str(message.get("c"))] = frame
+
+    def camera_frames(self) -> list[tuple[str, float, bytes]]:
+        """(camera, stamp, JPEG) of every camera whose newest frame has not been taken yet."""
+        with self._lock:
+            new = [
+                (c, s, d) for c, (s, d) in sorted(self._cameras.items()) if self._cameras_taken.get(c) != s
+            ]
+            self._cameras_taken.update({c: s for c, s, _ in new})
+        return new
 
     @property
     def alive(self) -> bool:

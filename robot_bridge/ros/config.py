@@ -31,6 +31,8 @@ FETCH_ARM_POSES = {
     "exchange": (0.0, -0.10, 0.0, 1.45, 0.0, 0.40, 0.0),
 }
 BODY_POSE_TYPES = ("float32_multiarray", "pose_array")
+# camera name (docs/PROTOCOL.md `CameraFrame`) -> sensor_msgs/CompressedImage topic: the published study's two
+FETCH_CAMERAS = {"head": "/head_camera/rgb/image_rect_color/compressed", "room": "/global_camera/compressed"}
 
 
 class RosConfigError(ValueError):
@@ -56,6 +58,8 @@ class RosConfig:
     gripper_frame: str = "gripper_link"
     arm_joints: tuple[str, ...] = FETCH_ARM_JOINTS
     arm_poses: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(FETCH_ARM_POSES))
+    cameras: dict[str, str] = field(default_factory=lambda: dict(FETCH_CAMERAS))  # {} = forward none
+    camera_max_hz: float = 5.0  # the adapter passes at most this many frames per camera and second
     # lab geometry in the map frame (robot_bridge/primitives.py has the published headings)
     storage_x: float = -0.40
     participant_x: float = -1.85
@@ -88,6 +92,13 @@ class RosConfig:
         for name in ("max_linear", "max_angular", "max_joint_speed", "gain", "command_rate_hz"):
             if not getattr(self, name) > 0:
                 raise RosConfigError(f"{name} {getattr(self, name)}: expected > 0")
+        for name, topic in self.cameras.items():
+            if not (0 < len(name) <= 32 and all(c.isascii() and (c.isalnum() or c in "-_") for c in name)):
+                raise RosConfigError(f"cameras: name {name!r} must be 1-32 characters of A-Z a-z 0-9 _ -")
+            if not (isinstance(topic, str) and topic.startswith("/")):
+                raise RosConfigError(f"cameras.{name}: topic {topic!r} must be an absolute ROS name")
+        if not 0.1 <= self.camera_max_hz <= 30.0:
+            raise RosConfigError(f"camera_max_hz {self.camera_max_hz}: expected 0.1-30")
         if not 0.05 <= self.command_timeout_s <= 0.45:
             raise RosConfigError(f"command_timeout_s {self.command_timeout_s}: expected 0.05-0.45 s")
 
@@ -107,6 +118,8 @@ class RosConfig:
             poses = dict(FETCH_ARM_POSES)
             poses.update({k: tuple(v) for k, v in values["arm_poses"].items()})
             values["arm_poses"] = poses
+        if "cameras" in values and not isinstance(values["cameras"], dict):
+            raise RosConfigError(f"{where}: cameras must be a table of name = topic")
         try:
             return cls(**values)
         except TypeError as exc:

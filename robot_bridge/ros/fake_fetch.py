@@ -9,7 +9,9 @@ Run under the Python that has rospy and numpy (Debian's `/usr/bin/python3`):
 - broadcasts tf `map -> base_link` and `base_link -> gripper_link` and publishes `/joint_states`;
 - serves the gripper action (`control_msgs/GripperCommandAction`), fingers moving at 0.1 m/s;
 - publishes the simulated participant's 25 keypoints on `/body_pose` (`robot_bridge.sim`: the person
-  works at the desk and breathes; unlike the sim backend they do not react to the robot).
+  works at the desk and breathes; unlike the sim backend they do not react to the robot);
+- publishes the sim's head and room camera drawings as `sensor_msgs/CompressedImage` JPEGs on the
+  config's camera topics (`--camera-rate`, 5 Hz; 0 for none).
 
 The gripper pose is not Fetch kinematics: it is the tucked pose moved toward the OTP goal (or the
 experimenter's) of the configured joint configuration the arm is heading to, by the fraction of the
@@ -154,6 +156,33 @@ def _transform(parent: str, child: str, xyz, yaw: float, stamp):
     return t
 
 
+def _camera_thread(world, config, rate_hz: float, lock: threading.Lock) -> None:
+    """The sim's head and room cameras (robot_bridge/camera.py) as `sensor_msgs/CompressedImage` on the
+    config's camera topics, from their own thread at `rate_hz`."""
+    import rospy
+    from PIL import Image, ImageDraw  # noqa: F401 (imported here, before "ready", not in the thread)
+    from sensor_msgs.msg import CompressedImage
+
+    from robot_bridge.camera import SimCameras
+
+    cameras = SimCameras(world, lock=lock)
+    pubs = {
+        name: rospy.Publisher(topic, CompressedImage, queue_size=1) for name, topic in config.cameras.items()
+    }
+
+    def loop() -> None:
+        while not rospy.is_shutdown():
+            started = time.monotonic()
+            for name, data, _w, _h, stamp in cameras.frames():
+                if name in pubs:
+                    message = CompressedImage(format="jpeg", data=data)
+                    message.header.stamp = rospy.Time.from_sec(stamp)
+                    pubs[name].publish(message)
+            time.sleep(max(0.0, 1.0 / rate_hz - (time.monotonic() - started)))
+
+    threading.Thread(target=loop, daemon=True, name="fake-fetch-cameras").start()
+
+
 def run(args: argparse.Namespace) -> int:
     import numpy as np
     import rospy
@@ -174,6 +203,9 @@ def run(args: argparse.Namespace) -> int:
     tf = tf2_ros.TransformBroadcaster()
     joint_pub = rospy.Publisher(config.joint_states_topic, JointState, queue_size=10)
     pose_pub = rospy.Publisher(config.body_pose_topic, body_pose_class(config.body_pose_type), queue_size=10)
+    world_lock = threading.Lock()  # the camera thread draws the world between steps
+    if args.camera_rate and config.cameras:
+        _camera_thread(world, config, args.camera_rate, world_lock)
     period, pose_period = 1.0 / args.rate, 1.0 / args.pose_rate
     last = next_pose = time.monotonic()
     print(json.dumps({"k": "ready"}), flush=True)
@@ -191,7 +223,8 @@ def run(args: argparse.Namespace) -> int:
         )
         joint_pub.publish(JointState(name=list(config.arm_joints), position=list(fetch.joints)))
         if now >= next_pose:
-            world.step(pose_period)
+            with world_lock:
+                world.step(pose_period)
             next_pose = max(next_pose + pose_period, now)
             values = np.asarray(world.pose()).ravel().tolist()
             if args.stamp_pose:  # the latency benchmark: keypoint 0's x carries the publish time
@@ -215,6 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--stamp-pose", action="store_true", help="keypoint 0 x = publish time - STAMP_EPOCH (bench)"
     )
+    p.add_argument("--camera-rate", type=float, default=5.0, help="camera frames per camera and s (0: none)")
     p.add_argument("--record", type=Path, help="append every received command to this JSON-lines file")
     args = p.parse_args(argv)
     try:

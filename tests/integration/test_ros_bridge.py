@@ -150,3 +150,31 @@ def test_ros_bridge_without_a_ros_master_fails_in_one_line(tmp_path):
     assert (
         f"handover-console bridge: error: the ROS adapter did not start: no ROS master at {uri}" in run.stderr
     )
+
+
+def test_ros_cameras_reach_the_zenoh_link_as_camera_frames(ros_bridge):
+    """The fake Fetch's `sensor_msgs/CompressedImage` topics -> rospy adapter -> bridge -> `CameraFrame`s."""
+    from robot_bridge.camera import jpeg_size
+    from robot_bridge.protocol import CameraFrame, camera_key, cameras_key
+    from tests.integration.bridge_rig import Collector
+
+    _bridge, observer, _fake, _master = ros_bridge
+    frames = Collector()
+    subscriber = observer.session.declare_subscriber(
+        cameras_key("fetch1"),
+        lambda sample: frames((str(sample.key_expr), CameraFrame.from_bytes(sample.payload.to_bytes()))),
+    )
+    try:
+        for camera in ("head", "room"):
+            frames.wait_for(
+                lambda f, c=camera: f[0] == camera_key("fetch1", c), STARTUP_TIMEOUT_S, f"a {camera} frame"
+            )
+        head = frames.wait_for(
+            lambda f: f[0].endswith("/head") and f[1].seq >= 2, STARTUP_TIMEOUT_S, "a third head frame"
+        )[1]
+        assert jpeg_size(head.data) == (head.width, head.height) == (320, 240)
+        assert abs(time.time() - head.stamp) < 10.0  # the ROS header stamp, the fake Fetch's wall clock
+        seqs = [f.seq for key, f in frames.snapshot() if key.endswith("/head")]
+        assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    finally:
+        subscriber.undeclare()

@@ -80,3 +80,41 @@ def test_sim_cameras_draw_jpegs_and_the_publisher_numbers_them():
 def test_publisher_rate_is_checked():
     with pytest.raises(ValueError, match="camera rate"):
         CameraPublisher(lambda: [], lambda c, d: None, rate_hz=0.0)
+
+
+def test_jpeg_size_reads_the_start_of_frame():
+    from PIL import Image
+
+    from robot_bridge.camera import encode_jpeg, jpeg_size
+
+    assert jpeg_size(encode_jpeg(Image.new("RGB", (123, 45)))) == (123, 45)
+    assert jpeg_size(b"GIF89a....") is None and jpeg_size(b"\xff\xd8\xff") is None
+
+
+def test_ros_config_cameras_are_checked():
+    from robot_bridge.ros.config import FETCH_CAMERAS, RosConfig, RosConfigError
+
+    assert (
+        RosConfig().cameras == FETCH_CAMERAS
+        and FETCH_CAMERAS["head"] == "/head_camera/rgb/image_rect_color/compressed"
+    )
+    assert RosConfig.from_dict({"cameras": {}}).cameras == {}
+    for bad, match in (({"a/b": "/t"}, "name"), ({"head": "relative"}, "absolute"), ("x", "table")):
+        with pytest.raises(RosConfigError, match=match):
+            RosConfig.from_dict({"cameras": bad})
+
+
+def test_ros_channel_keeps_the_newest_jpeg_per_camera_and_gives_it_once():
+    import base64
+
+    from robot_bridge.ros.channel import AdapterProcess
+    from robot_bridge.ros.config import RosConfig
+
+    channel = AdapterProcess(RosConfig())
+    b64 = base64.b64encode(JPEG).decode()
+    channel._on_camera({"c": "head", "s": 1.0, "f": "jpeg", "d": b64})
+    channel._on_camera({"c": "head", "s": 2.0, "f": "rgb8; jpeg compressed bgr8", "d": b64})
+    channel._on_camera({"c": "room", "s": 1.5, "f": "png", "d": b64})  # not JPEG: dropped
+    channel._on_camera({"c": "room", "s": 1.5, "f": "jpeg", "d": "!!not base64"})  # dropped
+    assert channel.camera_frames() == [("head", 2.0, JPEG)]
+    assert channel.camera_frames() == []  # taken
