@@ -138,7 +138,7 @@ async def submit_answers(
     if q is None:
         raise ActionError(409, "no questionnaire is open")
     if body.instrument not in q.instrument_ids:
-        raise ActionError(422, f"instrument {body.instrument!r} is not part of the open questionnaire")
+        raise ActionError(409, f"instrument {body.instrument!r} is not part of the open questionnaire")
     check_answers(body.instrument, body.scale, body.values)
     author = str(principal.client_id)
     await runtime.recorder.durable(
