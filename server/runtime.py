@@ -14,6 +14,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
+from pathlib import Path
 from typing import TypeVar
 
 from migrations import SCHEMA_VERSION
@@ -48,7 +49,8 @@ class ServerRuntime:
         self.rotate_tokens = rotate_tokens
         self.server_id = settings.server_id or f"server-{uuid.uuid4().hex[:8]}"
         self.hub = Hub()
-        self.cameras = CameraCache()  # the newest frame per robot camera (server/cameras.py)
+        record = Path(f"{settings.database}.cameras") if settings.record_cameras else None
+        self.cameras = CameraCache(record_dir=record)  # the newest frame per robot camera (server/cameras.py)
         self.recorder = Recorder(settings.database, settings.telemetry_flush_s)
         self.retrain_jobs = RetrainJobs(
             settings.database, settings.resolved_models_dir(), self.recorder, settings.retrain_threads
@@ -119,6 +121,7 @@ class ServerRuntime:
                 )
         if self.zenoh_session is not None:
             _quietly(self.zenoh_session.close)
+        self.cameras.close()
         if self.scene is not None:
             _quietly(self.scene.close)
         self.recorder.close()

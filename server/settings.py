@@ -73,6 +73,7 @@ class Settings(BaseModel):
     retrain_threads: int = Field(
         1, ge=1, le=64
     )  # torch threads of a retraining job (the live loop shares the CPU)
+    record_cameras: bool = False  # camera frames also as JPEG files in <database>.cameras/ (DATA.md)
 
     # --- streaming and scene
     ws_state_hz: float = Field(15.0, ge=10, le=60)

@@ -1,6 +1,6 @@
 """Camera frames end to end: a real sim bridge process renders and publishes JPEGs over Zenoh on loopback, a
 real server process keeps the newest per camera and serves it with its stamp and age; when the bridge stops,
-the kept frame's age grows (the console shows it frozen)."""
+the kept frame's age grows (the console shows it frozen); with `record_cameras` the frames are files too."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ def frame(server: ServerProcess, robot_id: str, camera: str, role: str = "viewer
 
 
 def test_frames_arrive_newest_wins_and_age_grows_after_the_bridge_stops(tmp_path):
-    server = ServerProcess(tmp_path)
+    server = ServerProcess(tmp_path, record_cameras=True)
     bridge = SimBridge("cam1", server.zenoh_endpoint, 1.0)
     try:
         server.wait_robot("cam1")
@@ -67,6 +67,10 @@ def test_frames_arrive_newest_wins_and_age_grows_after_the_bridge_stops(tmp_path
             10.0, "the kept frame to age past 1.5 s",
         )  # fmt: skip
         assert stale.headers["x-frame-seq"] == last.headers["x-frame-seq"]  # frozen: the same frame, older
+        # record_cameras: the kept frames are files beside the database too, named by stamp and seq
+        recorded = sorted((tmp_path / "study.db.cameras" / "cam1" / "head").glob("*.jpg"))
+        assert len(recorded) >= 4 and recorded[-1].name.endswith(f"-{last.headers['x-frame-seq']}.jpg")
+        assert recorded[-1].read_bytes()[:2] == b"\xff\xd8"
     finally:
         bridge.kill()
         server.stop()

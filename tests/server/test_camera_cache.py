@@ -36,3 +36,31 @@ def test_bounded():
     for i in range(MAX_CAMERAS + 5):
         cache.put(camera_key(f"r{i}", "head"), payload())
     assert sum(len(cache.cameras(f"r{i}")) for i in range(MAX_CAMERAS + 5)) == MAX_CAMERAS
+
+
+def test_recording_is_off_by_default_and_writes_private_files_when_on(tmp_path):
+    import stat
+
+    from server.settings import Settings
+
+    assert Settings().record_cameras is False
+    plain = CameraCache()
+    assert (
+        plain.put(camera_key("fetch1", "head"), payload())
+        and plain.record_dir is None
+        and plain.recorded == 0
+    )
+    plain.close()
+
+    folder = tmp_path / "study.db.cameras"
+    cache = CameraCache(record_dir=folder)
+    for seq, stamp in ((0, 100.0), (1, 100.25)):
+        assert cache.put(camera_key("fetch1", "head"), payload(seq=seq, stamp=stamp))
+    assert not cache.put(
+        camera_key("fetch1", "head"), payload(seq=9, stamp=50.0)
+    )  # older: neither kept nor recorded
+    cache.close()
+    files = sorted((folder / "fetch1" / "head").iterdir())
+    assert [f.name for f in files] == ["100.000000-0.jpg", "100.250000-1.jpg"]
+    assert all(f.read_bytes() == JPEG and stat.S_IMODE(f.stat().st_mode) == 0o600 for f in files)
+    assert cache.recorded == 2 and cache.record_dropped == 0
