@@ -1,5 +1,5 @@
-"""`export-mcap`: a real imported FACT session (plus logged predictions, proposals and decisions in the same
-SQLite file) written as MCAP and read back with mcap's own reader and mcap-ros1-support's ROS 1 decoder."""
+"""`export-mcap`: a session synthesised by the simulator (`synth`: 30 s) and imported (plus logged predictions,
+proposals, decisions and an event in the same SQLite file) written as MCAP and read back with mcap's own reader and mcap-ros1-support's ROS 1 decoder."""
 
 from __future__ import annotations
 
@@ -12,15 +12,14 @@ from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import make_reader
 from mcap_ros1.decoder import DecoderFactory
 
-from policy.fact_csv import fact_csv_bytes
+from robot_bridge.sim.synth import synthesize
 from server.cli import main
 from server.fact_io import import_fact_file
 from server.mcap_export import TOPICS
 from server.store import open_store
-from tests.conftest import make_fact_session
 from tests.server.test_fact_cli_errors import fails
 
-ROWS = 150
+ROWS = 300  # 30 s of 0.1 s steps
 
 
 @pytest.fixture(autouse=True)
@@ -30,8 +29,9 @@ def no_database_variable(monkeypatch):
 
 @pytest.fixture
 def study(tmp_path):
-    fact = tmp_path / "p1_2022-07-25.csv"
-    fact.write_bytes(fact_csv_bytes(make_fact_session(rows=ROWS, episodes=2)))
+    (fact,) = synthesize(
+        participants=1, minutes=ROWS / 600, out_dir=tmp_path / "synth", workers=1, progress=False
+    )
     db = tmp_path / "study.db"
     store = open_store(db)
     try:
