@@ -19,7 +19,8 @@ HIGHLIGHT = (255, 200, 40)
 @pytest.fixture
 def rig(tmp_path):
     rig = Rig(make_settings(tmp_path))
-    rig.live.scene = LabScene(port=0, max_rate_hz=1000.0)
+    # The flusher thread waits 1000 s between flushes: only the test's flush() applies updates (no race).
+    rig.live.scene = LabScene(port=0, max_rate_hz=1e-3)
     yield rig
     rig.live.scene.close()
     rig.close()
@@ -68,7 +69,7 @@ def test_repeating_the_same_proposal_otp_sends_nothing(rig: Rig) -> None:
 
 
 def test_label_rounds_half_up_like_the_console() -> None:
-    with LabScene(port=0, max_rate_hz=1000.0) as scene:
+    with LabScene(port=0, max_rate_hz=1e-3) as scene:
         scene.update_otp({"LEFT": 0.125, "MIDDLE": 0.5, "RIGHT": 0.375}, "RIGHT")
         scene.flush()
         assert scene._otp_label.text == "OTP RIGHT 38%"  # Math.round(37.5) = 38; Python's round() says 37
