@@ -8,6 +8,7 @@ with a JSON schema. Every message is logged at `sessions.started_at + time_s` (n
 
 from __future__ import annotations
 
+import heapq
 import json
 import math
 import struct
@@ -217,9 +218,9 @@ def write_mcap(store: Store, session_id: int, out: str | Path) -> dict[str, int]
                                                                       "source_name", "started_at")})  # fmt: skip
         sources = [_frame_messages(store, session_id, start_ns)]
         sources += [_row_messages(store, session_id, topic, start_ns) for topic in _ROWS]
-        for source in sources:
-            for topic, stamp, data in source:
-                writer.add_message(channels[topic], stamp, data, stamp, sequence=counts[topic])
-                counts[topic] += 1
+        # each source is in time order; merged, the file is too (chunks that do not overlap in time)
+        for topic, stamp, data in heapq.merge(*sources, key=lambda message: message[1]):
+            writer.add_message(channels[topic], stamp, data, stamp, sequence=counts[topic])
+            counts[topic] += 1
         writer.finish()
     return counts

@@ -102,6 +102,9 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     assert main(["export-mcap", str(session_id), "--out", str(out), "--db", str(db)]) == 0
     assert f"wrote {out}" in capsys.readouterr().out
     counts, messages = read_back(out)
+    with open(out, "rb") as f:  # written in time order: Foxglove seeks without re-sorting overlapping chunks
+        stamps = [message.log_time for _, _, message in make_reader(f).iter_messages(log_time_order=False)]
+    assert stamps == sorted(stamps)
     assert set(counts) == set(TOPICS)
     assert counts == {
         "/robot/base_pose": ROWS - 1, "/robot/gripper_pose": ROWS, "/robot/state": ROWS, "/participant/pose": ROWS,
