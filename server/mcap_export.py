@@ -57,6 +57,8 @@ BASE_FRAME, ROBOT_FRAME = "map", "base_link"
 _NUMBER = {"type": ["number", "null"]}
 _TEXT = {"type": ["string", "null"]}
 _TIME = {"time_s": {"type": "number", "description": "session time (s)"}}
+_KEYPOINTS = {"type": "array", "items": {"type": "object", "properties": {
+    "name": {"type": "string"}, **{f: _NUMBER for f in KEYPOINT_FIELDS}}}}  # fmt: skip
 
 
 def _schema(title: str, properties: dict) -> dict:
@@ -70,8 +72,10 @@ JSON_TOPICS = {
         "handover_status": _TEXT, "handover_type": _TEXT, "handover_quality": _TEXT,
         **{c: _NUMBER for c in ROBOT_STATE_COLUMNS}}),
     "/participant/pose": _schema("handover_console/BodyPose", {
-        "keypoints": {"type": "array", "items": {"type": "object", "properties": {
-            "name": {"type": "string"}, **{f: _NUMBER for f in KEYPOINT_FIELDS}}}}}),
+        "keypoints": _KEYPOINTS}),
+    "/participant/pose_live": _schema("handover_console/LivePose", {
+        "seq": {"type": "integer"}, "robot_time": _NUMBER,
+        "keypoints": _KEYPOINTS}),
     "/policy/predictions": _schema("handover_console/Prediction", {
         "model_version": _TEXT, "decision_point": _TEXT, "classifier": _TEXT,
         "probabilities": {"type": "array"}, "thresholds": {"type": "array"}, "vote_window_s": _NUMBER,
@@ -140,15 +144,25 @@ def _number(value: float) -> str:
     return repr(value) if math.isfinite(value) else "null"
 
 
-# one frame's /participant/pose message with %s for its time and 100 numbers (faster than json.dumps)
-_POSE_JSON = (
-    '{"time_s":%s,"keypoints":['
+# the pose messages with %s for their header fields and 100 numbers (faster than json.dumps)
+_KEYPOINTS_JSON = (
+    '"keypoints":['
     + ",".join(
         '{"name":"' + name + '",' + ",".join(f'"{field}":%s' for field in KEYPOINT_FIELDS) + "}"
         for name in KEYPOINT_NAMES
     )
     + "]}"
 )
+_POSE_JSON = '{"time_s":%s,' + _KEYPOINTS_JSON
+_LIVE_POSE_JSON = '{"time_s":%s,"seq":%s,"robot_time":%s,' + _KEYPOINTS_JSON
+_LIVE_POSE = "SELECT received_at, seq, robot_time, pose FROM pose_frames WHERE session_id = ? ORDER BY received_at, seq"
+
+
+def _pose_numbers(blob: bytes):
+    pose = np.frombuffer(blob, "<f8").tolist()
+    return map(float.__repr__, pose) if all(map(math.isfinite, pose)) else map(_number, pose)
+
+
 _STATE_NAMES = ("episode", "status", "arm_status", "base_status", "handover_status", "handover_type",
                 "handover_quality", *ROBOT_STATE_COLUMNS)  # fmt: skip
 _BASE = [_STATE_NAMES.index(c) for c in ("base_x", "base_y", "base_theta")]
@@ -174,11 +188,18 @@ def _frame_messages(store: Store, session_id: int, start_ns: int) -> Iterator[tu
         gripper = [fields[k] for k in _GRIPPER]
         if _all_finite(gripper):
             yield "/robot/gripper_pose", stamp, pose_stamped(n, stamp, ROBOT_FRAME, gripper[:3], gripper[3:])
-        pose = np.frombuffer(blob, "<f8")
-        numbers = (
-            map(float.__repr__, pose.tolist()) if np.isfinite(pose).all() else map(_number, pose.tolist())
+        yield "/participant/pose", stamp, (_POSE_JSON % (repr(time_s), *_pose_numbers(blob))).encode()
+
+
+def _live_pose_messages(store: Store, session_id: int, started_at: float) -> Iterator[tuple[str, int, bytes]]:
+    """Every pose frame a live session received (10-30 Hz), logged when the server received it."""
+    for received_at, seq, robot_time, blob in store.db.execute(_LIVE_POSE, [session_id]):
+        header = (repr(received_at - started_at), seq, repr(robot_time))
+        yield (
+            "/participant/pose_live",
+            round(received_at * 1e9),
+            (_LIVE_POSE_JSON % (*header, *_pose_numbers(blob))).encode(),
         )
-        yield "/participant/pose", stamp, (_POSE_JSON % (repr(time_s), *numbers)).encode()
 
 
 def _row_messages(
@@ -216,7 +237,10 @@ def write_mcap(store: Store, session_id: int, out: str | Path) -> dict[str, int]
             channels[topic] = writer.register_channel(topic, "json", schema_id)
         writer.add_metadata("session", {k: str(meta[k]) for k in ("id", "condition", "robot_id", "source",
                                                                       "source_name", "started_at")})  # fmt: skip
-        sources = [_frame_messages(store, session_id, start_ns)]
+        sources = [
+            _frame_messages(store, session_id, start_ns),
+            _live_pose_messages(store, session_id, meta["started_at"]),
+        ]
         sources += [_row_messages(store, session_id, topic, start_ns) for topic in _ROWS]
         # each source is in time order; merged, the file is too (chunks that do not overlap in time)
         for topic, stamp, data in heapq.merge(*sources, key=lambda message: message[1]):

@@ -67,6 +67,13 @@ def study(tmp_path):
             ).copy()
             gap[0] = np.nan  # a keypoint the estimator lost, and a step without base odometry
             store.db.execute("UPDATE frames SET base_x = NULL, pose = ? WHERE step = 5", [gap.tobytes()])
+            started = store.session(session_id)["started_at"]
+            for seq in range(3):  # pose frames as a live session receives them (here 25 Hz)
+                live = np.arange(100, dtype="<f8") + seq
+                store.db.execute(
+                    "INSERT INTO pose_frames (session_id, seq, robot_time, received_at, pose) VALUES (?, ?, ?, ?, ?)",
+                    [session_id, seq, 100.0 + seq / 25, started + 2.0 + seq / 25, live.tobytes()],
+                )
         frames = store.db.execute(
             "SELECT time_s, base_x, base_y, base_theta, gripper_z, pose FROM frames WHERE session_id = ? "
             "ORDER BY step",
@@ -108,7 +115,7 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     assert set(counts) == set(TOPICS)
     assert counts == {
         "/robot/base_pose": ROWS - 1, "/robot/gripper_pose": ROWS, "/robot/state": ROWS, "/participant/pose": ROWS,
-        "/policy/predictions": 1, "/policy/proposals": 1, "/operator/decisions": 2, "/session/events": 1,
+        "/participant/pose_live": 3, "/policy/predictions": 1, "/policy/proposals": 1, "/operator/decisions": 2, "/session/events": 1,
     }  # fmt: skip
     assert messages["/session/events"][0][1]["kind"] == "estop"
 
@@ -132,6 +139,10 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     assert messages["/robot/state"][5][1]["base_x"] is None
     assert messages["/participant/pose"][5][1]["keypoints"][0]["x"] is None  # NaN: null, still valid JSON
 
+    live = messages["/participant/pose_live"][2]
+    assert live[0].log_time == round((started_at + 2.0 + 2 / 25) * 1e9)
+    assert (live[1]["seq"], live[1]["robot_time"], live[1]["keypoints"][1]["y"]) == (2, 100.0 + 2 / 25, 7.0)
+    assert math.isclose(live[1]["time_s"], 2.0 + 2 / 25, abs_tol=1e-6)
     proposal = messages["/policy/proposals"][0][1]
     assert (proposal["id"], proposal["primitive"], proposal["otp"]) == ("prop-1", "APPROACH", "LEFT")
     assert proposal["probabilities"] == {"otp": [0.7, 0.2, 0.1]}
