@@ -14,6 +14,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import Response
+from pydantic import Field
 
 from robot_bridge.primitives import Control
 from server import study
@@ -168,7 +169,8 @@ async def close_questionnaire(
 async def export_answers(
     runtime: RuntimeDep,
     principal: AnyRole,
-    sessions: Annotated[list[int] | None, Query(max_length=200)] = None,
+    # ids in SQLite INTEGER range (a larger one is a 422, not an OverflowError deep in the query)
+    sessions: Annotated[list[Annotated[int, Field(ge=1, le=2**53)]] | None, Query(max_length=200)] = None,
 ) -> Response:
     await runtime.recorder.durable(lambda s: None)  # everything queued so far is in the file
     text = runtime.read(lambda s: answers_csv(s, sessions))
