@@ -1,5 +1,6 @@
 """`export-mcap` of a one-hour session: 36,000 frames (base and gripper PoseStamped, state, 25-keypoint
-pose) plus one prediction per step and 100 proposals and decisions, from a real SQLite file.
+pose) plus one prediction per step and 100 proposals and decisions, from a real SQLite file; then the
+same with the 108,000 pose frames (30 Hz) a live session also keeps.
 
 Figures over `--repeats` runs: wall seconds (median, best), this process's CPU seconds (median), the MCAP
 file size, and, measured in the same run for comparison, the FACT CSV export of the same session.
@@ -14,6 +15,8 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -48,6 +51,19 @@ def add_policy_record(store, session_id: int, rows: int) -> None:
             )
 
 
+def add_live_pose_frames(store, session_id: int, count: int) -> None:
+    started = store.session(session_id)["started_at"]
+    rng = np.random.default_rng(1)
+    with store.conn:
+        store.conn.executemany(
+            "INSERT INTO pose_frames (session_id, seq, robot_time, received_at, pose) VALUES (?, ?, ?, ?, ?)",
+            [
+                (session_id, k, k / 30, started + k / 30, rng.uniform(-1, 1, 100).tobytes())
+                for k in range(count)
+            ],
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--rows", type=int, default=36000)
@@ -66,6 +82,10 @@ def main() -> None:
         report(
             "fact_export_1h_same_session", lambda: export_fact_file(store, sid, tmp / "out.csv"), args.repeats
         )
+        add_live_pose_frames(store, sid, args.rows * 3)  # what a live session also keeps: 30 Hz pose frames
+        live = tmp / "live.mcap"
+        report("mcap_export_1h_with_30hz_pose_frames", lambda: write_mcap(store, sid, live), args.repeats)
+        print(f"BENCH mcap_file_size_1h_with_30hz_pose_frames {live.stat().st_size / 1e6:.1f} MB")
         store.close()
         print(f"# load average at the end {os.getloadavg()[0]:.2f}")
 
