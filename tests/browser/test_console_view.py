@@ -152,7 +152,7 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
         server,
         ROBOT,
         lambda s: s["primitive"] is None and s["base_x"] < -1.4,
-        timeout=30,
+        timeout=60,  # the approach takes ~3 s at 2x; a loaded CI machine has needed more than 30
         what="the robot at the participant",
     )
     console.wait_for_selector(
