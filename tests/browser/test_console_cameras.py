@@ -46,7 +46,7 @@ def test_cameras_show_frames_and_look_frozen_when_the_bridge_stops(pages, tmp_pa
             lambda: (c := camera_ages(page)) and all(v["frozen"] and v["overlay"] for v in c.values()) and c,
             15.0, "both cameras marked FROZEN",
         )  # fmt: skip
-        assert all(v["age"] > 1.0 for v in frozen.values())
+        assert all(v["age"] >= 1.0 for v in frozen.values())  # the text has one decimal: 1.04 s reads "1.0 s"
         assert page.inner_text("#cameras figure[data-camera='head'] .camera-frozen").startswith("FROZEN")
         page.screenshot(path=str(screenshot_dir / "console-cameras-frozen.png"))
         assert not pages.errors, pages.errors

@@ -305,6 +305,11 @@ export function renderTimeline(ctx) {
     }, fits ? label : "");
   });
   replaceChildren($("#timeline-bar"), segs);
+  // The estimate above uses a typical glyph width; a wider font (another OS, a zoomed page) or the
+  // padding of the newest, thinnest segment can still cut a label, so any that does not fit is dropped
+  // (one layout read for the whole bar, after all writes).
+  const cut = segs.filter((seg) => seg.textContent && seg.scrollWidth > seg.clientWidth);
+  for (const seg of cut) seg.textContent = "";
   if (!$("#timeline-legend").childElementCount) {
     replaceChildren($("#timeline-legend"), PHASES.map((p) => h("span", {}, h("i", { class: phaseClass(p) }), p.toLowerCase())));
   }
