@@ -41,9 +41,9 @@ def main() -> int:
     command = p.new_command(Control.HOLD, sender="lab-server-1", seq=1765616400000002, command_id="9b1e04c2")
     heartbeat = p.Heartbeat(sender="lab-server-1", seq=42, sent_at=1765616401.6, protocol_version=1)
     for name, adapter, message in (
-        ("robot_state", p._ROBOT_ADAPTER, state),
-        ("control_command", p._SERVER_ADAPTER, command),
-        ("heartbeat", p._SERVER_ADAPTER, heartbeat),
+        ("robot_state", p.ROBOT_ADAPTER, state),
+        ("control_command", p.SERVER_ADAPTER, command),
+        ("heartbeat", p.SERVER_ADAPTER, heartbeat),
     ):
         payload = message.to_bytes()
         lax = per_message_us(adapter, payload, False, args.repeat)

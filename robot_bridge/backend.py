@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
+from robot_bridge.lab import Pose7
 from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER, Control, Primitive
 
 
@@ -24,9 +25,6 @@ class BackendRefusal(Exception):
         super().__init__(reason)
         self.reason = reason
         self.unsupported = unsupported  # True: this backend never can (not just "not now")
-
-
-Pose7 = tuple[float, float, float, float, float, float, float]
 
 
 @dataclass(frozen=True)

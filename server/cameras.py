@@ -1,6 +1,6 @@
 """The newest camera frame of every robot's cameras, kept in memory for the console (docs/API.md, Cameras).
 
-One Zenoh subscriber per robot on `handover/v1/robot/<id>/camera/*` (robot_bridge/protocol.py), declared
+One Zenoh subscriber per robot on `handover/v1/robot/<id>/camera/*` (robot_bridge/protocol/keys.py), declared
 when the server found the robot (a per-robot key, so the secure link's access rules can name it). Frames
 are stored from the Zenoh thread under a lock, newest wins (a frame with an older stamp than the kept one
 is dropped), nothing is queued; the console polls `GET /api/robots/{id}/cameras/{name}.jpg`. Frames are a

@@ -21,7 +21,6 @@ import math
 import threading
 from collections import deque
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,8 @@ import viser
 from viser._messages import RemoveNotificationMessage  # viser 1.1: what NotificationHandle.remove sends
 
 from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES, VALUES_PER_KEYPOINT
-from robot_bridge.primitives import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS
+from robot_bridge.lab import LabLayout
+from robot_bridge.primitives import OTP_GOALS
 from server.scene_access import SceneGate, scene_origins
 from server.scene_fetch import build_fetch, quat_wxyz_from_xyzw, quat_yaw, solve_arm
 
@@ -43,20 +43,9 @@ PATH_POINTS = 600  # ring buffer of base positions, one per 2 cm moved: the last
 PATH_MIN_STEP_M = 0.02
 
 
-@dataclass(frozen=True)
-class LabLayout:
-    """Where the robot stops at each desk (map frame x, y, heading); the desks follow from these.
-
-    The defaults are the simulator's nominal lab (robot_bridge/sim/fetch.py `LabLayout`).
-    """
-
-    work_stop: tuple[float, float, float] = (-1.85, 3.20, HEADING_TO_PARTICIPANT)
-    storage_stop: tuple[float, float, float] = (-0.40, 3.20, HEADING_TO_STORAGE)
-    desk_distance: float = 1.05  # robot stop -> desk centre, along the heading
-    seat_distance: float = 1.75  # robot stop -> participant's seat
-    desk_size: tuple[float, float, float] = (0.7, 1.3, 0.74)  # depth, width, height
-    pose_scale_m: float = 0.6  # metres per normalised keypoint unit
-    pose_centre_height_m: float = 1.05  # where keypoint (0, 0) lies (seated chest)
+# The skeleton in the lab: metres per normalised keypoint unit, and where keypoint (0, 0) lies (seated chest).
+POSE_SCALE_M = 0.6
+POSE_CENTRE_HEIGHT_M = 1.05
 
 
 def _field(state: Any, name: str, default: Any = None) -> Any:
@@ -435,7 +424,6 @@ class LabScene:
         if not np.any(confidence > 0):  # before the first pose message everything is 0
             self._bones.visible = self._keypoints.visible = False
             return
-        lay = self.layout
         seat, heading = self._seat
         # Camera beside the robot looks at the participant: image right is the robot's right,
         # image y points down, z grows away from the camera.
@@ -443,10 +431,10 @@ class LabScene:
         robot_right = np.array([math.sin(heading), -math.cos(heading), 0.0])
         xyz = np.nan_to_num(kp[:, :3])
         world = (
-            np.array([seat[0], seat[1], lay.pose_centre_height_m])
-            + np.outer(xyz[:, 0] * lay.pose_scale_m, robot_right)
-            + np.outer(-xyz[:, 1] * lay.pose_scale_m, [0.0, 0.0, 1.0])
-            + np.outer(-xyz[:, 2] * lay.pose_scale_m * 0.5, toward_robot)
+            np.array([seat[0], seat[1], POSE_CENTRE_HEIGHT_M])
+            + np.outer(xyz[:, 0] * POSE_SCALE_M, robot_right)
+            + np.outer(-xyz[:, 1] * POSE_SCALE_M, [0.0, 0.0, 1.0])
+            + np.outer(-xyz[:, 2] * POSE_SCALE_M * 0.5, toward_robot)
         )
         bones = np.array(SKELETON_BONES)
         bone_conf = np.minimum(confidence[bones[:, 0]], confidence[bones[:, 1]])

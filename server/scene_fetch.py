@@ -26,9 +26,9 @@ from typing import Protocol
 import numpy as np
 import viser
 
-log = logging.getLogger(__name__)
+from robot_bridge.lab import Pose7
 
-Pose7 = tuple[float, float, float, float, float, float, float]
+log = logging.getLogger(__name__)
 
 # fetch_description offsets (m), base frame with the torso lift at 0.
 TORSO_LIFT_MAX = 0.386

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
+from robot_bridge.lab import LabLayout, Pose7
 from robot_bridge.primitives import (
     BASE_MAX_SPEED,
     HEADING_TO_PARTICIPANT,
@@ -26,7 +27,6 @@ from robot_bridge.primitives import (
     Primitive,
 )
 
-Pose7 = tuple[float, float, float, float, float, float, float]
 TUCKED_POSE: Pose7 = (*TUCKED_GRIPPER, 0.0, 0.0, 0.0, 1.0)
 EXPERIMENTER_GOAL: Pose7 = (0.75, 0.0, 0.95, 0.0, 0.0, 0.0, 1.0)  # where the experimenter takes/loads objects
 BASE_MAX_ANGULAR = 1.0  # rad/s, for normalising the angular control input
@@ -55,20 +55,6 @@ PHASE_AFTER = {
     Primitive.RETRACT: Phase.AT_STORAGE_DESK,
     Primitive.STORAGE_EXCHANGE: Phase.AT_STORAGE,
 }
-
-
-@dataclass(frozen=True)
-class LabLayout:
-    """The two desks in the map frame; sampled per session so sessions differ slightly."""
-
-    storage_x: float = -0.40
-    participant_x: float = -1.85
-    y: float = 3.20
-    speed_factor: float = 1.0  # >1 = this session's primitives run a little slower
-
-    @property
-    def distance(self) -> float:
-        return abs(self.storage_x - self.participant_x)
 
 
 def _trapezoid(u: float) -> tuple[float, float]:

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, HandoverType, Otp, Status
+from robot_bridge.lab import LabLayout, Pose7
 from robot_bridge.primitives import Primitive
 from robot_bridge.sim.experimenter import Experimenter
-from robot_bridge.sim.fetch import KinematicFetch, LabLayout, Phase, Pose7, otp_pose
+from robot_bridge.sim.fetch import KinematicFetch, Phase, otp_pose
 from robot_bridge.sim.outcomes import EpisodeOutcome
 from robot_bridge.sim.participant import Participant, ParticipantProfile
 

@@ -28,13 +28,15 @@ def _sections() -> dict[str, str]:
 SECTIONS = _sections()
 
 
-def test_protocol_module_lists_every_message_class():
+def test_protocol_package_lists_every_message_class():
     defined = {
         name
         for name, obj in vars(p).items()
         if inspect.isclass(obj)
-        and obj.__module__ == p.__name__
-        and (issubclass(obj, p._Message) and obj is not p._Message or obj in (p.PoseFrame, p.CameraFrame))
+        and obj.__module__.startswith(f"{p.__name__}.")  # defined in the protocol package
+        and (
+            issubclass(obj, p.JsonMessage) and obj is not p.JsonMessage or obj in (p.PoseFrame, p.CameraFrame)
+        )
     }
     assert defined == {cls.__name__ for cls in p.MESSAGE_CLASSES}
 

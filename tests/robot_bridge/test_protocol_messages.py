@@ -219,7 +219,7 @@ def test_pose_frame_rejects_wrong_shape_on_encode():
         p.PoseFrame(1, 0.0, 0.0, np.zeros((24, 4))).to_bytes()
 
 
-def _with(message: p._Message, **changes) -> str:
+def _with(message: p.JsonMessage, **changes) -> str:
     """The message's JSON with some fields replaced by raw JSON text (e.g. `"5"` or `Infinity`)."""
     text = json.dumps(json.loads(message.to_bytes()))
     for field, raw in changes.items():
