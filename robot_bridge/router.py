@@ -1,21 +1,19 @@
-"""`handover-console router`: a Zenoh router between robots on one subnet and the console server on another.
+"""A Zenoh router between robots on one subnet and the console server on another.
 
 The router is a Zenoh session in `router` mode (eclipse-zenoh runs the routing inside the session): robots
 and the server connect to it and reach each other through it (docs/NETWORK.md). With a config file
 (e.g. examples/zenoh-secure/router.json5: TLS, user/password, access control) its endpoints come from
-the file unless `--listen` is given.
+the file unless `--listen` is given. The `handover-console router` subcommand is in robot_bridge/cli.py.
 """
 
 from __future__ import annotations
 
-import argparse
 import re
-import signal
 import threading
 from collections.abc import Callable
 from pathlib import Path
 
-from robot_bridge.link import LinkConfig, LinkConfigError, open_session
+from robot_bridge.link import LinkConfig, open_session
 
 DEFAULT_LISTEN = "tcp/0.0.0.0:7447"
 
@@ -39,40 +37,6 @@ def run_router(link: LinkConfig, stop: threading.Event, on_ready: Callable[[str]
         session.close()
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "router",
-        help="run a Zenoh router so robots on another subnet reach the server (docs/NETWORK.md)",
-        description="Route the Zenoh link between robots and console servers that connect to this process.",
-    )
-    p.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT",
-        help=f"endpoint to accept robots and servers on (repeatable; default {DEFAULT_LISTEN}, or the "
-        "config file's)",
-    )  # fmt: skip
-    p.add_argument(
-        "--config", type=Path, metavar="FILE",
-        help="Zenoh JSON5 config (TLS, usrpwd, ACL: examples/zenoh-secure/router.json5)",
-    )  # fmt: skip
-    p.set_defaults(func=run_router_command)
-
-
 def one_line(exc: Exception) -> str:
     """Zenoh's message on one line, without the Rust source locations it appends."""
     return re.sub(r" at /\S+\.rs:\d+\.?", "", " ".join(str(exc).split()))
-
-
-def run_router_command(args: argparse.Namespace) -> int:
-    try:
-        link = router_link(args.listen, args.config)
-    except LinkConfigError as exc:
-        raise SystemExit(f"handover-console router: error: {one_line(exc)}") from None
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    try:
-        run_router(link, stop, on_ready=lambda line: print(line, flush=True))
-    except LinkConfigError as exc:
-        raise SystemExit(f"handover-console router: error: {one_line(exc)}") from None
-    print("router stopped", flush=True)
-    return 0

@@ -7,7 +7,8 @@ import pytest
 
 from policy.fact_csv import fact_csv_bytes
 from server.cli import build_parser, main
-from server.commands import _settings_from, database_arg
+from server.cli.records import database_arg
+from server.cli.serve import _settings_from
 from server.settings import SettingsError, database_path, load_settings
 from tests.conftest import make_fact_session
 

@@ -1,4 +1,5 @@
-"""`handover-console train`, `cv` and `cv-compare`: thin layers over policy.fit, policy.cv and policy.report_compare."""
+"""`handover-console cv` and `cv-compare`, and `train` on FACT files: thin layers over policy.fit, policy.cv and
+policy.report_compare. The one `train` parser is server/cli/learning.py's (it also learns from the study record)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ def _error(command: str, message: str) -> SystemExit:
     return SystemExit(f"handover-console {command}: error: {message}")
 
 
-def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
+def add_recipe_options(parser: argparse.ArgumentParser) -> None:
     from policy.features import FEATURE_RULES, OTP_OVERSAMPLING
 
     parser.add_argument(
@@ -35,7 +36,7 @@ def _add_recipe_options(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _recipe(args: argparse.Namespace):
+def recipe_from_args(args: argparse.Namespace):
     from policy.features import FeatureRecipe, recipe_for_preset
 
     default = recipe_for_preset(args.preset)
@@ -50,27 +51,7 @@ def _recipe(args: argparse.Namespace):
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.add_parser("train", help="train the four policy classifiers into a new model bundle")
-    train.add_argument("data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them")
-    train.add_argument(
-        "--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)"
-    )
-    train.add_argument("--preset", choices=("fast", "paper"), default="fast")
-    train.add_argument("--seed", type=int, default=0)
-    train.add_argument("--parent", metavar="VERSION", help="version id of the bundle this one derives from")
-    train.add_argument(
-        "--cv-json",
-        type=Path,
-        action="append",
-        metavar="FILE",
-        help="`cv --json` report(s) to record in the manifest (repeatable, merged); read when the bundle is "
-        "written, so the CV may still be running while training starts",
-    )
-    train.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
-    _add_recipe_options(train)
-    train.add_argument("--quiet", action="store_true", help="no progress bars")
-    train.set_defaults(func=run_train)
-
+    """`cv` and `cv-compare` (`train`, which also learns from the study record, is server/cli/learning.py's)."""
     cv = subparsers.add_parser("cv", help="5-fold cross-validation of the policy classifiers")
     cv.add_argument(
         "data", nargs="+", metavar="DATA", help="FACT CSV files or folders of them (file order = fold order)"
@@ -109,7 +90,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="ablation: train OTP without over-sampling (same as --otp-oversampling none)",
     )
-    _add_recipe_options(cv)
+    add_recipe_options(cv)
     cv.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
     cv.add_argument(
         "--trainer",
@@ -143,7 +124,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     compare.set_defaults(func=run_cv_compare)
 
 
-def _load(command: str, data: list[str], quiet: bool):
+def load_data(command: str, data: list[str], quiet: bool):
     from policy.dataset import PolicyData
     from policy.fact_csv import FactFormatError
 
@@ -153,11 +134,12 @@ def _load(command: str, data: list[str], quiet: bool):
         raise _error(command, str(exc)) from None
 
 
-def _command_line() -> str:
+def command_line() -> str:
     return "handover-console " + " ".join(shlex.quote(a) for a in sys.argv[1:])
 
 
 def run_train(args: argparse.Namespace) -> int:
+    """`train DATA --out DIR`: a bundle from FACT files."""
     from policy.bundle import BundleError
     from policy.fit import train_bundle
     from policy.train import preset_named
@@ -169,7 +151,7 @@ def run_train(args: argparse.Namespace) -> int:
     for path in args.cv_json or []:
         if not path.parent.is_dir():
             raise _error("train", f"--cv-json {path}: folder {path.parent} does not exist")
-    data = _load("train", args.data, args.quiet)
+    data = load_data("train", args.data, args.quiet)
     try:
         bundle = train_bundle(
             data,
@@ -178,10 +160,10 @@ def run_train(args: argparse.Namespace) -> int:
             args.seed,
             parent_version=args.parent,
             cv_metrics=lambda: _read_cv_reports(args.cv_json),
-            command=_command_line(),
+            command=command_line(),
             progress=not args.quiet,
             threads=args.threads,
-            recipe=_recipe(args),
+            recipe=recipe_from_args(args),
         )
     except (BundleError, ValueError) as exc:
         raise _error("train", str(exc)) from None
@@ -240,8 +222,8 @@ def run_cv(args: argparse.Namespace) -> int:
     for path in (args.json, args.report):
         if path is not None and not path.parent.is_dir():
             raise _error("cv", f"{path}: folder {path.parent} does not exist")
-    data = _load("cv", args.data, args.quiet)
-    heldout_data = _load("cv", args.heldout, args.quiet) if args.heldout else None
+    data = load_data("cv", args.data, args.quiet)
+    heldout_data = load_data("cv", args.heldout, args.quiet) if args.heldout else None
     partial_json, partial_report = _partial_path(args.json), _partial_path(args.report)
     total_fits = len(schemes) * len(classifiers) * (len(folds) if folds else NUM_FOLDS)
 
@@ -252,7 +234,7 @@ def run_cv(args: argparse.Namespace) -> int:
                 results,
                 partial_json,
                 partial_report,
-                _command_line(),
+                command_line(),
                 partial=f"{done} of {total_fits} fits done",
             )
         except OSError as exc:  # the run itself goes on; only the safety copy is missing
@@ -271,7 +253,7 @@ def run_cv(args: argparse.Namespace) -> int:
                 classifiers=classifiers,
                 folds=folds,
                 progress=not args.quiet,
-                recipe=_recipe(args),
+                recipe=recipe_from_args(args),
                 threads=args.threads,
                 stacked={"auto": None, "stacked": True, "separate": False}[args.trainer],
                 on_partial=save_partial if args.json or args.report else None,
@@ -283,7 +265,7 @@ def run_cv(args: argparse.Namespace) -> int:
             from policy.heldout import heldout_evaluate
 
             heldout = heldout_evaluate(
-                data, heldout_data, preset_named(args.preset), args.seed, _recipe(args), models, classifiers,
+                data, heldout_data, preset_named(args.preset), args.seed, recipe_from_args(args), models, classifiers,
                 args.threads, progress=not args.quiet,
             )  # fmt: skip
     except ValueError as exc:
@@ -301,8 +283,8 @@ def _write_cv_reports(args: argparse.Namespace, results, heldout) -> str:
     from policy.heldout import heldout_markdown
     from policy.report import _replace, report_json, report_markdown
 
-    command = _command_line()
-    recipe = _recipe(args)
+    command = command_line()
+    recipe = recipe_from_args(args)
     if results:
         report, text = report_json(results), report_markdown(results, command)
     else:

@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _open(command: str, args: argparse.Namespace):
-    from server.commands import database_arg
+    from server.cli.records import database_arg
     from server.report.record import select_sessions
     from server.store import StoreError, open_existing_store
 
@@ -86,7 +86,7 @@ def run_report(args: argparse.Namespace) -> int:
 
 def _bundle(args: argparse.Namespace):
     from policy.bundle import BundleError, load_bundle
-    from server.commands import database_arg
+    from server.cli.records import database_arg
 
     path = Path(args.model)
     if not path.is_dir():

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from server.commands import DB_HELP, database_arg
+from server.cli.records import DB_HELP, database_arg
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

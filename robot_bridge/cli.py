@@ -1,4 +1,5 @@
-"""`handover-console bridge`: run the robot-side process (a thin layer over `robot_bridge.bridge`)."""
+"""`handover-console bridge` and `router`: the robot-side process and the Zenoh router (thin layers over
+`robot_bridge.bridge` and `robot_bridge.router`)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import argparse
 from pathlib import Path
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register_bridge(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "bridge",
         help="run the robot side: a simulated or replayed Fetch on the Zenoh link",
@@ -94,4 +95,46 @@ def run_bridge_command(args: argparse.Namespace) -> int:
         run_bridge(config, backend)
     except (LinkConfigError, DuplicateRobotError, ValueError, OSError) as exc:
         raise SystemExit(f"handover-console bridge: error: {exc}") from None
+    return 0
+
+
+def register_router(subparsers: argparse._SubParsersAction) -> None:
+    from robot_bridge.router import DEFAULT_LISTEN
+
+    p = subparsers.add_parser(
+        "router",
+        help="run a Zenoh router so robots on another subnet reach the server (docs/NETWORK.md)",
+        description="Route the Zenoh link between robots and console servers that connect to this process.",
+    )
+    p.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help=f"endpoint to accept robots and servers on (repeatable; default {DEFAULT_LISTEN}, or the "
+        "config file's)",
+    )  # fmt: skip
+    p.add_argument(
+        "--config", type=Path, metavar="FILE",
+        help="Zenoh JSON5 config (TLS, usrpwd, ACL: examples/zenoh-secure/router.json5)",
+    )  # fmt: skip
+    p.set_defaults(func=run_router_command)
+
+
+def run_router_command(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from robot_bridge.link import LinkConfigError
+    from robot_bridge.router import one_line, router_link, run_router
+
+    try:
+        link = router_link(args.listen, args.config)
+    except LinkConfigError as exc:
+        raise SystemExit(f"handover-console router: error: {one_line(exc)}") from None
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    try:
+        run_router(link, stop, on_ready=lambda line: print(line, flush=True))
+    except LinkConfigError as exc:
+        raise SystemExit(f"handover-console router: error: {one_line(exc)}") from None
+    print("router stopped", flush=True)
     return 0

@@ -1,20 +1,20 @@
-"""`train --from-db` and `shadow`: learning from the study record (thin layers over policy/ and training_data).
+"""`handover-console train`, `shadow`, `personalise` and `personalise-eval`: learning from FACT files and
+the study record (thin layers over policy/ and server/training_data.py).
 
-`train` itself belongs to policy/commands.py; this module adds `--from-db`
-(and its options) to that parser, so `handover-console train DATA --out DIR`
-keeps working unchanged and `handover-console train --from-db --out DIR`
-trains on the study record instead.
+The one `train` parser is here, because only server/ sees both the FACT files and the study record:
+`train DATA --out DIR` trains on FACT files (policy.cli.run_train), `train --from-db --out DIR` on the
+record's sessions and decisions. `cv` and `cv-compare` are policy/cli.py's, registered in between so
+`--help` lists them after `train`.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 from pathlib import Path
 
-from server.commands import DB_HELP, database_arg
+import policy.cli
+from server.cli.records import DB_HELP, database_arg
 
 
 def _error(command: str, message: str) -> SystemExit:
@@ -31,14 +31,9 @@ def _open_study(command: str, db: str | Path):
         raise _error(command, str(exc)) from None
 
 
-def _command_line() -> str:
-    return "handover-console " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
 def register(subparsers: argparse._SubParsersAction) -> None:
-    train = subparsers.choices.get("train")
-    if train is not None:
-        _extend_train(train)
+    _register_train(subparsers)
+    policy.cli.register(subparsers)  # cv, cv-compare
 
     p = subparsers.add_parser(
         "shadow", help="replay logged sessions through a model and compare with the operator"
@@ -108,10 +103,29 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_personalise_eval)
 
 
-def _extend_train(train: argparse.ArgumentParser) -> None:
-    for action in train._actions:
-        if action.dest == "data":  # DATA becomes optional: --from-db replaces it
-            action.nargs, action.required = "*", False
+def _register_train(subparsers: argparse._SubParsersAction) -> None:
+    train = subparsers.add_parser("train", help="train the four policy classifiers into a new model bundle")
+    train.add_argument(  # optional: --from-db replaces it
+        "data", nargs="*", default=None, metavar="DATA", help="FACT CSV files or folders of them"
+    )
+    train.add_argument(
+        "--out", required=True, type=Path, metavar="MODEL_DIR", help="new bundle folder (must not exist)"
+    )
+    train.add_argument("--preset", choices=("fast", "paper"), default="fast")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--parent", metavar="VERSION", help="version id of the bundle this one derives from")
+    train.add_argument(
+        "--cv-json",
+        type=Path,
+        action="append",
+        metavar="FILE",
+        help="`cv --json` report(s) to record in the manifest (repeatable, merged); read when the bundle is "
+        "written, so the CV may still be running while training starts",
+    )
+    train.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
+    policy.cli.add_recipe_options(train)
+    train.add_argument("--quiet", action="store_true", help="no progress bars")
+
     group = train.add_argument_group("training from the study record")
     group.add_argument(
         "--from-db", action="store_true", help="learn from the study database's sessions and decisions"
@@ -132,18 +146,15 @@ def _extend_train(train: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--keep-bad", action="store_true", help="with --from-db: keep episodes the observer rated BAD"
     )
-    if "--threads" not in train._option_string_actions:  # policy/commands.py may already offer it
-        group.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
-    original = train.get_default("func")
+    train.set_defaults(func=run_train)
 
-    def dispatch(args: argparse.Namespace) -> int:
-        if args.from_db:
-            return run_train_from_db(args)
-        if not args.data:
-            raise _error("train", "give FACT files or folders (DATA), or --from-db")
-        return original(args)
 
-    train.set_defaults(func=dispatch)
+def run_train(args: argparse.Namespace) -> int:
+    if args.from_db:
+        return run_train_from_db(args)
+    if not args.data:
+        raise _error("train", "give FACT files or folders (DATA), or --from-db")
+    return policy.cli.run_train(args)
 
 
 def run_train_from_db(args: argparse.Namespace) -> int:
@@ -182,7 +193,7 @@ def run_train_from_db(args: argparse.Namespace) -> int:
             )
         bundle = retrain_bundle(
             logs, args.out, preset_named(args.preset), parent=parent, rules=rules, seed=args.seed,
-            command=_command_line(), progress=not args.quiet, threads=args.threads,
+            command=policy.cli.command_line(), progress=not args.quiet, threads=args.threads,
         )  # fmt: skip
         register_model(store, bundle)
     except (StoreError, BundleError, ValueError) as exc:
@@ -299,7 +310,7 @@ def run_personalise(args: argparse.Namespace) -> int:
     try:
         config = PersonaliseConfig(method=args.method, max_seconds=args.max_seconds)
         bundle = personalise_bundle(
-            base, logs, args.out, args.participant, limits, config, command=_command_line()
+            base, logs, args.out, args.participant, limits, config, command=policy.cli.command_line()
         )
         if store is not None:
             from server.training_data import register_model
@@ -344,5 +355,5 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
                      [f"fifth {n + 1}" for n in range(5)],
                      {"paper, generic": list(PAPER_GENERIC_BY_FIFTH), "generic": result.generic.percent,
                       **{f"personalised ({m})": s.percent for m, s in result.personalised.items()}})  # fmt: skip
-    print(personalisation_markdown(result, _command_line()))
+    print(personalisation_markdown(result, policy.cli.command_line()))
     return 0
