@@ -27,6 +27,7 @@ from policy.features import FEATURE_RULES, LEGACY_RULE, PUBLISHED_RECIPE, Featur
 from policy.keypoints import KEYPOINT_FIELDS, KEYPOINT_NAMES
 from policy.labels import CLASSIFIERS, WINDOW_STEPS, classes_of
 from policy.network_numpy import Architecture, NumpyHandoverCNN
+from policy.vocabulary import STEP_S
 
 if TYPE_CHECKING:  # torch is imported only when a torch model is asked for (fine-tuning)
     from policy.model import HandoverCNN
@@ -34,7 +35,6 @@ if TYPE_CHECKING:  # torch is imported only when a torch model is asked for (fin
 BUNDLE_FORMAT = 1
 MANIFEST_FILE = "manifest.json"
 WEIGHTS_FILE = "weights.npz"
-STEP_SECONDS = 0.1
 # The published decision rule: the first class whose probability exceeds its threshold.
 DEFAULT_THRESHOLDS: dict[str, tuple[float, ...]] = {
     "episode_start": (0.6, 0.4),
@@ -198,7 +198,7 @@ def save_bundle(
         "preset": preset,
         "seed": seed,
         "window_steps": WINDOW_STEPS,
-        "step_seconds": STEP_SECONDS,
+        "step_seconds": STEP_S,
         "vote_window_s": DEFAULT_VOTE_WINDOW_S,
         "keypoint_order": list(KEYPOINT_NAMES),
         "keypoint_fields": list(KEYPOINT_FIELDS),

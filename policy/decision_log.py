@@ -16,20 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from policy.fact_session import FactSession
+from policy.vocabulary import DECISION_FOR_PRIMITIVE, DecisionPoint
 
-# Decision point names (the values of robot_bridge.primitives.DecisionPoint; policy/ may not import it).
-START_EPISODE, START_TRANSFER, TRANSFER_COMPLETE = "START_EPISODE", "START_TRANSFER", "TRANSFER_COMPLETE"
-DECISION_POINTS: tuple[str, ...] = (START_EPISODE, START_TRANSFER, TRANSFER_COMPLETE)
-TIMING_CLASSIFIER_OF: dict[str, str] = {
-    START_EPISODE: "episode_start",
-    START_TRANSFER: "transfer_start",
-    TRANSFER_COMPLETE: "transfer_complete",
-}
-DECISION_POINT_OF_PRIMITIVE: dict[str, str] = {
-    "APPROACH": START_EPISODE,
-    "REACH": START_TRANSFER,
-    "RETRACT": TRANSFER_COMPLETE,
-}
+_POINTS = frozenset(p.value for p in DecisionPoint)
 
 
 @dataclass(frozen=True)
@@ -37,8 +26,8 @@ class LoggedDecision:
     """One row of the `decisions` table, reduced to what labelling needs."""
 
     time_s: float  # when the operator (or the auto-mode policy) acted
-    action: str  # approve, change_otp, reject, veto, expired, manual, hold, resume, reverse, estop, ...
-    decision_point: str | None = None  # START_EPISODE / START_TRANSFER / TRANSFER_COMPLETE
+    action: str  # a DecisionAction value: approve, change_otp, reject, veto, expire, manual, hold, ...
+    decision_point: str | None = None  # a DecisionPoint value
     proposed_primitive: str | None = None
     proposed_otp: str | None = None
     executed_primitive: str | None = None
@@ -49,10 +38,10 @@ class LoggedDecision:
     @property
     def point(self) -> str | None:
         """The decision point, inferred from the primitive when the row does not say."""
-        if self.decision_point in DECISION_POINTS:
+        if self.decision_point in _POINTS:
             return self.decision_point
-        primitive = self.executed_primitive or self.proposed_primitive
-        return DECISION_POINT_OF_PRIMITIVE.get(primitive or "")
+        point = DECISION_FOR_PRIMITIVE.get(self.executed_primitive or self.proposed_primitive or "")
+        return point.value if point is not None else None
 
     @property
     def policy_time_s(self) -> float:

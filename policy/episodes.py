@@ -16,8 +16,7 @@ import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, HandoverType, Otp, Quality, Status
 from policy.fact_session import FactSession
-
-STEP_S = 0.1
+from policy.vocabulary import STEP_S
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from tqdm import tqdm
 
 from policy.bundle import PolicyBundle, save_bundle
 from policy.dataset import combined_fingerprint, session_fingerprint
-from policy.decision_log import DECISION_POINT_OF_PRIMITIVE, TIMING_CLASSIFIER_OF, DecisionLog, LoggedDecision
+from policy.decision_log import DecisionLog, LoggedDecision
 from policy.fact_schema import Otp
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe, apply_rule, augment_windows
 from policy.labels import (
@@ -48,6 +48,7 @@ from policy.labels import (
     windows,
 )
 from policy.train import TrainPreset, set_torch_threads, train_classifier
+from policy.vocabulary import DECISION_FOR_PRIMITIVE, OTP_CLASSIFIER, TIMING_CLASSIFIER, DecisionAction
 
 
 class Source(IntEnum):
@@ -66,7 +67,7 @@ class LabelRules:
     )
     unlabelled_weight: float = 1.0
     correction_weight: float = 2.0  # each explicit operator correction counts this many times
-    negative_actions: tuple[str, ...] = ("reject", "veto")
+    negative_actions: tuple[str, ...] = (DecisionAction.REJECT.value, DecisionAction.VETO.value)
     vote_steps: int = 5  # rows of the vote window before a rejected proposal (0.5 s)
     veto_search_s: float = 3.0  # a vetoed primitive's key time lies within this after the proposal
 
@@ -130,27 +131,29 @@ def _corrections(
         point = d.point
         if point is None:
             continue
-        if classifier == "otp":
-            if d.action == "change_otp" and d.executed_otp in Otp.texts():
+        if classifier == OTP_CLASSIFIER:
+            if d.action == DecisionAction.CHANGE_OTP and d.executed_otp in Otp.texts():
                 rows = _rows_up_to(log.row_at(d.time_s), OTP_STEPS)
                 parts.append(_samples(index, rows, Otp(d.executed_otp).code, s.episode[rows]))
                 sources.append(Source.OTP_CHANGE)
                 overridden[rows] = True
             continue
-        if TIMING_CLASSIFIER_OF[point] != classifier:
+        if TIMING_CLASSIFIER[point] != classifier:
             continue
         if d.action in rules.negative_actions:
             rows = _rows_up_to(log.row_at(d.policy_time_s), rules.vote_steps)
             parts.append(_samples(index, rows, WAIT, s.episode[rows]))
             sources.append(Source.REJECTED)
             overridden[rows] = True
-            if d.action == "veto":  # the vetoed primitive started: its key time is not a positive
+            if (
+                d.action == DecisionAction.VETO
+            ):  # the vetoed primitive started: its key time is not a positive
                 t0 = log.row_at(d.policy_time_s)
                 t1 = log.row_at(d.policy_time_s + rules.veto_search_s)
                 key = key_times(s).of(classifier)
                 for k in key[(key >= t0) & (key <= t1)]:
                     overridden[max(k - POSITIVE_STEPS, 0) : k] = True
-        elif d.action == "manual" and d.proposal_id is None and _starts_primitive_of(d, point):
+        elif d.action == DecisionAction.MANUAL and d.proposal_id is None and _starts_primitive_of(d, point):
             rows = _rows_up_to(log.row_at(d.time_s) - 1, POSITIVE_STEPS)
             parts.append(_samples(index, rows, GO, s.episode[rows]))
             sources.append(Source.MISSED)
@@ -162,7 +165,7 @@ def _starts_primitive_of(d: LoggedDecision, point: str) -> bool:
     """A manual command is that point's "go" only if it started that point's primitive (a hand-made RETRACT at
     START_TRANSFER skips the reach, a storage exchange is not learned: no positive). The live server records
     the point the robot was at in the decision's details."""
-    return d.executed_primitive is None or DECISION_POINT_OF_PRIMITIVE.get(d.executed_primitive) == point
+    return d.executed_primitive is None or DECISION_FOR_PRIMITIVE.get(d.executed_primitive) == point
 
 
 def episode_weights(log: DecisionLog, episodes: np.ndarray, rules: LabelRules) -> np.ndarray:

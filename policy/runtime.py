@@ -35,14 +35,9 @@ from policy.bundle import PolicyBundle
 from policy.features import apply_rule
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
+from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER, DecisionPoint
 
-# Which classifiers answer each decision point (names as robot_bridge.primitives.DecisionPoint values).
-DECISION_CLASSIFIERS: dict[str, tuple[str, ...]] = {
-    "START_EPISODE": ("episode_start", "otp"),
-    "START_TRANSFER": ("transfer_start", "otp"),
-    "TRANSFER_COMPLETE": ("transfer_complete",),
-}
-DEFAULT_MAX_GAP_S = 0.35  # > 3 missed 0.1 s steps
+DEFAULT_MAX_GAP_S = 0.35  # > 3 missed steps of STEP_S (0.1 s)
 _EPS = 1e-6
 
 
@@ -84,7 +79,7 @@ class PolicyStep:
     @property
     def timing(self) -> ClassifierOutput | None:
         """The binary classifier of this decision point."""
-        return next((o for name, o in self.outputs.items() if name != "otp"), None)
+        return next((o for name, o in self.outputs.items() if name != OTP_CLASSIFIER), None)
 
     @property
     def go(self) -> bool:
@@ -93,7 +88,7 @@ class PolicyStep:
 
     @property
     def otp(self) -> str | None:
-        out = self.outputs.get("otp")
+        out = self.outputs.get(OTP_CLASSIFIER)
         return out.decision if out else None
 
 
@@ -117,13 +112,13 @@ def majority(history: deque[tuple[float, int]]) -> int:
 
 
 def decision_point_name(decision_point: object) -> str | None:
-    """Accept None, a string, or a str-valued enum such as robot_bridge's DecisionPoint."""
+    """Accept None, a `DecisionPoint` or its text; the text (a `PolicyStep.decision_point`)."""
     if decision_point is None:
         return None
     name = str(getattr(decision_point, "value", decision_point))
-    if name not in DECISION_CLASSIFIERS:
+    if name not in CLASSIFIERS_AT:
         raise ValueError(
-            f"unknown decision point {name!r}; expected one of {', '.join(DECISION_CLASSIFIERS)}"
+            f"unknown decision point {name!r}; expected one of {', '.join(p.value for p in DecisionPoint)}"
         )
     return name
 
@@ -226,7 +221,7 @@ class PolicyRunner:
         if point != self._decision_point:
             self._votes.clear()  # votes for one question never count for the next
             self._decision_point = point
-        classifiers = DECISION_CLASSIFIERS[point] if point else ()
+        classifiers = CLASSIFIERS_AT[point] if point else ()
         classifiers = tuple(c for c in classifiers if c in self.bundle.numpy_models)
         ready = self._filled == WINDOW_STEPS and bool(classifiers)
         if not note and point and self._filled < WINDOW_STEPS:

@@ -26,17 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from policy.bundle import PolicyBundle
-from policy.decision_log import (
-    DECISION_POINTS,
-    START_EPISODE,
-    START_TRANSFER,
-    TIMING_CLASSIFIER_OF,
-    DecisionLog,
-)
+from policy.decision_log import DecisionLog
 from policy.fact_schema import ArmStatus, BaseStatus, Otp
 from policy.fact_session import FactSession
 from policy.labels import OTP_CLASSES, key_times
 from policy.runtime import PolicyRunner
+from policy.vocabulary import STEP_S, TIMING_CLASSIFIER, DecisionAction, DecisionPoint
 
 DEFAULT_TOLERANCE_S = 1.0
 DEFAULT_LATE_SLACK_S = 3.0
@@ -59,10 +54,10 @@ def decision_points_of(session: FactSession) -> np.ndarray:
     run_start = np.maximum.accumulate(last_break) + 1
     out = np.full(len(session), "", dtype=object)
     keys = key_times(session)
-    for point in DECISION_POINTS:
-        for k in keys.of(TIMING_CLASSIFIER_OF[point]).tolist():
+    for point in DecisionPoint:
+        for k in keys.of(TIMING_CLASSIFIER[point]).tolist():
             if k > 0 and still[k - 1]:
-                out[run_start[k - 1] : k] = point
+                out[run_start[k - 1] : k] = point.value
     return out
 
 
@@ -159,7 +154,7 @@ def _extend_points(
     session: FactSession, points: np.ndarray, slack_rows: int
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     keys = key_times(session)
-    key_rows = {point: keys.of(TIMING_CLASSIFIER_OF[point]) for point in DECISION_POINTS}
+    key_rows = {point.value: keys.of(TIMING_CLASSIFIER[point]) for point in DecisionPoint}
     extended = points.copy()
     for point, rows in key_rows.items():
         for k in rows:
@@ -174,7 +169,7 @@ def shadow_session(
 ) -> tuple[list[DecisionResult], list[tuple[str, bool]]]:
     """Replay one log; returns a result per executed decision and (point, candidate said go) per rejection."""
     session = log.session
-    slack_rows = int(round(late_slack_s / 0.1))
+    slack_rows = int(round(late_slack_s / STEP_S))
     points, key_rows = _extend_points(session, decision_points_of(session), slack_rows)
     runner = PolicyRunner(bundle, robot_id=f"shadow:{log.name}")
     go, otp = _replay(runner, log, points)
@@ -191,14 +186,14 @@ def shadow_session(
                 session=log.name, decision_point=point, operator_time_s=float(session.time[k]),
                 policy_time_s=float(session.time[start + fired[0]]) if len(fired) else None,
             )  # fmt: skip
-            if point in (START_EPISODE, START_TRANSFER):
+            if point in (DecisionPoint.START_EPISODE, DecisionPoint.START_TRANSFER):
                 code = int(handover[min(k + 1, len(session) - 1)])
                 result.operator_otp = Otp.from_code(code).value if code >= 0 else None
                 result.policy_otp = otp[k - 1] or None
             results.append(result)
     rejections = []
     for d in log.decisions:
-        if d.action in ("reject", "veto") and d.point in DECISION_POINTS:
+        if d.action in (DecisionAction.REJECT, DecisionAction.VETO) and d.point is not None:
             rejections.append((d.point, bool(go[log.row_at(d.policy_time_s)])))
     return sorted(results, key=lambda r: r.operator_time_s), rejections
 
@@ -213,7 +208,7 @@ def shadow_evaluate(
         raise ValueError(
             f"need tolerance > 0 and late slack >= tolerance, got {tolerance_s} and {late_slack_s}"
         )
-    points = {p: PointSummary() for p in DECISION_POINTS}
+    points = {p.value: PointSummary() for p in DecisionPoint}
     confusion = np.zeros((3, 3), np.int64)
     all_results: list[DecisionResult] = []
     for log in logs:

@@ -1,48 +1,28 @@
-"""Action primitives, decision points and the lab geometry shared by the bridge, simulator and server.
+"""The lab geometry shared by the bridge, simulator and server: OTP goals, the tucked gripper, headings.
 
 Figures are the published system's (see DESIGN.md): OTP goals in the base
-frame and the nominal primitive durations.
+frame and the nominal primitive durations. The primitives, controls and
+decision points themselves are defined in `policy.vocabulary` (the bottom of
+the import graph); they are re-exported here for older imports.
 """
 
 from __future__ import annotations
 
-from enum import Enum
-
 from policy.fact_schema import Otp
+from policy.vocabulary import PRIMITIVE_FOR_DECISION, Control, DecisionPoint, Primitive
 
-
-class Primitive(str, Enum):
-    """The robot's action primitives (AP1-AP4 of the published policy)."""
-
-    APPROACH = "APPROACH"  # AP1: drive from the storage desk to the participant
-    REACH = "REACH"  # AP2: extend the arm to the object transfer position (OTP)
-    RETRACT = "RETRACT"  # AP3: tuck, rotate, drive back to the storage desk, rotate back
-    STORAGE_EXCHANGE = "STORAGE_EXCHANGE"  # AP4: exchange with the experimenter (not learned)
-
-
-class Control(str, Enum):
-    """Commands that act on the running primitive or the robot as a whole."""
-
-    HOLD = "HOLD"
-    RESUME = "RESUME"
-    REVERSE = "REVERSE"
-    ESTOP = "ESTOP"
-    RESET = "RESET"  # clears a latched e-stop
-
-
-class DecisionPoint(str, Enum):
-    """Where the policy decides; each proposes one primitive."""
-
-    START_EPISODE = "START_EPISODE"  # at storage: go to the participant? -> APPROACH (+ OTP)
-    START_TRANSFER = "START_TRANSFER"  # at the participant: reach now? -> REACH (+ OTP)
-    TRANSFER_COMPLETE = "TRANSFER_COMPLETE"  # holding at the OTP: done? -> RETRACT
-
-
-PRIMITIVE_FOR_DECISION: dict[DecisionPoint, Primitive] = {
-    DecisionPoint.START_EPISODE: Primitive.APPROACH,
-    DecisionPoint.START_TRANSFER: Primitive.REACH,
-    DecisionPoint.TRANSFER_COMPLETE: Primitive.RETRACT,
-}
+__all__ = [
+    "BASE_MAX_SPEED",
+    "HEADING_TO_PARTICIPANT",
+    "HEADING_TO_STORAGE",
+    "NOMINAL_DURATION_S",
+    "OTP_GOALS",
+    "TUCKED_GRIPPER",
+    "PRIMITIVE_FOR_DECISION",
+    "Control",
+    "DecisionPoint",
+    "Primitive",  # re-exported from policy.vocabulary
+]
 
 # Nominal durations of the published primitives, seconds.
 NOMINAL_DURATION_S: dict[str, float] = {

@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Control, Primitive
+from policy.vocabulary import Control, Primitive
 from robot_bridge.protocol import Command, CommandAck, PrimitiveCommand
 from server import live_record as rec
 from server.api_models import CommandMsg, CommandView

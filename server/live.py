@@ -21,7 +21,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, Control, DecisionPoint, Primitive
+from policy.vocabulary import (
+    NEEDS_OTP,
+    PRIMITIVE_FOR_DECISION,
+    STEP_S,
+    TIMING_CLASSIFIER,
+    Control,
+    DecisionPoint,
+    Primitive,
+)
 from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, ProgressEvent, RobotState
 from server import live_record as rec
 from server.api_models import (
@@ -40,8 +48,8 @@ from server.api_models import (
 )  # fmt: skip
 from server.command_log import CommandLog
 from server.control import ActionError, EstopLatch, Lease
-from server.live_actions import NEEDS_OTP, OperatorActions
-from server.live_episodes import STEP_S, decision_point
+from server.live_actions import OperatorActions
+from server.live_episodes import decision_point
 from server.live_views import decision_view, prediction_view, state_view
 from server.people import PersonBook
 from server.recorder import RecordClosed
@@ -51,11 +59,6 @@ from server.store import as_json
 log = logging.getLogger(__name__)
 STOPPING = (Control.ESTOP, Control.HOLD)  # published before their record is fsynced: stopping is always safe
 RUNNING_GRACE_S = 1.0  # a primitive command counts as running at least this long
-TIMING_CLASSIFIER = {
-    DecisionPoint.START_EPISODE: "episode_start",
-    DecisionPoint.START_TRANSFER: "transfer_start",
-    DecisionPoint.TRANSFER_COMPLETE: "transfer_complete",
-}
 
 
 def _go_probability(step, point: DecisionPoint) -> float:

@@ -13,14 +13,13 @@ import logging
 import math
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Control, Primitive
+from policy.vocabulary import NEEDS_OTP, Control, Primitive
 from server.api_models import ActionResult, Mode, ProposalStatus, ProposalView
 from server.control import ActionError
 from server.live_episodes import decision_point
 from server.policy_port import apply_policy_settings
 
 log = logging.getLogger(__name__)
-NEEDS_OTP = (Primitive.APPROACH, Primitive.REACH)
 
 
 class OperatorActions:

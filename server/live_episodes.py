@@ -25,13 +25,12 @@ from migrations.m001_study_record import ROBOT_STATE_COLUMNS
 from policy.episodes import EpisodeSummary, summarise_episodes
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.fact_session import FactSession
-from robot_bridge.primitives import DecisionPoint
+from policy.vocabulary import STEP_S, DecisionPoint
 from robot_bridge.protocol import RobotState
 from server.fact_io import FRAME_COLUMNS
 
 EXTENDED_GRIPPER_X = 0.6  # m in the base frame: tucked is 0.30, the OTP goals 0.85
 AT_PARTICIPANT = (Status.TO_PARTICIPANT, Status.PARTICIPANT_HANDOVER)
-STEP_S = 0.1
 EMPTY_EMOTION = np.zeros(20, np.float64).tobytes()
 INSERT_FRAME_SQL = f"INSERT OR IGNORE INTO frames ({', '.join(FRAME_COLUMNS)}) VALUES ({', '.join('?' * len(FRAME_COLUMNS))})"
 
@@ -135,7 +134,7 @@ class FactRowBuilder:
     def row(self, episode: int, state: RobotState, pose: np.ndarray | None) -> tuple:
         pose_blob = (np.zeros(100) if pose is None else np.asarray(pose, np.float64).reshape(100)).tobytes()
         row = (
-            self.session_id, self.step, 0.1 * self.step, episode,
+            self.session_id, self.step, STEP_S * self.step, episode,
             _text(state.status), None, None, _text(state.arm_status), _text(state.base_status), _text(state.otp),
             *robot_values(state), EMPTY_EMOTION, pose_blob, None,
         )  # fmt: skip

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from robot_bridge.primitives import DecisionPoint
+from policy.vocabulary import DecisionPoint
 from robot_bridge.protocol import PoseFrame, RobotState
 from server import live_record as rec
 from server.api_models import ClassifierView, DecisionView, PredictionView, RobotStateView

@@ -12,7 +12,8 @@ from typing import Protocol
 
 import numpy as np
 
-from policy.runtime import DECISION_CLASSIFIERS, ClassifierOutput, PolicyStep, decision_point_name
+from policy.runtime import ClassifierOutput, PolicyStep, decision_point_name
+from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER
 
 OTP_CLASSES = ("LEFT", "MIDDLE", "RIGHT")
 BINARY_CLASSES = ("go", "wait")
@@ -67,8 +68,8 @@ class ConstantPolicy:
     def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep:
         point = decision_point_name(decision_point)
         outputs: dict[str, ClassifierOutput] = {}
-        for name in DECISION_CLASSIFIERS.get(point, ()) if point else ():
-            if name == "otp":
+        for name in CLASSIFIERS_AT.get(point, ()) if point else ():
+            if name == OTP_CLASSIFIER:
                 probs = tuple(0.8 if c == self.otp else 0.1 for c in OTP_CLASSES)
                 classes, decision = OTP_CLASSES, self.otp
             else:

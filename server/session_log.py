@@ -15,9 +15,10 @@ from collections.abc import Callable
 import numpy as np
 
 from policy.episodes import EpisodeSummary
+from policy.vocabulary import STEP_S
 from robot_bridge.protocol import RobotState
 from server.api_models import EpisodeMsg, EpisodeView
-from server.live_episodes import INSERT_FRAME_SQL, STEP_S, EpisodeTracker, FactRowBuilder
+from server.live_episodes import INSERT_FRAME_SQL, EpisodeTracker, FactRowBuilder
 
 MAX_CATCH_UP_ROWS = 50
 INSERT_EPISODE = (

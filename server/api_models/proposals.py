@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import DecisionPoint, Primitive
+from policy.vocabulary import DecisionPoint, Primitive
 from server.api_models.common import Mode, ProposalStatus, _Model
 
 

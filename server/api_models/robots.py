@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import Field, StrictBool
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from server.api_models.common import ManualControl, Mode, _Model
 from server.api_models.proposals import ProposalView
 

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 from pydantic import Field, TypeAdapter
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from server.api_models.common import ManualControl, Mode, Role, _Model
 from server.api_models.study import AnnotationIn
 
