@@ -19,7 +19,16 @@ from tqdm import tqdm
 
 from policy.fact_session import FactSession
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe, apply_rule, augment_windows, check_oversampling
-from policy.labels import CLASSIFIERS, SampleSet, balance, oversample_otp, session_samples, windows
+from policy.labels import (
+    CLASSIFIERS,
+    PUBLISHED_LABELS,
+    SampleSet,
+    balance,
+    check_labels,
+    oversample_otp,
+    session_samples,
+    windows,
+)
 
 
 def _natural_key(path: Path) -> list:
@@ -62,24 +71,30 @@ class PolicyData:
     session_episodes: list[np.ndarray]  # sorted unique episode numbers per session
     samples: dict[str, SampleSet]  # per classifier, timing negatives not yet down-sampled
     session_fingerprints: list[str]
+    labels: str = PUBLISHED_LABELS  # the label rule of `samples` (policy.labels.LABEL_RULES)
+
+    def __post_init__(self) -> None:
+        check_labels(self.labels)
 
     @property
     def fingerprint(self) -> str:
         return combined_fingerprint(self.session_fingerprints)
 
     @classmethod
-    def from_sessions(cls, sessions: Iterable[FactSession]) -> PolicyData:
-        data = cls([], [], [], {c: SampleSet.concat([]) for c in CLASSIFIERS}, [])
+    def from_sessions(cls, sessions: Iterable[FactSession], labels: str = PUBLISHED_LABELS) -> PolicyData:
+        data = cls([], [], [], {c: SampleSet.concat([]) for c in CLASSIFIERS}, [], labels)
         for session in sessions:
             data.add(session)
         return data
 
     @classmethod
-    def load(cls, paths: Sequence[str | Path], progress: bool = True) -> PolicyData:
+    def load(
+        cls, paths: Sequence[str | Path], progress: bool = True, labels: str = PUBLISHED_LABELS
+    ) -> PolicyData:
         from policy.fact_csv import read_fact_csv
 
         files = resolve_data_paths(paths)
-        data = cls.from_sessions([])
+        data = cls.from_sessions([], labels)
         for path in tqdm(files, desc="reading FACT files", unit="file", disable=not progress):
             data.add(read_fact_csv(path))
         return data
@@ -91,7 +106,7 @@ class PolicyData:
         self.session_episodes.append(np.unique(session.episode))
         self.session_fingerprints.append(session_fingerprint(session))
         for classifier in CLASSIFIERS:
-            new = session_samples(session, index, classifier)
+            new = session_samples(session, index, classifier, self.labels)
             self.samples[classifier] = SampleSet.concat([self.samples[classifier], new])
 
     def arrays(

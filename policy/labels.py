@@ -7,6 +7,10 @@ data is not copied 5 times. Labels come from the robot state (FACT_FORMAT):
 - timing classifiers (`episode_start`, `transfer_start`, `transfer_complete`):
   the 50 steps before each key time are positives (class 0, "go"); every other
   step is a negative (class 1, "wait"), down-sampled with `balance`.
+  That is the `published` label rule. The `exchange` rule (policy/label_exchange.py)
+  differs for `transfer_complete` only: the positives start once the exchange
+  has happened (the participant's hand withdrawing, read from the keypoints),
+  at most 50 steps before the tuck. `labels_for_preset` gives each preset's rule.
 - `otp`: the steps within 5 s before episode starts and transfer starts,
   labelled with the `handover status` at that key time (LEFT / MIDDLE / RIGHT).
 
@@ -24,6 +28,7 @@ import numpy as np
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.fact_session import FactSession
 from policy.keypoints import MIRROR_PERMUTATION, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
+from policy.label_exchange import exchange_positive_mask
 
 WINDOW_STEPS = 5  # the step and the 4 before it (0.5 s at 10 Hz)
 POSITIVE_STEPS = 50  # 5 s before a key time
@@ -35,6 +40,21 @@ BINARY_CLASSES: tuple[str, ...] = ("go", "wait")  # class 0 = the key time is ne
 OTP_CLASSES: tuple[str, ...] = tuple(member.value for member in Otp)  # LEFT, MIDDLE, RIGHT = enum codes
 GO, WAIT = 0, 1
 LEFT, MIDDLE, RIGHT = (Otp.LEFT.code, Otp.MIDDLE.code, Otp.RIGHT.code)
+
+PUBLISHED_LABELS = "published"  # the 50 steps before each key time (the paper's rule)
+EXCHANGE_LABELS = "exchange"  # transfer complete: from the participant's withdrawal to the tuck
+LABEL_RULES: tuple[str, ...] = (PUBLISHED_LABELS, EXCHANGE_LABELS)
+
+
+def check_labels(rule: str) -> str:
+    if rule not in LABEL_RULES:
+        raise ValueError(f"unknown label rule {rule!r}; expected one of {', '.join(LABEL_RULES)}")
+    return rule
+
+
+def labels_for_preset(preset_name: str) -> str:
+    """The `paper` preset keeps the published labels; every other preset learns from the exchange."""
+    return PUBLISHED_LABELS if preset_name == "paper" else EXCHANGE_LABELS
 
 
 def classes_of(classifier: str) -> tuple[str, ...]:
@@ -116,8 +136,25 @@ def _owner_episode(rows: np.ndarray, keys: np.ndarray, episode: np.ndarray) -> n
     return episode[keys[np.minimum(nxt, len(keys) - 1)]]
 
 
-def session_samples(session: FactSession, session_index: int, classifier: str) -> SampleSet:
-    """All samples of one classifier in one session (timing negatives not yet down-sampled)."""
+def timing_positives(
+    session: FactSession, classifier: str, labels: str = PUBLISHED_LABELS, keys: KeyTimes | None = None
+) -> np.ndarray:
+    """Boolean mask of the "go" rows of a timing classifier under label rule `labels`."""
+    check_labels(labels)
+    keys = key_times(session) if keys is None else keys
+    if classifier == "transfer_complete" and labels == EXCHANGE_LABELS:
+        return exchange_positive_mask(
+            np.asarray(session.pose), keys.transfer_start, keys.transfer_complete, POSITIVE_STEPS
+        )
+    return _rows_before(keys.of(classifier), POSITIVE_STEPS, len(session))
+
+
+def session_samples(
+    session: FactSession, session_index: int, classifier: str, labels: str = PUBLISHED_LABELS
+) -> SampleSet:
+    """All samples of one classifier in one session (timing negatives not yet down-sampled), by label
+    rule `labels` (LABEL_RULES)."""
+    check_labels(labels)
     n = len(session)
     valid = np.arange(n) >= WINDOW_STEPS - 1  # a full window inside this session
     keys = key_times(session)
@@ -138,7 +175,7 @@ def session_samples(session: FactSession, session_index: int, classifier: str) -
         episodes = session.episode[key_rows]
     elif classifier in TIMING_CLASSIFIERS:
         k = keys.of(classifier)
-        positive = _rows_before(k, POSITIVE_STEPS, n)
+        positive = timing_positives(session, classifier, labels, keys)
         pos_rows = np.flatnonzero(positive & valid)
         neg_rows = np.flatnonzero(~positive & valid)
         rows = np.concatenate([pos_rows, neg_rows])
@@ -158,8 +195,10 @@ def session_samples(session: FactSession, session_index: int, classifier: str) -
     )
 
 
-def build_samples(sessions: Sequence[FactSession], classifier: str) -> SampleSet:
-    return SampleSet.concat([session_samples(s, i, classifier) for i, s in enumerate(sessions)])
+def build_samples(
+    sessions: Sequence[FactSession], classifier: str, labels: str = PUBLISHED_LABELS
+) -> SampleSet:
+    return SampleSet.concat([session_samples(s, i, classifier, labels) for i, s in enumerate(sessions)])
 
 
 def balance(samples: SampleSet, rng: np.random.Generator) -> SampleSet:
