@@ -289,7 +289,7 @@ def build_backend(
 ) -> RobotBackend:
     """The backend named on the command line; heavy imports happen only here."""
     if kind == "sim":
-        from robot_bridge.sim_backend import SimBackend
+        from robot_bridge.sim.backend import SimBackend
 
         return SimBackend.create(seed=seed, participant=participant)
     if kind == "replay":

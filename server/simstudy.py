@@ -5,7 +5,7 @@ rejection hysteresis, confidence floor, stale-prediction rule and arming are
 `server.live.LiveSession`'s, not a copy. Around it, per 0.1 s step:
 
 - the robot is the real `robot_bridge.runtime.RobotRuntime` over the simulated
-  world (`robot_bridge.sim_backend.SimBackend`), fed through a `CommandLink` whose
+  world (`robot_bridge.sim.backend.SimBackend`), fed through a `CommandLink` whose
   `publish` hands each command to the runtime; acks and progress events come back
   to the session after the command's send returns, as they would over Zenoh;
 - time is one simulated clock given to the session, the runtime and the commands;
@@ -36,11 +36,11 @@ from policy.runtime import PolicyRunner
 from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, DecisionPoint
 from robot_bridge.protocol import CommandAck, new_command
 from robot_bridge.runtime import RobotRuntime
+from robot_bridge.sim.backend import SimBackend
 from robot_bridge.sim.participant import ParticipantProfile
 from robot_bridge.sim.study import STEP_S, SessionResult, StudyConfig, _AssistOperator, _Recorder, _result
 from robot_bridge.sim.study import study_seed as study_seed
 from robot_bridge.sim.world import SimWorld
-from robot_bridge.sim_backend import SimBackend
 from server.api_models import ProposalMsg, ProposalStatus
 from server.control import ActionError
 from server.live import LiveSession

@@ -74,7 +74,7 @@ def test_replay_of_an_empty_session_is_a_clear_error(tmp_path):
 
 @pytest.fixture
 def sim() -> RobotBackend:
-    from robot_bridge.sim_backend import SimBackend
+    from robot_bridge.sim.backend import SimBackend
 
     return SimBackend.create(seed=2)
 

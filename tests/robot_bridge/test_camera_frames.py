@@ -6,7 +6,7 @@ import pytest
 
 from robot_bridge import protocol as p
 from robot_bridge.camera import SIM_CAMERAS, CameraPublisher, SimCameras
-from robot_bridge.sim_backend import SimBackend
+from robot_bridge.sim.backend import SimBackend
 
 JPEG = b"\xff\xd8\xff\xe0fake-jpeg-body\xff\xd9"
 

@@ -1,4 +1,4 @@
-"""`SimBackend`: the simulated Fetch, participant and experimenter (`robot_bridge.sim`) as a backend.
+"""`SimBackend`: the simulated Fetch, participant and experimenter (this package) as the bridge's backend.
 
 A thin adapter: the world does the kinematics and the people; this class maps
 its refusals to `BackendRefusal` and its snapshot to `BackendState`. The e-stop
@@ -14,6 +14,8 @@ import numpy as np
 from policy.fact_schema import Otp
 from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
 from robot_bridge.primitives import Primitive
+from robot_bridge.sim.participant import ParticipantProfile
+from robot_bridge.sim.world import SimRefusal, SimWorld
 
 MAX_SUBSTEP_S = 0.05  # large steps (fast-forward) are split so the kinematics stay smooth
 
@@ -21,24 +23,18 @@ MAX_SUBSTEP_S = 0.05  # large steps (fast-forward) are split so the kinematics s
 class SimBackend(RobotBackend):
     name = "sim"
 
-    def __init__(self, world):
-        from robot_bridge.sim.world import SimRefusal
-
+    def __init__(self, world: SimWorld):
         self.world = world
-        self._refusal = SimRefusal
 
     @classmethod
     def create(cls, seed: int = 0, participant: int = 0) -> SimBackend:
-        from robot_bridge.sim.participant import ParticipantProfile
-        from robot_bridge.sim.world import SimWorld
-
         profile = ParticipantProfile.sample(np.random.default_rng(seed), participant)
         return cls(SimWorld(profile, seed))
 
     def _call(self, action: Callable[[], object]) -> None:
         try:
             action()
-        except self._refusal as exc:
+        except SimRefusal as exc:
             raise BackendRefusal(str(getattr(exc, "reason", exc))) from None
 
     def execute(self, primitive: Primitive, otp: Otp | None) -> None:
