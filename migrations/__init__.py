@@ -17,6 +17,7 @@ from migrations import m002_import_hash  # noqa: E402,F401
 from migrations import m003_people_modes  # noqa: E402,F401
 from migrations import m004_record_journal  # noqa: E402,F401
 from migrations import m007_questionnaires  # noqa: E402,F401
+from migrations import m008_enum_checks  # noqa: E402,F401
 
 SCHEMA_VERSION = len(MIGRATIONS._migrations)
 
