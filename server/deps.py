@@ -79,9 +79,16 @@ def _require(*roles: Role):
     return check
 
 
+def may(action: str):
+    """The caller, if their role may do `action` (`server.actions.ACTION_ROLES`, the WebSocket's table too):
+    checked before the body is read, so a wrong role is a 403 whatever it sent."""
+    from server.actions import ACTION_ROLES
+
+    return Annotated[Principal, Depends(_require(*ACTION_ROLES[action]))]
+
+
 AnyRole = Annotated[Principal, Depends(_require(Role.OPERATOR, Role.OBSERVER, Role.VIEWER))]
 Operator = Annotated[Principal, Depends(_require(Role.OPERATOR))]
-Annotator = Annotated[Principal, Depends(_require(Role.OPERATOR, Role.OBSERVER))]
 
 # Path parameters, bounded so a huge number is a 422, not an SQLite overflow.
 SessionId = Annotated[int, Path(ge=1, le=2**53, description="session id")]

@@ -73,7 +73,6 @@ from server.api_models.study import (  # noqa: F401
 )  # fmt: skip
 from server.api_models.ws_client import (  # noqa: F401
     CLIENT_ADAPTER,
-    CLIENT_MESSAGE_ROLES,
     AnnotateMsg,
     ApproveMsg,
     ClientMessage,

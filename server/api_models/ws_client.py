@@ -1,4 +1,4 @@
-"""WebSocket, client -> server: every `ClientMessage` and the role each needs."""
+"""WebSocket, client -> server: every `ClientMessage` (the roles each action needs: server.actions.ACTION_ROLES)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pydantic import Field, TypeAdapter
 
 from policy.fact_schema import Otp
 from policy.vocabulary import Primitive
-from server.api_models.common import ManualControl, Mode, Role, _Model
+from server.api_models.common import ManualControl, Mode, _Model
 from server.api_models.study import AnnotationIn
 
 
@@ -94,11 +94,3 @@ ClientMessage = Annotated[
 ]  # fmt: skip
 
 CLIENT_ADAPTER: TypeAdapter = TypeAdapter(ClientMessage)
-
-# Client messages and the role each needs (checked on every message).
-CLIENT_MESSAGE_ROLES: dict[str, tuple[Role, ...]] = {
-    "ping": (Role.OPERATOR, Role.OBSERVER, Role.VIEWER),
-    "annotate": (Role.OBSERVER, Role.OPERATOR),
-    **{t: (Role.OPERATOR,) for t in (
-        "approve", "reject", "veto", "control", "manual", "estop", "estop_reset", "set_mode", "arm", "lease")},
-}  # fmt: skip

@@ -1,40 +1,30 @@
-"""Proposals: read one, approve (optionally with another OTP), reject ("not now")."""
+"""Proposals: read one, approve (optionally with another OTP), reject ("not now") - through server.actions.act."""
 
 from fastapi import APIRouter
 
 from server import study
-from server.api_models import ActionResult, ApproveIn, ProposalView
-from server.deps import AnyRole, Operator, ProposalId, RuntimeDep
+from server.actions import act, current_owner
+from server.api_models import ActionResult, ApproveIn, ApproveMsg, ProposalView, RejectMsg
+from server.deps import AnyRole, ProposalId, RuntimeDep, may
 
 router = APIRouter(prefix="/proposals", tags=["proposals"])
 
 
-def _owner(runtime, proposal_id: str):
-    """The LiveSession whose current proposal this is (404 if it is not current anywhere and unknown)."""
-    for live in runtime.lives.values():
-        if live.proposal is not None and live.proposal.id == proposal_id:
-            return live
-    runtime.read(lambda s: study.proposal(s, proposal_id))  # 404 if unknown
-    from server.control import ActionError
-
-    raise ActionError(409, f"proposal {proposal_id} is no longer current")
-
-
 @router.get("/{proposal_id}", response_model=ProposalView)
 async def get_proposal(proposal_id: ProposalId, runtime: RuntimeDep, principal: AnyRole) -> ProposalView:
-    for live in runtime.lives.values():
-        if live.proposal is not None and live.proposal.id == proposal_id:
-            return live.proposal
+    live = current_owner(runtime, proposal_id)
+    if live is not None:
+        return live.proposal
     return runtime.read(lambda s: study.proposal(s, proposal_id))
 
 
 @router.post("/{proposal_id}/approve", response_model=ActionResult)
 async def approve(
-    proposal_id: ProposalId, body: ApproveIn, runtime: RuntimeDep, principal: Operator
+    proposal_id: ProposalId, body: ApproveIn, runtime: RuntimeDep, principal: may("approve")
 ) -> ActionResult:
-    return await _owner(runtime, proposal_id).approve(principal.client_id, proposal_id, body.otp)
+    return await act(runtime, principal, ApproveMsg(proposal_id=proposal_id, otp=body.otp))
 
 
 @router.post("/{proposal_id}/reject", response_model=ActionResult)
-async def reject(proposal_id: ProposalId, runtime: RuntimeDep, principal: Operator) -> ActionResult:
-    return await _owner(runtime, proposal_id).reject(principal.client_id, proposal_id)
+async def reject(proposal_id: ProposalId, runtime: RuntimeDep, principal: may("reject")) -> ActionResult:
+    return await act(runtime, principal, RejectMsg(proposal_id=proposal_id))

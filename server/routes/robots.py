@@ -1,20 +1,30 @@
-"""Robots: state, autonomy mode and arming, control lease, e-stop, primitive controls, manual primitives, veto."""
+"""Robots: state, autonomy mode and arming, control lease, e-stop, primitive controls, manual primitives, veto.
+
+Every state change goes through `server.actions.act` (the same function the WebSocket's action messages call)."""
 
 from fastapi import APIRouter
 
-from robot_bridge.primitives import Control
+from server.actions import ReleaseLeaseAction, SetPolicyAction, act
 from server.api_models import (
     ActionResult,
     ControlIn,
+    ControlMsg,
+    EstopMsg,
+    EstopResetMsg,
     LeaseIn,
+    LeaseMsg,
     LeaseView,
+    ManualMsg,
     ManualPrimitiveIn,
     ModeIn,
     PolicySettingsIn,
     PolicyView,
     RobotView,
+    SetModeMsg,
+    VetoMsg,
 )  # fmt: skip
-from server.deps import AnyRole, Operator, RobotId, RuntimeDep
+from server.api_models.ws_client import ArmMsg
+from server.deps import AnyRole, RobotId, RuntimeDep, may
 
 router = APIRouter(prefix="/robots", tags=["robots"])
 
@@ -30,25 +40,24 @@ async def get_robot(robot_id: RobotId, runtime: RuntimeDep, principal: AnyRole) 
 
 
 @router.put("/{robot_id}/mode", response_model=RobotView)
-async def set_mode(robot_id: RobotId, body: ModeIn, runtime: RuntimeDep, principal: Operator) -> RobotView:
-    live = runtime.live(robot_id)
-    await live.set_mode(principal.client_id, body.mode)
-    return live.view()
+async def set_mode(
+    robot_id: RobotId, body: ModeIn, runtime: RuntimeDep, principal: may("set_mode")
+) -> RobotView:
+    await act(runtime, principal, SetModeMsg(robot_id=robot_id, mode=body.mode))
+    return runtime.live(robot_id).view()
 
 
 @router.post("/{robot_id}/arm", response_model=RobotView)
-async def arm(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> RobotView:
+async def arm(robot_id: RobotId, runtime: RuntimeDep, principal: may("arm")) -> RobotView:
     """Auto mode acts only once armed: the operator says the participant is ready (recorded)."""
-    live = runtime.live(robot_id)
-    await live.arm(principal.client_id)
-    return live.view()
+    await act(runtime, principal, ArmMsg(robot_id=robot_id, armed=True))
+    return runtime.live(robot_id).view()
 
 
 @router.delete("/{robot_id}/arm", response_model=RobotView)
-async def disarm(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> RobotView:
-    live = runtime.live(robot_id)
-    await live.disarm(principal.client_id)
-    return live.view()
+async def disarm(robot_id: RobotId, runtime: RuntimeDep, principal: may("arm")) -> RobotView:
+    await act(runtime, principal, ArmMsg(robot_id=robot_id, armed=False))
+    return runtime.live(robot_id).view()
 
 
 @router.get("/{robot_id}/policy", response_model=PolicyView)
@@ -58,49 +67,51 @@ async def get_policy(robot_id: RobotId, runtime: RuntimeDep, principal: AnyRole)
 
 @router.put("/{robot_id}/policy", response_model=PolicyView)
 async def set_policy(
-    robot_id: RobotId, body: PolicySettingsIn, runtime: RuntimeDep, principal: Operator
+    robot_id: RobotId, body: PolicySettingsIn, runtime: RuntimeDep, principal: may("set_policy")
 ) -> PolicyView:
-    return await runtime.live(robot_id).set_policy(principal.client_id, body.thresholds, body.vote_window_s)
+    action = SetPolicyAction(robot_id=robot_id, thresholds=body.thresholds, vote_window_s=body.vote_window_s)
+    await act(runtime, principal, action)
+    return runtime.live(robot_id).policy_view()
 
 
 @router.post("/{robot_id}/lease", response_model=LeaseView)
-async def take_lease(robot_id: RobotId, body: LeaseIn, runtime: RuntimeDep, principal: Operator) -> LeaseView:
-    live = runtime.live(robot_id)
-    await live.acquire_lease(principal.client_id, body.take_over)
-    return live.lease.view()
+async def take_lease(
+    robot_id: RobotId, body: LeaseIn, runtime: RuntimeDep, principal: may("lease")
+) -> LeaseView:
+    await act(runtime, principal, LeaseMsg(robot_id=robot_id, take_over=body.take_over))
+    return runtime.live(robot_id).lease.view()
 
 
 @router.delete("/{robot_id}/lease", response_model=LeaseView)
-async def release_lease(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> LeaseView:
-    live = runtime.live(robot_id)
-    await live.release_lease(principal.client_id)
-    return live.lease.view()
+async def release_lease(robot_id: RobotId, runtime: RuntimeDep, principal: may("release_lease")) -> LeaseView:
+    await act(runtime, principal, ReleaseLeaseAction(robot_id=robot_id))
+    return runtime.live(robot_id).lease.view()
 
 
 @router.post("/{robot_id}/estop", response_model=ActionResult)
-async def estop(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> ActionResult:
-    return await runtime.live(robot_id).estop_now(principal.client_id)
+async def estop(robot_id: RobotId, runtime: RuntimeDep, principal: may("estop")) -> ActionResult:
+    return await act(runtime, principal, EstopMsg(robot_id=robot_id))
 
 
 @router.post("/{robot_id}/estop/reset", response_model=ActionResult)
-async def estop_reset(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> ActionResult:
-    return await runtime.live(robot_id).reset_estop(principal.client_id)
+async def estop_reset(robot_id: RobotId, runtime: RuntimeDep, principal: may("estop_reset")) -> ActionResult:
+    return await act(runtime, principal, EstopResetMsg(robot_id=robot_id))
 
 
 @router.post("/{robot_id}/control", response_model=ActionResult)
 async def control(
-    robot_id: RobotId, body: ControlIn, runtime: RuntimeDep, principal: Operator
+    robot_id: RobotId, body: ControlIn, runtime: RuntimeDep, principal: may("control")
 ) -> ActionResult:
-    return await runtime.live(robot_id).control(principal.client_id, Control(body.control))
+    return await act(runtime, principal, ControlMsg(robot_id=robot_id, control=body.control))
 
 
 @router.post("/{robot_id}/primitive", response_model=ActionResult)
 async def manual_primitive(
-    robot_id: RobotId, body: ManualPrimitiveIn, runtime: RuntimeDep, principal: Operator
+    robot_id: RobotId, body: ManualPrimitiveIn, runtime: RuntimeDep, principal: may("manual")
 ) -> ActionResult:
-    return await runtime.live(robot_id).manual(principal.client_id, body.primitive, body.otp)
+    return await act(runtime, principal, ManualMsg(robot_id=robot_id, primitive=body.primitive, otp=body.otp))
 
 
 @router.post("/{robot_id}/veto", response_model=ActionResult)
-async def veto(robot_id: RobotId, runtime: RuntimeDep, principal: Operator) -> ActionResult:
-    return await runtime.live(robot_id).veto(principal.client_id)
+async def veto(robot_id: RobotId, runtime: RuntimeDep, principal: may("veto")) -> ActionResult:
+    return await act(runtime, principal, VetoMsg(robot_id=robot_id))

@@ -5,7 +5,9 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 
 from server import study
+from server.actions import act
 from server.api_models import (
+    AnnotateMsg,
     AnnotationIn,
     AnnotationView,
     DecisionView,
@@ -17,8 +19,8 @@ from server.api_models import (
     SessionView,
     StageIn,
 )  # fmt: skip
-from server.deps import Annotator, AnyRole, EpisodeNo, Operator, RuntimeDep, SessionId
-from server.hub_messages import announce_annotation, announce_session
+from server.deps import AnyRole, EpisodeNo, Operator, RuntimeDep, SessionId, may
+from server.hub_messages import announce_session
 
 router = APIRouter(tags=["sessions"])
 CSV = {200: {"content": {"text/csv": {}}, "description": "CSV file"}}
@@ -116,9 +118,13 @@ async def annotation_history(
     "/sessions/{session_id}/episodes/{episode}/annotations", response_model=AnnotationView, status_code=201
 )
 async def annotate(
-    session_id: SessionId, episode: EpisodeNo, body: AnnotationIn, runtime: RuntimeDep, principal: Annotator
+    session_id: SessionId,
+    episode: EpisodeNo,
+    body: AnnotationIn,
+    runtime: RuntimeDep,
+    principal: may("annotate"),
 ) -> AnnotationView:
-    return await announce_annotation(runtime, session_id, episode, body, principal.client_id)
+    return await act(runtime, principal, AnnotateMsg(session_id=session_id, episode=episode, update=body))
 
 
 @router.get("/sessions/{session_id}/export/fact.csv", response_class=Response, responses=CSV)

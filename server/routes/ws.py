@@ -1,4 +1,5 @@
-"""`/ws`: one WebSocket per browser client - the snapshot, then every live message; actions and pings in."""
+"""`/ws`: one WebSocket per browser client - the snapshot, then every live message; pings and actions in
+(an action goes through `server.actions.act`, as its REST route does: same roles, same errors)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,11 @@ import logging
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 
-from robot_bridge.primitives import Control
-from server.api_models import CLIENT_ADAPTER, CLIENT_MESSAGE_ROLES, ActionResult, PongMsg, ResultMsg, Role
+from server.actions import act
+from server.api_models import CLIENT_ADAPTER, ActionResult, AnnotationView, PongMsg, ResultMsg, Role
 from server.control import ActionError
-from server.deps import caller_of, client_id_or_default
-from server.hub_messages import announce_annotation, snapshot
+from server.deps import Principal, caller_of, client_id_or_default
+from server.hub_messages import snapshot
 from server.people import clean_person
 
 log = logging.getLogger(__name__)
@@ -91,17 +92,12 @@ async def handle_client_message(runtime, role: Role, client_id: str, text: str):
             status=422,
             detail=problems,
         )
-    if role not in CLIENT_MESSAGE_ROLES[message.type]:
-        return ResultMsg(
-            request_id=message.request_id,
-            ok=False,
-            status=403,
-            detail=f"{message.type} needs the {' or '.join(r.value for r in CLIENT_MESSAGE_ROLES[message.type])} role",
-        )
-    if message.type == "ping":
+    if message.type == "ping":  # every role with a live stream may ping
         return PongMsg(id=message.id, client_time=message.client_time)
     try:
-        result = await _act(runtime, client_id, message)
+        result = await act(runtime, Principal(role, client_id), message)  # as the REST routes: one path
+        if isinstance(result, AnnotationView):
+            result = ActionResult(detail=f"annotation revision {result.revision}")
     except ActionError as exc:
         return ResultMsg(request_id=message.request_id, ok=False, status=exc.status, detail=exc.detail)
     except Exception:
@@ -111,44 +107,3 @@ async def handle_client_message(runtime, role: Role, client_id: str, text: str):
         )
     return ResultMsg(request_id=message.request_id, ok=True, detail=result.detail, decision_id=result.decision_id,
                      command_id=result.command_id)  # fmt: skip
-
-
-async def _act(runtime, client_id: str, m) -> ActionResult:
-    if m.type == "annotate":
-        view = await announce_annotation(runtime, m.session_id, m.episode, m.update, client_id)
-        return ActionResult(detail=f"annotation revision {view.revision}")
-    if m.type in ("approve", "reject"):
-        live = next(
-            (
-                lv
-                for lv in runtime.lives.values()
-                if lv.proposal is not None and lv.proposal.id == m.proposal_id
-            ),
-            None,
-        )
-        if live is None:
-            raise ActionError(409, f"proposal {m.proposal_id} is not current")
-        if m.type == "approve":
-            return await live.approve(client_id, m.proposal_id, m.otp)
-        return await live.reject(client_id, m.proposal_id)
-    live = runtime.live(m.robot_id)
-    if m.type == "veto":
-        return await live.veto(client_id)
-    if m.type == "control":
-        return await live.control(client_id, Control(m.control))
-    if m.type == "manual":
-        return await live.manual(client_id, m.primitive, m.otp)
-    if m.type == "estop":
-        return await live.estop_now(client_id)
-    if m.type == "estop_reset":
-        return await live.reset_estop(client_id)
-    if m.type == "set_mode":
-        await live.set_mode(client_id, m.mode)
-        return ActionResult(detail=f"mode {m.mode.value}")
-    if m.type == "arm":
-        await (live.arm(client_id) if m.armed else live.disarm(client_id))
-        return ActionResult(detail="armed" if m.armed else "disarmed")
-    if m.type == "lease":
-        await live.acquire_lease(client_id, m.take_over)
-        return ActionResult(detail=f"lease held by {client_id}")
-    raise ActionError(422, f"unknown message type {m.type}")

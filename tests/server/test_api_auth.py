@@ -8,7 +8,8 @@ import re
 import httpx
 import pytest
 
-from server.api_models import CLIENT_MESSAGE_ROLES, Role
+from server.actions import ACTION_ROLES, WEBSOCKET_ACTIONS
+from server.api_models import Role
 from tests.server.api_rig import TOKENS, InProcessServer
 
 ANNOTATION_ROUTE = re.compile(r"/annotations$")
@@ -81,7 +82,7 @@ def test_websocket_messages_are_checked_against_the_role(server):
         "arm": {"robot_id": "r1", "armed": True}, "lease": {"robot_id": "r1"}, "annotate": {"session_id": 1, "episode": 0, "update": {"quality": "GOOD"}},
         "ping": {"id": 1, "client_time": 1.0},
     }  # fmt: skip
-    assert set(samples) == set(CLIENT_MESSAGE_ROLES)
+    assert set(samples) == WEBSOCKET_ACTIONS | {"ping"}
     sent_before = len(server.link.sent)
     with connect(f"ws://127.0.0.1:{server.runtime.port}/ws?token={TOKENS['viewer']}&client_id=v1") as ws:
         assert json.loads(ws.recv(timeout=5))["type"] == "snapshot"
@@ -90,9 +91,10 @@ def test_websocket_messages_are_checked_against_the_role(server):
             reply = json.loads(ws.recv(timeout=5))
             while reply["type"] not in ("result", "pong"):
                 reply = json.loads(ws.recv(timeout=5))
-            if Role.VIEWER in CLIENT_MESSAGE_ROLES[kind]:
+            if kind == "ping":  # any role with a live stream
                 assert reply["type"] == "pong"
             else:
+                assert Role.VIEWER not in ACTION_ROLES[kind]  # no action is the viewer's
                 assert (reply["ok"], reply["status"], reply["request_id"]) == (False, 403, kind)
     assert len(server.link.sent) == sent_before  # nothing reached the robot
 
