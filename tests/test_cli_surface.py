@@ -126,7 +126,6 @@ SURFACE = {
         "data",
     ],
     "simstudy": [
-        "--blind-retract",
         "--condition",
         "--cooldown-growth",
         "--json",
@@ -134,7 +133,6 @@ SURFACE = {
         "--min-confidence",
         "--minutes",
         "--model",
-        "--own-loop",
         "--participants",
         "--personalise-every",
         "--quiet",

@@ -1,8 +1,7 @@
-"""`handover-console simstudy`: closed-loop simulated study (a thin layer over robot_bridge.sim.study_report).
+"""`handover-console simstudy`: closed-loop simulated study (a thin layer over `server.studies`).
 
-Auto and assist run through the console's own `LiveSession` (server/simstudy.py) unless `--own-loop`
-(or an option only the simulator's loop has: `--blind-retract`, `--personalise-every`) asks for
-robot_bridge/sim/study.py's re-implementation of the modes."""
+Auto and assist run through the console's own `LiveSession` (`server/studies/console.py`), teleop by the
+synthesis teleoperator alone."""
 
 from __future__ import annotations
 
@@ -25,28 +24,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--minutes", type=float, default=60.0, help="session length (default 60)")
     p.add_argument(
-        "--blind-retract",
-        action="store_true",
-        help="the published failure mode: the policy stops watching during the retract and return",
-    )
-    p.add_argument(
         "--personalise-every",
         type=float,
         default=0.0,
         metavar="MIN",
-        help="adapt the OTP classifier online every MIN minutes and hot-swap it (0: off)",
-    )
-    p.add_argument(
-        "--own-loop",
-        action="store_true",
-        help="the simulator's own re-implementation of auto/assist instead of the console's LiveSession",
+        help="adapt the OTP classifier online every MIN minutes and hot-swap it into the session (0: off)",
     )
     p.add_argument("--min-confidence", type=float, default=0.0, metavar="P",
-                   help="console loop: the proposal confidence floor (setting proposal_min_confidence; 0: off)")  # fmt: skip
+                   help="the proposal confidence floor (setting proposal_min_confidence; 0: off)")  # fmt: skip
     p.add_argument("--rearm-p", type=float, default=0.0, metavar="P",
-                   help="console loop: after a reject, no new proposal there until 'go' fell below P (proposal_rearm_p)")  # fmt: skip
+                   help="after a reject, no new proposal there until 'go' fell below P (proposal_rearm_p)")  # fmt: skip
     p.add_argument("--cooldown-growth", type=float, default=1.0, metavar="X",
-                   help="console loop: each further reject before a command multiplies the cooldown by X")  # fmt: skip
+                   help="each further reject before a command multiplies the cooldown by X")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", type=Path, metavar="FILE", help="also write per-session results as JSON")
@@ -78,27 +67,29 @@ def _model_path(model: str | None, condition: str) -> Path | None:
 def run_simstudy(args: argparse.Namespace) -> int:
     import time
 
-    from robot_bridge.sim.study import StudyConfig, run_session
-    from robot_bridge.sim.study_report import run_study, study_markdown, summary_row
-    from server.simstudy import run_console_session
+    from server.studies.report import study_markdown, summary_row
+    from server.studies.runner import run_study
+    from server.studies.session import StudyConfig
 
     try:
-        config = StudyConfig(condition=args.condition, minutes=args.minutes, interruptible=not args.blind_retract,
-                             personalise_every_min=args.personalise_every, min_confidence=args.min_confidence,
-                             rearm_p=args.rearm_p, cooldown_growth=args.cooldown_growth)  # fmt: skip
-        own = (
-            args.own_loop or args.blind_retract or bool(args.personalise_every) or args.condition == "teleop"
+        config = StudyConfig(
+            condition=args.condition,
+            minutes=args.minutes,
+            personalise_every_min=args.personalise_every,
+            min_confidence=args.min_confidence,
+            rearm_p=args.rearm_p,
+            cooldown_growth=args.cooldown_growth,
         )
         model = _model_path(args.model, args.condition)
         started = time.perf_counter()
-        results = run_study(args.participants, model, config, args.seed, args.workers, progress=not args.quiet,
-                            session=run_session if own else run_console_session)  # fmt: skip
+        results = run_study(
+            args.participants, model, config, args.seed, args.workers, progress=not args.quiet
+        )
     except ValueError as exc:
         raise SystemExit(f"handover-console simstudy: error: {exc}") from None
     wall_s = time.perf_counter() - started
-    label = args.label or f"{args.condition}" + (" blind retract" if args.blind_retract else "") + (
-        f" personalised/{args.personalise_every:g} min" if args.personalise_every else ""
-    ) + (" (own loop)" if args.own_loop and args.condition != "teleop" else "")
+    personalised = f" personalised/{args.personalise_every:g} min" if args.personalise_every else ""
+    label = args.label or f"{args.condition}{personalised}"
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"label": label, "model": str(model) if model else None,
@@ -110,7 +101,7 @@ def run_simstudy(args: argparse.Namespace) -> int:
 
 
 def run_simstudy_table(args: argparse.Namespace) -> int:
-    from robot_bridge.sim.study_report import comparison_markdown
+    from server.studies.report import comparison_markdown
 
     rows = []
     for path in args.runs:

@@ -1,4 +1,5 @@
-"""Closed-loop simulated sessions: the policy in the loop, conditions, the failure mode, online personalisation."""
+"""Closed-loop simulated sessions: the policy in the loop (through the console), the teleop reference, online
+personalisation through the console's hot swap, the study tables."""
 
 from __future__ import annotations
 
@@ -6,10 +7,11 @@ import pytest
 
 from policy.bundle import load_bundle
 from policy.personalise import PersonaliseConfig
-from robot_bridge.sim.study import StudyConfig, run_session, study_seed
-from robot_bridge.sim.study_report import study_markdown, summary_row
 from robot_bridge.sim.synth import session_seed, simulate_session
 from server.cli import main
+from server.studies.report import study_markdown, summary_row
+from server.studies.runner import run_session
+from server.studies.session import StudyConfig, study_seed
 from tests.learning.bundles import eager_bundle
 
 
@@ -37,22 +39,26 @@ def test_policy_in_the_loop_records_its_version(untrained_bundle, condition):
     assert "| paper, autonomous | 16 |" in study_markdown(condition, [result])
 
 
-def test_online_personalisation_hot_swaps_the_runner(untrained_bundle):
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", ["assist", "auto"])
+def test_online_personalisation_hot_swaps_the_console_session(untrained_bundle, condition):
+    """Every 3 simulated minutes the OTP classifier is adapted and swapped into the LiveSession (hot_swap)."""
     bundle = load_bundle(untrained_bundle)
-    config = StudyConfig(condition="assist", minutes=8, personalise_every_min=3)
+    config = StudyConfig(condition=condition, minutes=8, personalise_every_min=3)
     result = run_session(
         2, bundle, config, seed=4, personalise_config=PersonaliseConfig(max_seconds=2, max_epochs=2)
     )
     assert result.actions["hot_swaps"] >= 1
+    assert len(result.versions) == 1 + result.actions["hot_swaps"]
     assert result.versions[0] == bundle.version and len(set(result.versions)) == len(result.versions)
 
 
 def test_simstudy_command_prints_the_table(untrained_bundle, capsys):
-    code = main(["simstudy", "--participants", "1", "--condition", "auto", "--minutes", "3", "--blind-retract",
+    code = main(["simstudy", "--participants", "1", "--condition", "auto", "--minutes", "3",
                  "--model", str(untrained_bundle), "--workers", "1", "--quiet"])  # fmt: skip
     assert code == 0
     out = capsys.readouterr().out
-    assert "| auto blind retract | 1 |" in out
+    assert "| auto | 1 |" in out
 
 
 def test_simstudy_refuses_a_missing_model(tmp_path):
@@ -73,11 +79,13 @@ def test_study_participants_are_not_the_ones_synthesised_for_training():
 
 
 def test_episode_start_timing_separates_false_alarms_from_anticipation(untrained_bundle):
-    """A model that says "go" at once sets off while the participant still crafts: counted as such."""
-    result = run_session(2, load_bundle(untrained_bundle), StudyConfig(condition="auto", minutes=6), seed=3)
+    """A model that says "go" at once sets off while the participant still crafts: counted as such.
+    (Through the console, auto mode acts once the simulated operator armed it at the participant's first cue.)"""
+    result = run_session(1, load_bundle(untrained_bundle), StudyConfig(condition="auto", minutes=6), seed=3)
     assert len(result.start_minus_ready_s) == result.episodes >= 2
-    assert all(lead < 0 for lead in result.start_minus_ready_s)
-    assert result.started_while_crafting >= 1 and result.interrupted >= 1
+    early = [lead for lead in result.start_minus_ready_s if lead < 0]
+    assert result.started_while_crafting >= 1 and len(early) >= result.started_while_crafting
+    assert result.interrupted >= 1
     assert (
         result.interrupted <= sum(result.interruptions.values())
         and result.interruptions["start_episode"] >= 1
@@ -87,14 +95,14 @@ def test_episode_start_timing_separates_false_alarms_from_anticipation(untrained
 
 
 def test_simstudy_table_puts_several_runs_in_one_table(untrained_bundle, tmp_path, capsys):
-    for name, extra in (("watching", []), ("blind", ["--blind-retract"])):
+    for name, extra in (("plain", []), ("hysteresis", ["--rearm-p", "0.3"])):
         assert main(["simstudy", "--participants", "1", "--minutes", "3", "--model", str(untrained_bundle),
                      "--workers", "1", "--quiet", "--label", name, "--json", str(tmp_path / f"{name}.json"),
                      *extra]) == 0  # fmt: skip
     capsys.readouterr()
-    assert main(["simstudy-table", str(tmp_path / "blind.json"), str(tmp_path / "watching.json")]) == 0
+    assert main(["simstudy-table", str(tmp_path / "hysteresis.json"), str(tmp_path / "plain.json")]) == 0
     out = capsys.readouterr().out
-    assert out.index("| blind | 1 |") < out.index("| watching | 1 |")
+    assert out.index("| hysteresis | 1 |") < out.index("| plain | 1 |")
     assert "| paper, autonomous | 16 |" in out and "started while crafting %" in out
     assert "interrupted at start / transfer / complete %" in out
     (tmp_path / "broken.json").write_text("{}")
@@ -107,15 +115,17 @@ def test_the_assist_operator_needs_a_moment_to_notice_a_cue():
     import numpy as np
 
     from policy.fact_schema import Otp
-    from robot_bridge.sim.study import _AssistOperator
+    from policy.vocabulary import DecisionAction, DecisionPoint
+    from server.studies.assist_operator import AssistOperator
     from tests.sim.helpers import run_until, world
 
     w = world(distractor_rate_per_min=0.01, dropout_rate=0.0)
     config = StudyConfig(condition="assist")
-    operator = _AssistOperator(w, config, np.random.default_rng(0))
+    operator = AssistOperator(w, config, np.random.default_rng(0))
+    start = DecisionPoint.START_EPISODE
     run_until(w, lambda: w.participant.visible_cue(w.t) is not None, dt=0.1)
-    operator.pending = ("START_EPISODE", Otp.MIDDLE, w.t, w.t)  # answer due now, the cue just began
-    assert operator.step(w.t, "START_EPISODE")[0] == "reject"
+    operator.pending = (start, Otp.MIDDLE, w.t, w.t)  # answer due now, the cue just began
+    assert operator.step(w.t, start)[0] == DecisionAction.REJECT
     run_until(w, lambda: w.t - w.participant.visible_cue(w.t)[1] >= config.cue_perception_s, dt=0.1)
-    operator.pending = ("START_EPISODE", Otp.MIDDLE, w.t, w.t)
-    assert operator.step(w.t, "START_EPISODE")[0] in ("approve", "change_otp")
+    operator.pending = (start, Otp.MIDDLE, w.t, w.t)
+    assert operator.step(w.t, start)[0] in (DecisionAction.APPROVE, DecisionAction.CHANGE_OTP)

@@ -7,10 +7,11 @@ import json
 import pytest
 
 from policy.bundle import load_bundle
-from robot_bridge.sim.study import SessionResult, StudyConfig
-from robot_bridge.sim.study_report import study_markdown, summary_row
 from server.cli import main
-from server.simstudy import console_settings, run_console_session
+from server.studies.console import console_settings, run_console_session
+from server.studies.report import study_markdown, summary_row
+from server.studies.runner import run_study
+from server.studies.session import SessionResult, StudyConfig
 from tests.learning.bundles import eager_bundle
 
 
@@ -71,18 +72,21 @@ def test_workload_per_episode_from_hand_counted_sessions():
 def test_the_console_loop_runs_auto_and_assist_only(bundle):
     with pytest.raises(ValueError, match="auto or assist, not 'teleop'"):
         run_console_session(0, bundle, StudyConfig(condition="teleop", minutes=1))
-    with pytest.raises(ValueError, match="personalisation is not available in the console loop"):
-        run_console_session(0, bundle, StudyConfig(condition="assist", minutes=1, personalise_every_min=1))
+    with pytest.raises(ValueError, match="personalisation needs a policy in the loop"):
+        run_study(
+            1, None, StudyConfig(condition="teleop", minutes=1, personalise_every_min=1), progress=False
+        )
 
 
-def test_simstudy_uses_the_console_unless_asked_for_its_own_loop(bundle_dir, tmp_path, capsys):
-    model = str(bundle_dir)
+def test_simstudy_runs_assist_through_the_console(bundle_dir, tmp_path, capsys):
+    """The command has one implementation of the modes: its counts are the console's proposal resolutions."""
     common = ["simstudy", "--participants", "1", "--condition", "assist", "--minutes", "2", "--workers", "1",
-              "--quiet", "--model", model]  # fmt: skip
+              "--quiet", "--model", str(bundle_dir)]  # fmt: skip
     assert main([*common, "--json", str(tmp_path / "console.json"), "--rearm-p", "0.3"]) == 0
-    assert main([*common, "--json", str(tmp_path / "own.json"), "--own-loop"]) == 0
     out = capsys.readouterr().out
-    assert "| assist (own loop) | 1 |" in out and "proposals rejected %" in out
-    console = json.loads((tmp_path / "console.json").read_text())["sessions"][0]["actions"]
-    own = json.loads((tmp_path / "own.json").read_text())["sessions"][0]["actions"]
-    assert "proposals_rejected" in console and "proposals_rejected" not in own
+    assert "| assist | 1 |" in out and "proposals rejected %" in out
+    actions = json.loads((tmp_path / "console.json").read_text())["sessions"][0]["actions"]
+    assert actions["rejected"] == actions["proposals_rejected"]
+    for gone in ("--own-loop", "--blind-retract"):
+        with pytest.raises(SystemExit):
+            main([*common, gone])

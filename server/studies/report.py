@@ -1,4 +1,4 @@
-"""Run a whole simulated study (many participants, one condition) and tabulate it like the paper.
+"""A simulated study's results tabulated like the paper (`server.studies.runner` runs the study).
 
 Per session and overall: OTP % (transfers on the participant's preferred
 side), the handover type mix, quality (% BAD: interrupted, waited, wrong side),
@@ -9,83 +9,12 @@ desk) and 25.6 s (storage desk).
 
 from __future__ import annotations
 
-import multiprocessing
-from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
-
 import numpy as np
 
 from robot_bridge.sim.outcomes import DECISIONS
-from robot_bridge.sim.study import SessionResult, StudyConfig, run_session
+from server.studies.session import SessionResult
 
 PAPER_AUTONOMOUS = {"bad_pct": 37.3, "episode_length_s": 89.4, "pause_work_s": 21.1, "pause_storage_s": 25.6}
-
-
-@dataclass(frozen=True)
-class StudyJob:
-    index: int
-    model: str | None  # bundle folder
-    config: StudyConfig
-    seed: int
-    personalise: bool
-    session: Callable[..., SessionResult] = (
-        run_session  # server.simstudy.run_console_session: the console's loop
-    )
-
-
-def _run(job: StudyJob) -> SessionResult:
-    bundle = None
-    if job.model is not None:
-        from policy.bundle import load_bundle
-
-        bundle = load_bundle(job.model)
-    personalise_config = None
-    if job.personalise:
-        from policy.personalise import PersonaliseConfig
-
-        personalise_config = PersonaliseConfig(threads=1, max_seconds=10.0)
-    return job.session(job.index, bundle, job.config, job.seed, personalise_config)
-
-
-def run_study(
-    participants: int,
-    model: str | Path | None,
-    config: StudyConfig,
-    seed: int = 0,
-    workers: int = 2,
-    progress: bool = True,
-    session: Callable[..., SessionResult] = run_session,
-) -> list[SessionResult]:
-    """Every participant's session (in parallel processes); results in participant order."""
-    if participants < 1:
-        raise ValueError(f"participants must be at least 1, got {participants}")
-    if config.condition != "teleop" and model is None:
-        raise ValueError(f"condition {config.condition!r} needs a model")
-    personalise = config.personalise_every_min > 0
-    jobs = [
-        StudyJob(i, str(model) if model else None, config, seed, personalise, session)
-        for i in range(participants)
-    ]
-    from tqdm import tqdm
-
-    bar = tqdm(
-        total=participants, desc=f"simstudy {config.condition}", unit="participant", disable=not progress
-    )
-    results: list[SessionResult] = []
-    try:
-        if workers <= 1 or participants == 1:
-            for job in jobs:
-                results.append(_run(job))
-                bar.update()
-        else:
-            with multiprocessing.get_context("fork").Pool(min(workers, participants)) as pool:
-                for result in pool.imap(_run, jobs):
-                    results.append(result)
-                    bar.update()
-    finally:
-        bar.close()
-    return results
 
 
 def _pct(part: int, whole: int) -> float | None:
@@ -172,10 +101,9 @@ def paper_row() -> str:
 
 ACTIONS_HEAD = (
     "| run | interrupted at start / transfer / complete % | start - ready median s | started while crafting % | proposals | approved | OTP changed | rejected "
-    "| manual | timeouts | acted on a call seen while returning | hot swaps |"
+    "| manual | timeouts | hot swaps |"
 )
-_ACTION_KEYS = ("proposals", "approved", "otp_changed", "rejected", "manual", "timeouts", "acted_on_latched_call",
-                "hot_swaps")  # fmt: skip
+_ACTION_KEYS = ("proposals", "approved", "otp_changed", "rejected", "manual", "timeouts", "hot_swaps")
 
 
 def actions_row(label: str, row: dict) -> str:
@@ -204,14 +132,14 @@ def workload_row(label: str, row: dict) -> str:
 def comparison_markdown(rows: list[tuple[str, dict]]) -> str:
     """The study table, the timing/actions table and the operator's workload for several runs side by side."""
     lines = [TABLE_HEAD, "|---" * 12 + "|", paper_row()] + [table_row(label, row) for label, row in rows]
-    lines += ["", ACTIONS_HEAD, "|---" * 12 + "|"] + [actions_row(label, row) for label, row in rows]
+    lines += ["", ACTIONS_HEAD, "|---" * 11 + "|"] + [actions_row(label, row) for label, row in rows]
     lines += ["", WORKLOAD_HEAD, "|---" * 6 + "|"] + [workload_row(label, row) for label, row in rows]
     return "\n".join(lines) + "\n"
 
 
 def study_markdown(label: str, results: list[SessionResult], per_session: bool = True) -> str:
     lines = [TABLE_HEAD, "|---" * 12 + "|", paper_row(), table_row(label, summary_row(results))]
-    lines += ["", ACTIONS_HEAD, "|---" * 12 + "|", actions_row(label, summary_row(results))]
+    lines += ["", ACTIONS_HEAD, "|---" * 11 + "|", actions_row(label, summary_row(results))]
     lines += ["", WORKLOAD_HEAD, "|---" * 6 + "|", workload_row(label, summary_row(results))]
     if per_session:
         lines += ["", TABLE_HEAD.replace("| run |", "| participant |"), "|---" * 12 + "|"]

@@ -1,25 +1,27 @@
-"""Simulated studies through the console itself: the real `LiveSession` on a simulated clock.
+"""One simulated auto or assist session through the console itself: the real `LiveSession` on a simulated clock.
 
-One implementation of the modes: the proposals, grace period, expiry, cooldown,
-rejection hysteresis, confidence floor, stale-prediction rule and arming are
+The proposals, grace period, expiry, cooldown, rejection hysteresis,
+confidence floor, stale-prediction rule and arming are
 `server.live.LiveSession`'s, not a copy. Around it, per 0.1 s step:
 
 - the robot is the real `robot_bridge.runtime.RobotRuntime` over the simulated
-  world (`robot_bridge.sim.backend.SimBackend`), fed through a `CommandLink` whose
-  `publish` hands each command to the runtime; acks and progress events come back
-  to the session after the command's send returns, as they would over Zenoh;
+  world (`robot_bridge.sim.backend.SimBackend`), fed through a `CommandLink`
+  whose `publish` hands each command to the runtime; acks and progress events
+  come back to the session after the command's send returns, as they would
+  over Zenoh;
 - time is one simulated clock given to the session, the runtime and the commands;
-- nothing is recorded (an in-memory recorder that keeps nothing: the FACT rows the
-  scores need are kept by `robot_bridge.sim.study`'s recorder);
+- nothing goes to a database (`NullRecorder`); the FACT rows the scores and the
+  online personalisation need are kept by `StudyRecorder`, the proposals and
+  decisions the console published by `ConsoleLog` (the hub port);
 - a simulated operator holds the lease. Auto mode: it arms autonomy when the
   participant first shows a cue (ready), re-arms if the console disarmed, and
   commands the primitive by hand after `patience_s` at the participant with
-  nothing happening (counted as timeouts). Assist mode: the scripted operator of
-  `robot_bridge.sim.study` answers each proposal after a reaction time (approve,
-  change the OTP, reject) and commands a primitive by hand when a cue goes
-  unanswered.
-
-Scores are the same as the simulator's own loop (`robot_bridge.sim.study._result`).
+  nothing happening (counted as timeouts). Assist mode: `AssistOperator`
+  answers each proposal after a reaction time (approve, change the OTP,
+  reject) and commands a primitive by hand when a cue goes unanswered;
+- with `personalise_every_min`, the OTP classifier is adapted from the session
+  so far and hot-swapped into the session by the console's own `hot_swap`
+  (`server.studies.online`).
 """
 
 from __future__ import annotations
@@ -28,24 +30,33 @@ import asyncio
 import itertools
 import time
 import uuid
+from collections.abc import Callable
 
 import numpy as np
 
 from policy.bundle import PolicyBundle
+from policy.decision_log import LoggedDecision
 from policy.runtime import PolicyRunner
-from robot_bridge.primitives import PRIMITIVE_FOR_DECISION, DecisionPoint
+from policy.vocabulary import (
+    NEEDS_OTP,
+    PRIMITIVE_FOR_DECISION,
+    STEP_S,
+    DecisionAction,
+    DecisionPoint,
+    Primitive,
+)
 from robot_bridge.protocol import CommandAck, new_command
 from robot_bridge.runtime import RobotRuntime
 from robot_bridge.sim.backend import SimBackend
-from robot_bridge.sim.participant import ParticipantProfile
-from robot_bridge.sim.study import STEP_S, SessionResult, StudyConfig, _AssistOperator, _Recorder, _result
-from robot_bridge.sim.study import study_seed as study_seed
-from robot_bridge.sim.world import SimWorld
-from server.api_models import ProposalMsg, ProposalStatus
+from server.api_models import DecisionMsg, ProposalMsg, ProposalStatus
 from server.control import ActionError
+from server.hot_swap import hot_swap
 from server.live import LiveSession
 from server.live_episodes import decision_point
 from server.settings import Settings
+from server.studies.assist_operator import AssistOperator
+from server.studies.online import OnlinePersonalisation
+from server.studies.session import SessionResult, StudyConfig, StudyRecorder, session_result, study_world
 
 OPERATOR = "sim-operator"
 START_CLOCK = 1_000_000.0  # the simulated wall clock's first reading (any positive value)
@@ -57,6 +68,11 @@ class SimClock:
 
     def __call__(self) -> float:
         return self.t
+
+    @property
+    def session_s(self) -> float:
+        """Seconds since the session began (the world's and the FACT rows' time)."""
+        return self.t - START_CLOCK
 
 
 class NullRecorder:
@@ -90,8 +106,14 @@ class SimLink:
         self._seq = itertools.count(1)
 
     def make_command(self, action, otp=None):
-        return new_command(action, sender="simstudy", seq=next(self._seq), command_id=uuid.uuid4().hex,
-                           otp=otp, now=self.clock())  # fmt: skip
+        return new_command(
+            action,
+            sender="simstudy",
+            seq=next(self._seq),
+            command_id=uuid.uuid4().hex,
+            otp=otp,
+            now=self.clock(),
+        )
 
     def publish(self, command) -> None:
         self.inbox.append(self.runtime.handle_command(command))
@@ -105,15 +127,40 @@ class SimLink:
                 live.on_event(message)
 
 
-class ProposalCounter:
-    """The hub port: keeps each proposal's last status (the operator's work, the console's resolutions)."""
+class ConsoleLog:
+    """The hub port: each proposal's last status (the console's resolutions) and the decisions the console
+    published, as the decision log retraining reads (`policy.decision_log.LoggedDecision`)."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock: SimClock, episode: Callable[[], int]):
+        self.clock, self.episode = clock, episode
         self.status: dict[str, ProposalStatus] = {}
+        self._proposals: dict[str, tuple[DecisionPoint, float]] = {}  # id -> decision point, session time
+        self.decisions: list[LoggedDecision] = []
+        self.starts: list[
+            tuple[float, DecisionPoint, int]
+        ] = []  # APPROACH / REACH sent: time, point, episode
 
     def publish(self, message) -> None:
         if isinstance(message, ProposalMsg):
-            self.status[message.proposal.id] = message.proposal.status
+            p = message.proposal
+            self.status[p.id] = p.status
+            self._proposals.setdefault(p.id, (p.decision_point, p.created_at - START_CLOCK))
+        elif isinstance(message, DecisionMsg):
+            self._decided(message.decision)
+
+    def _decided(self, d) -> None:
+        point, proposed_at = self._proposals.get(d.proposal_id or "", (None, None))
+        executed = d.executed_primitive
+        if point is None and executed in {p.value for p in PRIMITIVE_FOR_DECISION.values()}:
+            point = next(k for k, v in PRIMITIVE_FOR_DECISION.items() if v.value == executed)
+        t = d.created_at - START_CLOCK
+        self.decisions.append(LoggedDecision(
+            time_s=t, action=d.action, decision_point=point.value if point else None,
+            proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp, executed_primitive=executed,
+            executed_otp=d.executed_otp, proposal_id=d.proposal_id, proposal_time_s=proposed_at,
+        ))  # fmt: skip
+        if point is not None and executed in {p.value for p in NEEDS_OTP}:
+            self.starts.append((t, point, self.episode()))
 
     def counts(self) -> dict[str, int]:
         out = {f"proposals_{s.value.lower()}": 0 for s in ProposalStatus}
@@ -135,38 +182,39 @@ def run_console_session(
     settings: Settings | None = None,
 ) -> SessionResult:  # fmt: skip
     """One simulated participant's session with the console's LiveSession in the loop (auto or assist);
-    `settings` replaces `console_settings(config)` (e.g. another grace period)."""
+    `settings` replaces `console_settings(config)` (e.g. another grace period); `personalise_config`
+    (`policy.personalise.PersonaliseConfig`) is used when `config.personalise_every_min` > 0."""
     if config.condition not in ("auto", "assist"):
         raise ValueError(f"the console loop runs auto or assist, not {config.condition!r}")
-    if personalise_config is not None or config.personalise_every_min > 0:
-        raise ValueError("online personalisation is not available in the console loop yet (use --own-loop)")
-    return asyncio.run(_session(index, bundle, config, seed, settings or console_settings(config)))
+    settings = settings or console_settings(config)
+    return asyncio.run(_session(index, bundle, config, seed, settings, personalise_config))
 
 
 async def _session(
-    index: int, bundle: PolicyBundle, config: StudyConfig, seed: int, settings: Settings
+    index: int, bundle: PolicyBundle, config: StudyConfig, seed: int, settings: Settings, personalise_config
 ) -> SessionResult:
     started = time.perf_counter()
-    s = study_seed(seed, index)
-    profile = ParticipantProfile.sample(np.random.default_rng([s, 0]), index)
-    world = SimWorld(profile, s)
+    world, s = study_world(seed, index)
+    code = world.profile.code
     clock = SimClock()
-    link, hub = SimLink(clock), ProposalCounter()
+    link, hub = SimLink(clock), ConsoleLog(clock, lambda: world.episode)
     link.runtime = runtime = RobotRuntime(SimBackend(world), "sim", emit_event=link.inbox.append, clock=clock,
                                           monotonic=clock, heartbeat_timeout_s=float("inf"))  # fmt: skip
     live = LiveSession("sim", settings=settings, recorder=NullRecorder(), hub=hub,
-                       policy=PolicyRunner(bundle, profile.code), link=link, clock=clock)  # fmt: skip
+                       policy=PolicyRunner(bundle, code), link=link, clock=clock)  # fmt: skip
     live.on_alive(True)
     await live.acquire_lease(OPERATOR)
-    rows = int(round(config.minutes * 60 / STEP_S))
-    recorder = _Recorder(f"{profile.code}_study", rows)
-    rng = np.random.default_rng([s, 9])
-    operator = _AssistOperator(world, config, rng) if config.condition == "assist" else None
+    recorder = StudyRecorder(f"{code}_study", config.rows)
+    operator = (
+        AssistOperator(world, config, np.random.default_rng([s, 9])) if config.condition == "assist" else None
+    )
+    online = OnlinePersonalisation.for_study(bundle, config, personalise_config, code)
     actions = {"proposals": 0, "approved": 0, "otp_changed": 0, "rejected": 0, "manual": 0, "timeouts": 0,
-               "answer_too_late": 0, "arms": 0}  # fmt: skip
+               "answer_too_late": 0, "arms": 0, "hot_swaps": 0}  # fmt: skip
+    versions = [bundle.version]
     answering: str | None = None  # the proposal the assist operator is looking at
     waiting: tuple[DecisionPoint | None, float] = (None, 0.0)
-    for _ in range(rows):
+    for _ in range(config.rows):
         frame = world.pose()
         recorder.add(world, frame)
         for state, pose in runtime.outgoing():
@@ -188,7 +236,7 @@ async def _session(
                 operator.pending = None  # the console resolved it (expiry, supersession) before the answer
             answering = p.id if p is not None else None
             if p is not None and operator.pending is None:
-                operator.propose(p.decision_point.value, p.otp, world.t)
+                operator.propose(p.decision_point, p.otp, world.t)
             await _assist_answer(live, operator, p, point, world.t, actions)
         else:
             answering = p.id if p is not None else None
@@ -204,12 +252,16 @@ async def _session(
                 waiting = (None, world.t)
         else:
             waiting = (None, world.t)
+        if online is not None and online.due(clock.session_s):
+            adapted = online.adapt(recorder.so_far(), world, hub.decisions, hub.starts, auto=operator is None)
+            if adapted is not None:
+                hot_swap(live, adapted, by=OPERATOR)  # the console's own swap, on its loop
+                versions.append(adapted.version)
+                actions["hot_swaps"] += 1
         runtime.tick(STEP_S)
         clock.t += STEP_S
     actions.update(hub.counts())
-    return _result(
-        profile.code, config, world, recorder, actions, [bundle.version], time.perf_counter() - started
-    )
+    return session_result(config, world, recorder, actions, versions, time.perf_counter() - started)
 
 
 def _point(live: LiveSession) -> DecisionPoint | None:
@@ -217,9 +269,10 @@ def _point(live: LiveSession) -> DecisionPoint | None:
     return decision_point(live.state) if live.state is not None and live.running_command is None else None
 
 
-async def _manual(live: LiveSession, point: DecisionPoint, otp, operator: _AssistOperator | None) -> bool:
+async def _manual(live: LiveSession, point: DecisionPoint, otp, operator: AssistOperator | None) -> bool:
+    primitive: Primitive = PRIMITIVE_FOR_DECISION[point]
     try:
-        await live.manual(OPERATOR, PRIMITIVE_FOR_DECISION[point], otp)
+        await live.manual(OPERATOR, primitive, otp)
     except ActionError:
         return False
     if operator is not None and point == DecisionPoint.TRANSFER_COMPLETE:
@@ -227,19 +280,19 @@ async def _manual(live: LiveSession, point: DecisionPoint, otp, operator: _Assis
     return True
 
 
-async def _assist_answer(live: LiveSession, operator: _AssistOperator, p, point, t: float, actions) -> None:
-    answer = operator.step(t, point.value if point is not None else None)
+async def _assist_answer(live: LiveSession, operator: AssistOperator, p, point, t: float, actions) -> None:
+    answer = operator.step(t, point)
     if answer is None:
         return
     action, _, otp, _shown = answer
-    if action == "manual":
+    if action == DecisionAction.MANUAL:
         actions["manual"] += int(await _manual(live, point, otp, operator))
         return
     if p is None:
         actions["answer_too_late"] += 1
         return
     try:
-        if action == "reject":
+        if action == DecisionAction.REJECT:
             await live.reject(OPERATOR, p.id)
             actions["rejected"] += 1
             return
@@ -247,6 +300,6 @@ async def _assist_answer(live: LiveSession, operator: _AssistOperator, p, point,
     except ActionError:
         actions["answer_too_late"] += 1
         return
-    actions["approved" if action == "approve" else "otp_changed"] += 1
+    actions["approved" if action == DecisionAction.APPROVE else "otp_changed"] += 1
     if p.decision_point == DecisionPoint.TRANSFER_COMPLETE:
         operator.learned()
