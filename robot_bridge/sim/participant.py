@@ -34,6 +34,17 @@ _HAND_CHANNELS = {
     h: (Ch[f"EXT_{h}"], Ch[f"EXTLAT_{h}"], Ch[f"WITHDRAW_{h}"], Ch[f"RAISE_{h}"], Ch[f"GRASP_{h}"])
     for h in ("R", "L")
 }
+# How long the exchange at the gripper takes (gripper at the OTP -> the hand withdraws), calibrated to
+# the published study's autonomous condition (robot paused 21.1 s at the work desk on average, docs/
+# SIMULATION.md): a log-normal per episode around a median per handover type, times the participant's
+# own pace (`grasp_scale`), clipped to EXCHANGE_RANGE_S.
+EXCHANGE_MEDIAN_S = {
+    HandoverType.ROBOT_TO_HUMAN: 16.5,
+    HandoverType.HUMAN_TO_ROBOT: 14.0,
+    HandoverType.BOTH: 23.0,
+}
+EXCHANGE_SPREAD = 0.4  # sigma of the per-episode log-normal
+EXCHANGE_RANGE_S = (1.5, 45.0)
 _DISTRACTORS = ("look_around", "scratch", "drink", "stretch", "aside")
 _DISTRACTOR_P = (0.30, 0.20, 0.15, 0.15, 0.20)
 
@@ -65,6 +76,12 @@ class Distractor:
             "amplitude": round(self.amplitude, 3),
             "toward_storage": self.toward_storage,
         }
+
+
+def exchange_time(kind: HandoverType, pace: float, rng: np.random.Generator) -> float:
+    """Seconds from the gripper reaching the OTP to the participant withdrawing (one draw of `rng`)."""
+    hold = EXCHANGE_MEDIAN_S[HandoverType(kind)] * pace * float(rng.lognormal(0.0, EXCHANGE_SPREAD))
+    return float(np.clip(hold, *EXCHANGE_RANGE_S))
 
 
 class Participant:
@@ -161,8 +178,7 @@ class Participant:
             self.engagement = Engagement.AT_ROBOT
         elif kind == "done" and primitive is Primitive.REACH and self.engagement is Engagement.TRANSFER:
             plan.reached_at = t
-            grasp = {HandoverType.BOTH: (2.8, 4.5)}.get(plan.type, (1.2, 2.6))
-            hold = float(rng.uniform(*grasp)) * self.profile.grasp_scale
+            hold = exchange_time(plan.type, self.profile.grasp_scale, rng)
             if plan.otp_used is not None and plan.otp_used != plan.preferred:
                 hold += float(rng.uniform(1.0, 2.0))  # reaching across to the other side
             plan.complete.cue_onset = t + hold

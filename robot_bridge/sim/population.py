@@ -5,8 +5,11 @@ fields) of body sizes and proportions, camera placement (shift, depth, roll,
 aspect), handedness, cue strength and timing, idiosyncratic cues, distractor
 rate and detector dropouts. Three are built in:
 
-- `default`: the simulator's participants as they always were (the same seed
-  gives the same bytes as before populations existed);
+- `default`: the simulator's participants as they were before populations
+  (its draws are the same and its truth sidecars carry no population fields),
+  with the exchange and crafting times calibrated to the published study's
+  autonomous condition (issue 14: `work_mean_s` here, the exchange time in
+  participant.py; docs/SIMULATION.md, "Calibration");
 - `train`: a broader population to train on (bodies 0.75-1.3 x, the camera
   shifted, rolled and at other depths, more left-handers, weaker and
   later cues, idiosyncratic cues in a third of the participants);
@@ -39,7 +42,7 @@ class Population:
     cue_lead_s: Range = (0.8, 2.3)
     prep_s: Range = (5.5, 7.5)
     raise_prob: Range = (0.15, 0.85)
-    work_mean_s: Range = (80.0, 130.0)
+    work_mean_s: Range = (36.0, 56.0)  # calibrated: the paper's robot waited 25.6 s at the storage desk
     transfer_delay_s: Range = (-1.5, 1.0)
     grasp_scale: Range = (0.8, 1.3)
     distractor_rate_per_min: Range = (0.5, 3.0)
