@@ -23,6 +23,7 @@ import logging
 import threading
 import time
 from collections.abc import Callable
+from dataclasses import fields
 
 import numpy as np
 
@@ -217,27 +218,13 @@ class RobotRuntime:
 
     def _state_message(self, s: BackendState) -> RobotState:
         self._state_seq += 1
+        facts = {f.name: getattr(s, f.name) for f in fields(s)}  # the backend's FACT columns, as they are
+        facts["progress"] = min(1.0, max(0.0, s.progress))
         return RobotState(
+            **facts,
             robot_id=self.robot_id,
             seq=self._state_seq,
             stamp=self._clock(),
-            t=s.t,
-            episode=s.episode,
-            status=s.status,
-            arm_status=s.arm_status,
-            base_status=s.base_status,
-            otp=s.otp,
-            base_linear=s.base_linear,
-            base_angular=s.base_angular,
-            arm_linear=s.arm_linear,
-            base_x=s.base_x,
-            base_y=s.base_y,
-            base_theta=s.base_theta,
-            gripper=s.gripper,
-            handover_goal=s.handover_goal,
-            primitive=s.primitive,
-            progress=min(1.0, max(0.0, s.progress)),
-            held=s.held,
             hold_reason=self._hold_reason if s.held else None,
             estopped=self._estopped,
             controllers=len(self._controllers),

@@ -7,16 +7,17 @@ from robot_bridge.protocol import PoseFrame, RobotState
 from server import live_record as rec
 from server.api_models import ClassifierView, DecisionView, PredictionView, RobotStateView
 
+_STATE_FIELDS = set(RobotStateView.model_fields) - {
+    "received_at"
+}  # the view shows these of the wire's RobotState
+
 
 def state_view(s: RobotState | None, received_at: float | None) -> RobotStateView | None:
     if s is None:
         return None
-    return RobotStateView(
-        seq=s.seq, stamp=s.stamp, received_at=received_at or 0.0, t=s.t, episode=s.episode, status=s.status,
-        arm_status=s.arm_status, base_status=s.base_status, otp=s.otp, base_x=s.base_x, base_y=s.base_y,
-        base_theta=s.base_theta, gripper=list(s.gripper), handover_goal=list(s.handover_goal), primitive=s.primitive,
-        progress=s.progress, held=s.held, hold_reason=s.hold_reason.value if s.hold_reason else None, estopped=s.estopped,
-    )  # fmt: skip
+    return RobotStateView.model_validate(
+        {**s.model_dump(mode="json", include=_STATE_FIELDS), "received_at": received_at or 0.0}
+    )
 
 
 def prediction_view(robot_id: str, point: DecisionPoint | None, step, frame: PoseFrame) -> PredictionView:

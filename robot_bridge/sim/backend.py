@@ -62,26 +62,7 @@ class SimBackend(RobotBackend):
             dt -= chunk
 
     def state(self) -> BackendState:
-        r = self.world.robot()
-        return BackendState(
-            t=float(self.world.t),
-            episode=r.episode,
-            status=r.status,
-            arm_status=r.arm_status,
-            base_status=r.base_status,
-            otp=r.otp,
-            base_linear=r.base_linear,
-            base_angular=r.base_angular,
-            arm_linear=r.arm_linear,
-            base_x=r.base_x,
-            base_y=r.base_y,
-            base_theta=r.base_theta,
-            gripper=tuple(r.gripper),
-            handover_goal=tuple(r.handover_goal),
-            primitive=r.primitive,
-            progress=float(r.progress),
-            held=bool(r.held),
-        )
+        return self.world.robot()
 
     def camera_source(self, lock):
         """The simulated head and room cameras (robot_bridge/camera.py), drawn from the world under `lock`."""

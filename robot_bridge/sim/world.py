@@ -10,12 +10,11 @@ by the integration step.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from policy.fact_schema import ArmStatus, BaseStatus, HandoverType, Otp, Status
-from robot_bridge.lab import LabLayout, Pose7
+from policy.fact_schema import HandoverType, Otp
+from robot_bridge.backend import BackendState
+from robot_bridge.lab import LabLayout
 from robot_bridge.primitives import Primitive
 from robot_bridge.sim.experimenter import Experimenter
 from robot_bridge.sim.fetch import KinematicFetch, Phase, otp_pose
@@ -43,28 +42,6 @@ class SimRefusal(Exception):
     def __init__(self, reason: str):
         super().__init__(reason)
         self.reason = reason
-
-
-@dataclass(frozen=True)
-class RobotSnapshot:
-    """The robot's FACT columns (episode, statuses, controls, poses) plus the running primitive."""
-
-    episode: int
-    status: Status
-    arm_status: ArmStatus
-    base_status: BaseStatus
-    otp: Otp | None
-    base_linear: float
-    base_angular: float
-    arm_linear: float
-    base_x: float
-    base_y: float
-    base_theta: float
-    gripper: Pose7
-    handover_goal: Pose7
-    primitive: Primitive | None
-    progress: float
-    held: bool
 
 
 def sample_lab(rng: np.random.Generator) -> LabLayout:
@@ -188,13 +165,15 @@ class SimWorld:
 
     # ------------------------------------------------------------ state
 
-    def robot(self) -> RobotSnapshot:
+    def robot(self) -> BackendState:
+        """The robot as every backend reports it (`robot_bridge.backend.BackendState`)."""
         fetch = self.fetch
         status, base_status, arm_status = fetch.statuses()
         linear, angular, arm = fetch.control_inputs()
         run = fetch.running
         x, y, theta = fetch.base
-        return RobotSnapshot(
+        return BackendState(
+            t=float(self.t),
             episode=self.episode,
             status=status,
             arm_status=arm_status,
@@ -206,10 +185,10 @@ class SimWorld:
             base_x=x,
             base_y=y,
             base_theta=theta,
-            gripper=fetch.gripper,
+            gripper=tuple(fetch.gripper),
             handover_goal=otp_pose(self.otp),
             primitive=run.primitive if run else None,
-            progress=run.progress if run else 0.0,
+            progress=float(run.progress) if run else 0.0,
             held=bool(run.held) if run else False,
         )
 

@@ -14,14 +14,11 @@ import them from here: `from server.api_models import RobotView`.
 from server.api_models.common import (  # noqa: F401
     API_VERSION,
     ActionResult,
-    Condition,
     ErrorCategory,
     ErrorView,
-    HandoverTypeLabel,
     ManualControl,
     Mode,
     ProposalStatus,
-    Quality,
     Role,
     StageName,
 )  # fmt: skip

@@ -25,15 +25,11 @@ class Role(str, Enum):
 
 
 class Mode(str, Enum):
+    """The autonomy mode of a robot, and a session's condition (`SessionIn.condition`)."""
+
     TELEOP = "teleop"  # operator commands every primitive; predictions are hints
     ASSIST = "assist"  # proposals wait for approval; expire after `proposal_expiry_s`
     AUTO = "auto"  # proposals execute after `grace_period_s` unless vetoed
-
-
-class Condition(str, Enum):
-    TELEOP = "teleop"
-    ASSIST = "assist"
-    AUTO = "auto"
 
 
 class StageName(str, Enum):
@@ -51,18 +47,6 @@ class ProposalStatus(str, Enum):
     EXPIRED = "expired"
     SUPERSEDED = "superseded"  # the robot moved on (phase changed, manual command, mode switch, robot lost)
     EXECUTED = "executed"  # approved and the robot finished the primitive
-
-
-class Quality(str, Enum):
-    GOOD = "GOOD"
-    BAD = "BAD"
-    NEUTRAL = "NEUTRAL"
-
-
-class HandoverTypeLabel(str, Enum):
-    ROBOT_TO_HUMAN = "ROBOT TO HUMAN"
-    HUMAN_TO_ROBOT = "HUMAN TO ROBOT"
-    BOTH = "BOTH"  # bidirectional
 
 
 class ErrorCategory(str, Enum):

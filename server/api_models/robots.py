@@ -62,7 +62,7 @@ class CommandView(_Model):
 
 
 class RobotStateView(_Model):
-    """The last RobotState of a robot, as received (robot_bridge.protocol.RobotState)."""
+    """The last RobotState of a robot, as received (its fields by name: server.live_views.state_view)."""
 
     seq: int
     stamp: float  # robot clock

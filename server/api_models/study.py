@@ -6,7 +6,8 @@ from typing import Literal
 
 from pydantic import Field, StrictFloat
 
-from server.api_models.common import Condition, ErrorCategory, HandoverTypeLabel, Quality, StageName, _Model
+from policy.fact_schema import HandoverType, Quality
+from server.api_models.common import ErrorCategory, Mode, StageName, _Model
 
 
 class ParticipantIn(_Model):
@@ -23,7 +24,7 @@ class ParticipantView(_Model):
 
 class SessionIn(_Model):
     participant_code: str = Field(min_length=1, max_length=32, pattern=r"^[A-Za-z0-9_-]+$")  # created if new
-    condition: Condition
+    condition: Mode  # the study condition: the mode the session starts in
     robot_id: str = Field(min_length=1, max_length=64)
     notes: str = Field("", max_length=2000)
 
@@ -56,7 +57,7 @@ class AnnotationIn(_Model):
     """One observer click: fields given replace those of the latest revision; a new revision is stored."""
 
     quality: Quality | None = None
-    handover_type: HandoverTypeLabel | None = None
+    handover_type: HandoverType | None = None
     errors: list[ErrorCategory] | None = None
     notes: str | None = Field(None, max_length=4000)
     notes_time_s: StrictFloat | None = Field(None, ge=0, le=1e6)  # session time of the note (not a bool)
@@ -68,7 +69,7 @@ class AnnotationView(_Model):
     episode: int
     revision: int
     quality: Quality | None
-    handover_type: HandoverTypeLabel | None
+    handover_type: HandoverType | None
     errors: list[ErrorCategory]
     notes: str
     notes_time_s: float | None
