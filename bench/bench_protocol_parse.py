@@ -41,9 +41,9 @@ def main() -> int:
     command = p.new_command(Control.HOLD, sender="lab-server-1", seq=1765616400000002, command_id="9b1e04c2")
     heartbeat = p.Heartbeat(sender="lab-server-1", seq=42, sent_at=1765616401.6, protocol_version=1)
     for name, adapter, message in (
-        ("robot_state", p.ROBOT_ADAPTER, state),
-        ("control_command", p.SERVER_ADAPTER, command),
-        ("heartbeat", p.SERVER_ADAPTER, heartbeat),
+        ("robot_state", p.ROBOT_TO_SERVER, state),
+        ("control_command", p.SERVER_TO_ROBOT, command),
+        ("heartbeat", p.SERVER_TO_ROBOT, heartbeat),
     ):
         payload = message.to_bytes()
         lax = per_message_us(adapter, payload, False, args.repeat)

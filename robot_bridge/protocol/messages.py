@@ -171,12 +171,12 @@ class RobotInfo(JsonMessage):
     counters: BridgeCounters
 
 
-ServerMessage = Annotated[PrimitiveCommand | ControlCommand | Heartbeat, Field(discriminator="type")]
-RobotMessage = Annotated[RobotState | CommandAck | ProgressEvent | RobotInfo, Field(discriminator="type")]
+ServerToRobot = Annotated[PrimitiveCommand | ControlCommand | Heartbeat, Field(discriminator="type")]
+RobotToServer = Annotated[RobotState | CommandAck | ProgressEvent | RobotInfo, Field(discriminator="type")]
 Command = PrimitiveCommand | ControlCommand
 
-SERVER_ADAPTER: TypeAdapter[ServerMessage] = TypeAdapter(ServerMessage)
-ROBOT_ADAPTER: TypeAdapter[RobotMessage] = TypeAdapter(RobotMessage)
+SERVER_TO_ROBOT: TypeAdapter[ServerToRobot] = TypeAdapter(ServerToRobot)
+ROBOT_TO_SERVER: TypeAdapter[RobotToServer] = TypeAdapter(RobotToServer)
 _MAX_JSON_BYTES = 64 * 1024
 
 
@@ -199,12 +199,12 @@ def _where(err) -> str:
 
 def parse_server_message(payload: bytes | str) -> PrimitiveCommand | ControlCommand | Heartbeat:
     """Decode a server -> robot JSON payload; raises `ProtocolError` naming the bad field."""
-    return _parse(SERVER_ADAPTER, payload, "server message")
+    return _parse(SERVER_TO_ROBOT, payload, "server message")
 
 
 def parse_robot_message(payload: bytes | str) -> RobotState | CommandAck | ProgressEvent | RobotInfo:
     """Decode a robot -> server JSON payload; raises `ProtocolError` naming the bad field."""
-    return _parse(ROBOT_ADAPTER, payload, "robot message")
+    return _parse(ROBOT_TO_SERVER, payload, "robot message")
 
 
 def new_command(
