@@ -79,7 +79,7 @@ class LiveSession(OperatorActions):
     def __init__(self, robot_id: str, *, settings, recorder, hub, policy, link: CommandLink, scene=None,
                  model_version: str | None = None, people: PersonBook | None = None,
                  clock: Callable[[], float] = time.time):  # fmt: skip
-        self.clock = clock  # wall time; a simulated study (server/simstudy.py) passes its own
+        self.clock = clock  # wall time; a simulated study (server/studies/console.py) passes its own
         self.robot_id, self.settings, self.recorder, self.hub = robot_id, settings, recorder, hub
         self.policy, self.link, self.scene = policy, link, scene
         self.people = people or PersonBook()  # client id -> name given at login
