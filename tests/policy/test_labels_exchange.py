@@ -134,3 +134,23 @@ def test_presets_and_policy_data_carry_the_rule():
     assert go[EXCHANGE_LABELS].min() >= 85 > go[PUBLISHED_LABELS].min()
     with pytest.raises(ValueError, match="unknown label rule"):
         PolicyData.from_sessions([s], "tuck")
+
+
+def test_label_report_puts_published_positives_before_the_exchange_and_exchange_ones_after(tmp_path):
+    from policy.fact_csv import write_fact_csv
+    from policy.label_report import label_figures, main
+
+    write_fact_csv(_transfer_session(85), tmp_path / "p1.csv")  # no truth sidecar: the detected exchange
+    rows, source = label_figures([tmp_path])
+    by_rule = {r["rule"]: r for r in rows}
+    assert source == "detected"
+    assert (
+        by_rule[PUBLISHED_LABELS]["positives"] == 50
+        and by_rule[PUBLISHED_LABELS]["before_exchange_pct"] == 50.0
+    )
+    assert by_rule[PUBLISHED_LABELS]["waiting_go_pct"] > 0
+    assert (
+        by_rule[EXCHANGE_LABELS]["before_exchange_pct"] == 0.0
+        and by_rule[EXCHANGE_LABELS]["waiting_go_pct"] == 0.0
+    )
+    assert main([str(tmp_path / "missing")]) == 2  # one line on stderr, no traceback
