@@ -18,6 +18,7 @@ from pathlib import Path
 from policy.fact_csv import HeaderStyle, write_fact_chunks, write_fact_csv
 from policy.fact_schema import HandoverType, Quality
 from policy.fact_session import FactSession
+from policy.vocabulary import DecisionAction
 from server.fact_io import OutputPathError, check_output_path, iter_fact_chunks, output_files
 from server.recorder import read_store
 from server.store import Store
@@ -28,7 +29,10 @@ CORRECTION_COLUMNS = (
     "reaction_time_s", "corrected", "prediction", "person", "episode",
 )  # fmt: skip
 DERIVED = 4  # the columns after `reaction_time_s`: computed below, not selected
-AGREES = {"approve", "auto_execute"}  # the operator (or the grace period) accepted the proposal as it was
+AGREES = {
+    DecisionAction.APPROVE,
+    DecisionAction.AUTO_EXECUTE,
+}  # the operator (or the grace period) accepted the proposal as it was
 
 
 def correction_rows(store: Store, session_id: int) -> list[dict]:

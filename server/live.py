@@ -27,6 +27,7 @@ from policy.vocabulary import (
     STEP_S,
     TIMING_CLASSIFIER,
     Control,
+    DecisionAction,
     DecisionPoint,
     Primitive,
 )
@@ -241,7 +242,7 @@ class LiveSession(OperatorActions):
         p = self.proposal
         if p is not None and p.status == ProposalStatus.PENDING:
             if p.expires_at is not None and now >= p.expires_at:
-                self._resolve_proposal(ProposalStatus.EXPIRED, decision="expire", actor="server")
+                self._resolve_proposal(ProposalStatus.EXPIRED, decision=DecisionAction.EXPIRE, actor="server")
                 self.turned_down(p, now)
             elif p.execute_at is not None and now >= p.execute_at and self._auto_task is None:
                 self._auto_task = asyncio.get_running_loop().create_task(self._auto_execute(p.id))
@@ -318,7 +319,7 @@ class LiveSession(OperatorActions):
         self._publish_robot()
 
     def _resolve_proposal(
-        self, status: ProposalStatus, decision: str | None = None, actor: str = "server"
+        self, status: ProposalStatus, decision: DecisionAction | None = None, actor: str = "server"
     ) -> None:
         """Non-durable status change (expiry, supersession, completion); the proposal stops being current."""
         p = self.proposal
@@ -358,7 +359,7 @@ class LiveSession(OperatorActions):
 
     # ------------------------------------------------------------ commands
 
-    def _decision(self, actor: str, action: str, p: ProposalView | None = None, primitive: Primitive | Control | None = None,
+    def _decision(self, actor: str, action: DecisionAction, p: ProposalView | None = None, primitive: Primitive | Control | None = None,
                   otp: Otp | None = None) -> rec.DecisionRow:  # fmt: skip
         now = self.clock()
         details: dict[str, Any] = {"mode": self.mode.value, "person": self.people.name(actor)}
@@ -370,7 +371,7 @@ class LiveSession(OperatorActions):
                 self.last_prediction.decision_point.value if self.last_prediction.decision_point else None
             )
         return rec.DecisionRow(
-            session_id=self.session_id, time_s=self.session_time(now), actor=actor, action=action,
+            session_id=self.session_id, time_s=self.session_time(now), actor=actor, action=DecisionAction(action).value,
             proposal_id=p.id if p else None, proposed_primitive=p.primitive.value if p else None,
             proposed_otp=p.otp.value if p and p.otp else None,
             executed_primitive=primitive.value if primitive is not None else None, executed_otp=otp.value if otp else None,

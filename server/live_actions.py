@@ -13,7 +13,7 @@ import logging
 import math
 
 from policy.fact_schema import Otp
-from policy.vocabulary import NEEDS_OTP, Control, Primitive
+from policy.vocabulary import NEEDS_OTP, Control, DecisionAction, Primitive
 from server.api_models import ActionResult, Mode, ProposalStatus, ProposalView
 from server.control import ActionError
 from server.live_episodes import decision_point
@@ -156,7 +156,7 @@ class OperatorActions:
         self.disarm_now("e-stop", client_id)
         self.running_command = None
         self._publish_robot()
-        decision = self._decision(client_id, "estop")
+        decision = self._decision(client_id, DecisionAction.ESTOP)
         result = await self._issue(Control.ESTOP, None, decision, event=("estop", {"by": client_id}))
         return result
 
@@ -164,7 +164,7 @@ class OperatorActions:
         await self._command_rights(client_id)
         if not self.estop.latched:
             raise ActionError(409, f"robot {self.robot_id} is not e-stopped")
-        return await self._issue(Control.RESET, None, self._decision(client_id, "reset"))
+        return await self._issue(Control.RESET, None, self._decision(client_id, DecisionAction.RESET))
 
     async def control(self, client_id: str, control: Control) -> ActionResult:
         await self._command_rights(client_id)
@@ -172,7 +172,7 @@ class OperatorActions:
             raise ActionError(422, f"{control.value} is not a primitive control; use the e-stop routes")
         if control is not Control.HOLD:
             self.refuse_if_paused(control.value)
-        return await self._issue(control, None, self._decision(client_id, control.value.lower()))
+        return await self._issue(control, None, self._decision(client_id, DecisionAction.of_control(control)))
 
     async def manual(self, client_id: str, primitive: Primitive, otp: Otp | None) -> ActionResult:
         """Wizard-of-Oz: any primitive, any mode. A pending proposal is superseded and recorded as corrected."""
@@ -180,7 +180,7 @@ class OperatorActions:
         self.refuse_if_paused(primitive.value)
         otp = (otp or Otp.MIDDLE) if primitive in NEEDS_OTP else None
         pending = self.proposal if self.proposal and self.proposal.status == ProposalStatus.PENDING else None
-        decision = self._decision(client_id, "manual", pending, primitive, otp)
+        decision = self._decision(client_id, DecisionAction.MANUAL, pending, primitive, otp)
         # Where the robot stood: with no proposal this is the positive the policy missed, and retraining
         # (server/training_data.py) needs to know which decision point's classifier it belongs to.
         point = decision_point(self.state) if self.state is not None else None
@@ -195,14 +195,14 @@ class OperatorActions:
         await self._command_rights(client_id)
         p = self._pending(proposal_id)
         chosen = (otp or p.otp) if p.primitive in NEEDS_OTP else None
-        action = "change_otp" if otp is not None and otp != p.otp else "approve"
+        action = DecisionAction.CHANGE_OTP if otp is not None and otp != p.otp else DecisionAction.APPROVE
         return await self._execute(p, client_id, action, chosen)
 
     async def reject(self, client_id: str, proposal_id: str) -> ActionResult:
         await self._command_rights(client_id)
         p = self._pending(proposal_id)
         decision_id = await self._resolve_durably(
-            p, ProposalStatus.REJECTED, self._decision(client_id, "reject", p)
+            p, ProposalStatus.REJECTED, self._decision(client_id, DecisionAction.REJECT, p)
         )
         self.turned_down(p)
         return ActionResult(decision_id=decision_id, detail="rejected")
@@ -213,7 +213,7 @@ class OperatorActions:
         p = self.proposal
         if p is not None and p.status == ProposalStatus.PENDING and p.id not in self._claimed:
             decision_id = await self._resolve_durably(
-                p, ProposalStatus.VETOED, self._decision(client_id, "veto", p)
+                p, ProposalStatus.VETOED, self._decision(client_id, DecisionAction.VETO, p)
             )
             self.turned_down(p)
             return ActionResult(decision_id=decision_id, detail="vetoed before execution")
@@ -222,7 +222,7 @@ class OperatorActions:
             raise ActionError(
                 409, f"robot {self.robot_id}: nothing to veto (no proposal, no running primitive)"
             )
-        result = await self._issue(Control.HOLD, None, self._decision(client_id, "veto", p),
+        result = await self._issue(Control.HOLD, None, self._decision(client_id, DecisionAction.VETO, p),
                                    proposal_status=ProposalStatus.VETOED if p else None)  # fmt: skip
         self.running_command = None
         return result
@@ -245,7 +245,7 @@ class OperatorActions:
         try:
             p = self._pending(proposal_id)
             if self.mode == Mode.AUTO and self.armed_at is not None:
-                await self._execute(p, "policy", "auto_execute", p.otp)
+                await self._execute(p, "policy", DecisionAction.AUTO_EXECUTE, p.otp)
         except ActionError as exc:
             log.info("auto execution of %s not done: %s", proposal_id, exc.detail)
             if (
@@ -253,11 +253,15 @@ class OperatorActions:
                 and self.proposal.id == proposal_id
                 and self.proposal.status == ProposalStatus.PENDING
             ):
-                self._resolve_proposal(ProposalStatus.SUPERSEDED, decision="auto_skipped", actor="policy")
+                self._resolve_proposal(
+                    ProposalStatus.SUPERSEDED, decision=DecisionAction.AUTO_SKIPPED, actor="policy"
+                )
         finally:
             self._auto_task = None
 
-    async def _execute(self, p: ProposalView, actor: str, action: str, otp: Otp | None) -> ActionResult:
+    async def _execute(
+        self, p: ProposalView, actor: str, action: DecisionAction, otp: Otp | None
+    ) -> ActionResult:
         self.refuse_if_paused(p.primitive.value)
         age = math.inf if self.last_prediction_at is None else self.clock() - self.last_prediction_at
         if age > self.settings.max_prediction_age_s:

@@ -8,10 +8,14 @@ from itertools import combinations
 
 import numpy as np
 
+from policy.vocabulary import DecisionAction
 from server.instruments import InstrumentError, instruments
 from server.report.record import SessionRecord
 from server.report.stats import one_way_anova, poisson_ab, wilcoxon_paired
 from server.report.tables import Table, groups_of
+
+# What counts as the operator stepping in: turning a proposal down, correcting it, or commanding by hand.
+INTERVENTIONS = (DecisionAction.REJECT, DecisionAction.VETO, DecisionAction.CHANGE_OTP, DecisionAction.MANUAL)
 
 
 def _count_metrics(sessions: Sequence[SessionRecord]) -> dict[str, tuple[int, float]]:
@@ -19,9 +23,7 @@ def _count_metrics(sessions: Sequence[SessionRecord]) -> dict[str, tuple[int, fl
     hours = sum(s.duration_s for s in sessions) / 3600.0
     episodes = [e for s in sessions for e in s.episodes]
     labelled = [e for e in episodes if e.quality is not None]
-    interventions = sum(
-        d.action in ("reject", "veto", "change_otp", "manual") for s in sessions for d in s.decisions
-    )
+    interventions = sum(d.action in INTERVENTIONS for s in sessions for d in s.decisions)
     return {
         "episodes per hour": (len(episodes), hours),
         "BAD episodes per labelled episode": (

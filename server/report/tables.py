@@ -22,13 +22,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from policy.fact_schema import HandoverType, Otp
+from policy.vocabulary import DecisionAction
+from server.api_models import ProposalStatus
 from server.report.record import EpisodeRecord, SessionRecord
 
-OTPS = ("LEFT", "MIDDLE", "RIGHT")
-TYPES = ("ROBOT TO HUMAN", "HUMAN TO ROBOT", "BOTH")
+OTPS = tuple(Otp.texts())
+TYPES = tuple(HandoverType.texts())
 ERRORS = ("timing_early", "timing_late", "wrong_location", "no_reaction", "other")
 FIFTHS = 5
-OPERATOR_STARTS = ("approve", "change_otp", "manual")
+OPERATOR_STARTS = (DecisionAction.APPROVE, DecisionAction.CHANGE_OTP, DecisionAction.MANUAL)
 GROUPINGS: dict[str, Callable[[SessionRecord], str]] = {
     "session": lambda s: str(s.id),
     "participant": lambda s: s.participant,
@@ -195,12 +198,12 @@ def workload_row(sessions: Sequence[SessionRecord]) -> dict:
     return {
         "proposals": proposals,
         "proposals_per_min": proposals / minutes if minutes > 0 else None,
-        "approvals": actions["approve"],
-        "otp_corrections": actions["change_otp"],
-        "rejections": actions["reject"],
-        "vetoes": actions["veto"],
-        "manual": actions["manual"],
-        "expired": statuses["expired"],
+        "approvals": actions[DecisionAction.APPROVE],
+        "otp_corrections": actions[DecisionAction.CHANGE_OTP],
+        "rejections": actions[DecisionAction.REJECT],
+        "vetoes": actions[DecisionAction.VETO],
+        "manual": actions[DecisionAction.MANUAL],
+        "expired": statuses[ProposalStatus.EXPIRED],
         "auto_executed": sum(1 for s in sessions for d in s.decisions if d.actor == "policy"),
         "reaction_median_s": median(reactions),
         "reaction_mean_s": mean(reactions),

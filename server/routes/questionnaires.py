@@ -16,7 +16,7 @@ from fastapi import APIRouter, Depends, Query, Request
 from fastapi.responses import Response
 from pydantic import Field
 
-from robot_bridge.primitives import Control
+from policy.vocabulary import Control, DecisionAction
 from server import study
 from server.api_models import Role, StageName
 from server.api_models.questionnaires import AnswersIn, InstrumentView, QuestionnaireOpenIn, QuestionnaireView
@@ -68,7 +68,7 @@ async def _hold(live, client_id: str) -> None:
     live.motion_paused_for = "a questionnaire is open"  # resume, primitives and arming wait for the close
     if live.estop.latched or not live.alive:
         return
-    decision = live._decision(client_id, "hold")
+    decision = live._decision(client_id, DecisionAction.HOLD)
     decision.details["reason"] = "questionnaire"
     await live._issue(Control.HOLD, None, decision)
     live._publish_robot()
