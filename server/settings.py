@@ -1,20 +1,24 @@
-"""Server settings: one pydantic model, read from a TOML file and `HANDOVER_*` environment variables.
+"""Server settings: one pydantic-settings model, read from a TOML file and `HANDOVER_*` environment variables.
 
-Built in `main` (or a test) and passed to `create_app(settings)`; nothing reads
-the environment at import time. Precedence: explicit overrides > environment >
-TOML file > defaults. Every field is listed in docs/API.md ("Settings").
+Built in `main` (or a test) and passed to `create_app(settings)`; nothing reads the environment at import
+time, and `Settings(...)` itself takes only what it is given: `load_settings` adds the file
+(`TomlConfigSettingsSource`) and the environment (`EnvSettingsSource`: lists and tables as JSON).
+Precedence: explicit overrides > environment > TOML file > defaults. Every field is listed in docs/API.md
+("Settings").
 """
 
 from __future__ import annotations
 
-import json
 import os
+import re
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, SecretStr, ValidationError, field_validator
+import pydantic_settings
+from pydantic import Field, SecretStr, ValidationError, field_validator
+from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict, TomlConfigSettingsSource
 
 from server.api_models import Mode
 
@@ -26,8 +30,8 @@ class SettingsError(ValueError):
     """Settings that cannot be used; the message names the file, variable or field."""
 
 
-class Settings(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(extra="forbid", validate_assignment=True, env_prefix=ENV_PREFIX)
 
     # --- HTTP
     host: str = "127.0.0.1"  # loopback by default: expose deliberately
@@ -105,16 +109,20 @@ class Settings(BaseModel):
         )
         return sorted(f"http://{h}:{port}" for h in hosts)
 
+    @classmethod
+    def settings_customise_sources(
+        cls, settings_cls, init_settings, env_settings, dotenv_settings, file_secret_settings
+    ):
+        """`Settings(...)` reads no file and no variable: `load_settings` adds those."""
+        return (init_settings,)
 
-def _env_value(field: str, text: str) -> Any:
-    """Lists and dicts come as JSON; everything else as text for pydantic to convert."""
-    annotation = str(Settings.model_fields[field].annotation)
-    if annotation.startswith(("list", "dict")):
-        try:
-            return json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise SettingsError(f"{ENV_PREFIX}{field.upper()}: expected JSON ({exc})") from None
-    return text
+
+class _Environment(EnvSettingsSource):
+    """The `HANDOVER_*` variables of `env` (os.environ unless a test gives a mapping)."""
+
+    def __init__(self, env: Mapping[str, str]):
+        super().__init__(Settings)
+        self.env_vars = {name.lower(): value for name, value in env.items()}  # as the source reads os.environ
 
 
 # The database's one variable is HANDOVER_DATABASE (the `database` setting) for every command; the
@@ -147,17 +155,20 @@ def load_settings(
     values: dict[str, Any] = {}
     if path is not None:
         try:
-            values.update(tomllib.loads(Path(path).read_text()))
+            Path(path).open("rb").close()  # the source skips a missing file; a named one must exist
+            values.update(TomlConfigSettingsSource(Settings, toml_file=Path(path)).toml_data)
         except OSError as exc:
             raise SettingsError(f"settings file {str(path)!r}: {exc.strerror}") from None
         except tomllib.TOMLDecodeError as exc:
             raise SettingsError(f"settings file {str(path)!r}: {exc}") from None
     env = os.environ if env is None else env
     _refuse_old_database_variable(env)
-    for field in Settings.model_fields:
-        key = ENV_PREFIX + field.upper()
-        if key in env:
-            values[field] = _env_value(field, env[key])
+    try:
+        values.update(_Environment(env)())
+    except pydantic_settings.SettingsError as exc:  # a list or table that is not JSON
+        field = re.search(r'field "(\w+)"', str(exc))
+        name = f"{ENV_PREFIX}{field.group(1).upper()}" if field else ENV_PREFIX + "*"
+        raise SettingsError(f"{name}: expected JSON ({exc.__cause__ or exc})") from None
     values.update({k: v for k, v in overrides.items() if v is not None})
     unknown = sorted(set(values) - set(Settings.model_fields))
     if unknown:
