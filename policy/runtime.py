@@ -167,6 +167,11 @@ class PolicyRunner:
         self.set_bundle(bundle)
         self.set_vote_window(bundle.manifest.vote_window_s if vote_window_s is None else vote_window_s)
 
+    @property
+    def model_version(self) -> str:
+        """The running bundle's version (what every `PolicyStep` records)."""
+        return self.bundle.version
+
     # ------------------------------------------------------------ settings
     def set_bundle(self, bundle: PolicyBundle) -> None:
         """Switch model version (hot swap); thresholds revert to the bundle's, votes restart."""

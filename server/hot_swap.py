@@ -26,7 +26,7 @@ class HotSwapError(ValueError):
 def ensure_swappable(live) -> None:
     """Raise HotSwapError unless `live`'s policy can take another model (checked before loading one)."""
     policy = live.policy
-    if not hasattr(policy, "set_bundle") or not hasattr(policy, "bundle"):
+    if policy.bundle is None:
         raise HotSwapError(
             f"robot {live.robot_id!r} runs {type(policy).__name__}, which has no model to swap"
         )

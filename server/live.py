@@ -84,7 +84,7 @@ class LiveSession(OperatorActions):
         self.robot_id, self.settings, self.recorder, self.hub = robot_id, settings, recorder, hub
         self.policy, self.link, self.scene = policy, link, scene
         self.people = people or PersonBook()  # client id -> name given at login
-        self.model_version = model_version or getattr(policy, "model_version", None)
+        self.model_version = model_version or policy.model_version
         self.mode: Mode = Mode(settings.default_mode)
         self.lease, self.estop = Lease(), EstopLatch()
         self.alive = False
@@ -197,7 +197,7 @@ class LiveSession(OperatorActions):
             self.hub.publish(PoseMsg(robot_id=self.robot_id, frame_seq=frame.seq, stamp=frame.stamp,
                                      keypoints=frame.keypoints.tolist(), detected=frame.detected))  # fmt: skip
             self._scene("update_participant", frame.keypoints)
-        if frame.t < self._last_pose_t - 1.0 and hasattr(self.policy, "reset"):
+        if frame.t < self._last_pose_t - 1.0:
             self.policy.reset()  # the bridge restarted: its clock began again
             self._next_policy_t = -math.inf
         self._last_pose_t = frame.t

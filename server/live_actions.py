@@ -1,29 +1,96 @@
 """A LiveSession's operator actions: lease, mode, policy settings, e-stop, controls, manual primitives, approve,
 reject, veto, and the auto-mode execution of a proposal.
 
-`OperatorActions` is a mixin of `server.live.LiveSession` (it uses the session's
-state and its `_issue`, `_decision`, `_resolve_*` and `_publish_robot`). Each
+`OperatorActions` is a mixin of `server.live.LiveSession`: the session state and
+the session methods it uses are declared at the top of the class (set and
+defined by `LiveSession`), so the seam between the two is written down. Each
 action is `async` and raises `ActionError` (HTTP status + reason); commanding
 needs the control lease (a free one goes to the first client that commands).
 """
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import math
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from policy.fact_schema import Otp
 from policy.vocabulary import NEEDS_OTP, Control, DecisionAction, Primitive
 from server.api_models import ActionResult, Mode, ProposalStatus, ProposalView
-from server.control import ActionError
+from server.control import ActionError, EstopLatch, Lease
 from server.live_episodes import decision_point
-from server.policy_port import apply_policy_settings
+from server.policy_port import PolicyLike, apply_policy_settings
+
+if TYPE_CHECKING:
+    from robot_bridge.protocol import RobotState
+    from server.live_record import DecisionRow
+    from server.recorder import Recorder
+    from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
 
 class OperatorActions:
     """The operator-facing half of a LiveSession (mixed into `server.live.LiveSession`)."""
+
+    # The LiveSession state the actions read and change (set in `LiveSession.__init__`).
+    robot_id: str
+    settings: Settings
+    recorder: Recorder
+    policy: PolicyLike
+    clock: Callable[[], float]
+    alive: bool
+    mode: Mode
+    lease: Lease
+    estop: EstopLatch
+    state: RobotState | None
+    proposal: ProposalView | None
+    running_command: str | None
+    last_prediction_at: float | None
+    model_version: str | None
+    armed_at: float | None
+    armed_by: str | None
+    motion_paused_for: str | None
+    _auto_task: asyncio.Task | None
+    _claimed: set[str]
+    _next_policy_t: float
+
+    if TYPE_CHECKING:  # the LiveSession methods the actions call (defined in server/live.py)
+
+        def record_event(self, kind: str, details: dict): ...
+
+        def turned_down(self, p: ProposalView, now: float | None = None) -> None: ...
+
+        def _publish_robot(self) -> None: ...
+
+        def _resolve_proposal(
+            self, status: ProposalStatus, decision: DecisionAction | None = None, actor: str = "server"
+        ) -> None: ...
+
+        async def _resolve_durably(
+            self, p: ProposalView, status: ProposalStatus, decision: DecisionRow
+        ) -> int | None: ...
+
+        def _decision(
+            self,
+            actor: str,
+            action: DecisionAction,
+            p: ProposalView | None = None,
+            primitive: Primitive | Control | None = None,
+            otp: Otp | None = None,
+        ) -> DecisionRow: ...
+
+        async def _issue(
+            self,
+            action: Primitive | Control,
+            otp: Otp | None,
+            decision: DecisionRow,
+            proposal_status: ProposalStatus | None = None,
+            event: tuple[str, dict] | None = None,
+            guard: Callable[[], str | None] | None = None,
+        ) -> ActionResult: ...
 
     async def acquire_lease(self, client_id: str, take_over: bool = False) -> None:
         """Take the lease (bound to the client id and the caller's principal, `server.control.Caller`)."""
@@ -92,8 +159,7 @@ class OperatorActions:
             raise ActionError(409, f"robot {self.robot_id} is not alive (no liveliness token)")
         if self.armed_at is None:
             self._resolve_proposal(ProposalStatus.SUPERSEDED)
-            if hasattr(self.policy, "reset"):
-                self.policy.reset()
+            self.policy.reset()
             self._next_policy_t = -math.inf
             self.armed_at, self.armed_by = self.clock(), str(client_id)
             await self.recorder.synced(self.record_event("armed", {"by": client_id}))
@@ -117,9 +183,9 @@ class OperatorActions:
     def policy_view(self):
         from server.api_models import PolicyView
 
-        thresholds = {k: list(v) for k, v in getattr(self.policy, "thresholds", {}).items()}
+        thresholds = {k: list(v) for k, v in self.policy.thresholds.items()}
         return PolicyView(robot_id=self.robot_id, model_version=self.model_version, thresholds=thresholds,
-                          vote_window_s=getattr(self.policy, "vote_window_s", 0.5))  # fmt: skip
+                          vote_window_s=self.policy.vote_window_s)  # fmt: skip
 
     async def set_policy(
         self, client_id: str, thresholds: dict[str, list[float]] | None, vote_window_s: float | None

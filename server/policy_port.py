@@ -1,8 +1,10 @@
-"""What a LiveSession needs from the policy: `push(frame, timestamp, decision_point) -> PolicyStep`.
+"""What a LiveSession needs from the policy (`PolicyLike`): `push(frame, timestamp, decision_point) -> PolicyStep`,
+its live settings, `reset`, and the model it runs (`bundle`, `model_version`, `set_bundle` for a hot swap).
 
 The real one is `policy.runtime.PolicyRunner` over a model bundle. `ConstantPolicy`
 always says "go" at every decision point with a fixed OTP: a scripted stand-in
-for studies that need deterministic proposals, and for the server's tests.
+for studies that need deterministic proposals, and for the server's tests. It has
+no model (`bundle` is None), so a hot swap refuses it (server/hot_swap.py).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
+from policy.bundle import PolicyBundle
 from policy.runtime import ClassifierOutput, PolicyStep, decision_point_name
 from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER
 
@@ -22,12 +25,22 @@ BINARY_CLASSES = ("go", "wait")
 class PolicyLike(Protocol):
     vote_window_s: float
     thresholds: dict[str, tuple[float, ...]]
+    bundle: PolicyBundle | None  # the model it runs; None for a policy without one (ConstantPolicy)
+
+    @property
+    def model_version(self) -> str: ...  # what every prediction records
 
     def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep: ...
 
     def set_thresholds(self, classifier: str, thresholds) -> None: ...
 
     def set_vote_window(self, seconds: float) -> None: ...
+
+    def reset(
+        self,
+    ) -> None: ...  # forget the pose window and the votes (arming, a pose clock that jumped back)
+
+    def set_bundle(self, bundle: PolicyBundle) -> None: ...  # hot swap; only where `bundle` is not None
 
 
 def apply_policy_settings(
@@ -44,6 +57,7 @@ class ConstantPolicy:
     """Says "go" with probability `go_p` and picks `otp` at every decision point."""
 
     model_version = "constant-1"
+    bundle: PolicyBundle | None = None  # no model: nothing to hot swap
 
     def __init__(
         self, robot_id: str = "robot", go_p: float = 0.9, otp: str = "MIDDLE", vote_window_s: float = 0.5
@@ -64,6 +78,12 @@ class ConstantPolicy:
 
     def set_vote_window(self, seconds: float) -> None:
         self.vote_window_s = float(seconds)
+
+    def reset(self) -> None:
+        """Nothing to forget: it keeps no window."""
+
+    def set_bundle(self, bundle: PolicyBundle) -> None:
+        raise ValueError(f"{type(self).__name__} has no model to swap")
 
     def push(self, frame: np.ndarray, timestamp: float, decision_point: object = None) -> PolicyStep:
         point = decision_point_name(decision_point)

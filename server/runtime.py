@@ -287,7 +287,7 @@ class ServerRuntime:
     def deployed_model_version(self) -> str | None:
         """The bundle version the first robot runs (else the default bundle's); None with the scripted policy."""
         for _, live in sorted(self.lives.items()):
-            bundle = getattr(live.policy, "bundle", None)
+            bundle = live.policy.bundle
             if bundle is not None:
                 return bundle.version
         bundle = self.policies.bundle if self.policies else None
@@ -356,7 +356,7 @@ class ServerRuntime:
         from server.api_models import ConfigView
 
         first = next(iter(self.lives.values()), None)
-        thresholds = {k: list(v) for k, v in getattr(first.policy, "thresholds", {}).items()} if first else {}
+        thresholds = {k: list(v) for k, v in first.policy.thresholds.items()} if first else {}
         if not thresholds and self.policies and self.policies.bundle is not None:
             thresholds = {
                 c: list(self.policies.bundle.thresholds(c)) for c in self.policies.bundle.classifiers
@@ -367,7 +367,7 @@ class ServerRuntime:
         return ConfigView(
             grace_period_s=self.settings.grace_period_s, proposal_expiry_s=self.settings.proposal_expiry_s,
             max_prediction_age_s=self.settings.max_prediction_age_s, thresholds=thresholds,
-            vote_window_s=getattr(first.policy, "vote_window_s", 0.5) if first else (self.settings.vote_window_s or 0.5),
+            vote_window_s=first.policy.vote_window_s if first else (self.settings.vote_window_s or 0.5),
             scene_url=scene_url, model_version=self.policies.model_version if self.policies else None,
         )  # fmt: skip
 
