@@ -38,6 +38,7 @@ from policy.bundle import PolicyBundle
 from policy.decision_log import LoggedDecision
 from policy.runtime import PolicyRunner
 from policy.vocabulary import (
+    DECISION_FOR_PRIMITIVE,
     NEEDS_OTP,
     PRIMITIVE_FOR_DECISION,
     STEP_S,
@@ -150,16 +151,23 @@ class ConsoleLog:
 
     def _decided(self, d) -> None:
         point, proposed_at = self._proposals.get(d.proposal_id or "", (None, None))
-        executed = d.executed_primitive
-        if point is None and executed in {p.value for p in PRIMITIVE_FOR_DECISION.values()}:
-            point = next(k for k, v in PRIMITIVE_FOR_DECISION.items() if v.value == executed)
+        primitive = _primitive(d.executed_primitive)
+        if point is None and primitive is not None:
+            point = DECISION_FOR_PRIMITIVE.get(primitive)  # a manual primitive: its decision point
         t = d.created_at - START_CLOCK
-        self.decisions.append(LoggedDecision(
-            time_s=t, action=d.action, decision_point=point.value if point else None,
-            proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp, executed_primitive=executed,
-            executed_otp=d.executed_otp, proposal_id=d.proposal_id, proposal_time_s=proposed_at,
-        ))  # fmt: skip
-        if point is not None and executed in {p.value for p in NEEDS_OTP}:
+        decision = LoggedDecision(
+            time_s=t,
+            action=str(d.action),
+            decision_point=point.value if point else None,
+            proposed_primitive=d.proposed_primitive,
+            proposed_otp=d.proposed_otp,
+            executed_primitive=d.executed_primitive,
+            executed_otp=d.executed_otp,
+            proposal_id=d.proposal_id,
+            proposal_time_s=proposed_at,
+        )
+        self.decisions.append(decision)
+        if point is not None and primitive in NEEDS_OTP:
             self.starts.append((t, point, self.episode()))
 
     def counts(self) -> dict[str, int]:
@@ -169,18 +177,35 @@ class ConsoleLog:
         return out
 
 
+def _primitive(name: str | None) -> Primitive | None:
+    try:
+        return Primitive(name)
+    except ValueError:  # a control (HOLD, ESTOP...) or nothing executed
+        return None
+
+
 def console_settings(config: StudyConfig, **overrides) -> Settings:
     """The console's default settings for the study's condition, with the study's proposal rules."""
-    values = dict(database=":memory:", zenoh_enabled=False, scene_enabled=False, default_mode=config.condition,
-                  proposal_min_confidence=config.min_confidence, proposal_rearm_p=config.rearm_p,
-                  reject_cooldown_growth=config.cooldown_growth)  # fmt: skip
+    values = dict(
+        database=":memory:",
+        zenoh_enabled=False,
+        scene_enabled=False,
+        default_mode=config.condition,
+        proposal_min_confidence=config.min_confidence,
+        proposal_rearm_p=config.rearm_p,
+        reject_cooldown_growth=config.cooldown_growth,
+    )
     return Settings(**{**values, **overrides})
 
 
 def run_console_session(
-    index: int, bundle: PolicyBundle, config: StudyConfig, seed: int = 0, personalise_config=None,
+    index: int,
+    bundle: PolicyBundle,
+    config: StudyConfig,
+    seed: int = 0,
+    personalise_config=None,
     settings: Settings | None = None,
-) -> SessionResult:  # fmt: skip
+) -> SessionResult:
     """One simulated participant's session with the console's LiveSession in the loop (auto or assist);
     `settings` replaces `console_settings(config)` (e.g. another grace period); `personalise_config`
     (`policy.personalise.PersonaliseConfig`) is used when `config.personalise_every_min` > 0."""
@@ -198,10 +223,23 @@ async def _session(
     code = world.profile.code
     clock = SimClock()
     link, hub = SimLink(clock), ConsoleLog(clock, lambda: world.episode)
-    link.runtime = runtime = RobotRuntime(SimBackend(world), "sim", emit_event=link.inbox.append, clock=clock,
-                                          monotonic=clock, heartbeat_timeout_s=float("inf"))  # fmt: skip
-    live = LiveSession("sim", settings=settings, recorder=NullRecorder(), hub=hub,
-                       policy=PolicyRunner(bundle, code), link=link, clock=clock)  # fmt: skip
+    link.runtime = runtime = RobotRuntime(
+        SimBackend(world),
+        "sim",
+        emit_event=link.inbox.append,
+        clock=clock,
+        monotonic=clock,
+        heartbeat_timeout_s=float("inf"),
+    )
+    live = LiveSession(
+        "sim",
+        settings=settings,
+        recorder=NullRecorder(),
+        hub=hub,
+        policy=PolicyRunner(bundle, code),
+        link=link,
+        clock=clock,
+    )
     live.on_alive(True)
     await live.acquire_lease(OPERATOR)
     recorder = StudyRecorder(f"{code}_study", config.rows)
@@ -209,8 +247,17 @@ async def _session(
         AssistOperator(world, config, np.random.default_rng([s, 9])) if config.condition == "assist" else None
     )
     online = OnlinePersonalisation.for_study(bundle, config, personalise_config, code)
-    actions = {"proposals": 0, "approved": 0, "otp_changed": 0, "rejected": 0, "manual": 0, "timeouts": 0,
-               "answer_too_late": 0, "arms": 0, "hot_swaps": 0}  # fmt: skip
+    actions = {
+        "proposals": 0,
+        "approved": 0,
+        "otp_changed": 0,
+        "rejected": 0,
+        "manual": 0,
+        "timeouts": 0,
+        "answer_too_late": 0,
+        "arms": 0,
+        "hot_swaps": 0,
+    }
     versions = [bundle.version]
     answering: str | None = None  # the proposal the assist operator is looking at
     waiting: tuple[DecisionPoint | None, float] = (None, 0.0)

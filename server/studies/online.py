@@ -39,8 +39,14 @@ def observer_corrections(
             and outcome.otp_used is not None
             and outcome.otp_used is not outcome.otp_preferred
         ):
-            out.append(LoggedDecision(time_s=t, action=DecisionAction.CHANGE_OTP.value, decision_point=point.value,
-                                      executed_otp=outcome.otp_preferred.value))  # fmt: skip
+            out.append(
+                LoggedDecision(
+                    time_s=t,
+                    action=DecisionAction.CHANGE_OTP.value,
+                    decision_point=point.value,
+                    executed_otp=outcome.otp_preferred.value,
+                )
+            )
     return out
 
 

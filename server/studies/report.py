@@ -67,10 +67,14 @@ def summary_row(results: list[SessionResult]) -> dict:
 def workload(actions: dict[str, int], episodes: int) -> dict[str, float | None]:
     """The operator's work per episode: proposals answered, rejections, OTP corrections, manual commands;
     and the % of proposals rejected."""
-    per = {key: (actions.get(key, 0) / episodes if episodes else None)
-           for key in ("proposals", "rejected", "otp_changed", "manual")}  # fmt: skip
-    return {**{f"{k}_per_episode": v for k, v in per.items()},
-            "rejected_pct": _pct(actions.get("rejected", 0), actions.get("proposals", 0))}  # fmt: skip
+    per = {
+        key: (actions.get(key, 0) / episodes if episodes else None)
+        for key in ("proposals", "rejected", "otp_changed", "manual")
+    }
+    return {
+        **{f"{k}_per_episode": v for k, v in per.items()},
+        "rejected_pct": _pct(actions.get("rejected", 0), actions.get("proposals", 0)),
+    }
 
 
 def _cell(v: float | None, digits: int = 1) -> str:
@@ -95,8 +99,10 @@ def table_row(label: str, row: dict) -> str:
 
 def paper_row() -> str:
     p = PAPER_AUTONOMOUS
-    return (f"| paper, autonomous | 16 | - | - | - | {p['bad_pct']} | - | - | - | {p['episode_length_s']} "
-            f"| {p['pause_work_s']} | {p['pause_storage_s']} |")  # fmt: skip
+    return (
+        f"| paper, autonomous | 16 | - | - | - | {p['bad_pct']} | - | - | - | {p['episode_length_s']} "
+        f"| {p['pause_work_s']} | {p['pause_storage_s']} |"
+    )
 
 
 ACTIONS_HEAD = (
@@ -124,9 +130,11 @@ WORKLOAD_HEAD = (
 
 def workload_row(label: str, row: dict) -> str:
     w = row.get("workload") or workload(row.get("actions", {}), row["episodes"])
-    return (f"| {label} | {_cell(w['proposals_per_episode'], 2)} | {_cell(w['rejected_per_episode'], 2)} "
-            f"| {_cell(w['otp_changed_per_episode'], 2)} | {_cell(w['manual_per_episode'], 2)} "
-            f"| {_cell(w['rejected_pct'])} |")  # fmt: skip
+    return (
+        f"| {label} | {_cell(w['proposals_per_episode'], 2)} | {_cell(w['rejected_per_episode'], 2)} "
+        f"| {_cell(w['otp_changed_per_episode'], 2)} | {_cell(w['manual_per_episode'], 2)} "
+        f"| {_cell(w['rejected_pct'])} |"
+    )
 
 
 def comparison_markdown(rows: list[tuple[str, dict]]) -> str:
