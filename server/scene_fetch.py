@@ -25,6 +25,7 @@ from typing import Protocol
 
 import numpy as np
 import viser
+from viser import transforms as tf
 
 from robot_bridge.lab import Pose7
 
@@ -47,14 +48,15 @@ _Z = np.array([0.0, 0.0, 1.0])
 
 
 def quat_wxyz_from_xyzw(q: tuple[float, float, float, float]) -> np.ndarray:
-    """FACT quaternions are (qx, qy, qz, qw); viser wants (w, x, y, z), normalised."""
-    wxyz = np.array([q[3], q[0], q[1], q[2]], dtype=float)
-    norm = float(np.linalg.norm(wxyz))
-    return wxyz / norm if norm > 1e-9 else np.array([1.0, 0.0, 0.0, 0.0])
+    """FACT quaternions are (qx, qy, qz, qw); viser wants (w, x, y, z), normalised (a zero one: identity)."""
+    xyzw = np.asarray(q, dtype=float)
+    if float(np.linalg.norm(xyzw)) <= 1e-9:
+        return tf.SO3.identity().wxyz
+    return tf.SO3.from_quaternion_xyzw(xyzw).normalize().wxyz
 
 
 def quat_yaw(theta: float) -> np.ndarray:
-    return np.array([math.cos(theta / 2), 0.0, 0.0, math.sin(theta / 2)])
+    return tf.SO3.from_z_radians(theta).wxyz
 
 
 def quat_z_to(direction: np.ndarray) -> np.ndarray:
@@ -65,15 +67,11 @@ def quat_z_to(direction: np.ndarray) -> np.ndarray:
     c = float(np.dot(_Z, d))
     if s < 1e-9:
         return np.array([1.0, 0.0, 0.0, 0.0]) if c > 0 else np.array([0.0, 1.0, 0.0, 0.0])
-    angle = math.atan2(s, c)
-    axis = axis / s
-    return np.array([math.cos(angle / 2), *(axis * math.sin(angle / 2))])
+    return tf.SO3.exp(axis / s * math.atan2(s, c)).wxyz
 
 
 def rotate(wxyz: np.ndarray, v: np.ndarray) -> np.ndarray:
-    w, x, y, z = wxyz
-    u = np.array([x, y, z])
-    return v + 2.0 * np.cross(u, np.cross(u, v) + w * v)
+    return tf.SO3(wxyz=np.asarray(wxyz, dtype=float)) @ v
 
 
 @dataclass(frozen=True)
@@ -226,9 +224,9 @@ class PrimitiveFetch:
         self._pan_link.wxyz = tuple(quat_yaw(arm.shoulder_pan))
         tilt_axis = HEAD_PAN_AXIS + np.array([0.0, 0.0, arm.torso_lift]) + HEAD_TILT_OFFSET
         self._head.position = tuple(tilt_axis)
-        pan_q = quat_yaw(arm.head_pan)
-        tilt_q = np.array([math.cos(arm.head_tilt / 2), 0.0, math.sin(arm.head_tilt / 2), 0.0])
-        self._head.wxyz = tuple(_quat_mul(pan_q, tilt_q))
+        self._head.wxyz = tuple(
+            (tf.SO3.from_z_radians(arm.head_pan) @ tf.SO3.from_y_radians(arm.head_tilt)).wxyz
+        )
         self._span(self._upper, arm.shoulder, arm.elbow)
         self._span(self._fore, arm.elbow, arm.wrist)
         self._span(self._wrist_link, arm.wrist, arm.gripper)
@@ -236,17 +234,6 @@ class PrimitiveFetch:
             self._joints[name].position = tuple(point)
         self._gripper.position = tuple(arm.gripper)
         self._gripper.wxyz = tuple(arm.gripper_wxyz)
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-        w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])  # fmt: skip
 
 
 class UrdfFetch:

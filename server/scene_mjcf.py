@@ -17,15 +17,15 @@ from __future__ import annotations
 
 import importlib.util
 import logging
-import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import viser
+from viser import transforms as tf
 
-from server.scene_fetch import ArmSolution, _quat_mul
+from server.scene_fetch import ArmSolution
 
 log = logging.getLogger(__name__)
 
@@ -127,11 +127,6 @@ def read_fetch(assets: Path) -> Body:
     return body(base, "", is_base=True)
 
 
-def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
-    axis = axis / np.linalg.norm(axis)
-    return np.array([math.cos(angle / 2), *(axis * math.sin(angle / 2))])
-
-
 class MjcfFetch:
     """The gymnasium-robotics Fetch with its meshes, posed from the arm solution."""
 
@@ -177,4 +172,5 @@ class MjcfFetch:
             if kind == "slide":
                 frame.position = tuple(body.pos + axis * value)
             else:
-                frame.wxyz = tuple(_quat_mul(body.quat, _axis_angle(axis, value)))
+                turn = tf.SO3.exp(axis / np.linalg.norm(axis) * value)  # about the joint's axis
+                frame.wxyz = tuple((tf.SO3(wxyz=body.quat) @ turn).wxyz)
