@@ -4,10 +4,11 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: demo demo-secure test test-fast lint bench browser-deps ros-deps clean help
+.PHONY: demo demo-secure demo-ros test test-fast lint bench browser-deps ros-deps clean help
 
 help:
 	@echo "make demo   - set up .venv and run the server with a simulated Fetch and participant"
+	@echo "make demo-ros - the demo on ROS 1: roscore, the fake Fetch node and the ROS backend"
 	@echo "make test   - set up .venv (and Chromium for browser tests) and run the whole test suite"
 	@echo "make bench  - run the benchmarks in bench/ (prints BENCH lines)"
 
@@ -28,6 +29,10 @@ demo: $(STAMP)
 # The demo on the secured link (mutual TLS, user/password, access control; docs/PROTOCOL.md).
 demo-secure: $(STAMP)
 	$(VENV)/bin/handover-console demo --secure
+
+# The demo on ROS 1: a roscore of its own, the fake Fetch node and the ROS backend (docs/ROBOTS.md).
+demo-ros: $(STAMP) ros-deps
+	$(VENV)/bin/handover-console demo --backend ros
 
 browser-deps:
 	@bash scripts/install-chromium.sh

@@ -7,6 +7,7 @@ ourselves so `--port 0` works and the printed URLs carry the real port.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import os
 import shutil
@@ -27,14 +28,19 @@ from server.web_security import redact_logs
 log = logging.getLogger(__name__)
 
 # Run in the child: ask Linux for SIGTERM when the parent dies (PR_SET_PDEATHSIG = 1; kept across exec),
-# then become `handover-console ARGS`. Done in the child, not via preexec_fn, which is unsafe with threads.
+# then become the program argv[2:]. Done in the child, not via preexec_fn, which is unsafe with threads.
 # argv[1] is the parent's pid: if it died before the prctl, exit at once.
 _DIE_WITH_PARENT = (
     "import ctypes, os, signal, sys\n"
     "try:\n    ctypes.CDLL('libc.so.6').prctl(1, signal.SIGTERM)\nexcept (OSError, AttributeError):\n    pass\n"
     "if os.getppid() != int(sys.argv[1]):\n    sys.exit(0)\n"
-    "os.execv(sys.executable, [sys.executable, '-m', 'server.cli', *sys.argv[2:]])"
+    "os.execvp(sys.argv[2], sys.argv[2:])"
 )
+
+
+def die_with_parent(argv: list[str]) -> list[str]:
+    """`argv` as a child that gets SIGTERM when this process dies (even by kill -9): no orphans."""
+    return [sys.executable, "-c", _DIE_WITH_PARENT, str(os.getpid()), *argv]
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -108,11 +114,32 @@ def serve(
 
 
 def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True, out=print,
-         secure: bool = False) -> None:  # fmt: skip
+         secure: bool = False, backend: str = "sim", ros_config: Path | None = None) -> None:  # fmt: skip
     """The server, one simulated Fetch + participant in a bridge subprocess, and the default model.
 
-    `secure`: the link runs the shipped secure configs (examples/zenoh-secure: mutual TLS, passwords,
-    access control) with TEST-ONLY certificates and passwords made in a temporary folder, removed after."""
+    `backend` "ros": the bridge runs the ROS backend (`ros_config`: its file, Fetch defaults otherwise)
+    against the fake Fetch node on a roscore of its own (robot_bridge/ros/launch.py), all started here and
+    stopped on Ctrl-C. `secure`: the link runs the shipped secure configs (examples/zenoh-secure: mutual
+    TLS, passwords, access control) with TEST-ONLY certificates and passwords made in a temporary folder,
+    removed after."""
+    with contextlib.ExitStack() as stack:
+        bridge_env, backend_args, robot_line = None, ["--backend", "sim"], f"simulated robot {robot_id!r}"
+        if backend == "ros":
+            from robot_bridge.ros.launch import RosLaunchError, fake_fetch_world
+
+            try:
+                ros = stack.enter_context(fake_fetch_world(ros_config, wrap=die_with_parent))
+            except RosLaunchError as exc:
+                raise SettingsError(f"demo --backend ros: {exc}") from None
+            bridge_env = ros.env
+            backend_args = ["--backend", "ros", *(["--ros-config", str(ros_config)] if ros_config else [])]
+            robot_line = (f"fake Fetch {robot_id!r} on ROS 1 (roscore {ros.core.uri} pid {ros.core.pid}, "
+                          f"fake Fetch pid {ros.fetch.pid})")  # fmt: skip
+        _demo(settings, robot_id, open_browser, out, secure, backend_args, bridge_env, robot_line)
+
+
+def _demo(settings: Settings, robot_id: str, open_browser: bool, out, secure: bool, backend_args: list[str],
+          bridge_env: dict | None, robot_line: str) -> None:  # fmt: skip
     zenoh_port, scheme, link_folder, bridge_link = free_port(), "tcp", None, []
     if secure:
         from robot_bridge.secure_setup import SecureSetupError, write_secure_link
@@ -129,16 +156,17 @@ def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True
     settings = settings.model_copy(
         update={"zenoh_listen": [f"{scheme}/127.0.0.1:{zenoh_port}"], "zenoh_connect": []}
     )
-    bridge_cmd = [sys.executable, "-c", _DIE_WITH_PARENT, str(os.getpid()), "bridge", "--backend", "sim", "--robot", robot_id,
-                  "--connect", f"{scheme}/127.0.0.1:{zenoh_port}", *bridge_link, "--log-level", "WARNING"]  # fmt: skip
+    bridge_cmd = die_with_parent([sys.executable, "-m", "server.cli", "bridge", *backend_args, "--robot", robot_id,
+                                  "--connect", f"{scheme}/127.0.0.1:{zenoh_port}", *bridge_link,
+                                  "--log-level", "WARNING"])  # fmt: skip
     bridge: subprocess.Popen | None = None
 
     def ready(runtime) -> None:
         nonlocal bridge
-        # Its own process group: our Ctrl-C is ours to pass on (and _DIE_WITH_PARENT covers our kill -9).
-        bridge = subprocess.Popen(bridge_cmd, start_new_session=True)
+        # Its own process group: our Ctrl-C is ours to pass on (and die_with_parent covers our kill -9).
+        bridge = subprocess.Popen(bridge_cmd, start_new_session=True, env=bridge_env)
         urls = announce(runtime, out)
-        out(f"    simulated robot {robot_id!r}: bridge pid {bridge.pid}. Ctrl-C stops everything.")
+        out(f"    {robot_line}: bridge pid {bridge.pid}. Ctrl-C stops everything.")
         if secure:
             out(f"    secure link: mutual TLS + passwords + access control (TEST-ONLY keys in {link_folder})")
         if open_browser and Role.OPERATOR in urls:
@@ -164,4 +192,4 @@ def stop_process(process: subprocess.Popen, timeout: float = 5.0) -> None:
         process.wait(timeout)
 
 
-__all__ = ["serve", "demo", "announce", "free_port", "stop_process"]
+__all__ = ["serve", "demo", "announce", "free_port", "stop_process", "die_with_parent"]

@@ -25,6 +25,7 @@ SURFACE = {
         "--zenoh-listen",
     ],
     "demo": [
+        "--backend",
         "--config",
         "--db",
         "--host",
@@ -33,6 +34,7 @@ SURFACE = {
         "--no-scene",
         "--port",
         "--robot",
+        "--ros-config",
         "--secure",
         "--zenoh-connect",
         "--zenoh-listen",

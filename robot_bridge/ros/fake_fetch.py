@@ -253,7 +253,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         return run(args)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # SIGINT (the demo's Ctrl-C): rospy's threads would keep the process alive
+        rospy = sys.modules.get("rospy")
+        if rospy is not None:
+            rospy.signal_shutdown("interrupted")
         return 0
     except ValueError as exc:
         print(f"fake_fetch: error: {exc}", file=sys.stderr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from server.cli.records import DB_HELP
 
@@ -26,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="run the robot link with the shipped secure configs (mutual TLS, passwords, access control)",
     )
+    p.add_argument("--backend", choices=("sim", "ros"), default="sim",
+                   help="ros: the ROS backend through a roscore of its own and the fake Fetch node (docs/ROBOTS.md)")  # fmt: skip
+    p.add_argument("--ros-config", metavar="FILE.toml", help="with --backend ros: the ROS backend's config")
     p.set_defaults(func=_demo)
 
 
@@ -88,6 +92,6 @@ def _demo(args: argparse.Namespace) -> int:
             )
             extra["policy"] = "constant"
     settings = _settings_from(args, **extra)
-    return _run(
-        args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open, secure=args.secure)
-    )
+    ros_config = Path(args.ros_config) if args.ros_config else None
+    return _run(args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open, secure=args.secure,
+                                   backend=args.backend, ros_config=ros_config))  # fmt: skip

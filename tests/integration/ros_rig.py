@@ -8,17 +8,14 @@ fails the test (scripts/install-ros.sh installs it), it never skips.
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import signal
 import subprocess
 import time
-import xmlrpc.client
 from pathlib import Path
 
 import pytest
 
-from tests.integration.bridge_rig import REPO, free_port, wait_until
+from robot_bridge.ros.launch import FakeFetchNode, RosCore
+from tests.integration.bridge_rig import free_port, wait_until
 
 ROS_PYTHON = "/usr/bin/python3"
 ROS_STARTUP_TIMEOUT_S = 30.0  # roscore + a rospy node on a busy 2-core machine
@@ -34,89 +31,22 @@ startup_timeout_s = 20.0
 """
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait(timeout=5)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
-
-
-class RosMaster:
-    """`roscore -p PORT`; `env` holds ROS_MASTER_URI and ROS_HOME for the processes that use it."""
+class RosMaster(RosCore):
+    """`roscore -p PORT` on a free port (robot_bridge/ros/launch.py); `env` holds ROS_MASTER_URI and ROS_HOME
+    for the processes that use it."""
 
     def __init__(self, home: Path):
-        roscore = shutil.which("roscore")
-        if roscore is None or not Path(ROS_PYTHON).exists():
-            raise AssertionError("ROS 1 is not installed: run 'bash scripts/install-ros.sh' as root")
-        self.port = free_port()
-        self.uri = f"http://127.0.0.1:{self.port}"
-        home.mkdir(parents=True, exist_ok=True)
-        self.env = {**os.environ, "ROS_MASTER_URI": self.uri, "ROS_HOME": str(home), "ROS_LOG_DIR": str(home)}
-        self.env.pop("ROS_IP", None)
-        self.env["ROS_HOSTNAME"] = "127.0.0.1"
-        self.log = home / "roscore.log"
-        with open(self.log, "wb") as out:
-            self.proc = subprocess.Popen(
-                [roscore, "-p", str(self.port)],
-                env=self.env,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
-        try:
-            wait_until(self._online, ROS_STARTUP_TIMEOUT_S, f"roscore on port {self.port}", poll=0.05)
-        except AssertionError:
-            self.stop()
-            raise AssertionError(f"roscore did not come up:\n{self.log.read_text()[-2000:]}") from None
-
-    def _online(self) -> bool:
-        if self.proc.poll() is not None:
-            raise AssertionError(f"roscore exited:\n{self.log.read_text()[-2000:]}")
-        try:
-            code, _, _ = xmlrpc.client.ServerProxy(self.uri).getPid("/test")
-            return code == 1
-        except OSError:
-            return False
-
-    def stop(self) -> None:
-        _kill_group(self.proc)
+        super().__init__(home, free_port(), timeout=ROS_STARTUP_TIMEOUT_S)
 
 
-class FakeFetchProcess:
-    """`/usr/bin/python3 -m robot_bridge.ros.fake_fetch` on `master`; `commands()` reads what it received."""
+class FakeFetchProcess(FakeFetchNode):
+    """The fake Fetch on `master` recording what it receives; `commands()` reads that record."""
 
     def __init__(self, master: RosMaster, config: Path, *extra: str):
         self.record = config.parent / f"fake-fetch-{free_port()}.jsonl"
-        env = {**master.env, "PYTHONPATH": str(REPO), "PYTHONUNBUFFERED": "1"}
-        cmd = [
-            ROS_PYTHON,
-            "-m",
-            "robot_bridge.ros.fake_fetch",
-            "--config",
-            str(config),
-            "--record",
-            str(self.record),
-        ]
-        self.proc = subprocess.Popen(
-            [*cmd, *extra],
-            cwd=REPO,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        line = self.proc.stdout.readline()  # blocks until ready (or the node dies)
-        if json.loads(line or "{}").get("k") != "ready":
-            rest = self.proc.stdout.read() if self.proc.poll() is not None else ""
-            self.stop()
-            raise AssertionError(f"the fake Fetch did not start: {line}{rest}")
+        log = config.parent / f"{self.record.stem}.log"
+        super().__init__(master.env, log, config, ["--record", str(self.record), *extra],
+                         ros_python=ROS_PYTHON, timeout=ROS_STARTUP_TIMEOUT_S)  # fmt: skip
 
     def commands(self, what: str | None = None, since: float = 0.0) -> list[dict]:
         if not self.record.exists():
@@ -127,8 +57,24 @@ class FakeFetchProcess:
     def zero_twist_since(self, since: float) -> dict | None:
         return next((r for r in self.commands("twist", since) if r["values"] == [0.0, 0.0]), None)
 
-    def stop(self) -> None:
-        _kill_group(self.proc)
+
+# A rospy probe: the transform map -> base_link as ROS itself has it (odometry), printed as JSON [x, y, yaw].
+_BASE_POSE = """
+import json, math, sys, rospy, tf2_ros
+rospy.init_node("handover_test_probe", anonymous=True, disable_signals=True)
+buffer = tf2_ros.Buffer()
+listener = tf2_ros.TransformListener(buffer)
+t = buffer.lookup_transform(sys.argv[1], sys.argv[2], rospy.Time(0), rospy.Duration(20.0)).transform
+print(json.dumps([t.translation.x, t.translation.y, 2 * math.atan2(t.rotation.z, t.rotation.w)]), flush=True)
+"""
+
+
+def ros_base_pose(env: dict, map_frame: str = "map", base_frame: str = "base_link") -> tuple[float, ...]:
+    """(x, y, yaw) of the base on the master of `env`, read by a rospy node of its own from tf."""
+    done = subprocess.run([ROS_PYTHON, "-c", _BASE_POSE, map_frame, base_frame], env=env, capture_output=True,
+                          text=True, timeout=60)  # fmt: skip
+    assert done.returncode == 0, f"the tf probe failed: {done.stderr[-2000:]}"
+    return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 
 
 def write_test_config(directory: Path, extra: str = "") -> Path:
