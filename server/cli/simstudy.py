@@ -30,12 +30,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         metavar="MIN",
         help="adapt the OTP classifier online every MIN minutes and hot-swap it into the session (0: off)",
     )
-    p.add_argument("--min-confidence", type=float, default=0.0, metavar="P",
-                   help="the proposal confidence floor (setting proposal_min_confidence; 0: off)")  # fmt: skip
-    p.add_argument("--rearm-p", type=float, default=0.0, metavar="P",
-                   help="after a reject, no new proposal there until 'go' fell below P (proposal_rearm_p)")  # fmt: skip
-    p.add_argument("--cooldown-growth", type=float, default=1.0, metavar="X",
-                   help="each further reject before a command multiplies the cooldown by X")  # fmt: skip
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="the proposal confidence floor (setting proposal_min_confidence; 0: off)",
+    )
+    p.add_argument(
+        "--rearm-p",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="after a reject, no new proposal there until 'go' fell below P (proposal_rearm_p)",
+    )
+    p.add_argument(
+        "--cooldown-growth",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="each further reject before a command multiplies the cooldown by X",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", type=Path, metavar="FILE", help="also write per-session results as JSON")
@@ -92,10 +107,20 @@ def run_simstudy(args: argparse.Namespace) -> int:
     label = args.label or f"{args.condition}{personalised}"
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"label": label, "model": str(model) if model else None,
-                                         "wall_seconds": round(wall_s, 1), "workers": args.workers,
-                                         "summary": summary_row(results),
-                                         "sessions": [r.as_dict() for r in results]}, indent=1) + "\n")  # fmt: skip
+        args.json.write_text(
+            json.dumps(
+                {
+                    "label": label,
+                    "model": str(model) if model else None,
+                    "wall_seconds": round(wall_s, 1),
+                    "workers": args.workers,
+                    "summary": summary_row(results),
+                    "sessions": [r.as_dict() for r in results],
+                },
+                indent=1,
+            )
+            + "\n"
+        )
     print(study_markdown(label, results))
     return 0
 

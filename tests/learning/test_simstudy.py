@@ -54,8 +54,22 @@ def test_online_personalisation_hot_swaps_the_console_session(untrained_bundle, 
 
 
 def test_simstudy_command_prints_the_table(untrained_bundle, capsys):
-    code = main(["simstudy", "--participants", "1", "--condition", "auto", "--minutes", "3",
-                 "--model", str(untrained_bundle), "--workers", "1", "--quiet"])  # fmt: skip
+    code = main(
+        [
+            "simstudy",
+            "--participants",
+            "1",
+            "--condition",
+            "auto",
+            "--minutes",
+            "3",
+            "--model",
+            str(untrained_bundle),
+            "--workers",
+            "1",
+            "--quiet",
+        ]
+    )
     assert code == 0
     out = capsys.readouterr().out
     assert "| auto | 1 |" in out
@@ -96,9 +110,28 @@ def test_episode_start_timing_separates_false_alarms_from_anticipation(untrained
 
 def test_simstudy_table_puts_several_runs_in_one_table(untrained_bundle, tmp_path, capsys):
     for name, extra in (("plain", []), ("hysteresis", ["--rearm-p", "0.3"])):
-        assert main(["simstudy", "--participants", "1", "--minutes", "3", "--model", str(untrained_bundle),
-                     "--workers", "1", "--quiet", "--label", name, "--json", str(tmp_path / f"{name}.json"),
-                     *extra]) == 0  # fmt: skip
+        assert (
+            main(
+                [
+                    "simstudy",
+                    "--participants",
+                    "1",
+                    "--minutes",
+                    "3",
+                    "--model",
+                    str(untrained_bundle),
+                    "--workers",
+                    "1",
+                    "--quiet",
+                    "--label",
+                    name,
+                    "--json",
+                    str(tmp_path / f"{name}.json"),
+                    *extra,
+                ]
+            )
+            == 0
+        )
     capsys.readouterr()
     assert main(["simstudy-table", str(tmp_path / "hysteresis.json"), str(tmp_path / "plain.json")]) == 0
     out = capsys.readouterr().out

@@ -57,16 +57,40 @@ def test_the_rejection_hysteresis_lowers_the_operators_work_in_the_loop(bundle):
 
 def test_workload_per_episode_from_hand_counted_sessions():
     def session(episodes, proposals, rejected, otp_changed, manual):
-        return SessionResult("p", "m", "assist", episodes, 0, 0, 0, 0, 0, 0, {}, [], [], [],
-                             actions={"proposals": proposals, "rejected": rejected, "otp_changed": otp_changed,
-                                      "manual": manual})  # fmt: skip
+        return SessionResult(
+            "p",
+            "m",
+            "assist",
+            episodes,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            {},
+            [],
+            [],
+            [],
+            actions={
+                "proposals": proposals,
+                "rejected": rejected,
+                "otp_changed": otp_changed,
+                "manual": manual,
+            },
+        )
 
     row = summary_row([session(4, 10, 3, 1, 0), session(6, 5, 2, 1, 2)])
-    assert row["workload"] == {"proposals_per_episode": 1.5, "rejected_per_episode": 0.5,
-                               "otp_changed_per_episode": 0.2, "manual_per_episode": 0.2,
-                               "rejected_pct": pytest.approx(100 / 3)}  # fmt: skip
-    assert "| assist | 1.50 | 0.50 | 0.20 | 0.20 | 33.3 |" in study_markdown("assist", [session(4, 10, 3, 1, 0),
-                                                                                 session(6, 5, 2, 1, 2)])  # fmt: skip
+    assert row["workload"] == {
+        "proposals_per_episode": 1.5,
+        "rejected_per_episode": 0.5,
+        "otp_changed_per_episode": 0.2,
+        "manual_per_episode": 0.2,
+        "rejected_pct": pytest.approx(100 / 3),
+    }
+    assert "| assist | 1.50 | 0.50 | 0.20 | 0.20 | 33.3 |" in study_markdown(
+        "assist", [session(4, 10, 3, 1, 0), session(6, 5, 2, 1, 2)]
+    )
 
 
 def test_the_console_loop_runs_auto_and_assist_only(bundle):
@@ -80,8 +104,20 @@ def test_the_console_loop_runs_auto_and_assist_only(bundle):
 
 def test_simstudy_runs_assist_through_the_console(bundle_dir, tmp_path, capsys):
     """The command has one implementation of the modes: its counts are the console's proposal resolutions."""
-    common = ["simstudy", "--participants", "1", "--condition", "assist", "--minutes", "2", "--workers", "1",
-              "--quiet", "--model", str(bundle_dir)]  # fmt: skip
+    common = [
+        "simstudy",
+        "--participants",
+        "1",
+        "--condition",
+        "assist",
+        "--minutes",
+        "2",
+        "--workers",
+        "1",
+        "--quiet",
+        "--model",
+        str(bundle_dir),
+    ]
     assert main([*common, "--json", str(tmp_path / "console.json"), "--rearm-p", "0.3"]) == 0
     out = capsys.readouterr().out
     assert "| assist | 1 |" in out and "proposals rejected %" in out
