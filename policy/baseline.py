@@ -13,6 +13,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from policy.ensemble import NumpyLogistic, logistic_probabilities
 from policy.model import STD_FLOOR
 
 
@@ -52,11 +53,11 @@ class LogisticBaseline:
         return cls(mean, std, linear.weight.detach().numpy().T.copy(), linear.bias.detach().numpy().copy())
 
     def probabilities(self, windows: np.ndarray) -> np.ndarray:
-        flat = (windows.reshape(len(windows), -1) - self.mean) / self.std
-        logits = flat @ self.weight + self.bias
-        logits -= logits.max(axis=1, keepdims=True)
-        e = np.exp(logits)
-        return e / e.sum(axis=1, keepdims=True)
+        return logistic_probabilities(windows, self.mean, self.std, self.weight, self.bias)
+
+    def numpy_model(self) -> NumpyLogistic:
+        """The same model as plain arrays, for a bundle."""
+        return NumpyLogistic(self.mean, self.std, self.weight, self.bias)
 
     def predict(self, windows: np.ndarray) -> np.ndarray:
         return self.probabilities(windows).argmax(axis=1)

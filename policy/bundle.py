@@ -9,6 +9,12 @@ weights and the manifest, so a bundle cannot change without changing its id;
 bundle whose content no longer matches its id.
 
 Loading never unpickles: weights are read with `numpy.load(allow_pickle=False)`.
+
+Formats: 1 holds one `HandoverCNN` per classifier (float32 tensors `<classifier>/<tensor>`); 2 adds
+`model_kind`: `cnn` (as format 1) or `ensemble` (policy.ensemble: per classifier the CNN, the
+logistic baseline and gradient-boosted trees, probabilities averaged), whose extra arrays are
+`<classifier>/logistic.<name>` and `<classifier>/hgb.<name>` (float64 / int, kept as saved). Bundles
+of format 1 load as kind `cnn`, unchanged (same id).
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,6 +30,13 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from policy.ensemble import (
+    NumpyEnsemble,
+    NumpyForest,
+    NumpyLogistic,
+    check_model_kind,
+    split_member_arrays,
+)
 from policy.features import FEATURE_RULES, LEGACY_RULE, PUBLISHED_RECIPE, FeatureRecipe
 from policy.keypoints import KEYPOINT_FIELDS, KEYPOINT_NAMES
 from policy.labels import CLASSIFIERS, WINDOW_STEPS, classes_of
@@ -32,7 +46,8 @@ from policy.vocabulary import STEP_S
 if TYPE_CHECKING:  # torch is imported only when a torch model is asked for (fine-tuning)
     from policy.model import HandoverCNN
 
-BUNDLE_FORMAT = 1
+BUNDLE_FORMAT = 2  # written; READ_FORMATS are read
+READ_FORMATS: tuple[int, ...] = (1, 2)
 MANIFEST_FILE = "manifest.json"
 WEIGHTS_FILE = "weights.npz"
 # The published decision rule: the first class whose probability exceeds its threshold.
@@ -82,19 +97,28 @@ class BundleManifest(BaseModel):
     # before the rule was recorded, which used `raw-v1`. `recipe`: augmentation and over-sampling.
     feature_rule: str | None = None
     recipe: dict | None = None
+    # Format 2: `cnn` or `ensemble` (policy.ensemble); absent in format 1, which holds CNNs only.
+    model_kind: str | None = None
 
 
 class PolicyBundle:
     """A loaded, checked bundle: numpy models for the runtime, torch models for fine-tuning."""
 
     def __init__(
-        self, manifest: BundleManifest, weights: dict[str, dict[str, np.ndarray]], path: Path | None
+        self,
+        manifest: BundleManifest,
+        weights: dict[str, dict[str, np.ndarray]],
+        path: Path | None,
+        members: dict[str, dict[str, np.ndarray]] | None = None,
     ):
+        """`weights[classifier]`: the CNN's tensors; `members[classifier]`: an ensemble's other arrays
+        (`logistic.*`, `hgb.*`), empty for a CNN bundle."""
         self.manifest, self.weights, self.path = manifest, weights, path
-        self.numpy_models: dict[str, NumpyHandoverCNN] = {}
+        self.members = members or {name: {} for name in manifest.classifiers}
+        self.numpy_models: dict[str, NumpyHandoverCNN | NumpyEnsemble] = {}
         for name, entry in manifest.classifiers.items():
             try:
-                self.numpy_models[name] = NumpyHandoverCNN(
+                cnn = NumpyHandoverCNN(
                     weights[name],
                     np.array(entry.input_mean),
                     np.array(entry.input_std),
@@ -104,6 +128,22 @@ class PolicyBundle:
                 raise BundleError(
                     f"{path}: weights of classifier {name!r} do not fit HandoverCNN ({exc})"
                 ) from exc
+            self.numpy_models[name] = cnn
+            if self.model_kind == "ensemble":
+                _, logistic, forest = split_member_arrays(self.members.get(name, {}))
+                try:
+                    self.numpy_models[name] = NumpyEnsemble(
+                        cnn, NumpyLogistic(**logistic), NumpyForest.from_arrays(forest)
+                    )
+                except (KeyError, TypeError, ValueError) as exc:
+                    raise BundleError(
+                        f"{path}: ensemble members of classifier {name!r} are incomplete or broken ({exc})"
+                    ) from exc
+
+    @property
+    def model_kind(self) -> str:
+        """`cnn` (format 1 and plain bundles) or `ensemble`."""
+        return self.manifest.model_kind or "cnn"
 
     @property
     def version(self) -> str:
@@ -122,6 +162,7 @@ class PolicyBundle:
             self.feature_rule,
             augment=bool(recorded.get("augment", PUBLISHED_RECIPE.augment)),
             otp_oversampling=recorded.get("otp_oversampling", PUBLISHED_RECIPE.otp_oversampling),
+            model=self.model_kind,
         )
 
     @property
@@ -132,6 +173,7 @@ class PolicyBundle:
         return tuple(self.manifest.classifiers[classifier].thresholds)
 
     def torch_model(self, classifier: str) -> HandoverCNN:
+        """The classifier's CNN in torch (for an ensemble, its CNN member)."""
         from policy.model import HandoverCNN
 
         entry = self.manifest.classifiers[classifier]
@@ -177,9 +219,12 @@ def save_bundle(
     cv_metrics: dict | None = None,
     command: str | None = None,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
+    members: Mapping[str, Mapping[str, np.ndarray]] | None = None,
 ) -> PolicyBundle:
     """Write a new bundle; `classifiers[name] = (weights, input_mean, input_std)`, trained on windows made
-    by `recipe` (its feature rule is what the runtime will apply). Refuses an existing bundle."""
+    by `recipe` (its feature rule is what the runtime will apply). `members[name]`: an ensemble's other
+    arrays (policy.ensemble.member_arrays); with them the bundle is of kind `ensemble`, else `cnn`
+    (the recorded recipe says which). Refuses an existing bundle."""
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()):
         raise BundleError(
@@ -189,6 +234,11 @@ def save_bundle(
     weights = {
         name: {k: np.asarray(v, np.float32) for k, v in w.items()} for name, (w, _, _) in classifiers.items()
     }
+    kind = "ensemble" if members else "cnn"
+    extra = {name: {k: np.asarray(v) for k, v in (members or {}).get(name, {}).items()} for name in weights}
+    if members and set(members) != set(weights):
+        raise BundleError(f"ensemble members given for {sorted(members)}, classifiers are {sorted(weights)}")
+    recipe = replace(recipe, model=kind)
     fields = {
         "format_version": BUNDLE_FORMAT,
         "version_id": "",
@@ -216,20 +266,27 @@ def save_bundle(
         "training_data": training_data,
         "cv_metrics": cv_metrics,
         "command": command,
-        "weights_digest": weights_digest(weights),
+        "weights_digest": weights_digest(_all_arrays(weights, extra)),
         "feature_rule": recipe.rule,
         "recipe": recipe.as_dict(),
+        "model_kind": kind,
     }
     fields["version_id"] = _version_id(fields)
     manifest = BundleManifest.model_validate(fields)
-    bundle = PolicyBundle(manifest, weights, out)  # checks the weights fit before anything is written
+    bundle = PolicyBundle(manifest, weights, out, extra)  # checks the weights fit before anything is written
     _check_compatible(manifest, out)
     out.mkdir(parents=True, exist_ok=True)
-    flat = {f"{name}/{key}": array for name, w in weights.items() for key, array in w.items()}
+    flat = {
+        f"{name}/{key}": array for name, w in _all_arrays(weights, extra).items() for key, array in w.items()
+    }
     with open(out / WEIGHTS_FILE, "wb") as f:
         np.savez(f, **flat)
     (out / MANIFEST_FILE).write_text(json.dumps(manifest.model_dump(), indent=1) + "\n")
     return bundle
+
+
+def _all_arrays(weights: Mapping[str, Mapping], members: Mapping[str, Mapping]) -> dict[str, dict]:
+    return {name: {**w, **members.get(name, {})} for name, w in weights.items()}
 
 
 def _check_compatible(manifest: BundleManifest, where: Path) -> None:
@@ -240,8 +297,16 @@ def _check_compatible(manifest: BundleManifest, where: Path) -> None:
             f"feature rule {rule!r} is unknown to this code (knows {', '.join(FEATURE_RULES)}); "
             "its inputs cannot be computed"
         )
-    if manifest.format_version != BUNDLE_FORMAT:
-        problems.append(f"bundle format {manifest.format_version}, this code reads format {BUNDLE_FORMAT}")
+    if manifest.format_version not in READ_FORMATS:
+        problems.append(
+            f"bundle format {manifest.format_version}, this code reads formats "
+            + ", ".join(str(f) for f in READ_FORMATS)
+        )
+    if manifest.model_kind is not None:
+        try:
+            check_model_kind(manifest.model_kind)
+        except ValueError as exc:
+            problems.append(str(exc))
     if manifest.architecture != Architecture().as_dict():
         problems.append(
             f"architecture {manifest.architecture} differs from this code's {Architecture().as_dict()}"
@@ -287,15 +352,15 @@ def load_bundle(path: str | Path) -> PolicyBundle:
             flat = {key: npz[key] for key in npz.files}
     except (OSError, ValueError) as exc:
         raise BundleError(f"{weights_path}: unreadable weights ({exc})") from exc
-    weights: dict[str, dict[str, np.ndarray]] = {}
+    arrays: dict[str, dict[str, np.ndarray]] = {}
     for key, array in flat.items():
         classifier, _, name = key.partition("/")
-        weights.setdefault(classifier, {})[name] = array
-    if set(weights) != set(manifest.classifiers):
+        arrays.setdefault(classifier, {})[name] = array
+    if set(arrays) != set(manifest.classifiers):
         raise BundleError(
-            f"{where}: weights hold classifiers {sorted(weights)}, manifest lists {sorted(manifest.classifiers)}"
+            f"{where}: weights hold classifiers {sorted(arrays)}, manifest lists {sorted(manifest.classifiers)}"
         )
-    if weights_digest(weights) != manifest.weights_digest:
+    if weights_digest(arrays) != manifest.weights_digest:
         raise BundleError(
             f"{where}: weights do not match the manifest's digest (bundle modified after creation?)"
         )
@@ -303,4 +368,9 @@ def load_bundle(path: str | Path) -> PolicyBundle:
         raise BundleError(
             f"{where}: manifest content does not match version id {manifest.version_id} (edited by hand?)"
         )
-    return PolicyBundle(manifest, weights, where)
+    weights, members = {}, {}
+    for classifier, named in arrays.items():
+        cnn, _, _ = split_member_arrays(named)
+        weights[classifier] = cnn
+        members[classifier] = {k: v for k, v in named.items() if k not in cnn}
+    return PolicyBundle(manifest, weights, where, members)

@@ -47,6 +47,7 @@ def recipe_from_args(args: argparse.Namespace):
         args.features or default.rule,
         augment=default.augment if args.augment is None else args.augment,
         otp_oversampling=oversampling,
+        model=getattr(args, "model_kind", None) or default.model,
     )
 
 

@@ -6,7 +6,7 @@ windows: gradient boosting and a small ensemble (the logistic baseline lives in 
   depth-limited leaves (31), learning rate 0.1, early stopping on a seeded 10 % validation split.
 - `ensemble`: the mean of the CNN's, the logistic baseline's and `hgb`'s class probabilities.
 
-These are for comparison in `cv` reports; bundles hold the CNN only.
+Bundles of kind `ensemble` (policy.ensemble, policy.bundle format 2) hold all three per classifier.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from policy.baseline import LogisticBaseline
+from policy.ensemble import NumpyForest, boosting_features, member_arrays
 
 MODELS: tuple[str, ...] = ("logistic", "hgb", "ensemble")  # beside the CNN, in report order
 
@@ -28,29 +29,33 @@ def check_models(names: Sequence[str]) -> list[str]:
     return [m for m in MODELS if m in names]
 
 
-def _boosting_features(windows: np.ndarray) -> np.ndarray:
-    n, steps = windows.shape[:2]
-    k = windows.reshape(n, steps, 25, 4)
-    motion = (k[:, -1, :, :3] - k[:, 0, :, :3]).reshape(n, -1)
-    return np.concatenate([windows.reshape(n, -1), motion], axis=1)
-
-
 @dataclass
 class Boosting:
     model: object
 
     @classmethod
-    def fit(cls, windows: np.ndarray, labels: np.ndarray, seed: int = 0, threads: int | None = 1) -> Boosting:
+    def fit(
+        cls,
+        windows: np.ndarray,
+        labels: np.ndarray,
+        seed: int = 0,
+        threads: int | None = 1,
+        max_iter: int = 200,
+    ) -> Boosting:
         from sklearn.ensemble import HistGradientBoostingClassifier
         from threadpoolctl import threadpool_limits
 
         model = HistGradientBoostingClassifier(
-            max_iter=200, learning_rate=0.1, max_leaf_nodes=31, early_stopping=True,
+            max_iter=max_iter, learning_rate=0.1, max_leaf_nodes=31, early_stopping=True,
             validation_fraction=0.1, n_iter_no_change=10, random_state=seed,
         )  # fmt: skip
         with threadpool_limits(threads):
-            model.fit(_boosting_features(windows), labels)
+            model.fit(boosting_features(windows), labels)
         return cls(model)
+
+    def forest(self, num_classes: int) -> NumpyForest:
+        """The trees as numpy arrays, for a bundle (same probabilities as `probabilities`)."""
+        return NumpyForest.from_sklearn(self.model, num_classes)
 
     def probabilities(self, windows: np.ndarray, num_classes: int) -> np.ndarray:
         out = np.zeros((len(windows), num_classes))
@@ -58,8 +63,18 @@ class Boosting:
         if len(classes) == 1:  # trained on one class only: it is certain
             out[:, classes[0]] = 1.0
             return out
-        out[:, classes] = self.model.predict_proba(_boosting_features(windows))  # absent classes: 0
+        out[:, classes] = self.model.predict_proba(boosting_features(windows))  # absent classes: 0
         return out
+
+
+def fit_members(
+    x_train: np.ndarray, y_train: np.ndarray, num_classes: int, seed: int = 0, threads: int | None = 1
+) -> dict[str, np.ndarray]:
+    """The ensemble's logistic and gradient-boosting members fitted on a CNN's training windows, as the
+    arrays a bundle of kind `ensemble` holds (policy.ensemble.member_arrays)."""
+    logistic = LogisticBaseline.fit(x_train, y_train, num_classes).numpy_model()
+    forest = Boosting.fit(x_train, y_train, seed, threads).forest(num_classes)
+    return member_arrays(logistic, forest)
 
 
 def compare_models(

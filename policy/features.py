@@ -141,17 +141,25 @@ def augment_windows(
     return k.reshape(w.shape).astype(np.float32)
 
 
+MODELS: tuple[str, ...] = ("cnn", "ensemble")  # what `train` fits per classifier (policy.ensemble)
+
+
 @dataclass(frozen=True)
 class FeatureRecipe:
-    """How training windows are made: the feature rule, augmentation, OTP over-sampling."""
+    """How training windows are made (the feature rule, augmentation, OTP over-sampling) and what is
+    trained on them: `model` `cnn` (the published network) or `ensemble` (the CNN, the logistic
+    baseline and gradient boosting, probabilities averaged; policy.ensemble)."""
 
     rule: str = RAW_V1
     augment: bool = False
     otp_oversampling: str = "published"
+    model: str = "cnn"
 
     def __post_init__(self) -> None:
         check_rule(self.rule)
         object.__setattr__(self, "otp_oversampling", check_oversampling(self.otp_oversampling))
+        if self.model not in MODELS:
+            raise ValueError(f"unknown model {self.model!r}; expected one of {', '.join(MODELS)}")
 
     def as_dict(self) -> dict:
         out = asdict(self)
@@ -163,7 +171,7 @@ class FeatureRecipe:
 # on the `train` population only (docs/POLICY.md, "Generalisation"): body-v1 and augmentation beat
 # raw-v1 and no augmentation, and OTP without over-sampling beat both `left` and `published`.
 PUBLISHED_RECIPE = FeatureRecipe(RAW_V1, augment=False, otp_oversampling="published")
-DEFAULT_RECIPE = FeatureRecipe(BODY_V1, augment=True, otp_oversampling="none")
+DEFAULT_RECIPE = FeatureRecipe(BODY_V1, augment=True, otp_oversampling="none", model="ensemble")
 
 
 def recipe_for_preset(preset_name: str) -> FeatureRecipe:

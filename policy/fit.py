@@ -32,7 +32,8 @@ def train_bundle(
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
 ) -> PolicyBundle:
     """Windows are made by `recipe` (feature rule, augmentation, OTP over-sampling; recorded in the
-    manifest). `stacked` (default: for small-batch presets such as `paper`) trains the four fits in one
+    manifest); `recipe.model` `ensemble` also fits each classifier's logistic and boosting members.
+    `stacked` (default: for small-batch presets such as `paper`) trains the four fits in one
     lockstep stack (policy.stacked), each as `train_classifier` would train it alone."""
     if not data.names:
         raise ValueError("no training sessions given")
@@ -63,6 +64,11 @@ def train_bundle(
             x, y, n, s = sets[classifier]
             results[classifier] = train_classifier(x, y, n, preset, seed=s)
     trained = {c: (r.model.weights(), r.mean, r.std) for c, r in results.items()}
+    members = None
+    if recipe.model == "ensemble":  # the logistic and boosting members on the CNN's training windows
+        from policy.comparison import fit_members
+
+        members = {c: fit_members(x, y, n, s) for c, (x, y, n, s) in sets.items()}
     samples = {c: len(sets[c][1]) for c in sets}
     epochs = {c: r.epochs for c, r in results.items()}
     return save_bundle(
@@ -77,4 +83,5 @@ def train_bundle(
         cv_metrics=cv_metrics() if callable(cv_metrics) else cv_metrics,
         command=command,
         recipe=recipe,
+        members=members,
     )

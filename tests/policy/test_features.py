@@ -49,8 +49,13 @@ def _random_windows(n: int, seed: int = 0, dropout: float = 0.1) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def session():
-    """Two minutes of the real simulator (episodes, detector dropouts)."""
+    """Two minutes of the real simulator (episodes, detector dropouts), with extra dropped keypoints
+    written as synth writes them (zeros), so the OTP windows surely contain some."""
     s, _ = simulate_session(0, 2.0, seed=3)
+    k = s.pose.reshape(len(s), 25, 4)
+    dropped = np.random.default_rng(1).random((len(s), 25)) < 0.03
+    dropped[:, [LS, RS]] = False
+    k[dropped] = 0.0
     return s
 
 
