@@ -26,8 +26,7 @@ from policy.fact_schema import ArmStatus
 from policy.fact_session import FactSession
 from policy.label_exchange import exchange_rows
 from policy.labels import LABEL_RULES, key_times, timing_positives
-
-STEP_S = 0.1
+from policy.vocabulary import STEP_S
 
 
 @dataclass

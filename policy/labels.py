@@ -29,13 +29,14 @@ from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.fact_session import FactSession
 from policy.keypoints import MIRROR_PERMUTATION, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.label_exchange import exchange_positive_mask
+from policy.vocabulary import OTP_CLASSIFIER, TIMING_CLASSIFIER
 
 WINDOW_STEPS = 5  # the step and the 4 before it (0.5 s at 10 Hz)
 POSITIVE_STEPS = 50  # 5 s before a key time
 OTP_STEPS = 50  # 5 s before episode and transfer starts
 
-TIMING_CLASSIFIERS: tuple[str, ...] = ("episode_start", "transfer_start", "transfer_complete")
-CLASSIFIERS: tuple[str, ...] = TIMING_CLASSIFIERS + ("otp",)
+TIMING_CLASSIFIERS: tuple[str, ...] = tuple(TIMING_CLASSIFIER.values())  # episode_start, transfer_start, ...
+CLASSIFIERS: tuple[str, ...] = TIMING_CLASSIFIERS + (OTP_CLASSIFIER,)
 BINARY_CLASSES: tuple[str, ...] = ("go", "wait")  # class 0 = the key time is near
 OTP_CLASSES: tuple[str, ...] = tuple(member.value for member in Otp)  # LEFT, MIDDLE, RIGHT = enum codes
 GO, WAIT = 0, 1

@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from policy.bundle import PolicyBundle
+from policy.bundle import DEFAULT_THRESHOLDS, PolicyBundle
 from policy.runtime import ClassifierOutput, PolicyStep, decision_point_name
 from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER
 
@@ -63,10 +63,7 @@ class ConstantPolicy:
         self, robot_id: str = "robot", go_p: float = 0.9, otp: str = "MIDDLE", vote_window_s: float = 0.5
     ):
         self.robot_id, self.go_p, self.otp, self.vote_window_s = robot_id, go_p, otp, vote_window_s
-        self.thresholds = {
-            "episode_start": (0.6, 0.4), "transfer_start": (0.6, 0.4), "transfer_complete": (0.6, 0.4),
-            "otp": (0.4, 0.5, 0.1),
-        }  # fmt: skip
+        self.thresholds = dict(DEFAULT_THRESHOLDS)  # the published rule's
 
     def set_thresholds(self, classifier: str, thresholds) -> None:
         values = tuple(float(t) for t in thresholds)

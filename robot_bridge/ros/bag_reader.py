@@ -14,10 +14,10 @@ from __future__ import annotations
 import json
 import sys
 
+from policy.vocabulary import STEP_S
 from robot_bridge.ros.config import RosConfig
 from robot_bridge.ros.messages import body_pose_values, yaw_of
 
-STEP_S = 0.1
 COMMAND_LIFETIME_S = 0.5  # as a Fetch's velocity controllers
 
 

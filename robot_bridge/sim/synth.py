@@ -18,13 +18,13 @@ import numpy as np
 from policy.fact_csv import write_fact_csv
 from policy.fact_schema import CATEGORICAL_COLUMNS, NUMERIC_INDEX, HandoverType
 from policy.fact_session import CATEGORY_INDEX, FactSession
+from policy.vocabulary import STEP_S  # one FACT row
 from robot_bridge.sim.body import NUM_CHANNELS
 from robot_bridge.sim.participant import ParticipantProfile
 from robot_bridge.sim.population import DEFAULT, Population
 from robot_bridge.sim.teleoperator import ScriptedTeleoperator
 from robot_bridge.sim.world import SimWorld
 
-STEP_S = 0.1  # one FACT row
 _ROBOT_FIRST = NUMERIC_INDEX["base (linear)"]  # 20 robot values: controls, base, gripper, goal
 _EMOTION_FIRST = NUMERIC_INDEX["neutral (global)"]
 # (enum, member) -> FACT code. Keyed by the enum too: str enums with the same text are equal and hash alike
