@@ -126,3 +126,74 @@ def test_simstudy_runs_assist_through_the_console(bundle_dir, tmp_path, capsys):
     for gone in ("--own-loop", "--blind-retract"):
         with pytest.raises(SystemExit):
             main([*common, gone])
+
+
+def test_the_console_log_keeps_the_decisions_as_retraining_reads_them():
+    """Online personalisation learns from what the console published: session times, decision points (a manual
+    primitive's from the primitive), the proposal's time; APPROACH / REACH sent are the observer's episode starts."""
+    from policy.decision_log import LoggedDecision
+    from policy.fact_schema import Otp
+    from policy.vocabulary import DecisionPoint, Primitive
+    from server.api_models import DecisionMsg, Mode, ProposalMsg, ProposalStatus
+    from server.api_models.proposals import DecisionView, ProposalView
+    from server.studies.console import START_CLOCK, ConsoleLog, SimClock
+
+    log = ConsoleLog(SimClock(), episode=lambda: 4)
+    proposal = ProposalView(
+        id="p1",
+        robot_id="sim",
+        session_id=None,
+        decision_point=DecisionPoint.START_TRANSFER,
+        primitive=Primitive.REACH,
+        otp=Otp.LEFT,
+        confidence=0.9,
+        probabilities={},
+        model_version="m",
+        mode=Mode.ASSIST,
+        created_at=START_CLOCK + 28.5,
+        expires_at=None,
+        execute_at=None,
+        status=ProposalStatus.PENDING,
+        resolved_at=None,
+    )
+    log.publish(ProposalMsg(proposal=proposal))
+    log.publish(ProposalMsg(proposal=proposal.model_copy(update={"status": ProposalStatus.EXECUTED})))
+
+    def decision(created_s, action, proposal_id, proposed, executed):
+        return DecisionMsg(
+            decision=DecisionView(
+                id=1,
+                session_id=None,
+                proposal_id=proposal_id,
+                created_at=START_CLOCK + created_s,
+                actor="sim-operator",
+                action=action,
+                proposed_primitive=proposed[0],
+                proposed_otp=proposed[1],
+                executed_primitive=executed[0],
+                executed_otp=executed[1],
+                reaction_time_s=None,
+            )
+        )
+
+    log.publish(decision(30.0, "change_otp", "p1", ("REACH", "LEFT"), ("REACH", "RIGHT")))
+    log.publish(decision(95.0, "manual", None, (None, None), ("RETRACT", None)))
+    log.publish(decision(96.0, "hold", None, (None, None), ("HOLD", None)))
+    assert log.decisions == [
+        LoggedDecision(30.0, "change_otp", "START_TRANSFER", "REACH", "LEFT", "REACH", "RIGHT", "p1", 28.5),
+        LoggedDecision(95.0, "manual", "TRANSFER_COMPLETE", None, None, "RETRACT", None, None, None),
+        LoggedDecision(96.0, "hold", None, None, None, "HOLD", None, None, None),
+    ]
+    assert log.starts == [(30.0, DecisionPoint.START_TRANSFER, 4)]
+    assert log.counts()["proposals_executed"] == 1 and log.counts()["proposals_pending"] == 0
+
+
+def test_online_personalisation_is_due_once_per_period():
+    from server.studies.online import OnlinePersonalisation
+
+    assert OnlinePersonalisation.for_study(None, StudyConfig(condition="assist"), None, "p01") is None
+    online = OnlinePersonalisation.for_study(
+        None, StudyConfig(condition="assist", personalise_every_min=3), None, "p01"
+    )
+    due = [t for t in range(0, 601, 10) if online.due(float(t))]
+    assert due == [180, 360, 540]
