@@ -15,16 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import PRIMITIVE_FOR_DECISION
 from robot_bridge.sim.fetch import Phase
 from robot_bridge.sim.profile import otp_for_lateral
 from robot_bridge.sim.world import SimRefusal, SimWorld
 
-_PRIMITIVE = {
-    "start_episode": Primitive.APPROACH,
-    "start_transfer": Primitive.REACH,
-    "transfer_complete": Primitive.RETRACT,
-}
+# The teleoperator's decisions ("start_episode", ...) and the primitive each starts.
+_PRIMITIVE = {point.value.lower(): primitive for point, primitive in PRIMITIVE_FOR_DECISION.items()}
 
 
 @dataclass(frozen=True)

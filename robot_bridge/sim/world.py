@@ -13,9 +13,9 @@ from __future__ import annotations
 import numpy as np
 
 from policy.fact_schema import HandoverType, Otp
+from policy.vocabulary import NEEDS_OTP, Primitive
 from robot_bridge.backend import BackendState
 from robot_bridge.lab import LabLayout
-from robot_bridge.primitives import Primitive
 from robot_bridge.sim.experimenter import Experimenter
 from robot_bridge.sim.fetch import KinematicFetch, Phase, otp_pose
 from robot_bridge.sim.outcomes import EpisodeOutcome
@@ -93,7 +93,7 @@ class SimWorld:
             raise SimRefusal(
                 f"{primitive.value} needs the robot {_WHERE[primitive]}; it is {fetch.phase.value}"
             )
-        if otp is not None and primitive in (Primitive.APPROACH, Primitive.REACH):
+        if otp is not None and primitive in NEEDS_OTP:
             self.otp = otp
         exchange = None
         if primitive is Primitive.STORAGE_EXCHANGE:
