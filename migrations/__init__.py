@@ -7,6 +7,7 @@ its record in `_sqlite_migrations`, so applying twice is a no-op.
 
 from __future__ import annotations
 
+from sqlite_utils import Database
 from sqlite_utils.migrations import Migrations
 
 MIGRATIONS = Migrations("handover-console")
@@ -19,8 +20,11 @@ from migrations import m004_record_journal  # noqa: E402,F401
 from migrations import m007_questionnaires  # noqa: E402,F401
 from migrations import m008_enum_checks  # noqa: E402,F401
 
-SCHEMA_VERSION = len(MIGRATIONS._migrations)
-
 
 def migration_names() -> list[str]:
-    return [m.name for m in MIGRATIONS._migrations]
+    """Every registered migration's name, in order: all of them are pending on an empty database
+    (sqlite-utils' public `pending`, read-only; `Migrations` keeps its list private)."""
+    return [m.name for m in MIGRATIONS.pending(Database(memory=True))]
+
+
+SCHEMA_VERSION = len(migration_names())

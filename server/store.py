@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sqlite_utils import Database
+from sqlite_utils.db import NotFoundError
 
 from migrations import MIGRATIONS, SCHEMA_VERSION, migration_names
 from server.private_files import make_database_private
@@ -61,16 +62,12 @@ class Store:
 
     # ------------------------------------------------------------ small helpers used everywhere
 
-    def row(self, table: str, pk_column: str, pk: object) -> dict:
-        found = self.db.execute(f"SELECT * FROM [{table}] WHERE [{pk_column}] = ?", [pk])
-        columns = [d[0] for d in found.description]
-        values = found.fetchone()
-        if values is None:
-            raise StoreError(f"no {table[:-1] if table.endswith('s') else table} with {pk_column} {pk!r}")
-        return dict(zip(columns, values))
-
     def session(self, session_id: int) -> dict:
-        return self.row("sessions", "id", session_id)
+        """The `sessions` row (sqlite-utils `table.get`); an unknown id is a StoreError."""
+        try:
+            return self.db["sessions"].get(session_id)
+        except NotFoundError:
+            raise StoreError(f"no session with id {session_id!r}") from None
 
 
 def open_store(path: str | Path, *, durable: bool = False, migrate: bool = True) -> Store:

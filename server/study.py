@@ -27,14 +27,8 @@ from server.store import Store, as_json
 PAUSE_STAGES = {StageName.QUESTIONNAIRE.value}
 
 
-def _rows(store: Store, sql: str, params: list) -> list[dict]:
-    cur = store.db.execute(sql, params)
-    columns = [d[0] for d in cur.description]
-    return [dict(zip(columns, r)) for r in cur.fetchall()]
-
-
 def _one(store: Store, sql: str, params: list, what: str) -> dict:
-    rows = _rows(store, sql, params)
+    rows = list(store.db.query(sql, params))
     if not rows:
         raise ActionError(404, f"no {what}")
     return rows[0]
@@ -46,7 +40,7 @@ def _one(store: Store, sql: str, params: list, what: str) -> dict:
 def participants(store: Store) -> list[ParticipantView]:
     return [
         ParticipantView(**r)
-        for r in _rows(store, "SELECT id, code, notes, created_at FROM participants ORDER BY id", [])
+        for r in list(store.db.query("SELECT id, code, notes, created_at FROM participants ORDER BY id", []))
     ]
 
 
@@ -70,8 +64,7 @@ def participants_by_code(store: Store, code: str) -> ParticipantView:
 def session_view(store: Store, session_id: int) -> SessionView:
     row = _one(store, "SELECT s.*, p.code AS participant_code FROM sessions s LEFT JOIN participants p"
                       " ON p.id = s.participant_id WHERE s.id = ?", [session_id], f"session {session_id}")  # fmt: skip
-    stages = [StageView(**r) for r in _rows(
-        store, "SELECT name, kind, start_time_s, end_time_s FROM stages WHERE session_id = ? ORDER BY id", [session_id])]  # fmt: skip
+    stages = [StageView(**r) for r in list(store.db.query("SELECT name, kind, start_time_s, end_time_s FROM stages WHERE session_id = ? ORDER BY id", [session_id]))]  # fmt: skip
     current = stages[-1] if stages and stages[-1].end_time_s is None else None
     return SessionView(
         id=row["id"], participant_code=row["participant_code"], condition=row["condition"], robot_id=row["robot_id"],
@@ -125,18 +118,19 @@ def latest_annotations(store: Store, session_ids: list[int]) -> list[AnnotationV
     if not session_ids:
         return []
     marks = ", ".join("?" * len(session_ids))
-    rows = _rows(store, f"SELECT a.* FROM annotations a JOIN (SELECT session_id, episode, max(revision) r FROM annotations"
+    rows = list(store.db.query(f"SELECT a.* FROM annotations a JOIN (SELECT session_id, episode, max(revision) r FROM annotations"
                         f" WHERE session_id IN ({marks}) GROUP BY session_id, episode) m ON a.session_id = m.session_id"
-                        f" AND a.episode = m.episode AND a.revision = m.r ORDER BY a.session_id, a.episode", session_ids)  # fmt: skip
+                        f" AND a.episode = m.episode AND a.revision = m.r ORDER BY a.session_id, a.episode", session_ids))  # fmt: skip
     return [_annotation(r) for r in rows]
 
 
 def annotation_history(store: Store, session_id: int, episode: int) -> list[AnnotationView]:
     session_view(store, session_id)  # 404 for an unknown session
-    rows = _rows(
-        store,
-        "SELECT * FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision",
-        [session_id, episode],
+    rows = list(
+        store.db.query(
+            "SELECT * FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision",
+            [session_id, episode],
+        )
     )
     return [_annotation(r) for r in rows]
 
@@ -172,14 +166,14 @@ def episodes(store: Store, session_ids: list[int]) -> list[EpisodeView]:
         return []
     latest = {(a.session_id, a.episode): a for a in latest_annotations(store, session_ids)}
     marks = ", ".join("?" * len(session_ids))
-    rows = _rows(store, f"SELECT session_id, number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
-                        f" pause_storage_s, mode, modes FROM episodes WHERE session_id IN ({marks}) ORDER BY session_id, number", session_ids)  # fmt: skip
+    rows = list(store.db.query(f"SELECT session_id, number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
+                        f" pause_storage_s, mode, modes FROM episodes WHERE session_id IN ({marks}) ORDER BY session_id, number", session_ids))  # fmt: skip
     return [EpisodeView(**r, annotation=latest.get((r["session_id"], r["number"]))) for r in rows]
 
 
 def proposals(store: Store, session_id: int) -> list[ProposalView]:
-    rows = _rows(store, "SELECT p.*, s.robot_id FROM proposals p JOIN sessions s ON s.id = p.session_id"
-                        " WHERE p.session_id = ? ORDER BY p.created_at", [session_id])  # fmt: skip
+    rows = list(store.db.query("SELECT p.*, s.robot_id FROM proposals p JOIN sessions s ON s.id = p.session_id"
+                        " WHERE p.session_id = ? ORDER BY p.created_at", [session_id]))  # fmt: skip
     return [_proposal(r) for r in rows]
 
 
@@ -200,7 +194,7 @@ def _proposal(r: dict) -> ProposalView:
 
 
 def decisions(store: Store, session_id: int) -> list[DecisionView]:
-    rows = _rows(store, "SELECT id, session_id, proposal_id, created_at, actor, person, mode, action, proposed_primitive,"
+    rows = list(store.db.query("SELECT id, session_id, proposal_id, created_at, actor, person, mode, action, proposed_primitive,"
                         " proposed_otp, executed_primitive, executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id",
-                 [session_id])  # fmt: skip
+                 [session_id]))  # fmt: skip
     return [DecisionView(**r) for r in rows]

@@ -10,17 +10,11 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 from policy.decision_log import DecisionLog, EpisodeLabel, LoggedDecision
 from server.fact_io import load_fact_session
 from server.store import Store, StoreError
-
-
-def _rows(store: Store, sql: str, params: Sequence[object] = ()) -> list[dict]:
-    cur = store.db.execute(sql, list(params))
-    columns = [d[0] for d in cur.description]
-    return [dict(zip(columns, row)) for row in cur.fetchall()]
 
 
 def resolve_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]:
@@ -29,7 +23,8 @@ def resolve_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]
     No selectors: every session that has frames, in id order.
     """
     with_frames = [
-        r["session_id"] for r in _rows(store, "SELECT DISTINCT session_id FROM frames ORDER BY session_id")
+        r["session_id"]
+        for r in list(store.db.query("SELECT DISTINCT session_id FROM frames ORDER BY session_id"))
     ]
     if not selectors:
         if not with_frames:
@@ -46,9 +41,8 @@ def resolve_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]
             lo, hi = (int(part) for part in text.split("-", 1))
             ids = [i for i in with_frames if lo <= i <= hi]
         else:
-            ids = [r["id"] for r in _rows(
-                store, "SELECT s.id FROM sessions s JOIN participants p ON p.id = s.participant_id"
-                " WHERE p.code = ? ORDER BY s.id", [text])]  # fmt: skip
+            ids = [r["id"] for r in list(store.db.query("SELECT s.id FROM sessions s JOIN participants p ON p.id = s.participant_id"
+                " WHERE p.code = ? ORDER BY s.id", [text]))]  # fmt: skip
             if not ids:
                 raise StoreError(f"no session or participant {text!r} in {store.path}")
         for session_id in ids:
@@ -61,13 +55,14 @@ def resolve_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]
 
 def _decisions(store: Store, session_id: int) -> list[LoggedDecision]:
     out = []
-    for r in _rows(
-        store,
-        "SELECT d.time_s, d.action, d.proposal_id, d.proposed_primitive, d.proposed_otp, d.executed_primitive,"
-        " d.executed_otp, d.details, p.decision_point, p.time_s AS proposal_time_s"
-        " FROM decisions d LEFT JOIN proposals p ON p.id = d.proposal_id"
-        " WHERE d.session_id = ? ORDER BY d.time_s, d.id",
-        [session_id],
+    for r in list(
+        store.db.query(
+            "SELECT d.time_s, d.action, d.proposal_id, d.proposed_primitive, d.proposed_otp, d.executed_primitive,"
+            " d.executed_otp, d.details, p.decision_point, p.time_s AS proposal_time_s"
+            " FROM decisions d LEFT JOIN proposals p ON p.id = d.proposal_id"
+            " WHERE d.session_id = ? ORDER BY d.time_s, d.id",
+            [session_id],
+        )
     ):
         point = r["decision_point"]
         if point is None:  # a manual primitive may name its decision point in details
@@ -88,11 +83,12 @@ def _decisions(store: Store, session_id: int) -> list[LoggedDecision]:
 
 def _annotations(store: Store, session_id: int) -> dict[int, EpisodeLabel]:
     out: dict[int, EpisodeLabel] = {}
-    for r in _rows(
-        store,
-        "SELECT episode, quality, errors FROM annotations a WHERE session_id = ? AND revision ="
-        " (SELECT max(revision) FROM annotations b WHERE b.session_id = a.session_id AND b.episode = a.episode)",
-        [session_id],
+    for r in list(
+        store.db.query(
+            "SELECT episode, quality, errors FROM annotations a WHERE session_id = ? AND revision ="
+            " (SELECT max(revision) FROM annotations b WHERE b.session_id = a.session_id AND b.episode = a.episode)",
+            [session_id],
+        )
     ):
         try:
             errors = tuple(json.loads(r["errors"] or "[]"))
@@ -103,11 +99,12 @@ def _annotations(store: Store, session_id: int) -> dict[int, EpisodeLabel]:
 
 
 def decision_log(store: Store, session_id: int) -> DecisionLog:
-    meta = _rows(
-        store,
-        "SELECT s.id, s.model_version, p.code FROM sessions s LEFT JOIN participants p ON p.id = s.participant_id"
-        " WHERE s.id = ?",
-        [session_id],
+    meta = list(
+        store.db.query(
+            "SELECT s.id, s.model_version, p.code FROM sessions s LEFT JOIN participants p ON p.id = s.participant_id"
+            " WHERE s.id = ?",
+            [session_id],
+        )
     )
     if not meta:
         raise StoreError(f"no session with id {session_id}")
@@ -130,10 +127,10 @@ def register_model(store: Store, bundle, participant_code: str | None = None) ->
     manifest = bundle.manifest
     participant_id = None
     if participant_code:
-        found = _rows(store, "SELECT id FROM participants WHERE code = ?", [participant_code])
+        found = list(store.db.query("SELECT id FROM participants WHERE code = ?", [participant_code]))
         participant_id = found[0]["id"] if found else None
     parent = manifest.parent_version
-    if parent and not _rows(store, "SELECT version FROM models WHERE version = ?", [parent]):
+    if parent and not list(store.db.query("SELECT version FROM models WHERE version = ?", [parent])):
         parent = (
             None  # the parent was never registered here (e.g. the shipped default): keep it in the manifest
         )

@@ -88,22 +88,16 @@ class SessionRecord:
         return current
 
 
-def _rows(store: Store, sql: str, params: Iterable[object] = ()) -> list[dict]:
-    cur = store.db.execute(sql, list(params))
-    columns = [d[0] for d in cur.description]
-    return [dict(zip(columns, r)) for r in cur.fetchall()]
-
-
 def select_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]:
     """Session ids from selectors: an id ("12"), a range ("3-7"), a participant code ("P07") or a
     condition ("auto", "assist", "teleop", "imported"). None or empty: every session."""
-    every = [r["id"] for r in _rows(store, "SELECT id FROM sessions ORDER BY id")]
+    every = [r["id"] for r in list(store.db.query("SELECT id FROM sessions ORDER BY id"))]
     if not selectors:
         if not every:
             raise StoreError(f"{store.path}: no sessions in the study record")
         return every
-    by_name = _rows(store, "SELECT s.id, s.condition, p.code FROM sessions s LEFT JOIN participants p"
-                    " ON p.id = s.participant_id ORDER BY s.id")  # fmt: skip
+    by_name = list(store.db.query("SELECT s.id, s.condition, p.code FROM sessions s LEFT JOIN participants p"
+                    " ON p.id = s.participant_id ORDER BY s.id"))  # fmt: skip
     chosen: list[int] = []
     for item in selectors:
         text = str(item).strip()
@@ -133,13 +127,13 @@ def _duration(store: Store, session_id: int, meta: dict) -> float:
 
 def _episodes(store: Store, session_id: int) -> list[EpisodeRecord]:
     labels = {}
-    for r in _rows(store, "SELECT a.episode, a.quality, a.handover_type, a.errors FROM annotations a JOIN"
+    for r in list(store.db.query("SELECT a.episode, a.quality, a.handover_type, a.errors FROM annotations a JOIN"
                    " (SELECT episode, max(revision) r FROM annotations WHERE session_id = ? GROUP BY episode) m"
-                   " ON a.episode = m.episode AND a.revision = m.r WHERE a.session_id = ?", [session_id, session_id]):  # fmt: skip
+                   " ON a.episode = m.episode AND a.revision = m.r WHERE a.session_id = ?", [session_id, session_id])):  # fmt: skip
         labels[r["episode"]] = r
     out = []
-    for r in _rows(store, "SELECT number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
-                   " pause_storage_s FROM episodes WHERE session_id = ? ORDER BY number", [session_id]):  # fmt: skip
+    for r in list(store.db.query("SELECT number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
+                   " pause_storage_s FROM episodes WHERE session_id = ? ORDER BY number", [session_id])):  # fmt: skip
         label = labels.get(r["number"])
         episode = EpisodeRecord(**r)
         if label is not None:
@@ -155,22 +149,21 @@ def _answers(store: Store, session_id: int) -> list[AnswerRecord]:
     has = store.db.execute("SELECT 1 FROM sqlite_master WHERE name = 'questionnaire_answers'").fetchone()
     if not has:
         return []
-    return [AnswerRecord(**r) for r in _rows(
-        store, "SELECT stage, instrument, scale, item, value FROM questionnaire_answers WHERE session_id = ?"
-        " ORDER BY id", [session_id])]  # fmt: skip
+    return [AnswerRecord(**r) for r in list(store.db.query("SELECT stage, instrument, scale, item, value FROM questionnaire_answers WHERE session_id = ?"
+        " ORDER BY id", [session_id]))]  # fmt: skip
 
 
 def load_session(store: Store, session_id: int) -> SessionRecord:
-    metas = _rows(store, "SELECT s.*, p.code AS participant FROM sessions s LEFT JOIN participants p"
-                  " ON p.id = s.participant_id WHERE s.id = ?", [session_id])  # fmt: skip
+    metas = list(store.db.query("SELECT s.*, p.code AS participant FROM sessions s LEFT JOIN participants p"
+                  " ON p.id = s.participant_id WHERE s.id = ?", [session_id]))  # fmt: skip
     if not metas:
         raise StoreError(f"no session {session_id} in {store.path}")
     meta = metas[0]
     versions: dict[str, int] = {}
     if meta["model_version"]:
         versions[meta["model_version"]] = 0
-    for r in _rows(store, "SELECT model_version v, count(*) n FROM predictions WHERE session_id = ?"
-                   " GROUP BY model_version ORDER BY min(id)", [session_id]):  # fmt: skip
+    for r in list(store.db.query("SELECT model_version v, count(*) n FROM predictions WHERE session_id = ?"
+                   " GROUP BY model_version ORDER BY min(id)", [session_id])):  # fmt: skip
         versions[r["v"]] = int(r["n"])
     return SessionRecord(
         id=session_id,
@@ -179,12 +172,10 @@ def load_session(store: Store, session_id: int) -> SessionRecord:
         duration_s=_duration(store, session_id, meta),
         model_versions=versions,
         episodes=_episodes(store, session_id),
-        proposals=[ProposalRecord(**r) for r in _rows(
-            store, "SELECT id, time_s, primitive, otp, status, mode, model_version FROM proposals"
-            " WHERE session_id = ? ORDER BY time_s, created_at", [session_id])],
-        decisions=[DecisionRecord(**r) for r in _rows(
-            store, "SELECT time_s, actor, action, proposal_id, proposed_primitive, proposed_otp, executed_primitive,"
-            " executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id", [session_id])],
+        proposals=[ProposalRecord(**r) for r in list(store.db.query("SELECT id, time_s, primitive, otp, status, mode, model_version FROM proposals"
+            " WHERE session_id = ? ORDER BY time_s, created_at", [session_id]))],
+        decisions=[DecisionRecord(**r) for r in list(store.db.query("SELECT time_s, actor, action, proposal_id, proposed_primitive, proposed_otp, executed_primitive,"
+            " executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id", [session_id]))],
         answers=_answers(store, session_id),
     )  # fmt: skip
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import httpx
 import pytest
 
-from migrations import MIGRATIONS, m008_enum_checks
+from migrations import m008_enum_checks, migration_names
 from policy.fact_schema import HandoverType, Otp
 from policy.vocabulary import Control, DecisionAction, Primitive
 from server.api_models import Mode, ProposalStatus
@@ -56,7 +56,7 @@ def test_the_release_database_is_migrated_in_place_and_keeps_every_row(tmp_path)
 
     store = open_store(path)
     try:
-        assert store.schema_version() == len(MIGRATIONS._migrations)
+        assert store.schema_version() == len(migration_names())
         assert store.db.execute("PRAGMA foreign_key_check").fetchall() == []
         assert store.integrity_ok()
     finally:

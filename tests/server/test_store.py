@@ -26,7 +26,7 @@ def store(tmp_path):
 def test_first_open_creates_the_whole_study_record(store):
     tables = set(store.db.table_names())
     assert set(STUDY_TABLES) <= tables
-    assert store.schema_version() == SCHEMA_VERSION == len(MIGRATIONS._migrations)
+    assert store.schema_version() == SCHEMA_VERSION == len(migration_names())
     assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
 
 
