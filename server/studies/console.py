@@ -16,7 +16,8 @@ confidence floor, stale-prediction rule and arming are
 - a simulated operator holds the lease. Auto mode: it arms autonomy when the
   participant first shows a cue (ready), re-arms if the console disarmed, and
   commands the primitive by hand after `patience_s` at the participant with
-  nothing happening (counted as timeouts). Assist mode: `AssistOperator`
+  nothing happening (counted as timeouts; at the OTP counted from the
+  participant's withdrawal, not while they are still taking the object). Assist mode: `AssistOperator`
   answers each proposal after a reaction time (approve, change the OTP,
   reject) and commands a primitive by hand when a cue goes unanswered;
 - with `personalise_every_min`, the OTP classifier is adapted from the session
@@ -290,7 +291,12 @@ async def _session(
             if live.armed_at is None and world.participant.visible_cue(world.t) is not None:
                 await live.arm(OPERATOR)  # the operator sees the participant is ready
                 actions["arms"] += 1
-        if point is not None and point != DecisionPoint.START_EPISODE and live.proposal is None:
+        if (
+            point is not None
+            and point != DecisionPoint.START_EPISODE
+            and live.proposal is None
+            and _left_waiting(world, point)
+        ):
             if waiting[0] != point:
                 waiting = (point, world.t)
             elif world.t - waiting[1] > config.patience_s:  # nobody else rescues a participant left waiting
@@ -309,6 +315,15 @@ async def _session(
         clock.t += STEP_S
     actions.update(hub.counts())
     return session_result(config, world, recorder, actions, versions, time.perf_counter() - started)
+
+
+def _left_waiting(world, point: DecisionPoint) -> bool:
+    """Whether the operator's patience runs: at the OTP only once the participant has withdrawn their hand
+    (an operator does not pull the object away from someone still taking it), elsewhere always."""
+    if point != DecisionPoint.TRANSFER_COMPLETE:
+        return True
+    cue = world.participant.visible_cue(world.t)
+    return cue is not None and cue[0] == "transfer_complete"
 
 
 def _point(live: LiveSession) -> DecisionPoint | None:
