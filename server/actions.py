@@ -22,7 +22,7 @@ from server.hub_messages import announce_annotation
 if TYPE_CHECKING:
     from server.deps import Principal
     from server.live import LiveSession
-    from server.runtime import ServerRuntime
+    from server.server_runtime import ServerRuntime
 
 
 class SetPolicyAction(_Model):

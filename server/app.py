@@ -14,7 +14,7 @@ from server.api_docs import add_api_docs
 from server.control import ActionError
 from server.http_errors import MethodAwareFallback, http_error
 from server.routes import api_router, ws_router
-from server.runtime import ServerRuntime
+from server.server_runtime import ServerRuntime
 from server.settings import Settings
 from server.store import StoreError
 from server.web_security import SecurityHeaders

@@ -12,7 +12,7 @@ from server.api_models import Role
 from server.auth import hash_token
 from server.control import Caller
 from server.people import clean_person
-from server.runtime import ServerRuntime
+from server.server_runtime import ServerRuntime
 
 _bearer = HTTPBearer(auto_error=False, description="A role token from the login URL the server printed.")
 

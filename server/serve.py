@@ -76,7 +76,7 @@ def serve(
     import uvicorn
 
     from server.app import create_app
-    from server.runtime import ServerRuntime
+    from server.server_runtime import ServerRuntime
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 from policy.bundle import default_bundle_path, load_bundle
 from policy.runtime import PolicyRunner
-import server.runtime, server.live, server.policy_port
+import server.server_runtime, server.live, server.policy_port
 runner = PolicyRunner(load_bundle(default_bundle_path()))
 print("torch" in sys.modules)
 """

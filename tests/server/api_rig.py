@@ -10,7 +10,7 @@ import time
 import uvicorn
 
 from server.app import create_app
-from server.runtime import ServerRuntime
+from server.server_runtime import ServerRuntime
 from server.settings import Settings
 from tests.server.live_fakes import FakeLink
 

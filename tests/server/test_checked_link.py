@@ -7,7 +7,7 @@ import pytest
 from robot_bridge.client import LinkRefused
 from robot_bridge.primitives import Control, Primitive
 from server.control import ActionError
-from server.runtime import CheckedLink
+from server.server_runtime import CheckedLink
 
 
 class FakeClient:
