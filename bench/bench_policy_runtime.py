@@ -2,6 +2,9 @@
 
     .venv/bin/python bench/bench_policy_runtime.py [--bundle DIR | --features RULE] [--steps N]
 
+An ensemble bundle (`train` with the `fast` preset's default recipe) is timed with `--bundle DIR`: its
+step also runs the logistic member and walks the gradient-boosted trees (policy.ensemble).
+
 A step is `PolicyRunner.push` (frame checks, window update, the classifiers of
 the decision point, threshold rule and vote). START_EPISODE evaluates two
 classifiers (timing + OTP), the worst case. Also prints the torch forward of
@@ -116,7 +119,8 @@ def main() -> None:
     torch.set_num_threads(1)
     bundle = _bundle(args.bundle, args.features)
     print(
-        f"# bundle {bundle.version} (feature rule {bundle.feature_rule}), {args.steps} steps, 1 torch thread"
+        f"# bundle {bundle.version} (model kind {bundle.model_kind}, feature rule {bundle.feature_rule}), "
+        f"{args.steps} steps, 1 torch thread"
     )
     for point, label in (
         ("START_EPISODE", "start_episode_2clf"),

@@ -84,7 +84,10 @@ class NumpyForest:
     depth: int  # levels to walk (the deepest leaf's depth)
 
     def __post_init__(self) -> None:
-        self._trees_of = [np.flatnonzero(self.output == k) for k in range(len(self.baseline))]
+        # child[2 * node + (input <= threshold)]: right then left, so one lookup takes either branch
+        self._child = np.stack([self.right, self.left], axis=1).reshape(-1).astype(np.intp)
+        self._feature = self.feature.astype(np.intp)
+        self._roots = self.roots.astype(np.intp)
 
     @classmethod
     def from_sklearn(cls, model, num_classes: int) -> NumpyForest:
@@ -154,26 +157,27 @@ class NumpyForest:
             a = getattr(self, name)
             if len(a) and (a.min() < 0 or a.max() >= n):
                 raise ValueError(f"{name} points outside the {n} nodes")
-        if len(self.output) != len(self.roots) or (
-            len(self.output) and self.output.max() >= len(self.baseline)
-        ):
-            raise ValueError("tree outputs do not match the baseline scores")
+        outputs = max(len(self.baseline), 1)
+        if len(self.output) != len(self.roots) or np.any(self.output != np.arange(len(self.roots)) % outputs):
+            raise ValueError("trees are not one per raw score per boosting iteration, in order")
         if len(self.classes) and (self.classes.min() < 0 or self.classes.max() >= self.num_classes):
             raise ValueError(f"classes {self.classes.tolist()} outside 0..{self.num_classes - 1}")
 
     def raw(self, x: np.ndarray) -> np.ndarray:
-        """(n, features) -> (n, outputs) raw scores: every tree walked at once, one level per pass."""
+        """(n, features) -> (n, outputs) raw scores: every tree of every input walked at once, one
+        level per pass (a leaf points to itself, so paths that end early stay put)."""
         x = np.asarray(x, np.float64)
-        n = len(x)
-        node = np.broadcast_to(self.roots, (n, len(self.roots))).copy()
-        rows = np.arange(n)[:, None]
+        n, width = x.shape
+        flat = x.ravel()
+        trees = len(self._roots)
+        node = np.tile(self._roots, n)
+        offset = np.repeat(np.arange(n, dtype=np.intp) * width, trees) if n > 1 else 0
         for _ in range(self.depth):
-            go_left = x[rows, self.feature[node]] <= self.threshold[node]
-            node = np.where(go_left, self.left[node], self.right[node])
-        scores = np.zeros((n, len(self.baseline)))
-        for k, trees in enumerate(self._trees_of):
-            scores[:, k] = self.value[node[:, trees]].sum(axis=1)
-        return scores + self.baseline
+            go_left = flat[offset + self._feature[node]] <= self.threshold[node]
+            node = self._child[2 * node + go_left]
+        # Trees come iteration by iteration, one per raw score: tree t adds to score t % outputs.
+        outputs = len(self.baseline)
+        return self.value[node].reshape(n, -1, outputs).sum(axis=1) + self.baseline
 
     def probabilities(self, x: np.ndarray) -> np.ndarray:
         out = np.zeros((len(x), self.num_classes))
