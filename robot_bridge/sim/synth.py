@@ -159,19 +159,14 @@ def synthesize(
     out.mkdir(parents=True, exist_ok=True)
     jobs = [(i, minutes, seed, str(out), header, population) for i in range(participants)]
     from tqdm import tqdm
+    from tqdm.contrib.concurrent import process_map
 
-    bar = tqdm(total=participants, desc="synth", unit="participant", disable=not progress)
-    paths: list[str] = []
-    try:
-        if workers <= 1 or participants == 1:
-            for job in jobs:
-                paths.append(_write_one(job))
-                bar.update()
-        else:
-            with multiprocessing.get_context("fork").Pool(min(workers, participants)) as pool:
-                for path in pool.imap_unordered(_write_one, jobs):
-                    paths.append(path)
-                    bar.update()
-    finally:
-        bar.close()
+    bar = dict(desc="synth", unit="participant", disable=not progress)
+    if workers <= 1 or participants == 1:
+        paths = [_write_one(job) for job in tqdm(jobs, **bar)]
+    else:
+        fork = multiprocessing.get_context("fork")  # the workers inherit the loaded modules
+        paths = process_map(
+            _write_one, jobs, max_workers=min(workers, participants), chunksize=1, mp_context=fork, **bar
+        )
     return sorted(Path(p) for p in paths)
