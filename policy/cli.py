@@ -16,6 +16,7 @@ def _error(command: str, message: str) -> SystemExit:
 
 def add_recipe_options(parser: argparse.ArgumentParser) -> None:
     from policy.features import FEATURE_RULES, OTP_OVERSAMPLING
+    from policy.labels import LABEL_RULES
 
     parser.add_argument(
         "--features",
@@ -34,6 +35,19 @@ def add_recipe_options(parser: argparse.ArgumentParser) -> None:
         help="published: LEFT doubled + mirrored into RIGHT; left: LEFT doubled only; none "
         "(default: published for paper, none otherwise)",
     )
+    parser.add_argument(
+        "--labels",
+        choices=LABEL_RULES,
+        help="label rule (policy.labels): published: the 5 s before each key time are go; exchange: transfer "
+        "complete is go only once the participant's hand withdrew (default: published for paper, exchange "
+        "otherwise)",
+    )
+
+
+def labels_from_args(args: argparse.Namespace) -> str:
+    from policy.labels import labels_for_preset
+
+    return getattr(args, "labels", None) or labels_for_preset(args.preset)
 
 
 def recipe_from_args(args: argparse.Namespace):
@@ -125,12 +139,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     compare.set_defaults(func=run_cv_compare)
 
 
-def load_data(command: str, data: list[str], quiet: bool):
+def load_data(command: str, data: list[str], quiet: bool, labels: str = "published"):
     from policy.dataset import PolicyData
     from policy.fact_csv import FactFormatError
 
     try:
-        return PolicyData.load(data, progress=not quiet)
+        return PolicyData.load(data, progress=not quiet, labels=labels)
     except (FactFormatError, ValueError) as exc:
         raise _error(command, str(exc)) from None
 
@@ -152,7 +166,7 @@ def run_train(args: argparse.Namespace) -> int:
     for path in args.cv_json or []:
         if not path.parent.is_dir():
             raise _error("train", f"--cv-json {path}: folder {path.parent} does not exist")
-    data = load_data("train", args.data, args.quiet)
+    data = load_data("train", args.data, args.quiet, labels_from_args(args))
     try:
         bundle = train_bundle(
             data,
@@ -223,8 +237,8 @@ def run_cv(args: argparse.Namespace) -> int:
     for path in (args.json, args.report):
         if path is not None and not path.parent.is_dir():
             raise _error("cv", f"{path}: folder {path.parent} does not exist")
-    data = load_data("cv", args.data, args.quiet)
-    heldout_data = load_data("cv", args.heldout, args.quiet) if args.heldout else None
+    data = load_data("cv", args.data, args.quiet, labels_from_args(args))
+    heldout_data = load_data("cv", args.heldout, args.quiet, labels_from_args(args)) if args.heldout else None
     partial_json, partial_report = _partial_path(args.json), _partial_path(args.report)
     total_fits = len(schemes) * len(classifiers) * (len(folds) if folds else NUM_FOLDS)
 
@@ -291,6 +305,7 @@ def _write_cv_reports(args: argparse.Namespace, results, heldout) -> str:
     else:
         report = {"preset": args.preset, "seed": args.seed, "features": recipe.as_dict()}
         text = f"### Held-out evaluation, preset `{args.preset}`\n\nCommand: `{command}`\n"
+    report["labels"] = labels_from_args(args)
     if heldout is not None:
         report["heldout"] = heldout.as_dict()
         text += "\n" + heldout_markdown(heldout)

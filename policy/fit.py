@@ -76,7 +76,7 @@ def train_bundle(
         trained,
         preset=preset.as_dict(),
         seed=seed,
-        training_data={"fingerprint": data.fingerprint, "sessions": list(data.names)},
+        training_data={"fingerprint": data.fingerprint, "sessions": list(data.names), "labels": data.labels},
         training_samples=samples,
         epochs=epochs,
         parent_version=parent_version,

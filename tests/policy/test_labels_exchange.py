@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -154,3 +156,25 @@ def test_label_report_puts_published_positives_before_the_exchange_and_exchange_
         and by_rule[EXCHANGE_LABELS]["waiting_go_pct"] == 0.0
     )
     assert main([str(tmp_path / "missing")]) == 2  # one line on stderr, no traceback
+
+
+@pytest.mark.slow
+def test_train_and_cv_honour_the_label_rule(tmp_path, capsys):
+    from policy.bundle import load_bundle
+    from policy.fact_csv import write_fact_csv
+    from server.cli import main
+
+    data = tmp_path / "fact"
+    data.mkdir()
+    for session in make_sessions(5, episodes=3):
+        write_fact_csv(session, data / f"{session.name}.csv")
+    common = ["--quiet", "--threads", "1", "--features", "body-v1"]
+    for rule, extra in ((EXCHANGE_LABELS, []), (PUBLISHED_LABELS, ["--labels", "published"])):
+        out = tmp_path / f"model_{rule}"
+        assert main(["train", str(data), "--out", str(out), *common, *extra]) == 0
+        assert load_bundle(out).manifest.training_data["labels"] == rule  # fast preset: exchange by default
+        report = tmp_path / f"cv_{rule}.json"
+        args = ["cv", str(data), "--by", "participant", "--classifier", "transfer_complete", "--fold", "1"]
+        assert main([*args, *common, *extra, "--json", str(report)]) == 0
+        assert json.loads(report.read_text())["labels"] == rule
+    capsys.readouterr()
