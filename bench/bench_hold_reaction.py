@@ -26,9 +26,9 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from policy.fact_schema import Otp  # noqa: E402
+from policy.vocabulary import Primitive  # noqa: E402
 from robot_bridge.client import RobotClient  # noqa: E402
 from robot_bridge.link import LinkConfig, open_session  # noqa: E402
-from robot_bridge.primitives import Primitive  # noqa: E402
 from robot_bridge.protocol import EventKind, HoldReason  # noqa: E402
 
 

@@ -28,9 +28,9 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from policy.vocabulary import Control  # noqa: E402
 from robot_bridge.client import RobotClient  # noqa: E402
 from robot_bridge.link import LinkConfig, open_session  # noqa: E402
-from robot_bridge.primitives import Control  # noqa: E402
 
 POLL_PERIOD_S = 0.5  # the published loop
 

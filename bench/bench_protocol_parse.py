@@ -14,8 +14,8 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from policy.vocabulary import Control  # noqa: E402
 from robot_bridge import protocol as p  # noqa: E402
-from robot_bridge.primitives import Control  # noqa: E402
 
 
 def per_message_us(adapter, payload: bytes, strict: bool, repeat: int) -> float:

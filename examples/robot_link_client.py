@@ -20,9 +20,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from policy.fact_schema import Otp  # noqa: E402
+from policy.vocabulary import Control, Primitive  # noqa: E402
 from robot_bridge.client import RobotClient  # noqa: E402
 from robot_bridge.link import LinkConfig, open_session  # noqa: E402
-from robot_bridge.primitives import Control, Primitive  # noqa: E402
 from robot_bridge.protocol import EventKind  # noqa: E402
 
 

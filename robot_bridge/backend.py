@@ -14,8 +14,9 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
+from policy.vocabulary import Control, Primitive
 from robot_bridge.lab import Pose7
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER, Control, Primitive
+from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
 
 
 class BackendRefusal(Exception):

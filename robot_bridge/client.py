@@ -24,8 +24,8 @@ import uuid
 from collections.abc import Callable
 
 from policy.fact_schema import Otp
+from policy.vocabulary import Control, Primitive
 from robot_bridge.link import MAX_LOG_KEYS, RateLimitedLog, undeclare_all
-from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import (
     HEARTBEAT_PERIOD_S,
     MAX_COMMAND_AGE_S,

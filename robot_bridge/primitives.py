@@ -2,27 +2,13 @@
 
 Figures are the published system's (see DESIGN.md): OTP goals in the base
 frame and the nominal primitive durations. The primitives, controls and
-decision points themselves are defined in `policy.vocabulary` (the bottom of
-the import graph); they are re-exported here for older imports.
+decision points themselves are `policy.vocabulary`'s (the bottom of the import
+graph).
 """
 
 from __future__ import annotations
 
 from policy.fact_schema import Otp
-from policy.vocabulary import PRIMITIVE_FOR_DECISION, Control, DecisionPoint, Primitive
-
-__all__ = [
-    "BASE_MAX_SPEED",
-    "HEADING_TO_PARTICIPANT",
-    "HEADING_TO_STORAGE",
-    "NOMINAL_DURATION_S",
-    "OTP_GOALS",
-    "TUCKED_GRIPPER",
-    "PRIMITIVE_FOR_DECISION",
-    "Control",
-    "DecisionPoint",
-    "Primitive",  # re-exported from policy.vocabulary
-]
 
 # Nominal durations of the published primitives, seconds.
 NOMINAL_DURATION_S: dict[str, float] = {

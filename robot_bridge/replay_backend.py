@@ -20,8 +20,8 @@ import numpy as np
 from policy.fact_csv import read_fact_csv
 from policy.fact_schema import Otp
 from policy.fact_session import FactSession
+from policy.vocabulary import Control, Primitive
 from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
-from robot_bridge.primitives import Control, Primitive
 
 _ROBOT_COLUMNS = (
     "base (linear)",

@@ -27,9 +27,9 @@ from dataclasses import fields
 
 import numpy as np
 
+from policy.vocabulary import Control
 from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
 from robot_bridge.link import RateLimitedLog
-from robot_bridge.primitives import Control
 from robot_bridge.protocol import (
     HEARTBEAT_TIMEOUT_S,
     MAX_CLOCK_SKEW_S,

@@ -11,8 +11,8 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
+from policy.vocabulary import Control, Primitive
 from robot_bridge.lab import Pose7
-from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol.base import MAX_COMMAND_AGE_S, ProtocolError
 
 

@@ -12,8 +12,8 @@ from collections.abc import Callable
 import numpy as np
 
 from policy.fact_schema import Otp
+from policy.vocabulary import Primitive
 from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
-from robot_bridge.primitives import Primitive
 from robot_bridge.sim.participant import ParticipantProfile
 from robot_bridge.sim.world import SimRefusal, SimWorld
 

@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
+from policy.vocabulary import Primitive
 from robot_bridge.lab import LabLayout, Pose7
 from robot_bridge.primitives import (
     BASE_MAX_SPEED,
@@ -24,7 +25,6 @@ from robot_bridge.primitives import (
     NOMINAL_DURATION_S,
     OTP_GOALS,
     TUCKED_GRIPPER,
-    Primitive,
 )
 
 TUCKED_POSE: Pose7 = (*TUCKED_GRIPPER, 0.0, 0.0, 0.0, 1.0)

@@ -18,7 +18,7 @@ from enum import Enum
 import numpy as np
 
 from policy.fact_schema import HandoverType, Otp
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from robot_bridge.sim.body import NUM_CHANNELS, BodyRenderer, Ch
 from robot_bridge.sim.fetch import KinematicFetch
 from robot_bridge.sim.noise import NoiseStream

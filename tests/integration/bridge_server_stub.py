@@ -12,9 +12,9 @@ import threading
 import time
 
 from policy.fact_schema import Otp
+from policy.vocabulary import Primitive
 from robot_bridge.client import RobotClient
 from robot_bridge.link import LinkConfig, open_session
-from robot_bridge.primitives import Primitive
 from tests.integration.bridge_rig import FAST_RETRY, endpoint, free_port
 
 

@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from robot_bridge.primitives import Control
+from policy.vocabulary import Control
 from robot_bridge.protocol import (
     PROTOCOL_VERSION,
     Heartbeat,

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Control, Primitive
+from policy.vocabulary import Control, Primitive
 from robot_bridge.protocol import PROTOCOL_VERSION, EventKind, RefusalReason, new_command
 from tests.integration.bridge_rig import start_bridge_and_observer, write_fact_file
 

@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from robot_bridge.primitives import Control
+from policy.vocabulary import Control
 from tests.integration.bridge_rig import REPO, endpoint, free_port, start_bridge_and_observer, write_fact_file
 
 pytestmark = pytest.mark.integration

@@ -7,7 +7,7 @@ import json
 import pytest
 import zenoh
 
-from robot_bridge.primitives import Control
+from policy.vocabulary import Control
 from robot_bridge.protocol import command_key, heartbeat_key
 from tests.integration.bridge_rig import start_bridge_and_observer, wait_until, write_fact_file
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from policy.fact_csv import read_fact_csv, write_fact_csv
-from robot_bridge.primitives import Control
+from policy.vocabulary import Control
 from tests.integration.bridge_rig import start_bridge_and_observer
 
 pytestmark = pytest.mark.integration

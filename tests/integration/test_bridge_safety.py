@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from robot_bridge.primitives import Control, Primitive
+from policy.vocabulary import Control, Primitive
 from robot_bridge.protocol import EventKind, HoldReason
 from tests.integration.bridge_rig import (
     STARTUP_TIMEOUT_S,

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from policy.fact_schema import Otp, Status
-from robot_bridge.primitives import OTP_GOALS, Primitive
+from policy.vocabulary import Primitive
+from robot_bridge.primitives import OTP_GOALS
 from robot_bridge.ros.backend import RosBackend
 from robot_bridge.ros.bag_import import BagImportError, bag_to_fact_session
 from robot_bridge.ros.config import load_ros_config

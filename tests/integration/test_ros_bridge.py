@@ -13,7 +13,7 @@ import xmlrpc.client
 import pytest
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Control, Primitive
+from policy.vocabulary import Control, Primitive
 from robot_bridge.protocol import EventKind, HoldReason, RefusalReason
 from tests.integration import ros_rig
 from tests.integration.bridge_rig import (

@@ -14,7 +14,7 @@ import sys
 
 import pytest
 
-from robot_bridge.primitives import Control
+from policy.vocabulary import Control
 from robot_bridge.secure_setup import localise, write_secure_link
 from tests.integration.bridge_rig import (
     REPO,

@@ -13,9 +13,9 @@ import threading
 
 import pytest
 
+from policy.vocabulary import Primitive
 from robot_bridge.bridge import Bridge, BridgeConfig, build_backend
 from robot_bridge.link import LinkConfig, open_session
-from robot_bridge.primitives import Primitive
 from robot_bridge.protocol import (
     BridgeCounters,
     RobotInfo,

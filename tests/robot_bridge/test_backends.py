@@ -7,8 +7,8 @@ import pytest
 
 from policy.fact_csv import write_fact_csv
 from policy.fact_schema import Otp, Status
+from policy.vocabulary import Control, Primitive
 from robot_bridge.backend import BackendRefusal, RobotBackend
-from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import RefusalReason, new_command
 from robot_bridge.replay_backend import ReplayBackend
 from robot_bridge.runtime import RobotRuntime

@@ -10,8 +10,8 @@ import pytest
 from pydantic import ValidationError
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
+from policy.vocabulary import Control, Primitive
 from robot_bridge import protocol as p
-from robot_bridge.primitives import Control, Primitive
 
 
 def _state(**overrides) -> p.RobotState:

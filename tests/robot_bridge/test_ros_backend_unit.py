@@ -8,7 +8,7 @@ import time
 import pytest
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from robot_bridge.ros.backend import RosBackend
 from robot_bridge.ros.channel import RobotObservation
 from robot_bridge.ros.config import RosConfig, RosConfigError, load_ros_config

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from policy.fact_schema import Otp
+from policy.vocabulary import Control, Primitive
 from robot_bridge.backend import FakeBackend
-from robot_bridge.primitives import Control, Primitive
 from robot_bridge.protocol import (
     PROTOCOL_VERSION,
     EventKind,

@@ -10,7 +10,8 @@ import uuid
 import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER, Control, Primitive
+from policy.vocabulary import Control, Primitive
+from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
 from robot_bridge.protocol import CommandAck, PoseFrame, PrimitiveCommand, RobotState, new_command
 from server.api_models import Mode
 from server.hub import Hub

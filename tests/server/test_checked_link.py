@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from policy.vocabulary import Control, Primitive
 from robot_bridge.client import LinkRefused
-from robot_bridge.primitives import Control, Primitive
 from server.control import ActionError
 from server.server_runtime import CheckedLink
 

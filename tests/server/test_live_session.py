@@ -9,7 +9,7 @@ import time
 import pytest
 
 from policy.fact_schema import BaseStatus, Otp, Status
-from robot_bridge.primitives import Control, DecisionPoint, Primitive
+from policy.vocabulary import Control, DecisionPoint, Primitive
 from server.api_models import Mode, ProposalStatus
 from server.control import ActionError
 from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, HOLDING_OUT, Rig, make_settings, state

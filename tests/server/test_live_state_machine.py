@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 
 from policy.fact_schema import BaseStatus, Otp, Status
-from robot_bridge.primitives import Control, Primitive
+from policy.vocabulary import Control, Primitive
 from server import live_record as rec
 from server.api_models import Mode, ProposalStatus
 from server.control import ActionError

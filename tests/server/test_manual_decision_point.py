@@ -15,7 +15,7 @@ import pytest
 from policy.decision_log import DecisionLog, LoggedDecision
 from policy.fact_schema import Otp
 from policy.retrain import Source, session_labels
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from server.api_models import Mode
 from server.store import open_store
 from server.training_data import _decisions, decision_log

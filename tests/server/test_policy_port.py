@@ -8,7 +8,7 @@ import sqlite3
 import pytest
 
 from policy.bundle import load_bundle
-from robot_bridge.primitives import DecisionPoint, Primitive
+from policy.vocabulary import DecisionPoint, Primitive
 from server.policy_port import PolicyFactory
 from tests.learning.bundles import eager_bundle
 from tests.server.live_fakes import AT_STORAGE, Rig, make_settings

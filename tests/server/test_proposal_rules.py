@@ -6,7 +6,7 @@ import asyncio
 
 import pytest
 
-from robot_bridge.primitives import DecisionPoint, Primitive
+from policy.vocabulary import DecisionPoint, Primitive
 from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, Rig, make_settings
 
 

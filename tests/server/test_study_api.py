@@ -14,7 +14,7 @@ import pytest
 
 from policy.fact_csv import read_fact_csv
 from policy.fact_schema import BaseStatus, Status
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from tests.integration.bridge_rig import wait_until
 from tests.server.api_rig import InProcessServer
 from tests.server.live_fakes import AT_STORAGE, pose, state

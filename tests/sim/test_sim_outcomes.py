@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from policy.fact_schema import Otp
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from robot_bridge.sim.fetch import Phase
 from robot_bridge.sim.outcomes import EARLY_TOLERANCE_S, DecisionTruth
 from tests.sim.helpers import run_until, world

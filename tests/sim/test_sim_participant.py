@@ -7,7 +7,7 @@ import pytest
 
 from policy.fact_schema import Otp, Quality
 from policy.keypoints import KEYPOINT_INDEX
-from robot_bridge.primitives import Primitive
+from policy.vocabulary import Primitive
 from robot_bridge.sim.fetch import Phase
 from robot_bridge.sim.participant import ParticipantProfile
 from robot_bridge.sim.teleoperator import ScriptedTeleoperator
