@@ -15,7 +15,7 @@ def _error(command: str, message: str) -> SystemExit:
 
 
 def add_recipe_options(parser: argparse.ArgumentParser) -> None:
-    from policy.features import FEATURE_RULES, OTP_OVERSAMPLING
+    from policy.features import FEATURE_RULES, MODELS, OTP_OVERSAMPLING
     from policy.labels import LABEL_RULES
 
     parser.add_argument(
@@ -41,6 +41,12 @@ def add_recipe_options(parser: argparse.ArgumentParser) -> None:
         help="label rule (policy.labels): published: the 5 s before each key time are go; exchange: transfer "
         "complete is go only once the participant's hand withdrew (default: published for paper, exchange "
         "otherwise)",
+    )
+    parser.add_argument(
+        "--model-kind",
+        choices=MODELS,
+        help="what train puts in the bundle per classifier: cnn, or ensemble (the CNN, the logistic baseline and "
+        "gradient boosting, probabilities averaged; default: cnn for paper, ensemble otherwise; cv records it only)",
     )
 
 
