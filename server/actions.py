@@ -1,7 +1,8 @@
 """Every operator action, one path: `act(runtime, principal, action)`.
 
 An action is a pydantic model with a `type` (the WebSocket's client messages, server/api_models/ws_client.py,
-and the REST-only `SetPolicyAction` and `ReleaseLeaseAction` below). `act` checks the caller's role against
+and the REST-only `SetPolicyAction`, `SetModelAction` and
+`ReleaseLeaseAction` below). `act` checks the caller's role against
 `ACTION_ROLES` (the one role table: the REST routes' dependencies, `server.deps.may`, read it too), finds the
 robot or the proposal's owner and runs the LiveSession's action (server/live_actions.py). The REST routes
 (server/routes/robots.py, proposals.py, sessions.py) and the WebSocket's action messages (server/routes/ws.py)
@@ -14,7 +15,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Literal, get_args
 
 from policy.vocabulary import Control
-from server.api_models import ActionResult, AnnotationView, ClientMessage, Role
+from server.api_models import ActionResult, AnnotationView, ClientMessage, ModelSwapIn, ModelVersionIn, Role
 from server.api_models.common import _Model
 from server.control import ActionError
 from server.hub_messages import announce_annotation
@@ -34,6 +35,14 @@ class SetPolicyAction(_Model):
     vote_window_s: float | None = None
 
 
+class SetModelAction(_Model):
+    """PUT /api/robots/{id}/model: hot swap to a registered version or a bundle folder on the server."""
+
+    type: Literal["set_model"] = "set_model"
+    robot_id: str
+    swap: ModelSwapIn
+
+
 class ReleaseLeaseAction(_Model):
     """DELETE /api/robots/{id}/lease."""
 
@@ -43,7 +52,7 @@ class ReleaseLeaseAction(_Model):
 
 _OPERATOR_ONLY = (
     "approve", "reject", "veto", "control", "manual", "estop", "estop_reset", "set_mode", "arm", "lease",
-    "release_lease", "set_policy",
+    "release_lease", "set_policy", "set_model",
 )  # fmt: skip
 # Every action and the roles that may do it.
 ACTION_ROLES: dict[str, tuple[Role, ...]] = {
@@ -120,4 +129,39 @@ async def act(runtime: ServerRuntime, principal: Principal, action) -> ActionRes
     if kind == "set_policy":
         view = await live.set_policy(cid, action.thresholds, action.vote_window_s)
         return ActionResult(detail=f"policy of model {view.model_version}")
+    if kind == "set_model":
+        view = await _swap_model(runtime, live, cid, action.swap)
+        return ActionResult(detail=f"model {view.model_version}")
     raise ActionError(422, f"unknown action {kind}")
+
+
+async def _swap_model(runtime: ServerRuntime, live: LiveSession, cid: str, swap: ModelSwapIn):
+    """Load the bundle (off the event loop), register it, hot swap; every refusal before a file is read."""
+    from pathlib import Path
+
+    from fastapi.concurrency import run_in_threadpool
+
+    from policy.bundle import MANIFEST_FILE, WEIGHTS_FILE, BundleError
+    from server.hot_swap import HotSwapError, ensure_swappable, load_for_swap
+    from server.model_store import registered_path
+    from server.training_data import register_model
+
+    live.refuse_if_latched("switching the model")  # latched means latched: 409 before anything else
+    try:
+        ensure_swappable(live)  # 409 before any file is read
+    except HotSwapError as exc:
+        raise ActionError(409, str(exc)) from None
+    version = swap.version if isinstance(swap, ModelVersionIn) else None
+    path = runtime.read(lambda s: registered_path(s, version)) if version else Path(swap.path)
+    if not all((path / name).is_file() for name in (MANIFEST_FILE, WEIGHTS_FILE)):
+        raise ActionError(
+            404, f"no model bundle at {path} on the server (needs {MANIFEST_FILE} and {WEIGHTS_FILE})"
+        )
+    try:
+        bundle = await run_in_threadpool(load_for_swap, path)  # npz + hash checks: off the event loop
+    except BundleError as exc:
+        raise ActionError(422, f"cannot use that model: {exc}") from None
+    if version and bundle.version != version:
+        raise ActionError(409, f"{path} now holds version {bundle.version}, not the registered {version}")
+    await runtime.recorder.durable(lambda s: register_model(s, bundle))  # a no-op if already registered
+    return await live.set_model(cid, bundle)
