@@ -24,6 +24,7 @@ from policy.fact_schema import (
     QUIRKY_HEADER_LINE,
     FactEnum,
 )
+from policy.vocabulary import STEP_S
 
 CATEGORY_INDEX = {name: i for i, (name, _) in enumerate(CATEGORICAL_COLUMNS)}
 POSE_SLICE = slice(FIRST_POSE - FIRST_NUMERIC, FIRST_POSE - FIRST_NUMERIC + 100)
@@ -61,7 +62,7 @@ class FactSession:
         return cls(
             name=name,
             episode=np.zeros(rows, np.int64),
-            time=np.arange(rows, dtype=np.float64) * 0.1,
+            time=np.arange(rows, dtype=np.float64) * STEP_S,
             categories=np.full((rows, len(CATEGORICAL_COLUMNS)), -1, np.int8),
             numeric=np.zeros((rows, len(NUMERIC_COLUMNS)), np.float64),
         )

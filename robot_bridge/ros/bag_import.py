@@ -24,7 +24,8 @@ import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.fact_session import FactSession
-from robot_bridge.primitives import BASE_MAX_SPEED, OTP_GOALS, TUCKED_GRIPPER
+from policy.vocabulary import STEP_S
+from robot_bridge.lab import BASE_MAX_SPEED, OTP_GOALS, TUCKED_GRIPPER
 from robot_bridge.ros.config import RosConfig
 from robot_bridge.sim.fetch import BASE_MAX_ANGULAR
 
@@ -73,10 +74,10 @@ def _base_status(prev, step, yaw_to_participant: float) -> BaseStatus:
         return BaseStatus.STATIONARY
     dx, dy = base[0] - previous[0], base[1] - previous[1]
     dyaw = math.atan2(math.sin(base[2] - previous[2]), math.cos(base[2] - previous[2]))
-    if math.hypot(dx, dy) / 0.1 >= LINEAR_MOVING:
+    if math.hypot(dx, dy) / STEP_S >= LINEAR_MOVING:
         toward = dx * math.cos(yaw_to_participant) + dy * math.sin(yaw_to_participant)
         return BaseStatus.TO_PARTICIPANT if toward > 0 else BaseStatus.TO_OPERATOR
-    return BaseStatus.ROTATING if abs(dyaw) / 0.1 >= ANGULAR_MOVING else BaseStatus.STATIONARY
+    return BaseStatus.ROTATING if abs(dyaw) / STEP_S >= ANGULAR_MOVING else BaseStatus.STATIONARY
 
 
 def _arm_status(prev, step, tuck) -> ArmStatus:
@@ -89,7 +90,7 @@ def _arm_status(prev, step, tuck) -> ArmStatus:
             math.dist(q, tuck), 1e-9
         )
     elif prev.get("q") is not None:
-        change = (math.dist(q, tuck) - math.dist(prev["q"], tuck)) / 0.1
+        change = (math.dist(q, tuck) - math.dist(prev["q"], tuck)) / STEP_S
     else:
         return ArmStatus.STATIONARY
     if abs(change) < JOINT_MOVING:
@@ -130,7 +131,7 @@ def session_from_steps(name: str, steps: list[dict], config: RosConfig) -> FactS
         )
     steps = steps[first:]
     session = FactSession.empty(name, len(steps))
-    session.time = np.array([0.1 * i for i in range(len(steps))])  # as the published files: 0.1 * i
+    session.time = np.array([STEP_S * i for i in range(len(steps))])  # as the published files: 0.1 * i
     tuck = config.arm_poses["tuck"]
     status, episode, started = Status.ROTATE_TO_PARTICIPANT, 0, False
     otp_by_episode: dict[int, Otp] = {}
