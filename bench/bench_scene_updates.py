@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER  # noqa: E402
+from robot_bridge.lab import OTP_GOALS, TUCKED_GRIPPER  # noqa: E402
 from server.scene import LabScene  # noqa: E402
 
 

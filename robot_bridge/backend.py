@@ -15,8 +15,7 @@ import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.vocabulary import Control, Primitive
-from robot_bridge.lab import Pose7
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import OTP_GOALS, TUCKED_GRIPPER, Pose7
 
 
 class BackendRefusal(Exception):

@@ -29,8 +29,7 @@ import viser
 from viser._messages import RemoveNotificationMessage  # viser 1.1: what NotificationHandle.remove sends
 
 from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES, VALUES_PER_KEYPOINT
-from robot_bridge.lab import LabLayout
-from robot_bridge.primitives import OTP_GOALS
+from robot_bridge.lab import OTP_GOALS, LabLayout
 from server.scene_access import SceneGate, scene_origins
 from server.scene_fetch import build_fetch, quat_wxyz_from_xyzw, quat_yaw, solve_arm
 

@@ -19,7 +19,7 @@ import numpy as np
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.vocabulary import Primitive
 from robot_bridge.backend import BackendRefusal, BackendState, RobotBackend
-from robot_bridge.primitives import BASE_MAX_SPEED, OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import BASE_MAX_SPEED, OTP_GOALS, TUCKED_GRIPPER
 from robot_bridge.ros.config import RosConfig
 from robot_bridge.sim.fetch import BASE_MAX_ANGULAR, PHASE_AFTER, Phase
 

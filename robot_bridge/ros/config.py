@@ -22,7 +22,7 @@ FETCH_ARM_JOINTS = (
     "wrist_roll_joint",
 )
 # Joint configurations (rad, FETCH_ARM_JOINTS order). `tuck` is fetch_teleop's tuck pose; the others are
-# starting points to calibrate on your robot so that gripper_link ends at the OTP goals of primitives.py.
+# starting points to calibrate on your robot so that gripper_link ends at the OTP goals of robot_bridge/lab.py.
 FETCH_ARM_POSES = {
     "tuck": (1.32, 1.40, -0.2, 1.72, 0.0, 1.66, 0.0),
     "middle": (0.0, -0.30, 0.0, 1.20, 0.0, 0.65, 0.0),
@@ -60,7 +60,7 @@ class RosConfig:
     arm_poses: dict[str, tuple[float, ...]] = field(default_factory=lambda: dict(FETCH_ARM_POSES))
     cameras: dict[str, str] = field(default_factory=lambda: dict(FETCH_CAMERAS))  # {} = forward none
     camera_max_hz: float = 5.0  # the adapter passes at most this many frames per camera and second
-    # lab geometry in the map frame (robot_bridge/primitives.py has the published headings)
+    # lab geometry in the map frame (robot_bridge/lab.py has the published headings)
     storage_x: float = -0.40
     participant_x: float = -1.85
     heading_to_participant: float = -3.07

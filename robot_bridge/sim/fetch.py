@@ -17,14 +17,15 @@ from enum import Enum
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.vocabulary import Primitive
-from robot_bridge.lab import LabLayout, Pose7
-from robot_bridge.primitives import (
+from robot_bridge.lab import (
     BASE_MAX_SPEED,
     HEADING_TO_PARTICIPANT,
     HEADING_TO_STORAGE,
     NOMINAL_DURATION_S,
     OTP_GOALS,
     TUCKED_GRIPPER,
+    LabLayout,
+    Pose7,
 )
 
 TUCKED_POSE: Pose7 = (*TUCKED_GRIPPER, 0.0, 0.0, 0.0, 1.0)

@@ -11,7 +11,7 @@ import pytest
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.vocabulary import Primitive
 from robot_bridge.backend import BackendRefusal
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import OTP_GOALS, TUCKED_GRIPPER
 from robot_bridge.ros.backend import RosBackend
 from robot_bridge.ros.config import load_ros_config
 from robot_bridge.sim.fetch import Phase

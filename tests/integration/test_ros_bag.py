@@ -14,7 +14,7 @@ import pytest
 
 from policy.fact_schema import Otp, Status
 from policy.vocabulary import Primitive
-from robot_bridge.primitives import OTP_GOALS
+from robot_bridge.lab import OTP_GOALS
 from robot_bridge.ros.backend import RosBackend
 from robot_bridge.ros.bag_import import BagImportError, bag_to_fact_session
 from robot_bridge.ros.config import load_ros_config

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from policy.keypoints import KEYPOINT_INDEX
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import OTP_GOALS, TUCKED_GRIPPER
 from server.scene import PATH_POINTS, LabScene
 from server.scene_fetch import FOREARM, UPPER_ARM, WRIST_TO_GRIPPER, solve_arm
 

@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import OTP_GOALS, TUCKED_GRIPPER
 from server.scene import LabScene
 from server.scene_fetch import solve_arm
 from server.scene_mjcf import JOINT_OF_ARM, MjcfFetch, find_fetch_assets, read_fetch

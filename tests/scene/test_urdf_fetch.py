@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from robot_bridge.primitives import OTP_GOALS
+from robot_bridge.lab import OTP_GOALS
 
 JOINTS = (  # fetch_description's actuated joints this view drives, with simple geometry
     ("torso_lift_joint", "prismatic", "base_link", "torso_lift_link", "0 0 1"),

@@ -11,7 +11,7 @@ import numpy as np
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.vocabulary import Control, Primitive
-from robot_bridge.primitives import OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import OTP_GOALS, TUCKED_GRIPPER
 from robot_bridge.protocol import CommandAck, PoseFrame, PrimitiveCommand, RobotState, new_command
 from server.api_models import Mode
 from server.hub import Hub

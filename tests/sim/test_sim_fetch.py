@@ -9,7 +9,7 @@ import pytest
 
 from policy.fact_schema import ArmStatus, BaseStatus, Otp, Status
 from policy.vocabulary import Primitive
-from robot_bridge.primitives import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS, TUCKED_GRIPPER
+from robot_bridge.lab import HEADING_TO_PARTICIPANT, HEADING_TO_STORAGE, OTP_GOALS, TUCKED_GRIPPER
 from robot_bridge.sim.fetch import Phase
 from robot_bridge.sim.world import SimRefusal
 from tests.sim.helpers import run_until, world
