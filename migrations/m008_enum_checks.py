@@ -163,19 +163,20 @@ def violations(db: Database) -> list[str]:
 @MIGRATIONS(name="008_enum_checks", transactional=False)
 def enum_checks(db: Database) -> None:
     """SQLite's documented table rebuild (lang_altertable.html#otheralter): foreign keys off, which only
-    works outside a transaction, then one transaction that rebuilds the three tables and checks the keys.
-    Run again (a crash between this commit and the migration's record), it rebuilds the same tables again."""
-    bad = violations(db)
-    if bad:
-        raise EnumViolation(
-            "migration 008 refused, nothing was changed: values outside their vocabulary in "
-            + "; ".join(bad)
-            + ". Correct or delete those rows (sqlite3), then open the database again"
-        )
+    works outside a transaction, then one transaction that checks the values, rebuilds the three tables and
+    checks the keys. Run again (a crash between its commit and the migration's record), it rebuilds the same
+    tables again."""
     foreign_keys = db.execute("PRAGMA foreign_keys").fetchone()[0]
     db.execute("PRAGMA foreign_keys = OFF")
     try:
         with db.atomic():
+            bad = violations(db)
+            if bad:
+                raise EnumViolation(
+                    "migration 008 refused, nothing was changed: values outside their vocabulary in "
+                    + "; ".join(bad)
+                    + ". Correct or delete those rows (sqlite3), then open the database again"
+                )
             for table, create in TABLES.items():
                 db.execute(create.replace(f"CREATE TABLE {table} (", f"CREATE TABLE {table}_008 (", 1))
                 db.execute(f"INSERT INTO {table}_008 ({COPIED[table]}) SELECT {COPIED[table]} FROM {table}")

@@ -106,6 +106,19 @@ def test_the_checks_hold_after_the_migration(tmp_path, sql, column):
         store.close()
 
 
+def test_running_it_again_after_a_crash_before_its_record_changes_nothing(tmp_path):
+    path = release_db(tmp_path / "study.db")
+    store = open_store(path)
+    try:
+        assert store.db.execute("PRAGMA foreign_keys").fetchone()[0] == 1  # turned back on after the rebuild
+        migrated = contents(path)
+        m008_enum_checks.enum_checks(store.db)  # as if the process died between its commit and its record
+        assert store.db.execute("PRAGMA foreign_keys").fetchone()[0] == 1
+    finally:
+        store.close()
+    assert contents(path) == migrated
+
+
 def test_the_app_serves_the_migrated_release_database(tmp_path):
     server = InProcessServer(tmp_path, database=release_db(tmp_path / "study.db"))
     try:
