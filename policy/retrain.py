@@ -231,7 +231,7 @@ def training_arrays(
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
     executed = labelled.take(np.flatnonzero(labelled.source == Source.EXECUTED))
     corrections = labelled.take(np.flatnonzero(labelled.source != Source.EXECUTED))
-    if classifier != "otp":
+    if classifier != OTP_CLASSIFIER:
         executed = executed.take(np.flatnonzero(executed.weight > 0))
         balanced = balance(executed.samples, rng)
         keep = np.isin(_keys(executed.samples), _keys(balanced))
@@ -242,7 +242,7 @@ def training_arrays(
     if recipe.augment:
         x = augment_windows(x, rng)
     x = apply_rule(x, recipe.rule)
-    if classifier == "otp" and recipe.otp_oversampling != "none":
+    if classifier == OTP_CLASSIFIER and recipe.otp_oversampling != "none":
         x, y = oversample_otp(x, y, rng, mirror=recipe.otp_oversampling == "published")
     return x, y
 

@@ -23,6 +23,7 @@ import numpy as np
 from policy.fact_schema import Otp
 from policy.vocabulary import (
     NEEDS_OTP,
+    OTP_CLASSIFIER,
     PRIMITIVE_FOR_DECISION,
     STEP_S,
     TIMING_CLASSIFIER,
@@ -469,9 +470,9 @@ class LiveSession(OperatorActions):
         if self.scene is None or p is None or p.status != ProposalStatus.PENDING or p.otp is None:
             self._scene("update_proposal_otp", None)
             return
-        probabilities = (p.probabilities or {}).get("otp")
+        probabilities = (p.probabilities or {}).get(OTP_CLASSIFIER)
         shown = self.last_prediction.classifiers if self.last_prediction is not None else []
-        classes = next((list(c.classes) for c in shown if c.name == "otp"), [o.value for o in Otp])
+        classes = next((list(c.classes) for c in shown if c.name == OTP_CLASSIFIER), [o.value for o in Otp])
         i = classes.index(p.otp.value) if p.otp.value in classes else -1
         probability = probabilities[i] if probabilities and 0 <= i < len(probabilities) else None
         self._scene("update_proposal_otp", p.otp, probability)

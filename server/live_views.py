@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from policy.vocabulary import DecisionPoint
+from policy.vocabulary import OTP_CLASSIFIER, DecisionPoint
 from robot_bridge.protocol import PoseFrame, RobotState
 from server import live_record as rec
 from server.api_models import ClassifierView, DecisionView, PredictionView, RobotStateView
@@ -27,7 +27,7 @@ def prediction_view(robot_id: str, point: DecisionPoint | None, step, frame: Pos
                        thresholds=list(o.thresholds), decision=o.decision)
         for o in step.outputs.values()
     ]  # fmt: skip
-    otp_out = step.outputs.get("otp")
+    otp_out = step.outputs.get(OTP_CLASSIFIER)
     return PredictionView(
         robot_id=robot_id, decision_point=point, model_version=step.model_version, frame_seq=frame.seq,
         frame_stamp=frame.stamp, classifiers=classifiers,
