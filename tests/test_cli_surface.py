@@ -11,7 +11,7 @@ from server.cli import build_parser
 
 # Subcommands in `--help` order -> their options and positionals (dest), taken before the move.
 SURFACE = {
-    "import": ["--allow-duplicate", "--db", "--participant", "files"],
+    "import": ["--allow-duplicate", "--db", "--participant", "--ros-config", "files"],
     "export": ["--clean-header", "--corrections", "--db", "--out", "session"],
     "serve": [
         "--config",

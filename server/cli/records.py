@@ -17,6 +17,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("files", nargs="+", metavar="FILE.csv|SESSION.bag")
     p.add_argument("--db", help=DB_HELP + "; created if missing")
     p.add_argument("--participant", help="participant code (default: from the file name, p1_... -> p1)")
+    p.add_argument("--ros-config", metavar="FILE.toml",
+                   help="for .bag files: topics, frames and arm poses of the ROS backend's config (docs/ROBOTS.md)")  # fmt: skip
     p.add_argument(
         "--allow-duplicate",
         action="store_true",
@@ -60,9 +62,14 @@ def database_arg(command: str, explicit: str | None) -> Path:
 def _import(args: argparse.Namespace) -> int:
     from policy.fact_csv import FactFormatError
     from robot_bridge.ros.bag_import import BagImportError, fact_file_for
+    from robot_bridge.ros.config import RosConfigError, load_ros_config
     from server.fact_io import import_fact_file
     from server.store import StoreError, open_store
 
+    try:  # before the database: a bad config file creates nothing
+        ros_config = load_ros_config(Path(args.ros_config)) if args.ros_config else None
+    except RosConfigError as exc:
+        raise SystemExit(f"handover-console import: error: {exc}") from None
     db = database_arg("import", args.db)
     new_database = not db.exists()
     try:
@@ -74,7 +81,8 @@ def _import(args: argparse.Namespace) -> int:
     failed = 0
     for path in args.files:
         try:
-            with fact_file_for(path) as fact_path:  # a ROS .bag becomes a FACT CSV first (docs/ROBOTS.md)
+            # a ROS .bag becomes a FACT CSV first (docs/ROBOTS.md)
+            with fact_file_for(path, ros_config) as fact_path:
                 session_id = import_fact_file(
                     store, fact_path, participant_code=args.participant, allow_duplicate=args.allow_duplicate
                 )

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import xmlrpc.client
@@ -132,3 +133,58 @@ def test_ros_bag_that_is_not_a_bag_is_refused_in_one_line(tmp_path):
     assert "\n" not in str(info.value)
     with pytest.raises(BagImportError, match="no such file"):
         bag_to_fact_session(tmp_path / "missing.bag")
+
+
+# A lab whose robot publishes under other names: what `import --ros-config` is for.
+RENAMED = """\
+[ros]
+map_frame = "odom"
+base_frame = "base"
+gripper_frame = "hand"
+joint_states_topic = "/fetch/joint_states"
+body_pose_topic = "/person/body_pose"
+storage_x = -0.55
+"""
+
+
+def test_ros_bag_with_its_own_topics_and_frames_imports_with_ros_config(tmp_path):
+    master = RosMaster(tmp_path / "ros_home")
+    config = tmp_path / "lab.toml"
+    config.write_text(RENAMED)
+    bag = tmp_path / "p8_2026-12-17.bag"
+    try:
+        fake = FakeFetchProcess(master, config)  # the fake Fetch publishes under the config's names
+        try:
+            topics = ["/tf", "/tf_static", "/fetch/joint_states", "/person/body_pose"]
+            record = subprocess.run(["rosbag", "record", "--duration=3", "-O", str(bag), *topics], env=master.env,
+                                    capture_output=True, text=True, timeout=60)  # fmt: skip
+        finally:
+            fake.stop()
+    finally:
+        master.stop()
+    assert record.returncode == 0 and bag.exists(), record.stdout + record.stderr
+
+    def run(db, *extra):
+        cmd = [sys.executable, "-m", "server.cli", "import", str(bag), "--db", str(db), *extra]
+        return subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
+
+    plain = run(tmp_path / "plain.db")  # the Fetch defaults: nothing of this robot is in the bag
+    assert plain.returncode != 0 and "Traceback" not in plain.stdout + plain.stderr
+    assert "no tf map->base_link with /joint_states in the bag" in plain.stdout
+    db = tmp_path / "study.db"
+    done = run(db, "--ros-config", str(config))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert f"imported {bag} as session 1 (" in done.stdout
+    with sqlite3.connect(db) as con:
+        rows = con.execute("SELECT base_x, gripper_z, pose FROM frames ORDER BY step").fetchall()
+    assert len(rows) >= 10  # 0.1 s steps of the ~3 s recorded
+    assert all(x == pytest.approx(-0.55, abs=1e-6) for x, _, _ in rows)  # tf odom -> base: the config's desk
+    assert all(z > 0 for _, z, _ in rows)  # tf base -> hand
+    assert np.frombuffer(rows[-1][2], "<f8")[3::4].max() > 0.5  # /person/body_pose
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[ros]\nmap_frames = "odom"\n')
+    refused = run(tmp_path / "never.db", "--ros-config", str(bad))
+    lines = (refused.stdout + refused.stderr).strip().splitlines()
+    assert refused.returncode != 0 and len(lines) == 1 and "unknown setting 'map_frames'" in lines[0], lines
+    assert not (tmp_path / "never.db").exists()
