@@ -11,8 +11,9 @@ bundle whose content no longer matches its id.
 Loading never unpickles: weights are read with `numpy.load(allow_pickle=False)`.
 
 Formats: 1 holds one `HandoverCNN` per classifier (float32 tensors `<classifier>/<tensor>`); 2 adds
-`model_kind`: `cnn` (as format 1) or `ensemble` (policy.ensemble: per classifier the CNN, the
-logistic baseline and gradient-boosted trees, probabilities averaged), whose extra arrays are
+`model_kind`: `cnn` (as format 1) or `ensemble` (policy.ensemble: per classifier whose entry says
+`model: ensemble`, the CNN, the logistic baseline and gradient-boosted trees, probabilities
+averaged), whose extra arrays are
 `<classifier>/logistic.<name>` and `<classifier>/hgb.<name>` (float64 / int, kept as saved). Bundles
 of format 1 load as kind `cnn`, unchanged (same id).
 """
@@ -31,6 +32,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from policy.ensemble import (
+    MODEL_KINDS,
     NumpyEnsemble,
     NumpyForest,
     NumpyLogistic,
@@ -72,6 +74,7 @@ class ClassifierEntry(BaseModel):
     input_std: list[float]
     training_samples: int | None = None
     epochs: int | None = None
+    model: str | None = None  # format 2: this classifier's kind, `cnn` or `ensemble` (absent: `cnn`)
 
 
 class BundleManifest(BaseModel):
@@ -129,7 +132,7 @@ class PolicyBundle:
                     f"{path}: weights of classifier {name!r} do not fit HandoverCNN ({exc})"
                 ) from exc
             self.numpy_models[name] = cnn
-            if self.model_kind == "ensemble":
+            if (entry.model or "cnn") == "ensemble":
                 _, logistic, forest = split_member_arrays(self.members.get(name, {}))
                 try:
                     self.numpy_models[name] = NumpyEnsemble(
@@ -142,7 +145,8 @@ class PolicyBundle:
 
     @property
     def model_kind(self) -> str:
-        """`cnn` (format 1 and plain bundles) or `ensemble`."""
+        """`cnn` (format 1 and plain bundles) or `ensemble` (one classifier or more is an ensemble: a
+        personalised bundle keeps the generic ensembles of the classifiers it did not adapt)."""
         return self.manifest.model_kind or "cnn"
 
     @property
@@ -234,10 +238,12 @@ def save_bundle(
     weights = {
         name: {k: np.asarray(v, np.float32) for k, v in w.items()} for name, (w, _, _) in classifiers.items()
     }
-    kind = "ensemble" if members else "cnn"
     extra = {name: {k: np.asarray(v) for k, v in (members or {}).get(name, {}).items()} for name in weights}
-    if members and set(members) != set(weights):
-        raise BundleError(f"ensemble members given for {sorted(members)}, classifiers are {sorted(weights)}")
+    unknown = sorted(set(members or {}) - set(weights))
+    if unknown:
+        raise BundleError(f"ensemble members given for {unknown}, which are not among the classifiers")
+    kinds = {name: "ensemble" if extra[name] else "cnn" for name in weights}
+    kind = "ensemble" if "ensemble" in kinds.values() else "cnn"
     recipe = replace(recipe, model=kind)
     fields = {
         "format_version": BUNDLE_FORMAT,
@@ -260,6 +266,7 @@ def save_bundle(
                 "input_std": [float(v) for v in std],
                 "training_samples": (training_samples or {}).get(name),
                 "epochs": (epochs or {}).get(name),
+                "model": kinds[name],
             }
             for name, (_, mean, std) in classifiers.items()
         },
@@ -325,6 +332,8 @@ def _check_compatible(manifest: BundleManifest, where: Path) -> None:
             problems.append(
                 f"classifier {name!r} has classes {entry.classes}, expected {list(classes_of(name))}"
             )
+        if entry.model is not None and entry.model not in MODEL_KINDS:
+            problems.append(f"classifier {name!r} is of unknown model kind {entry.model!r}")
         if len(entry.thresholds) != len(entry.classes):
             problems.append(
                 f"classifier {name!r} has {len(entry.thresholds)} thresholds for {len(entry.classes)} classes"

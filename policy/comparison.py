@@ -29,6 +29,11 @@ def check_models(names: Sequence[str]) -> list[str]:
     return [m for m in MODELS if m in names]
 
 
+def _inputs(windows: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
+    x = boosting_features(windows)
+    return x if extra is None else np.concatenate([x, extra], axis=1)
+
+
 @dataclass
 class Boosting:
     model: object
@@ -41,7 +46,9 @@ class Boosting:
         seed: int = 0,
         threads: int | None = 1,
         max_iter: int = 200,
+        extra: np.ndarray | None = None,
     ) -> Boosting:
+        """`extra` (n, k): more inputs per window after `boosting_features` (e.g. policy.temporal's)."""
         from sklearn.ensemble import HistGradientBoostingClassifier
         from threadpoolctl import threadpool_limits
 
@@ -50,20 +57,22 @@ class Boosting:
             validation_fraction=0.1, n_iter_no_change=10, random_state=seed,
         )  # fmt: skip
         with threadpool_limits(threads):
-            model.fit(boosting_features(windows), labels)
+            model.fit(_inputs(windows, extra), labels)
         return cls(model)
 
     def forest(self, num_classes: int) -> NumpyForest:
         """The trees as numpy arrays, for a bundle (same probabilities as `probabilities`)."""
         return NumpyForest.from_sklearn(self.model, num_classes)
 
-    def probabilities(self, windows: np.ndarray, num_classes: int) -> np.ndarray:
+    def probabilities(
+        self, windows: np.ndarray, num_classes: int, extra: np.ndarray | None = None
+    ) -> np.ndarray:
         out = np.zeros((len(windows), num_classes))
         classes = self.model.classes_
         if len(classes) == 1:  # trained on one class only: it is certain
             out[:, classes[0]] = 1.0
             return out
-        out[:, classes] = self.model.predict_proba(boosting_features(windows))  # absent classes: 0
+        out[:, classes] = self.model.predict_proba(_inputs(windows, extra))  # absent classes: 0
         return out
 
 

@@ -209,6 +209,7 @@ def personalise_bundle(
     started = time.perf_counter()
     classifiers: dict[str, tuple[dict, np.ndarray, np.ndarray]] = {}
     details: dict[str, dict] = {}
+    members: dict[str, dict[str, np.ndarray]] = {}
     for name in base.classifiers:
         entry = base.manifest.classifiers[name]
         if name in config.classifiers:
@@ -217,6 +218,7 @@ def personalise_bundle(
             weights = model.weights()
         else:
             weights = base.weights[name]
+            members[name] = base.members.get(name, {})  # an ensemble not adapted stays the generic ensemble
         classifiers[name] = (weights, np.array(entry.input_mean), np.array(entry.input_std))
     return save_bundle(
         out_dir,
@@ -240,4 +242,5 @@ def personalise_bundle(
         cv_metrics=base.manifest.cv_metrics,
         command=command,
         recipe=FeatureRecipe(base.feature_rule, augment=False, otp_oversampling="none"),
+        members=members,
     )

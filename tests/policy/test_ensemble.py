@@ -167,3 +167,25 @@ def test_a_trained_ensemble_serves_what_training_windows_give(tmp_path, session)
     for i, row in enumerate(samples.row):
         np.testing.assert_allclose(served[int(row)], expected[i], rtol=0, atol=1e-6)
         assert served_batched[int(row)] == served[int(row)]
+
+
+def test_personalising_an_ensemble_adapts_the_cnn_and_keeps_the_other_ensembles(tmp_path, fitted):
+    from policy.decision_log import logs_from_sessions
+    from policy.personalise import PersonaliseConfig, personalise_bundle
+
+    cnn, members = fitted
+    base = save_bundle(
+        tmp_path / "base", cnn, preset={}, seed=0, training_data={}, recipe=ENSEMBLE, members=members
+    )
+    log = logs_from_sessions([make_session("p1_x", 6, seed=3, otps=[Otp.MIDDLE] * 2 + [Otp.LEFT] * 4)])[0]
+    config = PersonaliseConfig(max_seconds=1.0, max_epochs=1, threads=1)
+    personal = load_bundle(personalise_bundle(base, [log], tmp_path / "p1", "p1", [5], config).path)
+    assert personal.model_kind == "ensemble"
+    assert personal.manifest.classifiers["otp"].model == "cnn"  # the adapted classifier: its CNN alone
+    assert not isinstance(personal.numpy_models["otp"], NumpyEnsemble)
+    x, _ = _cue_data(10, 2, seed=4)
+    for name in ("episode_start", "transfer_start", "transfer_complete"):
+        assert personal.manifest.classifiers[name].model == "ensemble"
+        np.testing.assert_array_equal(
+            personal.numpy_models[name].probabilities(x), base.numpy_models[name].probabilities(x)
+        )

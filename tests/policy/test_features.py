@@ -200,3 +200,22 @@ def test_a_bundle_with_an_unknown_rule_is_refused_by_name(tmp_path):
 def test_unknown_rule_in_a_recipe_is_a_clear_error():
     with pytest.raises(ValueError, match="unknown feature rule 'body'; this code knows raw-v1, body-v1"):
         FeatureRecipe("body")
+
+
+def test_temporal_context_pads_the_same_way_from_a_session_and_from_a_runners_frames(session):
+    """policy.temporal: the history of a row near the session start repeats row 0, as `pad_history`
+    pads the frames a runner has kept; the summary features follow the window's feature rule."""
+    from policy.temporal import CONTEXT_FEATURES, context_features, history_windows, pad_history
+
+    pose = session.pose.astype(np.float32)  # as PolicyData keeps it
+    rows = np.array([4, 10, 29, 30, 200])
+    history = history_windows([pose], np.zeros(len(rows), np.int32), rows, 30)
+    for h, row in zip(history, rows):
+        np.testing.assert_array_equal(h, pad_history(pose[: row + 1], 30))
+        np.testing.assert_array_equal(h[-5:], pose[row - 4 : row + 1])
+    np.testing.assert_array_equal(history[0][:26], np.repeat(pose[:1], 26, axis=0))
+    features = context_features(history, BODY_V1)
+    assert features.shape == (len(rows), CONTEXT_FEATURES) and features.dtype == np.float32
+    k = history.reshape(len(rows), 30, 25, 4).astype(np.float64)
+    k[..., :3] = 1.7 * k[..., :3] + np.array([0.2, -0.1, 0.3])  # the whole body scaled and moved
+    np.testing.assert_allclose(context_features(k.reshape(history.shape), BODY_V1), features, atol=1e-5)
