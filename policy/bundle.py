@@ -132,7 +132,7 @@ class PolicyBundle:
                     f"{path}: weights of classifier {name!r} do not fit HandoverCNN ({exc})"
                 ) from exc
             self.numpy_models[name] = cnn
-            if (entry.model or "cnn") == "ensemble":
+            if (entry.model or self.model_kind) == "ensemble":  # an entry without `model`: the bundle's kind
                 _, logistic, forest = split_member_arrays(self.members.get(name, {}))
                 try:
                     self.numpy_models[name] = NumpyEnsemble(
