@@ -25,7 +25,7 @@ from policy.bundle import PolicyBundle, default_bundle_path, load_bundle, save_b
 from policy.features import FEATURE_RULES, PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
 from policy.model import HandoverCNN
-from policy.runtime import BatchedPolicy, PolicyRunner
+from policy.runner import BatchedPolicy, PolicyRunner
 
 
 def _bundle(path: Path | None, rule: str | None = None) -> PolicyBundle:

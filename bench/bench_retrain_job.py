@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from policy.bundle import default_bundle_path, load_bundle
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from robot_bridge.sim.synth import synthesize
 from server.api_models import RetrainIn
 from server.fact_io import import_fact_file

@@ -1,7 +1,7 @@
 """The feature rule: how a window of raw pose frames becomes the classifiers' input.
 
 One module for training (policy.dataset, personalise, retrain) and serving
-(policy.runtime), so both compute exactly the same numbers from the same
+(policy.runner), so both compute exactly the same numbers from the same
 frames. A bundle records the rule it was trained with (`feature_rule` in its
 manifest; old bundles without it used `raw-v1`) and the runtime applies that
 bundle's rule, so an old bundle keeps its old rule.

@@ -30,7 +30,7 @@ from policy.decision_log import DecisionLog
 from policy.fact_schema import ArmStatus, BaseStatus, Otp
 from policy.fact_session import FactSession
 from policy.labels import OTP_CLASSES, key_times
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from policy.vocabulary import STEP_S, TIMING_CLASSIFIER, DecisionAction, DecisionPoint
 
 DEFAULT_TOLERANCE_S = 1.0

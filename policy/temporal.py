@@ -1,6 +1,6 @@
 """Temporal context: summary features of the last few seconds of pose, beside the 0.5 s window.
 
-One rule for training (policy.dataset, from a session's rows) and serving (policy.runtime, from the
+One rule for training (policy.dataset, from a session's rows) and serving (policy.runner, from the
 frames the runner has kept), so both compute the same numbers from the same frames:
 
 - the history is the last `steps` frames ending at the window's last step (the window is its last

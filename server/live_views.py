@@ -21,7 +21,7 @@ def state_view(s: RobotState | None, received_at: float | None) -> RobotStateVie
 
 
 def prediction_view(robot_id: str, point: DecisionPoint | None, step, frame: PoseFrame) -> PredictionView:
-    """From a policy.runtime.PolicyStep."""
+    """From a policy.runner.PolicyStep."""
     classifiers = [
         ClassifierView(name=o.classifier, classes=list(o.classes), probabilities=list(o.probabilities),
                        thresholds=list(o.thresholds), decision=o.decision)

@@ -1,7 +1,7 @@
 """What a LiveSession needs from the policy (`PolicyLike`): `push(frame, timestamp, decision_point) -> PolicyStep`,
 its live settings, `reset`, and the model it runs (`bundle`, `model_version`, `set_bundle` for a hot swap).
 
-The real one is `policy.runtime.PolicyRunner` over a model bundle. `ConstantPolicy`
+The real one is `policy.runner.PolicyRunner` over a model bundle. `ConstantPolicy`
 always says "go" at every decision point with a fixed OTP: a scripted stand-in
 for studies that need deterministic proposals, and for the server's tests. It has
 no model (`bundle` is None), so a hot swap refuses it (server/hot_swap.py).
@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 
 from policy.bundle import DEFAULT_THRESHOLDS, PolicyBundle
-from policy.runtime import ClassifierOutput, PolicyStep, decision_point_name
+from policy.runner import ClassifierOutput, PolicyStep, decision_point_name
 from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER
 
 OTP_CLASSES = ("LEFT", "MIDDLE", "RIGHT")
@@ -129,7 +129,7 @@ class PolicyFactory:
         if self.bundle is None:
             policy: PolicyLike = ConstantPolicy(robot_id, vote_window_s=self._vote_window_s or 0.5)
             return policy
-        from policy.runtime import PolicyRunner
+        from policy.runner import PolicyRunner
 
         runner = PolicyRunner(self.bundle, robot_id, vote_window_s=self._vote_window_s)
         for classifier, values in self._thresholds.items():

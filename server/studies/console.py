@@ -37,7 +37,7 @@ import numpy as np
 
 from policy.bundle import PolicyBundle
 from policy.decision_log import LoggedDecision
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from policy.vocabulary import (
     DECISION_FOR_PRIMITIVE,
     NEEDS_OTP,

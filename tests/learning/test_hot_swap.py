@@ -12,7 +12,7 @@ import sqlite3
 import pytest
 
 from policy.bundle import load_bundle
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from server.hot_swap import HotSwapError, hot_swap
 from tests.learning.bundles import eager_bundle
 from tests.server.live_fakes import AT_STORAGE, Rig, make_settings

@@ -8,7 +8,7 @@ import pytest
 
 from policy.bundle import load_bundle
 from policy.fact_csv import write_fact_csv
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from server.cli import main
 from tests.policy.fake_sessions import make_sessions
 

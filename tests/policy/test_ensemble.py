@@ -18,7 +18,7 @@ from policy.fit import train_bundle
 from policy.keypoints import KEYPOINT_INDEX
 from policy.labels import CLASSIFIERS, LEFT, MIDDLE, RIGHT, classes_of
 from policy.model import HandoverCNN
-from policy.runtime import BatchedPolicy, PolicyRunner
+from policy.runner import BatchedPolicy, PolicyRunner
 from policy.train import preset_named
 from tests.policy.fake_sessions import Otp, make_session
 

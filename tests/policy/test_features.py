@@ -22,7 +22,7 @@ from policy.features import (
 from policy.keypoints import KEYPOINT_INDEX
 from policy.labels import CLASSIFIERS, LEFT, MIDDLE, RIGHT, classes_of, mirror_windows, oversample_otp
 from policy.model import HandoverCNN
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from robot_bridge.sim.synth import simulate_session
 
 LS, RS = KEYPOINT_INDEX["left_shoulder"], KEYPOINT_INDEX["right_shoulder"]

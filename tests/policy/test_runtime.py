@@ -9,7 +9,7 @@ from policy.bundle import save_bundle
 from policy.keypoints import KEYPOINT_INDEX
 from policy.labels import CLASSIFIERS, classes_of
 from policy.model import HandoverCNN
-from policy.runtime import BatchedPolicy, FrameRejected, PolicyRunner, first_over_threshold
+from policy.runner import BatchedPolicy, FrameRejected, PolicyRunner, first_over_threshold
 
 
 class ScriptedModel:

@@ -7,7 +7,7 @@ CHECK = """
 import sys
 import numpy as np
 from policy.bundle import default_bundle_path, load_bundle
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 import server.server_runtime, server.live, server.policy_port
 runner = PolicyRunner(load_bundle(default_bundle_path()))
 print("torch" in sys.modules)

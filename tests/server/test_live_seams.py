@@ -8,7 +8,7 @@ import inspect
 import pytest
 
 from policy.bundle import default_bundle_path, load_bundle
-from policy.runtime import PolicyRunner
+from policy.runner import PolicyRunner
 from server import live_actions
 from server.hot_swap import HotSwapError, ensure_swappable
 from server.live import LiveSession
