@@ -28,10 +28,11 @@ import numpy as np
 import viser
 from viser._messages import RemoveNotificationMessage  # viser 1.1: what NotificationHandle.remove sends
 
-from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES, VALUES_PER_KEYPOINT
+from policy.keypoints import NUM_KEYPOINTS, SKELETON_BONES
 from robot_bridge.lab import OTP_GOALS, LabLayout
 from server.scene_access import SceneGate, scene_origins
 from server.scene_fetch import build_fetch, quat_wxyz_from_xyzw, quat_yaw, solve_arm
+from server.skeleton import along, confidence_colours, seat, skeleton_in_map
 
 log = logging.getLogger(__name__)
 
@@ -40,11 +41,6 @@ SOFTWARE_WEBGL_NOTICE = "webgl-software-rendering"  # the id viser's client give
 NOTICE_HIDE_DELAYS_S = (1.5, 4.0)
 PATH_POINTS = 600  # ring buffer of base positions, one per 2 cm moved: the last few trips
 PATH_MIN_STEP_M = 0.02
-
-
-# The skeleton in the lab: metres per normalised keypoint unit, and where keypoint (0, 0) lies (seated chest).
-POSE_SCALE_M = 0.6
-POSE_CENTRE_HEIGHT_M = 1.05
 
 
 def _field(state: Any, name: str, default: Any = None) -> Any:
@@ -58,21 +54,6 @@ def _text(value: Any) -> str | None:
     if value is None:
         return None
     return str(getattr(value, "value", value))
-
-
-def _along(stop: tuple[float, float, float], distance: float, lateral: float = 0.0) -> np.ndarray:
-    x, y, theta = stop
-    forward = np.array([math.cos(theta), math.sin(theta)])
-    left = np.array([-math.sin(theta), math.cos(theta)])
-    return np.array([x, y]) + forward * distance + left * lateral
-
-
-def confidence_colours(confidence: np.ndarray) -> np.ndarray:
-    """uint8 RGB per value: red (0) through amber to green (1)."""
-    c = np.clip(np.nan_to_num(confidence, nan=0.0), 0.0, 1.0)[..., None]
-    low, mid, high = np.array([220, 40, 40]), np.array([240, 180, 30]), np.array([40, 190, 80])
-    rgb = np.where(c < 0.5, low + (mid - low) * (c / 0.5), mid + (high - mid) * ((c - 0.5) / 0.5))
-    return rgb.astype(np.uint8)
 
 
 class LabScene:
@@ -226,7 +207,7 @@ class LabScene:
     def otp_position(self, name: str, above: float = 0.0) -> tuple[float, float, float]:
         """An OTP target in the lab frame: its OTP_GOALS goal taken from the robot's stop at the work desk."""
         (gx, gy, gz), _ = OTP_GOALS[name]  # type: ignore[index]
-        x, y = _along(self.layout.work_stop, gx, gy)
+        x, y = along(self.layout.work_stop, gx, gy)
         return (float(x), float(y), gz + above)
 
     def follow(self, robot_id: str) -> None:
@@ -313,13 +294,13 @@ class LabScene:
             ("work_desk", lay.work_stop, (176, 132, 90)),
             ("storage_desk", lay.storage_stop, (120, 130, 150)),
         ):
-            self._add_desk(scene, f"/lab/{name}", _along(stop, lay.desk_distance), stop[2], colour)
-        seat = _along(lay.work_stop, lay.seat_distance)
-        self._seat = (seat, lay.work_stop[2])
-        scene.add_box("/lab/chair", color=(70, 75, 90), dimensions=(0.45, 0.45, 0.45), position=(*seat, 0.225),
+            self._add_desk(scene, f"/lab/{name}", along(stop, lay.desk_distance), stop[2], colour)
+        self._seat = seat(lay)
+        chair = self._seat[0]
+        scene.add_box("/lab/chair", color=(70, 75, 90), dimensions=(0.45, 0.45, 0.45), position=(*chair, 0.225),
                       wxyz=quat_yaw(lay.work_stop[2]))  # fmt: skip
         # The experimenter stands behind the storage desk: a plain figure, not tracked.
-        person = _along(lay.storage_stop, lay.desk_distance + 0.7)
+        person = along(lay.storage_stop, lay.desk_distance + 0.7)
         scene.add_cylinder(
             "/lab/experimenter/body",
             radius=0.15,
@@ -331,7 +312,7 @@ class LabScene:
             "/lab/experimenter/head", radius=0.12, color=(230, 200, 170), position=(*person, 1.6)
         )
         scene.add_label("/lab/experimenter/label", "experimenter", position=(*person, 1.9))
-        scene.add_label("/lab/participant/label", "participant", position=(*seat, 1.75))
+        scene.add_label("/lab/participant/label", "participant", position=(*chair, 1.75))
 
     def _add_desk(
         self,
@@ -415,26 +396,11 @@ class LabScene:
         self._path_lines.points = np.stack([full[:-1], full[1:]], axis=1)
 
     def _apply_participant(self, pose: Any) -> None:
-        if pose is None:
+        placed = None if pose is None else skeleton_in_map(pose, *self._seat)
+        if placed is None:  # before the first pose message every confidence is 0
             self._bones.visible = self._keypoints.visible = False
             return
-        kp = np.asarray(pose, dtype=float).reshape(NUM_KEYPOINTS, VALUES_PER_KEYPOINT)
-        confidence = kp[:, 3]
-        if not np.any(confidence > 0):  # before the first pose message everything is 0
-            self._bones.visible = self._keypoints.visible = False
-            return
-        seat, heading = self._seat
-        # Camera beside the robot looks at the participant: image right is the robot's right,
-        # image y points down, z grows away from the camera.
-        toward_robot = -np.array([math.cos(heading), math.sin(heading), 0.0])
-        robot_right = np.array([math.sin(heading), -math.cos(heading), 0.0])
-        xyz = np.nan_to_num(kp[:, :3])
-        world = (
-            np.array([seat[0], seat[1], POSE_CENTRE_HEIGHT_M])
-            + np.outer(xyz[:, 0] * POSE_SCALE_M, robot_right)
-            + np.outer(-xyz[:, 1] * POSE_SCALE_M, [0.0, 0.0, 1.0])
-            + np.outer(-xyz[:, 2] * POSE_SCALE_M * 0.5, toward_robot)
-        )
+        world, confidence = placed
         bones = np.array(SKELETON_BONES)
         bone_conf = np.minimum(confidence[bones[:, 0]], confidence[bones[:, 1]])
         self._bones.points = world[bones]

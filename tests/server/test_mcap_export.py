@@ -12,10 +12,13 @@ from mcap.decoder import DecoderFactory as McapDecoderFactory
 from mcap.reader import make_reader
 from mcap_ros1.decoder import DecoderFactory
 
+from policy.keypoints import SKELETON_BONES
+from robot_bridge.lab import LabLayout
 from robot_bridge.sim.synth import synthesize
 from server.cli import main
 from server.fact_io import import_fact_file
 from server.mcap_export import TOPICS
+from server.skeleton import confidence_colours, seat, skeleton_in_map
 from server.store import open_store
 from tests.server.test_fact_cli_errors import fails
 
@@ -115,7 +118,7 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     assert set(counts) == set(TOPICS)
     assert counts == {
         "/robot/base_pose": ROWS - 1, "/robot/gripper_pose": ROWS, "/robot/state": ROWS, "/participant/pose": ROWS,
-        "/participant/pose_live": 3, "/policy/predictions": 1, "/policy/proposals": 1, "/operator/decisions": 2, "/session/events": 1,
+        "/participant/pose_live": 3, "/participant/skeleton": ROWS, "/policy/predictions": 1, "/policy/proposals": 1, "/operator/decisions": 2, "/session/events": 1,
     }  # fmt: skip
     assert messages["/session/events"][0][1]["kind"] == "estop"
 
@@ -138,6 +141,25 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     assert messages["/robot/state"][k][1]["base_x"] == x
     assert messages["/robot/state"][5][1]["base_x"] is None
     assert messages["/participant/pose"][5][1]["keypoints"][0]["x"] is None  # NaN: null, still valid JSON
+
+    message, skeleton = messages["/participant/skeleton"][k]  # Foxglove's 3D panel draws MarkerArrays
+    assert skeleton._type == "visualization_msgs/MarkerArray"
+    assert message.log_time == round(started_at * 1e9) + round(time_s * 1e9)
+    bones, joints = skeleton.markers
+    assert (bones.type, joints.type, bones.header.frame_id, bones.ns) == (5, 7, "map", "skeleton")
+    assert (bones.id, joints.id) == (0, 1)
+    world, confidence = skeleton_in_map(pose, *seat(LabLayout()))  # where the 3D view puts it
+    assert np.allclose([(q.x, q.y, q.z) for q in joints.points], world, rtol=0, atol=1e-12)
+    assert len(bones.points) == 2 * len(SKELETON_BONES) and len(bones.colors) == len(bones.points)
+    a, b = SKELETON_BONES[10]
+    assert np.allclose([(q.x, q.y, q.z) for q in bones.points[20:22]], world[[a, b]], rtol=0, atol=1e-12)
+    assert [round(c.g * 255) for c in joints.colors[:3]] == confidence_colours(confidence[:3])[:, 1].tolist()
+    assert bones.lifetime.to_sec() == pytest.approx(0.3) and joints.scale.x == 0.05
+    lost = messages["/participant/skeleton"][5][1].markers[1].points[0]  # NaN x: at the chest's x, finite
+    gap_world, _ = skeleton_in_map(np.frombuffer(frames[5][5], "<f8"), *seat(LabLayout()))
+    assert (lost.x, lost.y, lost.z) == tuple(gap_world[0]) and all(
+        map(math.isfinite, (lost.x, lost.y, lost.z))
+    )
 
     live = messages["/participant/pose_live"][2]
     assert live[0].log_time == round((started_at + 2.0 + 2 / 25) * 1e9)
