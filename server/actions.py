@@ -1,13 +1,16 @@
-"""Every operator action, one path: `act(runtime, principal, action)`.
+"""Every operator action on a robot, and the observer's labels, one path: `act(runtime, principal, action)`.
 
 An action is a pydantic model with a `type` (the WebSocket's client messages, server/api_models/ws_client.py,
-and the REST-only `SetPolicyAction`, `SetModelAction` and
-`ReleaseLeaseAction` below). `act` checks the caller's role against
-`ACTION_ROLES` (the one role table: the REST routes' dependencies, `server.deps.may`, read it too), finds the
-robot or the proposal's owner and runs the LiveSession's action (server/live_actions.py). The REST routes
-(server/routes/robots.py, proposals.py, sessions.py) and the WebSocket's action messages (server/routes/ws.py)
-both call it, so a rule or an error is the same on both: an unknown robot or proposal is 404, a proposal
-that is no longer current 409.
+and the REST-only `SetPolicyAction`, `SetModelAction` and `ReleaseLeaseAction` below). `act` checks the
+caller's role against `ACTION_ROLES` (the one role table: the REST routes' dependencies, `server.deps.may`,
+read it too), finds the robot or the proposal's owner and runs the LiveSession's action
+(server/live_actions.py). The REST routes (server/routes/robots.py, proposals.py, models.py, sessions.py)
+and the WebSocket's action messages (server/routes/ws.py) both call it, so a rule or an error is the same
+on both: an unknown robot or proposal is 404, a proposal that is no longer current 409.
+
+Managing the study record (participants, sessions and their stages, questionnaires, retraining jobs) has
+REST routes only; they need the operator role and, for a live robot's session, its lease
+(`LiveSession.session_rights`).
 """
 
 from __future__ import annotations
