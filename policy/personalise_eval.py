@@ -25,7 +25,7 @@ import torch
 from tqdm import tqdm
 
 from policy.decision_log import DecisionLog
-from policy.features import PUBLISHED_RECIPE, FeatureRecipe, apply_rule
+from policy.features import FeatureRecipe, apply_rule, recipe_for_preset
 from policy.folds import NUM_FOLDS, participant_fold_of_session
 from policy.labels import classes_of, windows
 from policy.personalise import PersonaliseConfig, adapt_model, adaptation_set
@@ -105,12 +105,14 @@ def evaluate_personalisation(
     rules: LabelRules = LabelRules(quality_weight={}),
     progress: bool = True,
     threads: int | None = None,
-    recipe: FeatureRecipe = PUBLISHED_RECIPE,
+    recipe: FeatureRecipe | None = None,
 ) -> PersonalisationResult:
     """Run the protocol above on one session per participant (file order = fold order).
 
-    Each entry of `configs` is scored on the same generic models (default: method "both").
+    Each entry of `configs` is scored on the same generic models (default: method "both"). `recipe`
+    makes the generic model's windows (default: the preset's, `recipe_for_preset`, as `cv` and `train`).
     """
+    recipe = recipe or recipe_for_preset(preset.name)
     configs = configs or {"both": PersonaliseConfig()}
     started = time.perf_counter()
     set_threads(threads)

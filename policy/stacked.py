@@ -18,22 +18,32 @@ one sample is skipped without a step, as `train_classifier` skips it.
 
 Results equal `train_classifier`'s up to float rounding (batched matrix products
 sum in another order; tests/policy/test_stacked.py bounds the difference).
+
+A step is `stacked_model.forward_backward` (the backward written out, no autograd)
+and one fused Adam kernel (`FlatAdam`); runs of full-batch steps gather their
+batches in one indexing op and check nothing per step. With 2 cores the fits are
+split into two stacks of about equal time, the second in a forked process
+(`train_stacked(workers=...)`).
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
+import pickle
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from policy.stacked_model import StackedCNN, carry_adam_state, forward, per_model_loss
+from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
 from policy.train import TrainedClassifier, TrainPreset, start_fit, training_device
 
 VALIDATION_CHUNK = 4096  # as train_classifier's validation pass
+GATHER_STEPS = 128  # full steps whose batches are gathered from the training windows in one indexing op
 STACK_BELOW_BATCH = 64  # presets with smaller batches are dispatch-bound: the CV stacks their fits
 
 
@@ -79,19 +89,134 @@ class _Fit:
         return len(self.batches) + (1 if len(self.tail) else 0)
 
 
+def default_workers() -> int:
+    """Processes a stacked run uses: 2 on a machine with 2 or more cores (one torch thread each)."""
+    return min(2, os.cpu_count() or 1)
+
+
 def train_stacked(
     jobs: Iterable[StackJob],
     preset: TrainPreset,
     progress: bool = False,
     desc: str = "stacked training",
     on_done: Callable[[int, TrainedClassifier], None] | None = None,
+    workers: int | None = None,
 ) -> list[TrainedClassifier]:
     """Train every job as `train_classifier(job.windows, job.labels, job.num_classes, preset, job.seed)` would.
 
     `jobs` is read once, in order; the trainer keeps its own copy of each training set, so a
-    generator of jobs lets the caller's copies go as soon as each is read. `on_done(i, trained)`
-    is called as the i-th job's fit finishes (fits finish in any order), e.g. to save partial results.
+    generator of jobs lets the caller's copies go as soon as each is read (with one worker).
+    `on_done(i, trained)` is called as the i-th job's fit finishes (fits finish in any order), e.g. to
+    save partial results. `workers` (default `default_workers()`): with 2, the jobs are split into two
+    stacks of about equal time (`split_for_workers`) and the second trains in a forked process; each
+    fit is the same either way. Jobs with a `progress` callback stay in this process.
     """
+    workers = default_workers() if workers is None else workers
+    if workers < 2:
+        return _train_here(jobs, preset, progress, desc, on_done)
+    jobs = list(jobs)
+    here, there = split_for_workers(jobs, preset)
+    if not there:
+        return _train_here(jobs, preset, progress, desc, on_done)
+    return _train_in_two(jobs, here, there, preset, progress, desc, on_done)
+
+
+STEP_COST_PER_FIT = 0.1  # a stacked step costs ~(1 + 0.1 K) of a one-fit step (dispatch-bound)
+
+
+def split_for_workers(jobs: Sequence[StackJob], preset: TrainPreset) -> tuple[list[int], list[int]]:
+    """Job indices for this process and for a second one. A stack runs as many steps as its longest fit
+    (epochs x batches per epoch) at a cost per step of ~(1 + 0.1 K); the fits are ordered by length and
+    cut where the slower of the two stacks is fastest, so the longest fits share one stack."""
+
+    def length(job: StackJob) -> int:
+        n_train = len(job.labels) - int(round(len(job.labels) * preset.validation_fraction))
+        return max(1, -(-n_train // preset.batch_size))
+
+    order = sorted(range(len(jobs)), key=lambda i: (jobs[i].progress is None, -length(jobs[i]), i))
+
+    def cost(group: list[int]) -> float:
+        return max((length(jobs[i]) for i in group), default=0) * (1 + STEP_COST_PER_FIT * len(group))
+
+    pinned = sum(1 for j in jobs if j.progress is not None)  # callbacks run here, not in a child
+    cuts = range(max(1, pinned), len(order))
+    if not cuts:
+        return order, []
+    cut = min(cuts, key=lambda c: max(cost(order[:c]), cost(order[c:])))
+    return sorted(order[:cut]), sorted(order[cut:])
+
+
+def _train_in_two(
+    jobs: list[StackJob], here: list[int], there: list[int], preset: TrainPreset, progress: bool, desc: str,
+    on_done: Callable[[int, TrainedClassifier], None] | None,
+) -> list[TrainedClassifier]:  # fmt: skip
+    context = mp.get_context("fork")  # the child reads the jobs' arrays from the parent's memory
+    receive, send = context.Pipe(duplex=False)
+
+    def report(item) -> None:  # plain pickle: torch's own would pass tensors as shared-memory handles
+        send.send_bytes(pickle.dumps(item))
+
+    def child() -> None:
+        try:
+            _train_here([jobs[i] for i in there], preset, False, desc, lambda i, r: report((there[i], r)))
+            report(None)
+        except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
+            try:
+                report(("error", exc))
+            except Exception:  # noqa: BLE001 - an exception that does not pickle
+                report(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+    process = context.Process(target=child, name="stacked-training", daemon=True)
+    process.start()
+    send.close()
+    results: list[TrainedClassifier | None] = [None] * len(jobs)
+    child_done = False
+
+    def take(item) -> None:
+        nonlocal child_done
+        if item is None:
+            child_done = True
+        elif isinstance(item[0], str):
+            raise item[1]  # as training these fits here would have raised it
+        else:
+            results[item[0]] = item[1]
+            if on_done is not None:
+                on_done(*item)
+
+    def poll() -> None:
+        while not child_done and receive.poll():
+            take(pickle.loads(receive.recv_bytes()))
+
+    def done_here(i: int, trained: TrainedClassifier) -> None:
+        results[here[i]] = trained
+        if on_done is not None:
+            on_done(here[i], trained)
+        poll()
+
+    mine = [jobs[i] for i in here]
+    jobs.clear()  # the child has its own copy; here the second stack's training sets can go
+    try:
+        _train_here(
+            mine, preset, progress, f"{desc} (+{len(there)} fits in a second process)", done_here, poll
+        )
+        while not child_done:
+            try:
+                take(pickle.loads(receive.recv_bytes()))
+            except EOFError:
+                raise RuntimeError(
+                    f"stacked training in the second process stopped (exit code {process.exitcode})"
+                ) from None
+    finally:
+        process.join(timeout=5)
+        if process.is_alive():
+            process.terminate()
+    return results  # type: ignore[return-value]
+
+
+def _train_here(
+    jobs: Iterable[StackJob], preset: TrainPreset, progress: bool, desc: str,
+    on_done: Callable[[int, TrainedClassifier], None] | None = None, poll: Callable[[], None] | None = None,
+) -> list[TrainedClassifier]:  # fmt: skip
     started = time.perf_counter()
     device = training_device()
     fits, models, parts = [], [], []
@@ -100,7 +225,9 @@ def train_stacked(
         start = start_fit(job.windows, job.labels, job.num_classes, preset, job.seed)
         x = np.ascontiguousarray(job.windows, np.float32)
         y = job.labels.astype(np.int64)
-        parts.append((x[start.train_idx], y[start.train_idx]))
+        # Normalised once here instead of in every step: the same elementwise float32 ops, the same values.
+        x_train = (torch.from_numpy(x[start.train_idx]) - start.model.input_mean) / start.model.input_std
+        parts.append((x_train, torch.from_numpy(y[start.train_idx])))
         x_val = torch.from_numpy(x[start.val_idx]).to(device)
         y_val = torch.from_numpy(y[start.val_idx]).to(device)
         name = job.name or f"fit {len(fits) + 1}"
@@ -119,14 +246,14 @@ def train_stacked(
         )
         models.append(start.model)
         offset += len(start.train_idx)
-        del job, x, y
+        del job, x, y, x_train
     if not fits:
         return []
-    x_all = torch.from_numpy(np.concatenate([p[0] for p in parts])).to(device)
-    y_all = torch.from_numpy(np.concatenate([p[1] for p in parts])).to(device)
+    x_all = torch.cat([p[0] for p in parts]).to(device)
+    y_all = torch.cat([p[1] for p in parts]).to(device)
     del parts
     trainer = _LockstepTrainer(
-        fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started, on_done
+        fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started, on_done, poll
     )
     trainer.run(progress, desc)
     return [f.result for f in fits]  # type: ignore[misc]
@@ -136,13 +263,14 @@ class _LockstepTrainer:
     def __init__(
         self, fits: list[_Fit], stack: StackedCNN, preset: TrainPreset, x_all: torch.Tensor, y_all: torch.Tensor,
         started: float, on_done: Callable[[int, TrainedClassifier], None] | None = None,
+        poll: Callable[[], None] | None = None,
     ):  # fmt: skip
-        self.all_fits, self.on_done = list(fits), on_done
+        self.all_fits, self.on_done, self.poll = list(fits), on_done, poll
         self.fits, self.stack, self.preset = list(fits), stack, preset
         self.x_all, self.y_all, self.started = x_all, y_all, started
         self.device = x_all.device
-        # foreach, as train_classifier: one fused update over the stacked tensors.
-        self.optimiser = torch.optim.Adam(stack.parameters(), lr=preset.learning_rate, foreach=True)
+        self.optimiser = FlatAdam(stack, preset.learning_rate)
+        self.workspace: dict = {}  # im2col buffers, reused step after step
         self.steps = 0
         # Per fit, the sum of loss * batch size over the epoch, in float64 on the device (no sync per step);
         # float32 losses summed in float64 are train_classifier's Python sums of loss.item() * len(batch).
@@ -160,12 +288,19 @@ class _LockstepTrainer:
             unit_scale=True,
         )
         while self.fits:
-            self._step()
-            self.steps += 1
-            bar.update(1)
+            # Every fit is inside its epoch here; the next `full` steps are full batches for all of them.
+            full = min(len(f.batches) - f.position for f in self.fits)
+            if full:
+                self._full_steps(full, bar)
+            else:
+                self._step()
+                self.steps += 1
+                bar.update(1)
             ending = [f for f in self.fits if f.position >= f.steps_per_epoch]
             if not ending:
                 continue
+            if self.poll is not None:  # e.g. results of a second process, between epochs
+                self.poll()
             finished = [f for f in ending if self._maybe_end_epoch(f)]
             if finished:
                 for f in finished:  # a line per fit, so a long run's log shows what is done
@@ -200,26 +335,37 @@ class _LockstepTrainer:
         f.tail = tail if len(tail) >= 2 else tail[:0]  # batch norm cannot train on a single sample
         f.position = 0
 
+    def _full_steps(self, count: int, bar: tqdm) -> None:
+        """`count` steps in which every fit takes a full batch: no per-step Python beyond the step itself."""
+        index = torch.from_numpy(np.stack([f.batches[f.position : f.position + count] for f in self.fits], 1))
+        params, buffers, grad = self.stack.params, self.stack.buffers, self.stack.flat.grad
+        size = float(self.preset.batch_size)
+        for start in range(0, count, GATHER_STEPS):
+            chunk = index[start : start + GATHER_STEPS].to(self.device)
+            xs, ys = self.x_all[chunk], self.y_all[chunk]  # (steps, K, batch, ...)
+            for x, y in zip(xs, ys):
+                losses, _ = forward_backward(
+                    params, buffers, x, y, grad, self.workspace, normalised=True
+                )  # overwrites the grads
+                self.optimiser.step()
+                self.loss_sums.add_(losses, alpha=size)
+            self.steps += len(chunk)
+            bar.update(len(chunk))
+        for f in self.fits:
+            f.position += count
+
     def _step(self) -> None:
-        self.stack.zero_grad()  # in place: the parameters' grads are views of one flat tensor
-        at_tail = [f.position == len(f.batches) for f in self.fits]
-        if not any(at_tail):
-            index = np.stack([f.batches[f.position] for f in self.fits])
-            losses = self._losses(self.stack.params, self.stack.buffers, index)
-            losses.sum().backward()
-            self._record(None, losses, index.shape[1])
-        else:
-            self._grouped_step(at_tail)
+        """One step in which some fit takes its epoch's last, shorter batch."""
+        self._grouped_step([f.position == len(f.batches) for f in self.fits])
         self.optimiser.step()
         for f in self.fits:
             f.position += 1
 
     def _grouped_step(self, at_tail: list[bool]) -> None:
-        """Fits whose batches differ in size: one forward per size, each on its rows' gathered parameters."""
+        """Fits whose batches differ in size: one forward and backward per size, on its rows' parameters."""
         groups: dict[int, list[int]] = {}
         for row, (f, tail) in enumerate(zip(self.fits, at_tail)):
             groups.setdefault(len(f.tail) if tail else self.preset.batch_size, []).append(row)
-        total = None
         for size, rows in groups.items():
             rows_t = torch.as_tensor(rows, dtype=torch.long, device=self.device)
             params, buffers = self.stack.gathered(rows_t)
@@ -229,19 +375,15 @@ class _LockstepTrainer:
                     for r in rows
                 ]
             )
-            losses = self._losses(params, buffers, index)
+            index_t = torch.from_numpy(index).to(self.device)
+            x, y = self.x_all[index_t], self.y_all[index_t]
+            losses, grads = forward_backward(params, buffers, x, y, normalised=True)
             with torch.no_grad():  # the forward updated the copies' running stats
                 for name, value in buffers.items():
                     self.stack.buffers[name][rows_t] = value
+                for name, value in zip(params, grads):
+                    self.stack.grads[name][rows_t] = value
             self._record(rows, losses, size)
-            total = losses.sum() if total is None else total + losses.sum()
-        total.backward()  # type: ignore[union-attr]
-
-    def _losses(self, params: dict, buffers: dict, index: np.ndarray) -> torch.Tensor:
-        index_t = torch.from_numpy(index).to(self.device)
-        return per_model_loss(
-            forward(params, buffers, self.x_all[index_t], training=True), self.y_all[index_t]
-        )
 
     def _record(self, rows: list[int] | None, losses: torch.Tensor, size: int) -> None:
         added = losses.detach().double() * size
@@ -294,6 +436,5 @@ class _LockstepTrainer:
             return
         self.loss_sums = self.loss_sums[torch.as_tensor(keep, dtype=torch.long, device=self.device)]
         stack = self.stack.select(keep)
-        optimiser = torch.optim.Adam(stack.parameters(), lr=self.preset.learning_rate, foreach=True)
-        carry_adam_state(self.optimiser, self.stack, optimiser, stack, keep)
-        self.stack, self.optimiser = stack, optimiser
+        self.optimiser = self.optimiser.select(keep, stack)
+        self.stack, self.workspace = stack, {}

@@ -16,6 +16,12 @@ is unchanged:
 
 `StackedCNN.from_models` / `.model(row, ...)` convert to and from ordinary
 `HandoverCNN`s, so evaluation, reports and bundles do not know about stacking.
+
+Training does not use autograd: `forward_backward` is the same forward with the
+backward pass written out (the gradients autograd would compute, layer by layer,
+with torch's own batch-norm backward kernel), ~90 tensor ops per step instead of
+autograd's ~300 nodes plus their bookkeeping, which at batch 8 was most of a step.
+tests/policy/test_stacked_step.py checks it against autograd on `HandoverCNN`.
 """
 
 from __future__ import annotations
@@ -51,16 +57,14 @@ class StackedCNN:
         self.flat = torch.empty(total, device=device, requires_grad=True)
         self.flat.grad = torch.zeros(total, device=device)
         self.params: dict[str, torch.Tensor] = {}
+        self.grads: dict[str, torch.Tensor] = {}  # views of flat.grad, in the parameters' shapes
         offset = 0
         with torch.no_grad():
             for name, value in params.items():
                 n = value.numel()
                 self.flat[offset : offset + n] = value.reshape(-1)
-                view = self.flat.detach()[offset : offset + n].view(value.shape).requires_grad_()
-                view.grad = self.flat.grad[offset : offset + n].view(
-                    value.shape
-                )  # backward adds into it in place
-                self.params[name] = view
+                self.params[name] = self.flat.detach()[offset : offset + n].view(value.shape)
+                self.grads[name] = self.flat.grad[offset : offset + n].view(value.shape)
                 offset += n
         self.buffers, self.num_classes, self.window = buffers, num_classes, window
 
@@ -95,14 +99,14 @@ class StackedCNN:
         return cls(params, buffers, [m.num_classes for m in models], window)
 
     def select(self, rows: Sequence[int]) -> StackedCNN:
-        """A new stack of the given rows (a new flat tensor; see `carry_adam_state`)."""
+        """A new stack of the given rows (a new flat tensor; see `FlatAdam.select`)."""
         index = torch.as_tensor(list(rows), dtype=torch.long, device=self.flat.device)
         params = {k: v.detach()[index] for k, v in self.params.items()}
         buffers = {k: v[index].clone() for k, v in self.buffers.items()}
         return StackedCNN(params, buffers, [self.num_classes[r] for r in rows], self.window)
 
     def gathered(self, rows: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        """Some rows' parameters (differentiable gathers) and buffer copies, for a forward of a sub-stack."""
+        """Some rows' parameters and buffers (copies), for a step of a sub-stack."""
         return {k: v[rows] for k, v in self.params.items()}, {
             k: v[rows].clone() for k, v in self.buffers.items()
         }
@@ -137,15 +141,9 @@ def forward(
         )
         # (rows, K * channels): torch's batch norm then keeps every model's statistics to its own batch.
         flat = h.transpose(0, 1).reshape(batch * steps, models * channels)
+        gamma, beta, running_mean, running_var = _batch_norm_tensors(params, buffers, i)
         flat = nn.functional.batch_norm(
-            flat,
-            buffers[f"bn{i}.running_mean"].view(-1),
-            buffers[f"bn{i}.running_var"].view(-1),
-            params[f"bn{i}.weight"].reshape(-1),
-            params[f"bn{i}.bias"].reshape(-1),
-            training,
-            BN_MOMENTUM,
-            BN_EPS,
+            flat, running_mean, running_var, gamma, beta, training, BN_MOMENTUM, BN_EPS
         )
         h = (
             flat.view(batch * steps, models, channels)
@@ -159,6 +157,110 @@ def forward(
     return torch.baddbmm(params["out.bias"], h, params["out.weight"]) + buffers["logit_mask"]
 
 
+def forward_backward(
+    params: dict[str, torch.Tensor],
+    buffers: dict[str, torch.Tensor],
+    x: torch.Tensor,
+    labels: torch.Tensor,
+    grad_out: torch.Tensor | None = None,
+    workspace: dict | None = None,
+    normalised: bool = False,
+) -> tuple[torch.Tensor, list[torch.Tensor]]:
+    """One training forward of (K, batch, window, 100) windows and its backward, without autograd.
+
+    Returns the (K,) `per_model_loss` and the gradients of its sum, one per parameter in `params`' order
+    (what `per_model_loss(forward(...)).sum().backward()` gives). `grad_out`, if given, is a flat
+    tensor in the stack's layout (`StackedCNN.flat.grad`) that receives them in one copy. Running
+    batch-norm statistics in `buffers` are updated as the training forward updates them. `workspace`
+    (a dict kept by the caller between steps) keeps the im2col buffers, whose zero padding never changes.
+    `normalised`: `x` is already `(x - input_mean) / input_std` (the trainer normalises its windows once).
+    """
+    with torch.no_grad():
+        models, batch, steps = x.shape[0], x.shape[1], x.shape[2]
+        rows = batch * steps
+        h = x if normalised else (x - buffers["input_mean"]) / buffers["input_std"]
+        saved = []  # per conv layer: im2col input, ReLU output (BN input, flat layout), BN saved stats
+        for i, channels in enumerate(CONV_FILTERS):
+            cols = _im2col(h, workspace, i)
+            a = torch.relu(torch.baddbmm(params[f"conv{i}.bias"], cols, params[f"conv{i}.weight"]))
+            a_flat = a.transpose(0, 1).reshape(rows, models * channels)
+            out, mean, invstd = torch.ops.aten.native_batch_norm(
+                a_flat, *_batch_norm_tensors(params, buffers, i), True, BN_MOMENTUM, BN_EPS
+            )
+            saved.append((cols, a_flat, mean, invstd))
+            h = out.view(rows, models, channels).transpose(0, 1).reshape(models, batch, steps, channels)
+        h = h.reshape(models, batch, -1)  # (time, channel) order, as the stacked dense weights
+        hd = torch.relu(torch.baddbmm(params["dense.bias"], h, params["dense.weight"]))
+        logits = torch.baddbmm(params["out.bias"], hd, params["out.weight"]) + buffers["logit_mask"]
+        losses = per_model_loss(logits, labels)
+        # d(sum of per-model mean cross-entropies)/d logits = (softmax - one-hot) / batch (0 at a padded class)
+        g = torch.softmax(logits, dim=2)
+        g.scatter_add_(2, labels.unsqueeze(2), torch.full_like(labels, -1, dtype=g.dtype).unsqueeze(2))
+        g.div_(batch)
+        grads: dict[str, torch.Tensor] = {
+            "out.weight": torch.bmm(hd.transpose(1, 2), g),
+            "out.bias": g.sum(1, keepdim=True),
+        }
+        g = torch.ops.aten.threshold_backward(torch.bmm(g, params["out.weight"].transpose(1, 2)), hd, 0)
+        grads["dense.weight"] = torch.bmm(h.transpose(1, 2), g)
+        grads["dense.bias"] = g.sum(1, keepdim=True)
+        g = torch.bmm(g, params["dense.weight"].transpose(1, 2))  # (K, batch, window * channels)
+        for i in reversed(range(len(CONV_FILTERS))):
+            cols, a_flat, mean, invstd = saved[i]
+            channels = CONV_FILTERS[i]
+            g_flat = g.reshape(models, rows, channels).transpose(0, 1).reshape(rows, models * channels)
+            gamma, _, running_mean, running_var = _batch_norm_tensors(params, buffers, i)
+            g_a, g_gamma, g_beta = torch.ops.aten.native_batch_norm_backward(
+                g_flat, a_flat, gamma, running_mean, running_var, mean, invstd, True, BN_EPS, [True] * 3
+            )
+            grads[f"bn{i}.weight"] = g_gamma.view(models, channels)
+            grads[f"bn{i}.bias"] = g_beta.view(models, channels)
+            g_z = (
+                torch.ops.aten.threshold_backward(g_a, a_flat, 0).view(rows, models, channels).transpose(0, 1)
+            )
+            grads[f"conv{i}.weight"] = torch.bmm(cols.transpose(1, 2), g_z)
+            grads[f"conv{i}.bias"] = g_z.sum(1, keepdim=True)
+            if i == 0:
+                break  # no gradient for the input
+            # im2col's backward: window step t of tap k came from step t + k - 1 of the layer below.
+            g_cols = torch.bmm(g_z, params[f"conv{i}.weight"].transpose(1, 2)).view(
+                models, batch, steps, KERNEL_SIZE, -1
+            )
+            g = g_cols[:, :, :, 1].clone()
+            g[:, :, :-1] += g_cols[:, :, 1:, 0]
+            g[:, :, 1:] += g_cols[:, :, :-1, 2]
+        ordered = [grads[name].reshape(params[name].shape) for name in params]
+        if grad_out is not None:
+            torch.cat([v.reshape(-1) for v in ordered], out=grad_out)
+    return losses, ordered
+
+
+def _batch_norm_tensors(params: dict, buffers: dict, layer: int) -> tuple[torch.Tensor, ...]:
+    """Weight, bias, running mean and variance of a batch-norm layer as (K * channels,) views."""
+    return (
+        params[f"bn{layer}.weight"].reshape(-1),
+        params[f"bn{layer}.bias"].reshape(-1),
+        buffers[f"bn{layer}.running_mean"].view(-1),
+        buffers[f"bn{layer}.running_var"].view(-1),
+    )
+
+
+def _im2col(h: torch.Tensor, workspace: dict | None, layer: int) -> torch.Tensor:
+    """(K, batch, steps, C) -> (K, batch * steps, 3 C): `forward`'s padded im2col (tap k of step t is step
+    t + k - 1, zero outside), written into a buffer whose zero borders are set once."""
+    models, batch, steps, channels = h.shape
+    key = (layer, *h.shape)
+    cols = None if workspace is None else workspace.get(key)
+    if cols is None:
+        cols = h.new_zeros(models, batch, steps, KERNEL_SIZE, channels)
+        if workspace is not None:
+            workspace[key] = cols
+    cols[:, :, 1:, 0] = h[:, :, :-1]
+    cols[:, :, :, 1] = h
+    cols[:, :, :-1, 2] = h[:, :, 1:]
+    return cols.view(models, batch * steps, KERNEL_SIZE * channels)
+
+
 def per_model_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     """(K,) mean cross-entropy of each model over its own batch (what nn.CrossEntropyLoss gives one model)."""
     models, batch, width = logits.shape
@@ -168,21 +270,36 @@ def per_model_loss(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
     return losses.view(models, batch).mean(dim=1)
 
 
-def carry_adam_state(
-    old: torch.optim.Adam,
-    old_stack: StackedCNN,
-    new: torch.optim.Adam,
-    new_stack: StackedCNN,
-    rows: Sequence[int],
-) -> None:
-    """Copy the kept rows' Adam moments (and the shared step count) to the optimiser of `old_stack.select(rows)`."""
-    state = old.state.get(old_stack.flat)
-    if not state:
-        return
-    index = torch.as_tensor(list(rows), dtype=torch.long, device=old_stack.flat.device)
-    new.state[new_stack.flat] = {
-        k: (v.clone() if k == "step" else old_stack.relayout(v, index)) for k, v in state.items()
-    }
+class FlatAdam:
+    """`torch.optim.Adam(fused=True)`'s update (default betas and eps, no weight decay) of a stack's flat
+    tensor, calling the fused kernel directly: the optimiser's Python wrapper around the one kernel
+    cost more than the kernel at this size. Adam is elementwise, so every row updates as its fit
+    would alone."""
+
+    BETAS, EPS = (0.9, 0.999), 1e-8
+
+    def __init__(self, stack: StackedCNN, lr: float):
+        self.stack, self.lr = stack, lr
+        self.exp_avg = torch.zeros_like(stack.flat.detach())
+        self.exp_avg_sq = torch.zeros_like(stack.flat.detach())
+        self.steps = torch.zeros((), dtype=torch.float32)  # shared: every fit takes every step
+
+    def step(self) -> None:
+        self.steps.add_(1)
+        torch._fused_adam_(
+            [self.stack.flat.detach()], [self.stack.flat.grad], [self.exp_avg], [self.exp_avg_sq], [],
+            [self.steps], amsgrad=False, lr=self.lr, beta1=self.BETAS[0], beta2=self.BETAS[1],
+            weight_decay=0.0, eps=self.EPS, maximize=False,
+        )  # fmt: skip
+
+    def select(self, rows: Sequence[int], new_stack: StackedCNN) -> FlatAdam:
+        """This optimiser's state for `new_stack = self.stack.select(rows)`: the kept rows' moments."""
+        index = torch.as_tensor(list(rows), dtype=torch.long, device=self.exp_avg.device)
+        new = FlatAdam(new_stack, self.lr)
+        new.exp_avg = self.stack.relayout(self.exp_avg, index)
+        new.exp_avg_sq = self.stack.relayout(self.exp_avg_sq, index)
+        new.steps = self.steps.clone()
+        return new
 
 
 def _stackable(model: HandoverCNN, width: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:

@@ -18,7 +18,7 @@ from policy.dataset import PolicyData
 from policy.model import HandoverCNN
 from policy.report import report_json
 from policy.stacked import StackJob, prefers_stacking, train_stacked
-from policy.stacked_model import StackedCNN, forward, per_model_loss
+from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward
 from policy.train import TrainPreset, preset_named, train_classifier
 from tests.policy.fake_sessions import make_sessions
 
@@ -93,17 +93,16 @@ def test_stacked_training_is_deterministic():
 def test_padded_logit_gets_no_gradient_and_its_weights_never_move():
     torch.manual_seed(0)
     stack = StackedCNN.from_models([HandoverCNN(2), HandoverCNN(3)], torch.device("cpu"))
-    before = stack.params["out.weight"][0, :, 2].detach().clone()
-    optimiser = torch.optim.Adam(stack.parameters(), lr=1e-2, foreach=True)
+    before, learner = (stack.params["out.weight"][row, :, 2].clone() for row in (0, 1))
+    optimiser = FlatAdam(stack, lr=1e-2)
     x, y = torch.randn(2, 8, 5, 100), torch.stack([torch.randint(0, 2, (8,)), torch.randint(0, 3, (8,))])
     for _ in range(5):
-        stack.zero_grad()
-        per_model_loss(forward(stack.params, stack.buffers, x, training=True), y).sum().backward()
-        assert torch.all(stack.params["out.weight"].grad[0, :, 2] == 0)
-        assert torch.all(stack.params["out.bias"].grad[0, :, 2] == 0)
+        forward_backward(stack.params, stack.buffers, x, y, stack.flat.grad)
+        assert torch.all(stack.grads["out.weight"][0, :, 2] == 0)
+        assert torch.all(stack.grads["out.bias"][0, :, 2] == 0)
         optimiser.step()
     assert torch.equal(stack.params["out.weight"][0, :, 2], before)
-    assert torch.any(stack.params["out.weight"][1, :, 2] != 0)  # the 3-class row did learn
+    assert torch.any(stack.params["out.weight"][1, :, 2] != learner)  # the 3-class row did learn
 
 
 def test_stacking_and_unstacking_round_trips_a_model():
