@@ -84,7 +84,10 @@ def test_demo_backend_ros_drives_the_fake_fetch_through_roscore_and_stops_on_ctr
         headers = {"Authorization": f"Bearer {token}", "X-Client-Id": "demo-test"}
         with httpx.Client(base_url=base, timeout=10, headers=headers) as http:
             wait_until(
-                lambda: any(r["alive"] for r in http.get("/api/health").json()["robots"]), 60, "fetch1 live"
+                lambda: any(r["alive"] for r in http.get("/api/health").json()["robots"]),
+                60,
+                "fetch1 live",
+                0.1,
             )
             frames = _pose_frames(base, token, 10, 60)  # the fake Fetch's participant, via /body_pose
             assert [f["frame_seq"] for f in frames] == sorted({f["frame_seq"] for f in frames})
@@ -98,9 +101,9 @@ def test_demo_backend_ros_drives_the_fake_fetch_through_roscore_and_stops_on_ctr
             assert driven.status_code == 200, driven.text
             assert driven.json()["ok"], driven.text
             wait_until(lambda: (s := http.get("/api/robots/fetch1").json()["state"]) and s["primitive"] == "APPROACH",
-                       30, "the approach under way")  # fmt: skip
+                       30, "the approach under way", 0.05)  # fmt: skip
             done = wait_until(lambda: (s := http.get("/api/robots/fetch1").json()["state"]) and s["primitive"] is None
-                              and s, 60, "the approach done")  # fmt: skip
+                              and s, 60, "the approach done", 0.05)  # fmt: skip
             assert done["base_x"] == pytest.approx(PARTICIPANT_X, abs=0.05), done
         moved = ros_rig.ros_base_pose(ros)
         assert moved[:2] == pytest.approx((done["base_x"], done["base_y"]), abs=0.02)  # the console saw ROS's
