@@ -52,13 +52,20 @@ from server.api_models import (  # noqa: E402
     RobotStateView,
     RobotView,
     SnapshotMsg,
-)  # fmt: skip
+)
 
 ROBOT = "bench"
 CHROMIUM_ARGS = [
-    "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader",
-]  # fmt: skip
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+]
 
 
 def free_port() -> int:
@@ -70,28 +77,62 @@ def free_port() -> int:
 def robot_state(seq: int, t: float) -> RobotStateView:
     now = time.time()
     return RobotStateView(
-        seq=seq, stamp=now, received_at=now, t=t, episode=0, status="TO PARTICIPANT", arm_status="STATIONARY",
-        base_status="STATIONARY", otp="MIDDLE", base_x=-1.85, base_y=3.2, base_theta=-3.07,
-        gripper=[0.3, 0, 0.9, 0, 0, 0, 1], handover_goal=[0.85, 0, 0.9, 0, 0, 0, 1], primitive=None, progress=0.0,
-        held=False, hold_reason=None, estopped=False,
-    )  # fmt: skip
+        seq=seq,
+        stamp=now,
+        received_at=now,
+        t=t,
+        episode=0,
+        status="TO PARTICIPANT",
+        arm_status="STATIONARY",
+        base_status="STATIONARY",
+        otp="MIDDLE",
+        base_x=-1.85,
+        base_y=3.2,
+        base_theta=-3.07,
+        gripper=[0.3, 0, 0.9, 0, 0, 0, 1],
+        handover_goal=[0.85, 0, 0.9, 0, 0, 0, 1],
+        primitive=None,
+        progress=0.0,
+        held=False,
+        hold_reason=None,
+        estopped=False,
+    )
 
 
 def proposal() -> ProposalView:
     now = time.time()
     return ProposalView(
-        id=uuid.uuid4().hex, robot_id=ROBOT, session_id=None, decision_point="START_TRANSFER", primitive="REACH",
-        otp="LEFT", confidence=0.9, probabilities={"transfer_start": [0.9, 0.1]}, model_version="bench", mode="assist",
-        created_at=now, expires_at=now + 60, execute_at=None, status="pending", resolved_at=None,
-    )  # fmt: skip
+        id=uuid.uuid4().hex,
+        robot_id=ROBOT,
+        session_id=None,
+        decision_point="START_TRANSFER",
+        primitive="REACH",
+        otp="LEFT",
+        confidence=0.9,
+        probabilities={"transfer_start": [0.9, 0.1]},
+        model_version="bench",
+        mode="assist",
+        created_at=now,
+        expires_at=now + 60,
+        execute_at=None,
+        status="pending",
+        resolved_at=None,
+    )
 
 
 def build_app(web_dir: Path, scene_url: str | None, tick_s: float, count: int, done: threading.Event):
     """The feed: telemetry every `tick_s`, a proposal every second tick, `count` proposals in all."""
 
     app = FastAPI()
-    config = ConfigView(grace_period_s=2, proposal_expiry_s=60, max_prediction_age_s=0.5, vote_window_s=0.5,
-                        thresholds={}, scene_url=scene_url, model_version="bench")  # fmt: skip
+    config = ConfigView(
+        grace_period_s=2,
+        proposal_expiry_s=60,
+        max_prediction_age_s=0.5,
+        vote_window_s=0.5,
+        thresholds={},
+        scene_url=scene_url,
+        model_version="bench",
+    )
 
     @app.websocket("/ws")
     async def ws(websocket: WebSocket, client_id: str = "bench-client") -> None:
@@ -105,9 +146,19 @@ def build_app(web_dir: Path, scene_url: str | None, tick_s: float, count: int, d
                 message.model_copy(update={"seq": seq, "server_time": time.time()}).model_dump_json()
             )
 
-        robot = RobotView(robot_id=ROBOT, alive=True, mode="assist", lease=LeaseView(holder=client_id, since=time.time()),
-                          estop=EstopView(latched=False, robot_confirmed=False, requested_at=None, confirmed_at=None, by=None),
-                          session_id=None, state=robot_state(0, 0.0), proposal=None, last_command=None)  # fmt: skip
+        robot = RobotView(
+            robot_id=ROBOT,
+            alive=True,
+            mode="assist",
+            lease=LeaseView(holder=client_id, since=time.time()),
+            estop=EstopView(
+                latched=False, robot_confirmed=False, requested_at=None, confirmed_at=None, by=None
+            ),
+            session_id=None,
+            state=robot_state(0, 0.0),
+            proposal=None,
+            last_command=None,
+        )
         await send(
             SnapshotMsg(
                 role="operator",
@@ -135,13 +186,36 @@ def build_app(web_dir: Path, scene_url: str | None, tick_s: float, count: int, d
             while sent < count:
                 tick += 1
                 await send(RobotStateMsg(robot_id=ROBOT, state=robot_state(tick, tick * tick_s)))
-                await send(PoseMsg(robot_id=ROBOT, frame_seq=tick, stamp=time.time(), detected=True,
-                                   keypoints=rng.uniform(-1, 1, (25, 4)).round(4).tolist()))  # fmt: skip
-                await send(PredictionMsg(prediction=PredictionView(
-                    robot_id=ROBOT, decision_point="START_TRANSFER", model_version="bench", frame_seq=tick,
-                    frame_stamp=time.time(), otp_probabilities={"LEFT": 0.7, "MIDDLE": 0.2, "RIGHT": 0.1},
-                    classifiers=[ClassifierView(name="transfer_start", classes=["go", "wait"], probabilities=[0.9, 0.1],
-                                                thresholds=[0.6, 0.4], decision="go")])))  # fmt: skip
+                await send(
+                    PoseMsg(
+                        robot_id=ROBOT,
+                        frame_seq=tick,
+                        stamp=time.time(),
+                        detected=True,
+                        keypoints=rng.uniform(-1, 1, (25, 4)).round(4).tolist(),
+                    )
+                )
+                await send(
+                    PredictionMsg(
+                        prediction=PredictionView(
+                            robot_id=ROBOT,
+                            decision_point="START_TRANSFER",
+                            model_version="bench",
+                            frame_seq=tick,
+                            frame_stamp=time.time(),
+                            otp_probabilities={"LEFT": 0.7, "MIDDLE": 0.2, "RIGHT": 0.1},
+                            classifiers=[
+                                ClassifierView(
+                                    name="transfer_start",
+                                    classes=["go", "wait"],
+                                    probabilities=[0.9, 0.1],
+                                    thresholds=[0.6, 0.4],
+                                    decision="go",
+                                )
+                            ],
+                        )
+                    )
+                )
                 if tick % 2 == 0:
                     await send(ProposalMsg(proposal=proposal()))
                     sent += 1

@@ -185,12 +185,16 @@ def main() -> int:
             if "import" in only:
                 from tests.integration.bridge_rig import write_fact_file
 
-                facts = [str(write_fact_file(tmp / f"p{7 + i}_2022-07-25.csv", rows=args.rows, episodes=30))
-                         for i in range(args.files)]  # fmt: skip
+                facts = [
+                    str(write_fact_file(tmp / f"p{7 + i}_2022-07-25.csv", rows=args.rows, episodes=30))
+                    for i in range(args.files)
+                ]
                 importer = subprocess.Popen(
                     [sys.executable, "-m", "server.cli", "import", *facts, "--db", str(server.db)],
-                    cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                )  # fmt: skip
+                    cwd=REPO,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.PIPE,
+                )
                 time.sleep(0.3)  # the importer has started parsing and writing
                 times, ids = run_while(server, ws, importer, timeout)
                 importer.wait()

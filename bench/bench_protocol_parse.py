@@ -32,12 +32,28 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=20000)
     args = parser.parse_args()
-    state = p.RobotState(robot_id="fetch1", seq=5120, stamp=1765616402.35, t=182.45, episode=3, status=None,
-                         arm_status=None, base_status=None, otp=None, base_linear=0.0, base_angular=0.0,
-                         arm_linear=0.0, base_x=-1.07, base_y=3.26, base_theta=-3.07,
-                         gripper=(0.3, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0),
-                         handover_goal=(0.85, 0.35, 0.9, 0.0, 0.0, -0.2474, 0.9689), primitive=None,
-                         progress=0.0, held=False)  # fmt: skip
+    state = p.RobotState(
+        robot_id="fetch1",
+        seq=5120,
+        stamp=1765616402.35,
+        t=182.45,
+        episode=3,
+        status=None,
+        arm_status=None,
+        base_status=None,
+        otp=None,
+        base_linear=0.0,
+        base_angular=0.0,
+        arm_linear=0.0,
+        base_x=-1.07,
+        base_y=3.26,
+        base_theta=-3.07,
+        gripper=(0.3, 0.0, 0.9, 0.0, 0.0, 0.0, 1.0),
+        handover_goal=(0.85, 0.35, 0.9, 0.0, 0.0, -0.2474, 0.9689),
+        primitive=None,
+        progress=0.0,
+        held=False,
+    )
     command = p.new_command(Control.HOLD, sender="lab-server-1", seq=1765616400000002, command_id="9b1e04c2")
     heartbeat = p.Heartbeat(sender="lab-server-1", seq=42, sent_at=1765616401.6, protocol_version=1)
     for name, adapter, message in (

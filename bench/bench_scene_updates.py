@@ -39,8 +39,17 @@ def state(i: int) -> dict:
     s = (math.sin(i / 80) + 1) / 2
     goal = np.array((*OTP_GOALS["LEFT"][0], *OTP_GOALS["LEFT"][1]))
     tucked = np.array((*TUCKED_GRIPPER, 0, 0, 0, 1))
-    return {"robot_id": "bench", "base_x": -0.4 - 1.45 * s, "base_y": 3.2, "base_theta": -3.07, "gripper": tuple(tucked * (1 - s) + goal * s),
-            "handover_goal": tuple(goal), "primitive": "REACH", "progress": s, "held": False}  # fmt: skip
+    return {
+        "robot_id": "bench",
+        "base_x": -0.4 - 1.45 * s,
+        "base_y": 3.2,
+        "base_theta": -3.07,
+        "gripper": tuple(tucked * (1 - s) + goal * s),
+        "handover_goal": tuple(goal),
+        "primitive": "REACH",
+        "progress": s,
+        "held": False,
+    }
 
 
 def drain_client(url: str, stop: threading.Event) -> None:

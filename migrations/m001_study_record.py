@@ -13,11 +13,27 @@ from migrations import MIGRATIONS
 
 # FACT robot-state columns kept as readable REAL columns in `frames`.
 ROBOT_STATE_COLUMNS = (
-    "base_linear", "base_angular", "arm_linear", "base_x", "base_y", "base_theta",
-    "gripper_x", "gripper_y", "gripper_z", "gripper_qx", "gripper_qy", "gripper_qz", "gripper_qw",
-    "handover_goal_x", "handover_goal_y", "handover_goal_z",
-    "handover_goal_qx", "handover_goal_qy", "handover_goal_qz", "handover_goal_qw",
-)  # fmt: skip
+    "base_linear",
+    "base_angular",
+    "arm_linear",
+    "base_x",
+    "base_y",
+    "base_theta",
+    "gripper_x",
+    "gripper_y",
+    "gripper_z",
+    "gripper_qx",
+    "gripper_qy",
+    "gripper_qz",
+    "gripper_qw",
+    "handover_goal_x",
+    "handover_goal_y",
+    "handover_goal_z",
+    "handover_goal_qx",
+    "handover_goal_qy",
+    "handover_goal_qz",
+    "handover_goal_qw",
+)
 
 _SCHEMA = f"""
 CREATE TABLE participants (

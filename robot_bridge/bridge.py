@@ -152,9 +152,11 @@ class Bridge:
         pub = self._camera_pubs.get(camera)
         if pub is None:  # newest wins: dropped under congestion, below every other stream's priority
             pub = self._session.declare_publisher(
-                camera_key(self.config.robot_id, camera), express=True,
-                congestion_control=zenoh.CongestionControl.DROP, priority=zenoh.Priority.BACKGROUND,
-            )  # fmt: skip
+                camera_key(self.config.robot_id, camera),
+                express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.BACKGROUND,
+            )
             self._camera_pubs[camera] = pub
             self._entities.insert(0, pub)
         pub.put(payload)

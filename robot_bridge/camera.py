@@ -106,8 +106,11 @@ class SimCameras:
             draw.ellipse((px - 40, py - 8, px - 24, py + 8), fill=(120, 220, 140))  # the participant
             bx, by = to_px(robot.base_x, robot.base_y)
             draw.ellipse((bx - 12, by - 12, bx + 12, by + 12), outline=(230, 230, 230), width=2)
-            draw.line((bx, by, bx + 16 * math.cos(robot.base_theta), by - 16 * math.sin(robot.base_theta)),
-                      fill=(230, 80, 60), width=3)  # fmt: skip
+            draw.line(
+                (bx, by, bx + 16 * math.cos(robot.base_theta), by - 16 * math.sin(robot.base_theta)),
+                fill=(230, 80, 60),
+                width=3,
+            )
         draw.text((4, 4), f"{camera}  t={t:7.2f}s", fill=(255, 255, 255))
         return image
 

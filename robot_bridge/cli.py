@@ -107,14 +107,19 @@ def register_router(subparsers: argparse._SubParsersAction) -> None:
         description="Route the Zenoh link between robots and console servers that connect to this process.",
     )
     p.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
         help=f"endpoint to accept robots and servers on (repeatable; default {DEFAULT_LISTEN}, or the "
         "config file's)",
-    )  # fmt: skip
+    )
     p.add_argument(
-        "--config", type=Path, metavar="FILE",
+        "--config",
+        type=Path,
+        metavar="FILE",
         help="Zenoh JSON5 config (TLS, usrpwd, ACL: examples/zenoh-secure/router.json5)",
-    )  # fmt: skip
+    )
     p.set_defaults(func=run_router_command)
 
 

@@ -247,9 +247,13 @@ class RobotClient:
         self.malformed_by_reason[key] = self.malformed_by_reason.get(key, 0) + 1
         self.last_malformed[key] = str(exc)[:300]
         self._malformed_log.warn(
-            (where, exc.reason), "robot %s: malformed %s payload (%d in all): %s", self.robot_id, where,
-            self.malformed, str(exc)[:200],
-        )  # fmt: skip
+            (where, exc.reason),
+            "robot %s: malformed %s payload (%d in all): %s",
+            self.robot_id,
+            where,
+            self.malformed,
+            str(exc)[:200],
+        )
 
     def _subscribe_json(self, key: str, cls: type, callback: Callable) -> None:
         def decode(payload: bytes):

@@ -95,8 +95,14 @@ class RobotRuntime:
         self._progress_bucket = 0
         self._state_seq = 0
         self._pose_seq = 0
-        self._counts = {"malformed": 0, "accepted": 0, "refused": 0, "heartbeats": 0, "heartbeats_ignored": 0,
-                        "pose_frames": 0}  # fmt: skip
+        self._counts = {
+            "malformed": 0,
+            "accepted": 0,
+            "refused": 0,
+            "heartbeats": 0,
+            "heartbeats_ignored": 0,
+            "pose_frames": 0,
+        }
         self._malformed_limiter = RateLimitedLog(log, MALFORMED_LOG_INTERVAL_S, monotonic)
 
     # ------------------------------------------------------------ inputs

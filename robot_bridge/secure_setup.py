@@ -44,17 +44,54 @@ def make_test_certificates(folder: Path, names: dict[str, str] | None = None, da
     tls = Path(folder) / "tls"
     tls.mkdir(parents=True, exist_ok=True)
     ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
-    _openssl("req", "-x509", *ec, "-keyout", "ca-key.pem", "-out", "ca.pem", "-days", str(days),
-             "-subj", "/CN=handover-console TEST-ONLY CA", cwd=tls)  # fmt: skip
+    _openssl(
+        "req",
+        "-x509",
+        *ec,
+        "-keyout",
+        "ca-key.pem",
+        "-out",
+        "ca.pem",
+        "-days",
+        str(days),
+        "-subj",
+        "/CN=handover-console TEST-ONLY CA",
+        cwd=tls,
+    )
     (tls / "leaf.ext").write_text(
         "subjectAltName=DNS:localhost,IP:127.0.0.1\nbasicConstraints=CA:FALSE\n"
         "keyUsage=digitalSignature\nextendedKeyUsage=serverAuth,clientAuth\n"
     )
     for name, common_name in names.items():
-        _openssl("req", *ec, "-keyout", f"{name}-key.pem", "-out", f"{name}.csr", "-subj", f"/CN={common_name}",
-                 cwd=tls)  # fmt: skip
-        _openssl("x509", "-req", "-in", f"{name}.csr", "-CA", "ca.pem", "-CAkey", "ca-key.pem", "-CAcreateserial",
-                 "-out", f"{name}.pem", "-days", str(days), "-extfile", "leaf.ext", cwd=tls)  # fmt: skip
+        _openssl(
+            "req",
+            *ec,
+            "-keyout",
+            f"{name}-key.pem",
+            "-out",
+            f"{name}.csr",
+            "-subj",
+            f"/CN={common_name}",
+            cwd=tls,
+        )
+        _openssl(
+            "x509",
+            "-req",
+            "-in",
+            f"{name}.csr",
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca-key.pem",
+            "-CAcreateserial",
+            "-out",
+            f"{name}.pem",
+            "-days",
+            str(days),
+            "-extfile",
+            "leaf.ext",
+            cwd=tls,
+        )
     for key in tls.glob("*-key.pem"):
         key.chmod(0o600)
     return tls
@@ -150,8 +187,11 @@ def write_secure_link(folder: Path, robot_id: str = EXAMPLE_ROBOT, via_router: b
         path = localise(
             example, folder, user=user, password=passwords[user], relay=None if user == "router" else relay
         )
-        path.write_text(path.read_text().replace(f"/{EXAMPLE_ROBOT}/", f"/{robot_id}/")
-                        .replace(f'"{EXAMPLE_ROBOT}"', f'"{robot_id}"'))  # fmt: skip
+        path.write_text(
+            path.read_text()
+            .replace(f"/{EXAMPLE_ROBOT}/", f"/{robot_id}/")
+            .replace(f'"{EXAMPLE_ROBOT}"', f'"{robot_id}"')
+        )
         os.chmod(path, 0o600)
         configs.append(path)
     return SecureLink(

@@ -54,9 +54,20 @@ class ReleaseLeaseAction(_Model):
 
 
 _OPERATOR_ONLY = (
-    "approve", "reject", "veto", "control", "manual", "estop", "estop_reset", "set_mode", "arm", "lease",
-    "release_lease", "set_policy", "set_model",
-)  # fmt: skip
+    "approve",
+    "reject",
+    "veto",
+    "control",
+    "manual",
+    "estop",
+    "estop_reset",
+    "set_mode",
+    "arm",
+    "lease",
+    "release_lease",
+    "set_policy",
+    "set_model",
+)
 # Every action and the roles that may do it.
 ACTION_ROLES: dict[str, tuple[Role, ...]] = {
     "annotate": (Role.OBSERVER, Role.OPERATOR),

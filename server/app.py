@@ -34,9 +34,13 @@ def create_app(
             await runtime.stop()
 
     app = FastAPI(
-        title="handover-console", version=__version__, lifespan=lifespan, docs_url=None, redoc_url=None,
+        title="handover-console",
+        version=__version__,
+        lifespan=lifespan,
+        docs_url=None,
+        redoc_url=None,
         description="Shared-autonomy console for robot-human handover studies. See docs/API.md.",
-    )  # fmt: skip
+    )
     app.state.runtime = runtime
     app.add_middleware(SecurityHeaders, scene_port=lambda: runtime.scene.port if runtime.scene else None)
     app.add_exception_handler(StarletteHTTPException, http_error)

@@ -76,6 +76,10 @@ def _store_hash(store: Store, role: Role, digest: str, label: str) -> None:
 
 
 def login_urls(base_url: str, tokens: dict[Role, str]) -> dict[Role, str]:
-    pages = {Role.OPERATOR: "/", Role.OBSERVER: "/observer.html", Role.VIEWER: "/",
-             Role.PARTICIPANT: "/questionnaire.html"}  # fmt: skip
+    pages = {
+        Role.OPERATOR: "/",
+        Role.OBSERVER: "/observer.html",
+        Role.VIEWER: "/",
+        Role.PARTICIPANT: "/questionnaire.html",
+    }
     return {role: f"{base_url}{pages[role]}?token={token}" for role, token in tokens.items()}

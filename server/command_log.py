@@ -21,8 +21,14 @@ KEEP_COMMANDS = 500  # views kept for matching acks (the record keeps all)
 
 
 class CommandLog:
-    def __init__(self, robot_id: str, link, recorder, publish: Callable[[object], None],
-                 clock: Callable[[], float] = time.time):  # fmt: skip
+    def __init__(
+        self,
+        robot_id: str,
+        link,
+        recorder,
+        publish: Callable[[object], None],
+        clock: Callable[[], float] = time.time,
+    ):
         self.robot_id, self.link, self.recorder, self.publish = robot_id, link, recorder, publish
         self.clock = clock
         self.views: dict[str, CommandView] = {}
@@ -32,10 +38,16 @@ class CommandLog:
             0  # HOLD/ESTOP commands sent: a command recorded meanwhile is withheld (never after a stop)
         )
 
-    async def record_then_send(self, action: Primitive | Control, otp: Otp | None, decision: rec.DecisionRow,
-                               session_id: int | None, extra_items: Callable[[Command, float], list[list]],
-                               still_allowed: Callable[[Command], bool],
-                               send_first: bool = False) -> tuple[Command, int | None, float, bool]:  # fmt: skip
+    async def record_then_send(
+        self,
+        action: Primitive | Control,
+        otp: Otp | None,
+        decision: rec.DecisionRow,
+        session_id: int | None,
+        extra_items: Callable[[Command, float], list[list]],
+        still_allowed: Callable[[Command], bool],
+        send_first: bool = False,
+    ) -> tuple[Command, int | None, float, bool]:
         """Journal decision + command (+ `extra_items`), then publish unless `still_allowed` says no.
 
         The record goes to the journal (server/journal.py), never waiting for SQLite. A command is
@@ -45,9 +57,11 @@ class CommandLog:
         command = self.link.make_command(action, otp)
         now = self.clock()
         decision_id = self.recorder.new_decision_id() if session_id is not None else None
-        items = [*rec.decision_items(decision, now, decision_id),
-                 [rec.INSERT_COMMAND, rec.command_row(command, self.robot_id, session_id, decision_id)],
-                 *extra_items(command, now)]  # fmt: skip
+        items = [
+            *rec.decision_items(decision, now, decision_id),
+            [rec.INSERT_COMMAND, rec.command_row(command, self.robot_id, session_id, decision_id)],
+            *extra_items(command, now),
+        ]
         if send_first:
             entry = None
             try:
@@ -70,10 +84,14 @@ class CommandLog:
         self.link.publish(command)
         self.sent_at = self.clock()
         view = CommandView(
-            command_id=command.command_id, robot_id=self.robot_id, kind=command.type,
+            command_id=command.command_id,
+            robot_id=self.robot_id,
+            kind=command.type,
             name=command.primitive.value if isinstance(command, PrimitiveCommand) else command.control.value,
-            otp=otp.value if otp else None, issued_at=command.issued_at, acked=None,
-        )  # fmt: skip
+            otp=otp.value if otp else None,
+            issued_at=command.issued_at,
+            acked=None,
+        )
         self.views[command.command_id] = self.last = view
         if len(self.views) > KEEP_COMMANDS:
             self.views.pop(next(iter(self.views)))
@@ -95,7 +113,9 @@ class CommandLog:
         if self.last and self.last.command_id == ack.command_id:
             self.last = view
         reason = f"{ack.reason.value}: {ack.detail}" if ack.reason else ack.detail
-        self.recorder.telemetry(rec.INSERT_ACK, (ack.command_id, self.robot_id, self.clock(), int(ack.accepted), reason,
-                                                 ack.received_at))  # fmt: skip
+        self.recorder.telemetry(
+            rec.INSERT_ACK,
+            (ack.command_id, self.robot_id, self.clock(), int(ack.accepted), reason, ack.received_at),
+        )
         self.publish(CommandMsg(command=view))
         return view

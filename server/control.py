@@ -108,6 +108,9 @@ class EstopLatch:
 
     def view(self) -> EstopView:
         return EstopView(
-            latched=self.latched, robot_confirmed=self.robot_confirmed, requested_at=self.requested_at,
-            confirmed_at=self.confirmed_at, by=self.by,
-        )  # fmt: skip
+            latched=self.latched,
+            robot_confirmed=self.robot_confirmed,
+            requested_at=self.requested_at,
+            confirmed_at=self.confirmed_at,
+            by=self.by,
+        )

@@ -24,10 +24,27 @@ from server.recorder import read_store
 from server.store import Store
 
 CORRECTION_COLUMNS = (
-    "session_id", "time_s", "created_at", "decision_point", "proposal_id", "proposed_primitive", "proposed_otp",
-    "confidence", "probabilities", "model_version", "mode", "action", "actor", "executed_primitive", "executed_otp",
-    "reaction_time_s", "corrected", "prediction", "person", "episode",
-)  # fmt: skip
+    "session_id",
+    "time_s",
+    "created_at",
+    "decision_point",
+    "proposal_id",
+    "proposed_primitive",
+    "proposed_otp",
+    "confidence",
+    "probabilities",
+    "model_version",
+    "mode",
+    "action",
+    "actor",
+    "executed_primitive",
+    "executed_otp",
+    "reaction_time_s",
+    "corrected",
+    "prediction",
+    "person",
+    "episode",
+)
 DERIVED = 4  # the columns after `reaction_time_s`: computed below, not selected
 AGREES = {
     DecisionAction.APPROVE,
@@ -107,8 +124,13 @@ def with_annotations(store: Store, session_id: int, session: FactSession) -> Fac
     return session
 
 
-def export_session(store: Store, session_id: int, out: str | Path, header: HeaderStyle | str = HeaderStyle.QUIRKY,
-                   corrections: str | Path | None = None) -> tuple[Path, Path]:  # fmt: skip
+def export_session(
+    store: Store,
+    session_id: int,
+    out: str | Path,
+    header: HeaderStyle | str = HeaderStyle.QUIRKY,
+    corrections: str | Path | None = None,
+) -> tuple[Path, Path]:
     """FACT CSV (labels included) and the corrections file (default: `<out stem>.corrections.csv`).
 
     Both paths are checked before anything is written, and both files appear only if both were

@@ -199,9 +199,18 @@ def insert_episode_summaries(store: Store, session_id: int, session: FactSession
         store.db.execute(
             "INSERT INTO episodes (session_id, number, start_time_s, end_time_s, handover_type, otp, length_s,"
             " pause_work_s, pause_storage_s) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            [session_id, ep.number, ep.start_time_s, ep.end_time_s, ep.handover_type, ep.otp, ep.length_s,
-             ep.pause_work_s, ep.pause_storage_s],
-        )  # fmt: skip
+            [
+                session_id,
+                ep.number,
+                ep.start_time_s,
+                ep.end_time_s,
+                ep.handover_type,
+                ep.otp,
+                ep.length_s,
+                ep.pause_work_s,
+                ep.pause_storage_s,
+            ],
+        )
         if ep.quality in (Quality.GOOD.value, Quality.BAD.value) or ep.handover_type:
             store.db.execute(
                 "INSERT INTO annotations (session_id, episode, revision, quality, handover_type, author, created_at)"

@@ -18,10 +18,14 @@ def snapshot(runtime, role: Role, client_id: str, host: str | None = None) -> Sn
     active = runtime.read(lambda s: study.sessions(s, active_only=True))
     ids = [s.id for s in active]
     return SnapshotMsg(
-        role=role, client_id=client_id, config=runtime.config_view(host),
-        robots=[live.view() for _, live in sorted(runtime.lives.items())], sessions=active,
-        episodes=runtime.read(lambda s: study.episodes(s, ids)), annotations=runtime.read(lambda s: study.latest_annotations(s, ids)),
-    )  # fmt: skip
+        role=role,
+        client_id=client_id,
+        config=runtime.config_view(host),
+        robots=[live.view() for _, live in sorted(runtime.lives.items())],
+        sessions=active,
+        episodes=runtime.read(lambda s: study.episodes(s, ids)),
+        annotations=runtime.read(lambda s: study.latest_annotations(s, ids)),
+    )
 
 
 def announce_session(runtime, session_id: int) -> SessionView:

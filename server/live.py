@@ -47,7 +47,7 @@ from server.api_models import (
     RobotMsg,
     RobotStateMsg,
     RobotView,
-)  # fmt: skip
+)
 from server.command_log import CommandLog
 from server.control import ActionError, EstopLatch, Lease
 from server.live_actions import OperatorActions
@@ -78,9 +78,20 @@ class CommandLink(Protocol):
 
 
 class LiveSession(OperatorActions):
-    def __init__(self, robot_id: str, *, settings, recorder, hub, policy, link: CommandLink, scene=None,
-                 model_version: str | None = None, people: PersonBook | None = None,
-                 clock: Callable[[], float] = time.time):  # fmt: skip
+    def __init__(
+        self,
+        robot_id: str,
+        *,
+        settings,
+        recorder,
+        hub,
+        policy,
+        link: CommandLink,
+        scene=None,
+        model_version: str | None = None,
+        people: PersonBook | None = None,
+        clock: Callable[[], float] = time.time,
+    ):
         self.clock = clock  # wall time; a simulated study (server/studies/console.py) passes its own
         self.robot_id, self.settings, self.recorder, self.hub = robot_id, settings, recorder, hub
         self.policy, self.link, self.scene = policy, link, scene
@@ -195,8 +206,15 @@ class LiveSession(OperatorActions):
             )
         if now - self._sent_pose_at >= 1.0 / self.settings.ws_pose_hz:
             self._sent_pose_at = now
-            self.hub.publish(PoseMsg(robot_id=self.robot_id, frame_seq=frame.seq, stamp=frame.stamp,
-                                     keypoints=frame.keypoints.tolist(), detected=frame.detected))  # fmt: skip
+            self.hub.publish(
+                PoseMsg(
+                    robot_id=self.robot_id,
+                    frame_seq=frame.seq,
+                    stamp=frame.stamp,
+                    keypoints=frame.keypoints.tolist(),
+                    detected=frame.detected,
+                )
+            )
             self._scene("update_participant", frame.keypoints)
         if frame.t < self._last_pose_t - 1.0:
             self.policy.reset()  # the bridge restarted: its clock began again
@@ -266,9 +284,21 @@ class LiveSession(OperatorActions):
         if self.session_id is not None:
             t = self.session_time(received_at)
             for o in step.outputs.values():
-                self.recorder.telemetry(rec.INSERT_PREDICTION, (
-                    self.session_id, t, received_at, step.model_version, point.value if point else "", o.classifier,
-                    as_json(list(o.probabilities)), as_json(list(o.thresholds)), step.vote_window_s, o.decision))  # fmt: skip
+                self.recorder.telemetry(
+                    rec.INSERT_PREDICTION,
+                    (
+                        self.session_id,
+                        t,
+                        received_at,
+                        step.model_version,
+                        point.value if point else "",
+                        o.classifier,
+                        as_json(list(o.probabilities)),
+                        as_json(list(o.thresholds)),
+                        step.vote_window_s,
+                        o.decision,
+                    ),
+                )
         self.hub.publish(PredictionMsg(prediction=self.last_prediction))
         self._scene("update_otp", self.last_prediction.otp_probabilities, step.otp)
         if self.rearm_point is not None and (
@@ -289,9 +319,15 @@ class LiveSession(OperatorActions):
 
     def _propose(self, point: DecisionPoint, step, frame_stamp: float) -> None:
         now = self.clock()
-        if (self.mode == Mode.TELEOP or self.estop.latched or self.proposal is not None or now < self.cooldown_until
-                or self.running_command is not None or (self.mode == Mode.AUTO and self.armed_at is None)
-                or point == self.rearm_point):  # fmt: skip
+        if (
+            self.mode == Mode.TELEOP
+            or self.estop.latched
+            or self.proposal is not None
+            or now < self.cooldown_until
+            or self.running_command is not None
+            or (self.mode == Mode.AUTO and self.armed_at is None)
+            or point == self.rearm_point
+        ):
             return  # auto mode unarmed: predictions are hints, as in teleop
         confidence = _go_probability(step, point)
         if confidence < self.settings.proposal_min_confidence:
@@ -303,19 +339,46 @@ class LiveSession(OperatorActions):
             else (Otp.MIDDLE if primitive in NEEDS_OTP else None)
         )
         self.proposal = ProposalView(
-            id=uuid.uuid4().hex, robot_id=self.robot_id, session_id=self.session_id, decision_point=point,
-            primitive=primitive, otp=otp, confidence=confidence,
+            id=uuid.uuid4().hex,
+            robot_id=self.robot_id,
+            session_id=self.session_id,
+            decision_point=point,
+            primitive=primitive,
+            otp=otp,
+            confidence=confidence,
             probabilities={o.classifier: list(o.probabilities) for o in step.outputs.values()},
-            model_version=step.model_version, mode=self.mode, created_at=now,
+            model_version=step.model_version,
+            mode=self.mode,
+            created_at=now,
             expires_at=now + self.settings.proposal_expiry_s if self.mode == Mode.ASSIST else None,
             execute_at=now + self.settings.grace_period_s if self.mode == Mode.AUTO else None,
-            status=ProposalStatus.PENDING, resolved_at=None, frame_stamp=frame_stamp,
-        )  # fmt: skip
+            status=ProposalStatus.PENDING,
+            resolved_at=None,
+            frame_stamp=frame_stamp,
+        )
         p = self.proposal
         if self.session_id is not None:
-            self._note([[rec.INSERT_PROPOSAL, [
-                p.id, self.session_id, now, self.session_time(now), point.value, primitive.value, otp.value if otp else None,
-                p.confidence, as_json(p.probabilities), p.model_version, p.mode.value, p.expires_at or p.execute_at]]])  # fmt: skip
+            self._note(
+                [
+                    [
+                        rec.INSERT_PROPOSAL,
+                        [
+                            p.id,
+                            self.session_id,
+                            now,
+                            self.session_time(now),
+                            point.value,
+                            primitive.value,
+                            otp.value if otp else None,
+                            p.confidence,
+                            as_json(p.probabilities),
+                            p.model_version,
+                            p.mode.value,
+                            p.expires_at or p.execute_at,
+                        ],
+                    ]
+                ]
+            )
         self.hub.publish(ProposalMsg(proposal=p))
         self._publish_robot()
 
@@ -360,8 +423,14 @@ class LiveSession(OperatorActions):
 
     # ------------------------------------------------------------ commands
 
-    def _decision(self, actor: str, action: DecisionAction, p: ProposalView | None = None, primitive: Primitive | Control | None = None,
-                  otp: Otp | None = None) -> rec.DecisionRow:  # fmt: skip
+    def _decision(
+        self,
+        actor: str,
+        action: DecisionAction,
+        p: ProposalView | None = None,
+        primitive: Primitive | Control | None = None,
+        otp: Otp | None = None,
+    ) -> rec.DecisionRow:
         now = self.clock()
         details: dict[str, Any] = {"mode": self.mode.value, "person": self.people.name(actor)}
         if (
@@ -372,16 +441,28 @@ class LiveSession(OperatorActions):
                 self.last_prediction.decision_point.value if self.last_prediction.decision_point else None
             )
         return rec.DecisionRow(
-            session_id=self.session_id, time_s=self.session_time(now), actor=actor, action=DecisionAction(action).value,
-            proposal_id=p.id if p else None, proposed_primitive=p.primitive.value if p else None,
+            session_id=self.session_id,
+            time_s=self.session_time(now),
+            actor=actor,
+            action=DecisionAction(action).value,
+            proposal_id=p.id if p else None,
+            proposed_primitive=p.primitive.value if p else None,
             proposed_otp=p.otp.value if p and p.otp else None,
-            executed_primitive=primitive.value if primitive is not None else None, executed_otp=otp.value if otp else None,
-            reaction_time_s=round(now - p.created_at, 4) if p else None, details=details,
-        )  # fmt: skip
+            executed_primitive=primitive.value if primitive is not None else None,
+            executed_otp=otp.value if otp else None,
+            reaction_time_s=round(now - p.created_at, 4) if p else None,
+            details=details,
+        )
 
-    async def _issue(self, action: Primitive | Control, otp: Otp | None, decision: rec.DecisionRow,
-                     proposal_status: ProposalStatus | None = None, event: tuple[str, dict] | None = None,
-                     guard: Callable[[], str | None] | None = None) -> ActionResult:  # fmt: skip
+    async def _issue(
+        self,
+        action: Primitive | Control,
+        otp: Otp | None,
+        decision: rec.DecisionRow,
+        proposal_status: ProposalStatus | None = None,
+        event: tuple[str, dict] | None = None,
+        guard: Callable[[], str | None] | None = None,
+    ) -> ActionResult:
         """Record, then send - unless the e-stop latched or `guard` gives a reason while the record was written."""
         safety = action in (Control.ESTOP, Control.RESET)
         stops = self.commands.stops  # a HOLD or ESTOP sent while this one is recorded withholds it (order!)
@@ -396,8 +477,15 @@ class LiveSession(OperatorActions):
         def extra_items(command: Command, now: float) -> list[list]:
             items = [[rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id]]] if proposal_id else []
             if event:
-                items.append(rec.event_item(self.session_id, self.robot_id, decision.time_s, event[0],
-                                            self.people.stamp({**event[1], "command_id": command.command_id})))  # fmt: skip
+                items.append(
+                    rec.event_item(
+                        self.session_id,
+                        self.robot_id,
+                        decision.time_s,
+                        event[0],
+                        self.people.stamp({**event[1], "command_id": command.command_id}),
+                    )
+                )
             return items
 
         withheld: list[str] = []
@@ -413,7 +501,8 @@ class LiveSession(OperatorActions):
             return True
 
         command, decision_id, now, sent = await self.commands.record_then_send(
-            action, otp, decision, self.session_id, extra_items, still_allowed, send_first=action in STOPPING)  # fmt: skip
+            action, otp, decision, self.session_id, extra_items, still_allowed, send_first=action in STOPPING
+        )
         if not sent:
             raise ActionError(409, f"robot {self.robot_id}: command withheld ({withheld[0]})")
         if isinstance(action, Primitive):
@@ -445,8 +534,13 @@ class LiveSession(OperatorActions):
 
     def record_event(self, kind: str, details: dict):
         """Journal an event (never waits; `await self.recorder.synced(...)` the result to wait for its fsync)."""
-        return self._note([rec.event_item(self.session_id, self.robot_id, self.session_time(), kind,
-                                                   self.people.stamp(details))])  # fmt: skip
+        return self._note(
+            [
+                rec.event_item(
+                    self.session_id, self.robot_id, self.session_time(), kind, self.people.stamp(details)
+                )
+            ]
+        )
 
     def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:
         self.hub.publish(DecisionMsg(decision=decision_view(d, decision_id, now)))
@@ -479,9 +573,18 @@ class LiveSession(OperatorActions):
 
     def view(self) -> RobotView:
         return RobotView(
-            robot_id=self.robot_id, alive=self.alive, mode=self.mode, lease=self.lease.view(), estop=self.estop.view(),
-            session_id=self.session_id, state=state_view(self.state, self.state_received_at), proposal=self.proposal,
-            last_command=self.commands.last, model_version=self.model_version,
-            armed=self.armed_at is not None, armed_at=self.armed_at, armed_by=self.armed_by,
+            robot_id=self.robot_id,
+            alive=self.alive,
+            mode=self.mode,
+            lease=self.lease.view(),
+            estop=self.estop.view(),
+            session_id=self.session_id,
+            state=state_view(self.state, self.state_received_at),
+            proposal=self.proposal,
+            last_command=self.commands.last,
+            model_version=self.model_version,
+            armed=self.armed_at is not None,
+            armed_at=self.armed_at,
+            armed_by=self.armed_by,
             names=self.people.names(self.lease.holder, self.estop.by),
-        )  # fmt: skip
+        )

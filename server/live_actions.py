@@ -184,8 +184,12 @@ class OperatorActions:
         from server.api_models import PolicyView
 
         thresholds = {k: list(v) for k, v in self.policy.thresholds.items()}
-        return PolicyView(robot_id=self.robot_id, model_version=self.model_version, thresholds=thresholds,
-                          vote_window_s=self.policy.vote_window_s)  # fmt: skip
+        return PolicyView(
+            robot_id=self.robot_id,
+            model_version=self.model_version,
+            thresholds=thresholds,
+            vote_window_s=self.policy.vote_window_s,
+        )
 
     async def set_policy(
         self, client_id: str, thresholds: dict[str, list[float]] | None, vote_window_s: float | None
@@ -288,8 +292,12 @@ class OperatorActions:
             raise ActionError(
                 409, f"robot {self.robot_id}: nothing to veto (no proposal, no running primitive)"
             )
-        result = await self._issue(Control.HOLD, None, self._decision(client_id, DecisionAction.VETO, p),
-                                   proposal_status=ProposalStatus.VETOED if p else None)  # fmt: skip
+        result = await self._issue(
+            Control.HOLD,
+            None,
+            self._decision(client_id, DecisionAction.VETO, p),
+            proposal_status=ProposalStatus.VETOED if p else None,
+        )
         self.running_command = None
         return result
 
@@ -354,8 +362,9 @@ class OperatorActions:
 
         self._claimed.add(p.id)  # from here a veto holds the primitive instead of cancelling the proposal
         try:
-            result = await self._issue(p.primitive, otp, decision, proposal_status=ProposalStatus.APPROVED,
-                                       guard=still_current)  # fmt: skip
+            result = await self._issue(
+                p.primitive, otp, decision, proposal_status=ProposalStatus.APPROVED, guard=still_current
+            )
         finally:
             self._claimed.discard(p.id)
         self.running_command = result.command_id

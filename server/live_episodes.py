@@ -134,10 +134,21 @@ class FactRowBuilder:
     def row(self, episode: int, state: RobotState, pose: np.ndarray | None) -> tuple:
         pose_blob = (np.zeros(100) if pose is None else np.asarray(pose, np.float64).reshape(100)).tobytes()
         row = (
-            self.session_id, self.step, STEP_S * self.step, episode,
-            _text(state.status), None, None, _text(state.arm_status), _text(state.base_status), _text(state.otp),
-            *robot_values(state), EMPTY_EMOTION, pose_blob, None,
-        )  # fmt: skip
+            self.session_id,
+            self.step,
+            STEP_S * self.step,
+            episode,
+            _text(state.status),
+            None,
+            None,
+            _text(state.arm_status),
+            _text(state.base_status),
+            _text(state.otp),
+            *robot_values(state),
+            EMPTY_EMOTION,
+            pose_blob,
+            None,
+        )
         self.step += 1
         return row
 

@@ -52,8 +52,21 @@ INSERT_DECISION = (
 
 
 def decision_row(d: DecisionRow, created_at: float, decision_id: int | None = None) -> list:
-    return [decision_id, d.session_id, d.proposal_id, created_at, d.time_s, d.actor, d.action, d.proposed_primitive,
-            d.proposed_otp, d.executed_primitive, d.executed_otp, d.reaction_time_s, as_json(d.details or {})]  # fmt: skip
+    return [
+        decision_id,
+        d.session_id,
+        d.proposal_id,
+        created_at,
+        d.time_s,
+        d.actor,
+        d.action,
+        d.proposed_primitive,
+        d.proposed_otp,
+        d.executed_primitive,
+        d.executed_otp,
+        d.reaction_time_s,
+        as_json(d.details or {}),
+    ]
 
 
 def insert_decision(store: Store, d: DecisionRow, created_at: float) -> int | None:
@@ -68,8 +81,19 @@ def command_row(command: Command, robot_id: str, session_id: int | None, decisio
         kind, name, otp = "primitive", command.primitive.value, command.otp.value if command.otp else None
     else:
         kind, name, otp = "control", command.control.value, None
-    return [command.command_id, session_id, robot_id, decision_id, command.seq, kind, name, otp, command.issued_at,
-            command.expires_at, command.model_dump_json()]  # fmt: skip
+    return [
+        command.command_id,
+        session_id,
+        robot_id,
+        decision_id,
+        command.seq,
+        kind,
+        name,
+        otp,
+        command.issued_at,
+        command.expires_at,
+        command.model_dump_json(),
+    ]
 
 
 INSERT_COMMAND = (

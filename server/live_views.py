@@ -23,21 +23,40 @@ def state_view(s: RobotState | None, received_at: float | None) -> RobotStateVie
 def prediction_view(robot_id: str, point: DecisionPoint | None, step, frame: PoseFrame) -> PredictionView:
     """From a policy.runner.PolicyStep."""
     classifiers = [
-        ClassifierView(name=o.classifier, classes=list(o.classes), probabilities=list(o.probabilities),
-                       thresholds=list(o.thresholds), decision=o.decision)
+        ClassifierView(
+            name=o.classifier,
+            classes=list(o.classes),
+            probabilities=list(o.probabilities),
+            thresholds=list(o.thresholds),
+            decision=o.decision,
+        )
         for o in step.outputs.values()
-    ]  # fmt: skip
+    ]
     otp_out = step.outputs.get(OTP_CLASSIFIER)
     return PredictionView(
-        robot_id=robot_id, decision_point=point, model_version=step.model_version, frame_seq=frame.seq,
-        frame_stamp=frame.stamp, classifiers=classifiers,
+        robot_id=robot_id,
+        decision_point=point,
+        model_version=step.model_version,
+        frame_seq=frame.seq,
+        frame_stamp=frame.stamp,
+        classifiers=classifiers,
         otp_probabilities=dict(zip(otp_out.classes, otp_out.probabilities)) if otp_out else None,
-    )  # fmt: skip
+    )
 
 
 def decision_view(d: rec.DecisionRow, decision_id: int | None, created_at: float) -> DecisionView:
     return DecisionView(
-        id=decision_id or 0, session_id=d.session_id, proposal_id=d.proposal_id, created_at=created_at, actor=d.actor,
-        person=(d.details or {}).get("person"), mode=(d.details or {}).get("mode"), action=d.action, proposed_primitive=d.proposed_primitive, proposed_otp=d.proposed_otp,
-        executed_primitive=d.executed_primitive, executed_otp=d.executed_otp, reaction_time_s=d.reaction_time_s,
-    )  # fmt: skip
+        id=decision_id or 0,
+        session_id=d.session_id,
+        proposal_id=d.proposal_id,
+        created_at=created_at,
+        actor=d.actor,
+        person=(d.details or {}).get("person"),
+        mode=(d.details or {}).get("mode"),
+        action=d.action,
+        proposed_primitive=d.proposed_primitive,
+        proposed_otp=d.proposed_otp,
+        executed_primitive=d.executed_primitive,
+        executed_otp=d.executed_otp,
+        reaction_time_s=d.reaction_time_s,
+    )

@@ -37,11 +37,20 @@ def model_views(
     ).fetchall():
         robots = sorted(robots_by_version.get(version, []))
         default = version == default_version
-        out.append(ModelView(
-            version=version, parent=parent, path=path, fingerprint=fingerprint or "", participant=code,
-            created_at=created_at, robots=robots, default=default, in_use=bool(robots) or default,
-            sessions=_sessions_of(manifest),
-        ))  # fmt: skip
+        out.append(
+            ModelView(
+                version=version,
+                parent=parent,
+                path=path,
+                fingerprint=fingerprint or "",
+                participant=code,
+                created_at=created_at,
+                robots=robots,
+                default=default,
+                in_use=bool(robots) or default,
+                sessions=_sessions_of(manifest),
+            )
+        )
     return out
 
 
@@ -66,5 +75,6 @@ def finished_sessions_with_frames(store: Store) -> list[int]:
     """The default training selection: every ended (or imported) session that has FACT rows."""
     rows = store.db.execute(
         "SELECT s.id FROM sessions s WHERE s.ended_at IS NOT NULL"
-        " AND EXISTS (SELECT 1 FROM frames f WHERE f.session_id = s.id) ORDER BY s.id").fetchall()  # fmt: skip
+        " AND EXISTS (SELECT 1 FROM frames f WHERE f.session_id = s.id) ORDER BY s.id"
+    ).fetchall()
     return [r[0] for r in rows]

@@ -93,13 +93,24 @@ class ConstantPolicy:
                 probs, classes = (self.go_p, 1.0 - self.go_p), BINARY_CLASSES
                 decision = "go" if self.go_p > self.thresholds[name][0] else "wait"
             outputs[name] = ClassifierOutput(
-                classifier=name, classes=classes, probabilities=probs, step_class=decision, decision=decision,
-                votes=1, thresholds=self.thresholds[name],
-            )  # fmt: skip
+                classifier=name,
+                classes=classes,
+                probabilities=probs,
+                step_class=decision,
+                decision=decision,
+                votes=1,
+                thresholds=self.thresholds[name],
+            )
         return PolicyStep(
-            robot_id=self.robot_id, timestamp=timestamp, decision_point=point, model_version=self.model_version,
-            outputs=outputs, vote_window_s=self.vote_window_s, missing_keypoints=0, window_steps=5,
-        )  # fmt: skip
+            robot_id=self.robot_id,
+            timestamp=timestamp,
+            decision_point=point,
+            model_version=self.model_version,
+            outputs=outputs,
+            vote_window_s=self.vote_window_s,
+            missing_keypoints=0,
+            window_steps=5,
+        )
 
 
 class PolicyFactory:

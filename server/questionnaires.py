@@ -59,9 +59,18 @@ def check_answers(instrument_id: str, scale_id: str, values: dict[str, int]) -> 
     extra = sorted(set(values) - items)
     missing = sorted(items - set(values))
     if extra or missing:
-        raise ActionError(422, f"scale {scale_id!r}: " + "; ".join(
-            part for part in (f"unknown item(s) {', '.join(extra)}" if extra else "",
-                              f"unanswered item(s) {', '.join(missing)}" if missing else "") if part))  # fmt: skip
+        raise ActionError(
+            422,
+            f"scale {scale_id!r}: "
+            + "; ".join(
+                part
+                for part in (
+                    f"unknown item(s) {', '.join(extra)}" if extra else "",
+                    f"unanswered item(s) {', '.join(missing)}" if missing else "",
+                )
+                if part
+            ),
+        )
     bad = [k for k, v in values.items() if not 1 <= v <= scale.points]
     if bad:
         raise ActionError(
@@ -69,8 +78,9 @@ def check_answers(instrument_id: str, scale_id: str, values: dict[str, int]) -> 
         )
 
 
-def store_answers(store: Store, q: OpenQuestionnaire, instrument_id: str, scale_id: str, values: dict[str, int],
-                  author: str) -> int:  # fmt: skip
+def store_answers(
+    store: Store, q: OpenQuestionnaire, instrument_id: str, scale_id: str, values: dict[str, int], author: str
+) -> int:
     """Durable writer: one row per item; returns how many."""
     row = store.db.execute("SELECT participant_id FROM sessions WHERE id = ?", [q.session_id]).fetchone()
     if row is None:
@@ -85,8 +95,19 @@ def store_answers(store: Store, q: OpenQuestionnaire, instrument_id: str, scale_
     return len(values)
 
 
-EXPORT_COLUMNS = ("session", "participant", "condition", "stage", "instrument", "scale", "item", "reverse", "value",
-                  "author", "answered_at")  # fmt: skip
+EXPORT_COLUMNS = (
+    "session",
+    "participant",
+    "condition",
+    "stage",
+    "instrument",
+    "scale",
+    "item",
+    "reverse",
+    "value",
+    "author",
+    "answered_at",
+)
 
 
 def answers_csv(store: Store, session_ids: list[int] | None = None) -> str:
@@ -101,7 +122,9 @@ def answers_csv(store: Store, session_ids: list[int] | None = None) -> str:
         " a.answered_at FROM questionnaire_answers a JOIN sessions s ON s.id = a.session_id LEFT JOIN"
         " participants p ON p.id = a.participant_id"
         f" JOIN (SELECT max(id) id FROM questionnaire_answers GROUP BY session_id, stage, instrument, scale, item) n"
-        f" ON n.id = a.id {where} ORDER BY a.session_id, a.id", params).fetchall()  # fmt: skip
+        f" ON n.id = a.id {where} ORDER BY a.session_id, a.id",
+        params,
+    ).fetchall()
     reverse = {
         (i.id, s.id, it.id): it.reverse for i in instruments().values() for s in i.scales for it in s.items
     }
@@ -110,6 +133,19 @@ def answers_csv(store: Store, session_ids: list[int] | None = None) -> str:
     writer.writerow(EXPORT_COLUMNS)
     for sid, code, condition, stage, inst, scale, item, value, author, at in rows:
         flag = reverse.get((inst, scale, item))
-        writer.writerow([sid, code or "", condition, stage, inst, scale, item, "" if flag is None else int(flag),
-                         f"{value:g}", author, f"{at:.3f}"])  # fmt: skip
+        writer.writerow(
+            [
+                sid,
+                code or "",
+                condition,
+                stage,
+                inst,
+                scale,
+                item,
+                "" if flag is None else int(flag),
+                f"{value:g}",
+                author,
+                f"{at:.3f}",
+            ]
+        )
     return buffer.getvalue()

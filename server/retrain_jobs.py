@@ -52,11 +52,20 @@ class RetrainJob:
 
     def view(self) -> RetrainJobView:
         return RetrainJobView(
-            job_id=self.job_id, state=self.state, stage=self.stage, progress=round(self.progress, 4),
-            request=self.request, base_version=self.base_version, sessions=list(self.sessions),
-            created_at=self.created_at, started_at=self.started_at, finished_at=self.finished_at,
-            new_version=self.new_version, path=self.path, error=self.error,
-        )  # fmt: skip
+            job_id=self.job_id,
+            state=self.state,
+            stage=self.stage,
+            progress=round(self.progress, 4),
+            request=self.request,
+            base_version=self.base_version,
+            sessions=list(self.sessions),
+            created_at=self.created_at,
+            started_at=self.started_at,
+            finished_at=self.finished_at,
+            new_version=self.new_version,
+            path=self.path,
+            error=self.error,
+        )
 
 
 def train_job(job: RetrainJob, database: Path, threads: int):
@@ -78,8 +87,10 @@ def train_job(job: RetrainJob, database: Path, threads: int):
         if selectors is None:
             finished = finished_sessions_with_frames(store)
             if not finished:
-                raise ValueError(f"no finished session with recorded frames in {database}: end a recorded session "
-                                 "(or import FACT files) first; the open session is still being recorded")  # fmt: skip
+                raise ValueError(
+                    f"no finished session with recorded frames in {database}: end a recorded session "
+                    "(or import FACT files) first; the open session is still being recorded"
+                )
             selectors = [str(i) for i in finished]
         logs = decision_logs(store, selectors)
     finally:
@@ -101,8 +112,18 @@ def train_job(job: RetrainJob, database: Path, threads: int):
     job.stage = f"labelling {len(logs)} session(s)"
     job.out_dir.parent.mkdir(parents=True, exist_ok=True)
     command = f"POST /api/models/retrain {request.model_dump_json(exclude_defaults=True)} (job {job.job_id})"
-    return retrain_bundle(logs, job.out_dir, preset, parent=parent, rules=rules, seed=request.seed, command=command,
-                          progress=False, threads=threads, on_progress=on_progress)  # fmt: skip
+    return retrain_bundle(
+        logs,
+        job.out_dir,
+        preset,
+        parent=parent,
+        rules=rules,
+        seed=request.seed,
+        command=command,
+        progress=False,
+        threads=threads,
+        on_progress=on_progress,
+    )
 
 
 class RetrainJobs:
@@ -133,8 +154,11 @@ class RetrainJobs:
         """Queue a job on the running event loop; returns at once."""
         running = self.active()
         if running is not None:
-            raise ActionError(409, f"retraining job {running.job_id} is still {running.state.value} ({running.stage}): "
-                                   "one job at a time")  # fmt: skip
+            raise ActionError(
+                409,
+                f"retraining job {running.job_id} is still {running.state.value} ({running.stage}): "
+                "one job at a time",
+            )
         job_id = uuid.uuid4().hex[:12]
         out_dir = self.models_dir / f"retrain-{time.strftime('%Y%m%d-%H%M%S')}-{job_id}"
         job = RetrainJob(job_id, request, base_version, base_path, out_dir)

@@ -106,11 +106,16 @@ class LabScene:
         # OTP_GOALS from the robot's stop at the work desk), wherever the robot is now.
         self._otp = {
             name: scene.add_icosphere(
-                f"/lab/otp/{name}", radius=1.0, color=(120, 120, 130), subdivisions=2, opacity=0.85,
-                position=self.otp_position(name), scale=0.03,
+                f"/lab/otp/{name}",
+                radius=1.0,
+                color=(120, 120, 130),
+                subdivisions=2,
+                opacity=0.85,
+                position=self.otp_position(name),
+                scale=0.03,
             )
             for name in OTP_NAMES
-        }  # fmt: skip
+        }
         # One label, over the predicted target (three would overlap in most views).
         self._otp_label = scene.add_label(
             "/lab/otp/label", "OTP", position=self.otp_position("MIDDLE", above=0.14), visible=False
@@ -127,9 +132,13 @@ class LabScene:
             visible=False,
         )
         self._keypoints = scene.add_point_cloud(
-            "/lab/participant/keypoints", np.zeros((NUM_KEYPOINTS, 3)), (200, 200, 200),
-            point_size=0.035, point_shape="circle", visible=False,
-        )  # fmt: skip
+            "/lab/participant/keypoints",
+            np.zeros((NUM_KEYPOINTS, 3)),
+            (200, 200, 200),
+            point_size=0.035,
+            point_shape="circle",
+            visible=False,
+        )
         self._apply_robot({}, track=False)  # a placeholder pose until the robot reports
         self._place_camera()
 
@@ -288,8 +297,17 @@ class LabScene:
 
     def _build_lab(self, scene: viser.SceneApi) -> None:
         lay = self.layout
-        scene.add_grid("/lab/floor", width=8.0, height=6.0, cell_size=0.5, position=(-1.0, lay.work_stop[1], 0.0),
-                       plane_color=(92, 98, 110), plane_opacity=1.0, cell_color=(120, 126, 138), section_color=(150, 158, 170))  # fmt: skip
+        scene.add_grid(
+            "/lab/floor",
+            width=8.0,
+            height=6.0,
+            cell_size=0.5,
+            position=(-1.0, lay.work_stop[1], 0.0),
+            plane_color=(92, 98, 110),
+            plane_opacity=1.0,
+            cell_color=(120, 126, 138),
+            section_color=(150, 158, 170),
+        )
         for name, stop, colour in (
             ("work_desk", lay.work_stop, (176, 132, 90)),
             ("storage_desk", lay.storage_stop, (120, 130, 150)),
@@ -297,8 +315,13 @@ class LabScene:
             self._add_desk(scene, f"/lab/{name}", along(stop, lay.desk_distance), stop[2], colour)
         self._seat = seat(lay)
         chair = self._seat[0]
-        scene.add_box("/lab/chair", color=(70, 75, 90), dimensions=(0.45, 0.45, 0.45), position=(*chair, 0.225),
-                      wxyz=quat_yaw(lay.work_stop[2]))  # fmt: skip
+        scene.add_box(
+            "/lab/chair",
+            color=(70, 75, 90),
+            dimensions=(0.45, 0.45, 0.45),
+            position=(*chair, 0.225),
+            wxyz=quat_yaw(lay.work_stop[2]),
+        )
         # The experimenter stands behind the storage desk: a plain figure, not tracked.
         person = along(lay.storage_stop, lay.desk_distance + 0.7)
         scene.add_cylinder(

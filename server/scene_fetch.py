@@ -285,6 +285,9 @@ def build_fetch(
             try:
                 return MjcfFetch(server.scene, root, assets), "mjcf"
             except (OSError, ValueError, ET.ParseError) as exc:
-                log.warning("3D view: the gymnasium-robotics Fetch in %s is unusable (%s); showing the simplified Fetch",
-                            assets, exc)  # fmt: skip
+                log.warning(
+                    "3D view: the gymnasium-robotics Fetch in %s is unusable (%s); showing the simplified Fetch",
+                    assets,
+                    exc,
+                )
     return PrimitiveFetch(server.scene, root), "primitive"

@@ -32,10 +32,14 @@ log = logging.getLogger(__name__)
 PREFIX = "robot0:"
 BASE_SLIDES = {"slide0", "slide1", "slide2"}  # the gym's free base: the scene places the base itself
 JOINT_OF_ARM = {
-    "torso_lift_joint": "torso_lift", "head_pan_joint": "head_pan", "head_tilt_joint": "head_tilt",
-    "shoulder_pan_joint": "shoulder_pan", "shoulder_lift_joint": "shoulder_lift",
-    "elbow_flex_joint": "elbow_flex", "wrist_flex_joint": "wrist_flex",
-}  # fmt: skip
+    "torso_lift_joint": "torso_lift",
+    "head_pan_joint": "head_pan",
+    "head_tilt_joint": "head_tilt",
+    "shoulder_pan_joint": "shoulder_pan",
+    "shoulder_lift_joint": "shoulder_lift",
+    "elbow_flex_joint": "elbow_flex",
+    "wrist_flex_joint": "wrist_flex",
+}
 WHITE = (1.0, 1.0, 1.0, 1.0)
 
 
@@ -145,8 +149,12 @@ class MjcfFetch:
             for i, g in enumerate(body.geoms):
                 colour = tuple(int(round(255 * c)) for c in g.rgba[:3])
                 if g.mesh is None:
-                    scene.add_box(f"{path}/geom{i}", color=colour, dimensions=tuple(2 * s for s in g.size),
-                                  position=g.pos)  # fmt: skip
+                    scene.add_box(
+                        f"{path}/geom{i}",
+                        color=colour,
+                        dimensions=tuple(2 * s for s in g.size),
+                        position=g.pos,
+                    )
                     continue
                 if g.mesh not in loaded:
                     mesh = trimesh.load(g.mesh, force="mesh")

@@ -113,8 +113,15 @@ def serve(
     asyncio.run(main())
 
 
-def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True, out=print,
-         secure: bool = False, backend: str = "sim", ros_config: Path | None = None) -> None:  # fmt: skip
+def demo(
+    settings: Settings,
+    robot_id: str = "fetch1",
+    open_browser: bool = True,
+    out=print,
+    secure: bool = False,
+    backend: str = "sim",
+    ros_config: Path | None = None,
+) -> None:
     """The server, one simulated Fetch + participant in a bridge subprocess, and the default model.
 
     `backend` "ros": the bridge runs the ROS backend (`ros_config`: its file, Fetch defaults otherwise)
@@ -133,13 +140,23 @@ def demo(settings: Settings, robot_id: str = "fetch1", open_browser: bool = True
                 raise SettingsError(f"demo --backend ros: {exc}") from None
             bridge_env = ros.env
             backend_args = ["--backend", "ros", *(["--ros-config", str(ros_config)] if ros_config else [])]
-            robot_line = (f"fake Fetch {robot_id!r} on ROS 1 (roscore {ros.core.uri} pid {ros.core.pid}, "
-                          f"fake Fetch pid {ros.fetch.pid})")  # fmt: skip
+            robot_line = (
+                f"fake Fetch {robot_id!r} on ROS 1 (roscore {ros.core.uri} pid {ros.core.pid}, "
+                f"fake Fetch pid {ros.fetch.pid})"
+            )
         _demo(settings, robot_id, open_browser, out, secure, backend_args, bridge_env, robot_line)
 
 
-def _demo(settings: Settings, robot_id: str, open_browser: bool, out, secure: bool, backend_args: list[str],
-          bridge_env: dict | None, robot_line: str) -> None:  # fmt: skip
+def _demo(
+    settings: Settings,
+    robot_id: str,
+    open_browser: bool,
+    out,
+    secure: bool,
+    backend_args: list[str],
+    bridge_env: dict | None,
+    robot_line: str,
+) -> None:
     zenoh_port, scheme, link_folder, bridge_link = free_port(), "tcp", None, []
     if secure:
         from robot_bridge.secure_setup import SecureSetupError, write_secure_link
@@ -156,9 +173,22 @@ def _demo(settings: Settings, robot_id: str, open_browser: bool, out, secure: bo
     settings = settings.model_copy(
         update={"zenoh_listen": [f"{scheme}/127.0.0.1:{zenoh_port}"], "zenoh_connect": []}
     )
-    bridge_cmd = die_with_parent([sys.executable, "-m", "server.cli", "bridge", *backend_args, "--robot", robot_id,
-                                  "--connect", f"{scheme}/127.0.0.1:{zenoh_port}", *bridge_link,
-                                  "--log-level", "WARNING"])  # fmt: skip
+    bridge_cmd = die_with_parent(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "bridge",
+            *backend_args,
+            "--robot",
+            robot_id,
+            "--connect",
+            f"{scheme}/127.0.0.1:{zenoh_port}",
+            *bridge_link,
+            "--log-level",
+            "WARNING",
+        ]
+    )
     bridge: subprocess.Popen | None = None
 
     def ready(runtime) -> None:

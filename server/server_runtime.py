@@ -91,8 +91,12 @@ class ServerRuntime:
             setup.close()
         self._reader = read_store(self.settings.database)
         try:
-            self.policies = PolicyFactory(self.settings.policy, self.settings.model_path, self.settings.thresholds,
-                                          self.settings.vote_window_s)  # fmt: skip
+            self.policies = PolicyFactory(
+                self.settings.policy,
+                self.settings.model_path,
+                self.settings.thresholds,
+                self.settings.vote_window_s,
+            )
         except ValueError as exc:  # BundleError
             raise SettingsError(f"cannot load the policy: {exc}") from None
         self.recorder.start()
@@ -132,8 +136,11 @@ class ServerRuntime:
         from robot_bridge.link import LinkConfig, LinkConfigError, open_session, to_loop
 
         try:
-            link = LinkConfig(connect=tuple(self.settings.zenoh_connect), listen=tuple(self.settings.zenoh_listen),
-                              config_file=self.settings.zenoh_config_file)  # fmt: skip
+            link = LinkConfig(
+                connect=tuple(self.settings.zenoh_connect),
+                listen=tuple(self.settings.zenoh_listen),
+                config_file=self.settings.zenoh_config_file,
+            )
             self.zenoh_session = open_session(link)
         except LinkConfigError as exc:
             raise SettingsError(str(exc)) from None
@@ -146,8 +153,11 @@ class ServerRuntime:
                 return
             self._robot_liveliness(robot_id, sample.kind == zenoh.SampleKind.PUT)
 
-        self._entities.append(self.zenoh_session.liveliness().declare_subscriber(
-            all_robots_alive_key(), to_loop(self.loop, on_liveliness), history=True))  # fmt: skip
+        self._entities.append(
+            self.zenoh_session.liveliness().declare_subscriber(
+                all_robots_alive_key(), to_loop(self.loop, on_liveliness), history=True
+            )
+        )
 
     def _start_scene(self) -> None:
         try:
@@ -236,17 +246,40 @@ class ServerRuntime:
         """A LiveSession for `robot_id`, recording into its open session (one is opened if none is)."""
         assert self.policies is not None
         shown = any(lv.scene is not None for lv in self.lives.values())  # one 3D lab: the first robot's
-        live = LiveSession(robot_id, settings=self.settings, recorder=self.recorder, hub=self.hub,
-                           policy=self.policies.for_robot(robot_id), link=link, scene=None if shown else self.scene,
-                           model_version=self.policies.model_version, people=self.people)  # fmt: skip
+        live = LiveSession(
+            robot_id,
+            settings=self.settings,
+            recorder=self.recorder,
+            hub=self.hub,
+            policy=self.policies.for_robot(robot_id),
+            link=link,
+            scene=None if shown else self.scene,
+            model_version=self.policies.model_version,
+            people=self.people,
+        )
         self.lives[robot_id] = live
-        found = self.read(lambda s: s.db.execute(
-            "SELECT id, started_at, condition FROM sessions WHERE robot_id = ? AND source = 'live' AND ended_at IS NULL"
-            " ORDER BY id DESC LIMIT 1", [robot_id]).fetchone())  # fmt: skip
+        found = self.read(
+            lambda s: s.db.execute(
+                "SELECT id, started_at, condition FROM sessions WHERE robot_id = ? AND source = 'live' AND ended_at IS NULL"
+                " ORDER BY id DESC LIMIT 1",
+                [robot_id],
+            ).fetchone()
+        )
         if found is None:
             mode = live.mode.value
-            found = await self.recorder.durable(lambda s: (*rec.start_live_session(
-                s, robot_id, mode, None, self.policies.model_version, "opened automatically: no session was open"), mode))  # fmt: skip
+            found = await self.recorder.durable(
+                lambda s: (
+                    *rec.start_live_session(
+                        s,
+                        robot_id,
+                        mode,
+                        None,
+                        self.policies.model_version,
+                        "opened automatically: no session was open",
+                    ),
+                    mode,
+                )
+            )
         live.bind_session(found[0], found[1], found[2] if found[2] in {m.value for m in Mode} else None)
         return live
 
@@ -274,8 +307,11 @@ class ServerRuntime:
         if live is not None:
             live.unbind_session()
             mode, version = live.mode.value, live.model_version
-            new_id, started = await self.recorder.durable(lambda s: rec.start_live_session(
-                s, live.robot_id, mode, None, version, "opened automatically after a session ended"))  # fmt: skip
+            new_id, started = await self.recorder.durable(
+                lambda s: rec.start_live_session(
+                    s, live.robot_id, mode, None, version, "opened automatically after a session ended"
+                )
+            )
             live.bind_session(new_id, started)
 
     def _model_version_of(self, robot_id: str) -> str | None:
@@ -331,8 +367,15 @@ class ServerRuntime:
                 if count <= before or live is None:
                     continue
                 self._malformed_noted[(robot_id, reason)] = count
-                live.record_event("malformed", {"reason": reason, "count": count - before, "total": count,
-                                                "latest": client.last_malformed.get(reason, "")})  # fmt: skip
+                live.record_event(
+                    "malformed",
+                    {
+                        "reason": reason,
+                        "count": count - before,
+                        "total": count,
+                        "latest": client.last_malformed.get(reason, ""),
+                    },
+                )
 
     # ------------------------------------------------------------ reads
 
@@ -365,25 +408,38 @@ class ServerRuntime:
         if self.scene is not None:
             scene_url = self.scene.url_for(host or self.settings.host)  # carries the scene key
         return ConfigView(
-            grace_period_s=self.settings.grace_period_s, proposal_expiry_s=self.settings.proposal_expiry_s,
-            max_prediction_age_s=self.settings.max_prediction_age_s, thresholds=thresholds,
+            grace_period_s=self.settings.grace_period_s,
+            proposal_expiry_s=self.settings.proposal_expiry_s,
+            max_prediction_age_s=self.settings.max_prediction_age_s,
+            thresholds=thresholds,
             vote_window_s=first.policy.vote_window_s if first else (self.settings.vote_window_s or 0.5),
-            scene_url=scene_url, model_version=self.policies.model_version if self.policies else None,
-        )  # fmt: skip
+            scene_url=scene_url,
+            model_version=self.policies.model_version if self.policies else None,
+        )
 
     def health(self) -> dict:
         now = time.time()
         robots = [
-            {"robot_id": r, "alive": live.alive,
-             "last_state_age_s": None if live.state_received_at is None else round(now - live.state_received_at, 3),
-             **_link_health(self.clients.get(r))}
+            {
+                "robot_id": r,
+                "alive": live.alive,
+                "last_state_age_s": None
+                if live.state_received_at is None
+                else round(now - live.state_received_at, 3),
+                **_link_health(self.clients.get(r)),
+            }
             for r, live in sorted(self.lives.items())
-        ]  # fmt: skip
+        ]
         from server import __version__
 
-        return {"server_version": __version__, "schema_version": SCHEMA_VERSION, "protocol_version": PROTOCOL_VERSION,
-                "robots": robots, "refused_robots": [{"robot_id": r, "reason": why} for r, why in sorted(self.refused.items())],
-                "recording": self.recorder.status()}  # fmt: skip
+        return {
+            "server_version": __version__,
+            "schema_version": SCHEMA_VERSION,
+            "protocol_version": PROTOCOL_VERSION,
+            "robots": robots,
+            "refused_robots": [{"robot_id": r, "reason": why} for r, why in sorted(self.refused.items())],
+            "recording": self.recorder.status(),
+        }
 
 
 class CheckedLink:
@@ -413,8 +469,11 @@ class CheckedLink:
 def _link_health(client) -> dict:
     if client is None:
         return {}
-    return {"link_problem": client.problem(), "malformed": client.malformed,
-            "malformed_by_reason": dict(client.malformed_by_reason)}  # fmt: skip
+    return {
+        "link_problem": client.problem(),
+        "malformed": client.malformed,
+        "malformed_by_reason": dict(client.malformed_by_reason),
+    }
 
 
 def _quietly(fn: Callable[[], object]) -> None:

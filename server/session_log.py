@@ -31,8 +31,14 @@ FINISH_EPISODE = (
 
 
 class SessionLog:
-    def __init__(self, session_id: int, started_at: float, recorder, publish: Callable[[object], None],
-                 mode: Callable[[], str] = lambda: None):  # fmt: skip
+    def __init__(
+        self,
+        session_id: int,
+        started_at: float,
+        recorder,
+        publish: Callable[[object], None],
+        mode: Callable[[], str] = lambda: None,
+    ):
         self.session_id, self.started_at = session_id, started_at
         self.recorder, self.publish, self.mode = recorder, publish, mode
         self.episodes = EpisodeTracker()
@@ -60,10 +66,24 @@ class SessionLog:
         if started is not None:
             self.modes = [mode]
             self.recorder.telemetry(INSERT_EPISODE, (self.session_id, started, time_s, mode, mode))
-            self.publish(EpisodeMsg(episode=EpisodeView(
-                session_id=self.session_id, number=started, start_time_s=time_s, end_time_s=None, handover_type=None,
-                otp=None, length_s=None, pause_work_s=None, pause_storage_s=None, mode=mode, modes=mode,
-                annotation=None)))  # fmt: skip
+            self.publish(
+                EpisodeMsg(
+                    episode=EpisodeView(
+                        session_id=self.session_id,
+                        number=started,
+                        start_time_s=time_s,
+                        end_time_s=None,
+                        handover_type=None,
+                        otp=None,
+                        length_s=None,
+                        pause_work_s=None,
+                        pause_storage_s=None,
+                        mode=mode,
+                        modes=mode,
+                        annotation=None,
+                    )
+                )
+            )
         elif self.modes and mode != self.modes[-1]:
             self.modes.append(mode)
         self.recorder.telemetry(INSERT_FRAME_SQL, self.rows.row(self.episodes.number, state, pose))
@@ -73,9 +93,35 @@ class SessionLog:
             return
         mode, modes = (self.modes[0], "+".join(self.modes)) if self.modes else (None, None)
         self.recorder.telemetry(INSERT_EPISODE, (self.session_id, s.number, s.start_time_s, mode, modes))
-        self.recorder.telemetry(FINISH_EPISODE, (s.end_time_s, s.handover_type, s.otp, s.length_s, s.pause_work_s,
-                                                 s.pause_storage_s, modes, self.session_id, s.number))  # fmt: skip
-        self.publish(EpisodeMsg(episode=EpisodeView(
-            session_id=self.session_id, number=s.number, start_time_s=s.start_time_s, end_time_s=s.end_time_s,
-            handover_type=s.handover_type, otp=s.otp, length_s=s.length_s, pause_work_s=s.pause_work_s,
-            pause_storage_s=s.pause_storage_s, mode=mode, modes=modes, annotation=None)))  # fmt: skip
+        self.recorder.telemetry(
+            FINISH_EPISODE,
+            (
+                s.end_time_s,
+                s.handover_type,
+                s.otp,
+                s.length_s,
+                s.pause_work_s,
+                s.pause_storage_s,
+                modes,
+                self.session_id,
+                s.number,
+            ),
+        )
+        self.publish(
+            EpisodeMsg(
+                episode=EpisodeView(
+                    session_id=self.session_id,
+                    number=s.number,
+                    start_time_s=s.start_time_s,
+                    end_time_s=s.end_time_s,
+                    handover_type=s.handover_type,
+                    otp=s.otp,
+                    length_s=s.length_s,
+                    pause_work_s=s.pause_work_s,
+                    pause_storage_s=s.pause_storage_s,
+                    mode=mode,
+                    modes=modes,
+                    annotation=None,
+                )
+            )
+        )

@@ -23,9 +23,22 @@ from migrations import MIGRATIONS, SCHEMA_VERSION, migration_names
 from server.private_files import make_database_private
 
 STUDY_TABLES = (
-    "participants", "sessions", "stages", "episodes", "frames", "pose_frames", "predictions",
-    "proposals", "decisions", "commands", "acks", "events", "annotations", "models", "questionnaire_answers",
-)  # fmt: skip
+    "participants",
+    "sessions",
+    "stages",
+    "episodes",
+    "frames",
+    "pose_frames",
+    "predictions",
+    "proposals",
+    "decisions",
+    "commands",
+    "acks",
+    "events",
+    "annotations",
+    "models",
+    "questionnaire_answers",
+)
 
 
 class StoreError(Exception):

@@ -19,7 +19,7 @@ from server.api_models import (
     SessionView,
     StageName,
     StageView,
-)  # fmt: skip
+)
 from server.control import ActionError
 from server.fact_io import ensure_participant
 from server.store import Store, as_json
@@ -54,23 +54,49 @@ def create_participant(store: Store, code: str, notes: str) -> ParticipantView:
 
 
 def participants_by_code(store: Store, code: str) -> ParticipantView:
-    return ParticipantView(**_one(store, "SELECT id, code, notes, created_at FROM participants WHERE code = ?", [code],
-                                  f"participant {code!r}"))  # fmt: skip
+    return ParticipantView(
+        **_one(
+            store,
+            "SELECT id, code, notes, created_at FROM participants WHERE code = ?",
+            [code],
+            f"participant {code!r}",
+        )
+    )
 
 
 # ------------------------------------------------------------ sessions and stages
 
 
 def session_view(store: Store, session_id: int) -> SessionView:
-    row = _one(store, "SELECT s.*, p.code AS participant_code FROM sessions s LEFT JOIN participants p"
-                      " ON p.id = s.participant_id WHERE s.id = ?", [session_id], f"session {session_id}")  # fmt: skip
-    stages = [StageView(**r) for r in list(store.db.query("SELECT name, kind, start_time_s, end_time_s FROM stages WHERE session_id = ? ORDER BY id", [session_id]))]  # fmt: skip
+    row = _one(
+        store,
+        "SELECT s.*, p.code AS participant_code FROM sessions s LEFT JOIN participants p"
+        " ON p.id = s.participant_id WHERE s.id = ?",
+        [session_id],
+        f"session {session_id}",
+    )
+    stages = [
+        StageView(**r)
+        for r in list(
+            store.db.query(
+                "SELECT name, kind, start_time_s, end_time_s FROM stages WHERE session_id = ? ORDER BY id",
+                [session_id],
+            )
+        )
+    ]
     current = stages[-1] if stages and stages[-1].end_time_s is None else None
     return SessionView(
-        id=row["id"], participant_code=row["participant_code"], condition=row["condition"], robot_id=row["robot_id"],
-        model_version=row["model_version"], source=row["source"], started_at=row["started_at"], ended_at=row["ended_at"],
-        stages=stages, current_stage=current,
-    )  # fmt: skip
+        id=row["id"],
+        participant_code=row["participant_code"],
+        condition=row["condition"],
+        robot_id=row["robot_id"],
+        model_version=row["model_version"],
+        source=row["source"],
+        started_at=row["started_at"],
+        ended_at=row["ended_at"],
+        stages=stages,
+        current_stage=current,
+    )
 
 
 def sessions(store: Store, active_only: bool = False) -> list[SessionView]:
@@ -79,8 +105,9 @@ def sessions(store: Store, active_only: bool = False) -> list[SessionView]:
     return [session_view(store, i) for i in ids]
 
 
-def open_session(store: Store, participant_code: str, condition: str, robot_id: str, model_version: str | None,
-                 notes: str) -> tuple[int, float]:  # fmt: skip
+def open_session(
+    store: Store, participant_code: str, condition: str, robot_id: str, model_version: str | None, notes: str
+) -> tuple[int, float]:
     """Ends the robot's open session (if any) and starts a new one. Durable writer."""
     from server import live_record as rec
 
@@ -101,10 +128,14 @@ def advance_stage(store: Store, session_id: int, name: str, time_s: float) -> No
         "UPDATE stages SET end_time_s = ? WHERE session_id = ? AND end_time_s IS NULL", [time_s, session_id]
     )
     kind = "pause" if name in PAUSE_STAGES else "task"
-    store.conn.execute("INSERT INTO stages (session_id, name, kind, start_time_s) VALUES (?, ?, ?, ?)",
-                       [session_id, name, kind, time_s])  # fmt: skip
-    store.conn.execute("INSERT INTO events (session_id, created_at, time_s, kind, details) VALUES (?, ?, ?, 'stage', ?)",
-                       [session_id, time.time(), time_s, as_json({"name": name, "kind": kind})])  # fmt: skip
+    store.conn.execute(
+        "INSERT INTO stages (session_id, name, kind, start_time_s) VALUES (?, ?, ?, ?)",
+        [session_id, name, kind, time_s],
+    )
+    store.conn.execute(
+        "INSERT INTO events (session_id, created_at, time_s, kind, details) VALUES (?, ?, ?, 'stage', ?)",
+        [session_id, time.time(), time_s, as_json({"name": name, "kind": kind})],
+    )
 
 
 # ------------------------------------------------------------ episodes, annotations, proposals, decisions
@@ -118,9 +149,14 @@ def latest_annotations(store: Store, session_ids: list[int]) -> list[AnnotationV
     if not session_ids:
         return []
     marks = ", ".join("?" * len(session_ids))
-    rows = list(store.db.query(f"SELECT a.* FROM annotations a JOIN (SELECT session_id, episode, max(revision) r FROM annotations"
-                        f" WHERE session_id IN ({marks}) GROUP BY session_id, episode) m ON a.session_id = m.session_id"
-                        f" AND a.episode = m.episode AND a.revision = m.r ORDER BY a.session_id, a.episode", session_ids))  # fmt: skip
+    rows = list(
+        store.db.query(
+            f"SELECT a.* FROM annotations a JOIN (SELECT session_id, episode, max(revision) r FROM annotations"
+            f" WHERE session_id IN ({marks}) GROUP BY session_id, episode) m ON a.session_id = m.session_id"
+            f" AND a.episode = m.episode AND a.revision = m.r ORDER BY a.session_id, a.episode",
+            session_ids,
+        )
+    )
     return [_annotation(r) for r in rows]
 
 
@@ -142,8 +178,11 @@ def add_annotation(
     becomes the episode's `handover_type`."""
     session_view(store, session_id)
     history = annotation_history(store, session_id, episode)
-    base = history[-1].model_dump() if history else {"quality": None, "handover_type": None, "errors": [], "notes": "",
-                                                       "notes_time_s": None}  # fmt: skip
+    base = (
+        history[-1].model_dump()
+        if history
+        else {"quality": None, "handover_type": None, "errors": [], "notes": "", "notes_time_s": None}
+    )
     fields = {k: v for k, v in update.model_dump(exclude_unset=True).items() if v is not None}
     merged = {**base, **fields}
     revision = (history[-1].revision + 1) if history else 1
@@ -151,13 +190,25 @@ def add_annotation(
     cur = store.conn.execute(
         "INSERT INTO annotations (session_id, episode, revision, quality, handover_type, errors, notes, notes_time_s,"
         " author, person, created_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-        [session_id, episode, revision, enum_text(merged["quality"]), enum_text(merged["handover_type"]),
-         as_json([enum_text(e) for e in merged["errors"]]), merged["notes"], merged["notes_time_s"], author, person,
-         time.time()],
-    )  # fmt: skip
+        [
+            session_id,
+            episode,
+            revision,
+            enum_text(merged["quality"]),
+            enum_text(merged["handover_type"]),
+            as_json([enum_text(e) for e in merged["errors"]]),
+            merged["notes"],
+            merged["notes_time_s"],
+            author,
+            person,
+            time.time(),
+        ],
+    )
     if merged["handover_type"] is not None:
-        store.conn.execute("UPDATE episodes SET handover_type = ? WHERE session_id = ? AND number = ?",
-                           [enum_text(merged["handover_type"]), session_id, episode])  # fmt: skip
+        store.conn.execute(
+            "UPDATE episodes SET handover_type = ? WHERE session_id = ? AND number = ?",
+            [enum_text(merged["handover_type"]), session_id, episode],
+        )
     return _annotation(_one(store, "SELECT * FROM annotations WHERE id = ?", [cur.lastrowid], "annotation"))
 
 
@@ -166,35 +217,65 @@ def episodes(store: Store, session_ids: list[int]) -> list[EpisodeView]:
         return []
     latest = {(a.session_id, a.episode): a for a in latest_annotations(store, session_ids)}
     marks = ", ".join("?" * len(session_ids))
-    rows = list(store.db.query(f"SELECT session_id, number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
-                        f" pause_storage_s, mode, modes FROM episodes WHERE session_id IN ({marks}) ORDER BY session_id, number", session_ids))  # fmt: skip
+    rows = list(
+        store.db.query(
+            f"SELECT session_id, number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
+            f" pause_storage_s, mode, modes FROM episodes WHERE session_id IN ({marks}) ORDER BY session_id, number",
+            session_ids,
+        )
+    )
     return [EpisodeView(**r, annotation=latest.get((r["session_id"], r["number"]))) for r in rows]
 
 
 def proposals(store: Store, session_id: int) -> list[ProposalView]:
-    rows = list(store.db.query("SELECT p.*, s.robot_id FROM proposals p JOIN sessions s ON s.id = p.session_id"
-                        " WHERE p.session_id = ? ORDER BY p.created_at", [session_id]))  # fmt: skip
+    rows = list(
+        store.db.query(
+            "SELECT p.*, s.robot_id FROM proposals p JOIN sessions s ON s.id = p.session_id"
+            " WHERE p.session_id = ? ORDER BY p.created_at",
+            [session_id],
+        )
+    )
     return [_proposal(r) for r in rows]
 
 
 def proposal(store: Store, proposal_id: str) -> ProposalView:
-    return _proposal(_one(store, "SELECT p.*, s.robot_id FROM proposals p JOIN sessions s ON s.id = p.session_id"
-                                 " WHERE p.id = ?", [proposal_id], f"proposal {proposal_id!r}"))  # fmt: skip
+    return _proposal(
+        _one(
+            store,
+            "SELECT p.*, s.robot_id FROM proposals p JOIN sessions s ON s.id = p.session_id WHERE p.id = ?",
+            [proposal_id],
+            f"proposal {proposal_id!r}",
+        )
+    )
 
 
 def _proposal(r: dict) -> ProposalView:
     auto = r["mode"] == "auto"
     return ProposalView(
-        id=r["id"], robot_id=r["robot_id"], session_id=r["session_id"], decision_point=r["decision_point"],
-        primitive=r["primitive"], otp=r["otp"], confidence=r["confidence"] or 0.0, probabilities=json.loads(r["probabilities"]),
-        model_version=r["model_version"], mode=r["mode"], created_at=r["created_at"],
-        expires_at=None if auto else r["expires_at"], execute_at=r["expires_at"] if auto else None,
-        status=r["status"], resolved_at=r["resolved_at"],
-    )  # fmt: skip
+        id=r["id"],
+        robot_id=r["robot_id"],
+        session_id=r["session_id"],
+        decision_point=r["decision_point"],
+        primitive=r["primitive"],
+        otp=r["otp"],
+        confidence=r["confidence"] or 0.0,
+        probabilities=json.loads(r["probabilities"]),
+        model_version=r["model_version"],
+        mode=r["mode"],
+        created_at=r["created_at"],
+        expires_at=None if auto else r["expires_at"],
+        execute_at=r["expires_at"] if auto else None,
+        status=r["status"],
+        resolved_at=r["resolved_at"],
+    )
 
 
 def decisions(store: Store, session_id: int) -> list[DecisionView]:
-    rows = list(store.db.query("SELECT id, session_id, proposal_id, created_at, actor, person, mode, action, proposed_primitive,"
-                        " proposed_otp, executed_primitive, executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id",
-                 [session_id]))  # fmt: skip
+    rows = list(
+        store.db.query(
+            "SELECT id, session_id, proposal_id, created_at, actor, person, mode, action, proposed_primitive,"
+            " proposed_otp, executed_primitive, executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id",
+            [session_id],
+        )
+    )
     return [DecisionView(**r) for r in rows]

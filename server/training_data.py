@@ -41,8 +41,16 @@ def resolve_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]
             lo, hi = (int(part) for part in text.split("-", 1))
             ids = [i for i in with_frames if lo <= i <= hi]
         else:
-            ids = [r["id"] for r in list(store.db.query("SELECT s.id FROM sessions s JOIN participants p ON p.id = s.participant_id"
-                " WHERE p.code = ? ORDER BY s.id", [text]))]  # fmt: skip
+            ids = [
+                r["id"]
+                for r in list(
+                    store.db.query(
+                        "SELECT s.id FROM sessions s JOIN participants p ON p.id = s.participant_id"
+                        " WHERE p.code = ? ORDER BY s.id",
+                        [text],
+                    )
+                )
+            ]
             if not ids:
                 raise StoreError(f"no session or participant {text!r} in {store.path}")
         for session_id in ids:
@@ -72,12 +80,17 @@ def _decisions(store: Store, session_id: int) -> list[LoggedDecision]:
                 point = None
         out.append(
             LoggedDecision(
-                time_s=float(r["time_s"]), action=str(r["action"]), decision_point=point,
-                proposed_primitive=r["proposed_primitive"], proposed_otp=r["proposed_otp"],
-                executed_primitive=r["executed_primitive"], executed_otp=r["executed_otp"],
-                proposal_id=r["proposal_id"], proposal_time_s=r["proposal_time_s"],
+                time_s=float(r["time_s"]),
+                action=str(r["action"]),
+                decision_point=point,
+                proposed_primitive=r["proposed_primitive"],
+                proposed_otp=r["proposed_otp"],
+                executed_primitive=r["executed_primitive"],
+                executed_otp=r["executed_otp"],
+                proposal_id=r["proposal_id"],
+                proposal_time_s=r["proposal_time_s"],
             )
-        )  # fmt: skip
+        )
     return out
 
 
@@ -137,6 +150,13 @@ def register_model(store: Store, bundle, participant_code: str | None = None) ->
     store.db.execute(
         "INSERT OR IGNORE INTO models (version, parent, path, fingerprint, participant_id, manifest, created_at)"
         " VALUES (?, ?, ?, ?, ?, ?, ?)",
-        [manifest.version_id, parent, str(bundle.path), manifest.training_data.get("fingerprint", ""),
-         participant_id, json.dumps(manifest.model_dump()), time.time()],
-    )  # fmt: skip
+        [
+            manifest.version_id,
+            parent,
+            str(bundle.path),
+            manifest.training_data.get("fingerprint", ""),
+            participant_id,
+            json.dumps(manifest.model_dump()),
+            time.time(),
+        ],
+    )

@@ -20,9 +20,15 @@ LEFT_THRESHOLD = 0.4  # lateral preference above this: robot-LEFT OTP (participa
 
 
 _POPULATION_FIELDS = (
-    "depth", "roll_deg", "aspect", "shoulder_scale", "arm_scale", "idiosyncratic_cue", "idiosyncratic_amplitude",
+    "depth",
+    "roll_deg",
+    "aspect",
+    "shoulder_scale",
+    "arm_scale",
+    "idiosyncratic_cue",
+    "idiosyncratic_amplitude",
     "population",
-)  # fmt: skip
+)
 
 
 @dataclass(frozen=True)

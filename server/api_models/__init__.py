@@ -21,13 +21,13 @@ from server.api_models.common import (  # noqa: F401
     ProposalStatus,
     Role,
     StageName,
-)  # fmt: skip
+)
 from server.api_models.health import (  # noqa: F401
     ConfigView,
     HealthView,
     MeView,
     RobotHealth,
-)  # fmt: skip
+)
 from server.api_models.model_versions import (  # noqa: F401
     ModelPathIn,
     ModelSwapIn,
@@ -36,14 +36,14 @@ from server.api_models.model_versions import (  # noqa: F401
     RetrainIn,
     RetrainJobView,
     RetrainState,
-)  # fmt: skip
+)
 from server.api_models.proposals import (  # noqa: F401
     ApproveIn,
     ClassifierView,
     DecisionView,
     PredictionView,
     ProposalView,
-)  # fmt: skip
+)
 from server.api_models.robots import (  # noqa: F401
     CommandView,
     ControlIn,
@@ -56,7 +56,7 @@ from server.api_models.robots import (  # noqa: F401
     PolicyView,
     RobotStateView,
     RobotView,
-)  # fmt: skip
+)
 from server.api_models.study import (  # noqa: F401
     AnnotationIn,
     AnnotationView,
@@ -67,7 +67,7 @@ from server.api_models.study import (  # noqa: F401
     SessionView,
     StageIn,
     StageView,
-)  # fmt: skip
+)
 from server.api_models.ws_client import (  # noqa: F401
     CLIENT_ADAPTER,
     AnnotateMsg,
@@ -82,7 +82,7 @@ from server.api_models.ws_client import (  # noqa: F401
     RejectMsg,
     SetModeMsg,
     VetoMsg,
-)  # fmt: skip
+)
 from server.api_models.ws_server import (  # noqa: F401
     SERVER_ADAPTER,
     AnnotationMsg,
@@ -99,4 +99,4 @@ from server.api_models.ws_server import (  # noqa: F401
     ServerMessage,
     SessionMsg,
     SnapshotMsg,
-)  # fmt: skip
+)

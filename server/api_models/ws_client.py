@@ -89,8 +89,19 @@ class AnnotateMsg(_ClientMsg):
 
 
 ClientMessage = Annotated[
-    PingMsg | ApproveMsg | RejectMsg | VetoMsg | ControlMsg | ManualMsg | EstopMsg | EstopResetMsg | SetModeMsg | ArmMsg | LeaseMsg | AnnotateMsg,
+    PingMsg
+    | ApproveMsg
+    | RejectMsg
+    | VetoMsg
+    | ControlMsg
+    | ManualMsg
+    | EstopMsg
+    | EstopResetMsg
+    | SetModeMsg
+    | ArmMsg
+    | LeaseMsg
+    | AnnotateMsg,
     Field(discriminator="type"),
-]  # fmt: skip
+]
 
 CLIENT_ADAPTER: TypeAdapter = TypeAdapter(ClientMessage)

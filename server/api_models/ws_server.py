@@ -111,9 +111,21 @@ class ResultMsg(_ServerMsg):
 
 
 ServerMessage = Annotated[
-    SnapshotMsg | RobotMsg | RobotStateMsg | PoseMsg | PredictionMsg | ProposalMsg | DecisionMsg | CommandMsg | EpisodeMsg | AnnotationMsg | SessionMsg | PongMsg | ResultMsg,
+    SnapshotMsg
+    | RobotMsg
+    | RobotStateMsg
+    | PoseMsg
+    | PredictionMsg
+    | ProposalMsg
+    | DecisionMsg
+    | CommandMsg
+    | EpisodeMsg
+    | AnnotationMsg
+    | SessionMsg
+    | PongMsg
+    | ResultMsg,
     Field(discriminator="type"),
-]  # fmt: skip
+]
 
 
 SERVER_ADAPTER: TypeAdapter = TypeAdapter(ServerMessage)

@@ -192,9 +192,16 @@ def run_train_from_db(args: argparse.Namespace) -> int:
                 f"  {classifier:<18} {counts['sources']}  dropped by observer: {counts['dropped_by_observer']}"
             )
         bundle = retrain_bundle(
-            logs, args.out, preset_named(args.preset), parent=parent, rules=rules, seed=args.seed,
-            command=policy.cli.command_line(), progress=not args.quiet, threads=args.threads,
-        )  # fmt: skip
+            logs,
+            args.out,
+            preset_named(args.preset),
+            parent=parent,
+            rules=rules,
+            seed=args.seed,
+            command=policy.cli.command_line(),
+            progress=not args.quiet,
+            threads=args.threads,
+        )
         register_model(store, bundle)
     except (StoreError, BundleError, ValueError) as exc:
         raise _error("train", str(exc)) from None
@@ -322,8 +329,10 @@ def run_personalise(args: argparse.Namespace) -> int:
         if store is not None:
             store.close()
     seconds = bundle.manifest.training_data.get("seconds")
-    print(f"wrote personalised bundle {bundle.version} for {args.participant} (parent {base.version}) "
-          f"to {args.out} in {seconds} s")  # fmt: skip
+    print(
+        f"wrote personalised bundle {bundle.version} for {args.participant} (parent {base.version}) "
+        f"to {args.out} in {seconds} s"
+    )
     return 0
 
 
@@ -340,9 +349,14 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
     configs = {m: PersonaliseConfig(method=m, seed=args.seed) for m in (args.method or ["both"])}
     try:
         result = evaluate_personalisation(
-            logs, preset_named(args.preset), configs, folds=args.folds,
-            seed=args.seed, progress=not args.quiet, threads=args.threads,
-        )  # fmt: skip
+            logs,
+            preset_named(args.preset),
+            configs,
+            folds=args.folds,
+            seed=args.seed,
+            progress=not args.quiet,
+            threads=args.threads,
+        )
     except ValueError as exc:
         raise _error("personalise-eval", str(exc)) from None
     if args.json:
@@ -351,9 +365,15 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
     if args.plot:
         from policy.png_plot import grouped_bars
 
-        grouped_bars(args.plot, "OTP accuracy per fifth of each participant's episodes",
-                     [f"fifth {n + 1}" for n in range(5)],
-                     {"paper, generic": list(PAPER_GENERIC_BY_FIFTH), "generic": result.generic.percent,
-                      **{f"personalised ({m})": s.percent for m, s in result.personalised.items()}})  # fmt: skip
+        grouped_bars(
+            args.plot,
+            "OTP accuracy per fifth of each participant's episodes",
+            [f"fifth {n + 1}" for n in range(5)],
+            {
+                "paper, generic": list(PAPER_GENERIC_BY_FIFTH),
+                "generic": result.generic.percent,
+                **{f"personalised ({m})": s.percent for m, s in result.personalised.items()},
+            },
+        )
     print(personalisation_markdown(result, policy.cli.command_line()))
     return 0

@@ -17,8 +17,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("files", nargs="+", metavar="FILE.csv|SESSION.bag")
     p.add_argument("--db", help=DB_HELP + "; created if missing")
     p.add_argument("--participant", help="participant code (default: from the file name, p1_... -> p1)")
-    p.add_argument("--ros-config", metavar="FILE.toml",
-                   help="for .bag files: topics, frames and arm poses of the ROS backend's config (docs/ROBOTS.md)")  # fmt: skip
+    p.add_argument(
+        "--ros-config",
+        metavar="FILE.toml",
+        help="for .bag files: topics, frames and arm poses of the ROS backend's config (docs/ROBOTS.md)",
+    )
     p.add_argument(
         "--allow-duplicate",
         action="store_true",
@@ -114,8 +117,13 @@ def _export(args: argparse.Namespace) -> int:
     except StoreError as exc:
         raise SystemExit(f"handover-console export: error: {exc}") from None
     try:
-        out, corrections = export_session(store, args.session, args.out, header="clean" if args.clean_header else "quirky",
-                                          corrections=args.corrections)  # fmt: skip
+        out, corrections = export_session(
+            store,
+            args.session,
+            args.out,
+            header="clean" if args.clean_header else "quirky",
+            corrections=args.corrections,
+        )
     except (StoreError, OutputPathError) as exc:
         raise SystemExit(f"handover-console export: error: {exc}") from None
     except OSError as exc:  # while writing: disk full, a file system that refuses the name...

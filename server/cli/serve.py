@@ -27,8 +27,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="run the robot link with the shipped secure configs (mutual TLS, passwords, access control)",
     )
-    p.add_argument("--backend", choices=("sim", "ros"), default="sim",
-                   help="ros: the ROS backend through a roscore of its own and the fake Fetch node (docs/ROBOTS.md)")  # fmt: skip
+    p.add_argument(
+        "--backend",
+        choices=("sim", "ros"),
+        default="sim",
+        help="ros: the ROS backend through a roscore of its own and the fake Fetch node (docs/ROBOTS.md)",
+    )
     p.add_argument("--ros-config", metavar="FILE.toml", help="with --backend ros: the ROS backend's config")
     p.set_defaults(func=_demo)
 
@@ -47,8 +51,15 @@ def _server_options(p: argparse.ArgumentParser) -> None:
 def _settings_from(args: argparse.Namespace, **extra):
     from server.settings import SettingsError, load_settings
 
-    overrides = dict(host=args.host, port=args.port, database=args.db, zenoh_listen=args.zenoh_listen,
-                     zenoh_connect=args.zenoh_connect, model_path=args.model, **extra)  # fmt: skip
+    overrides = dict(
+        host=args.host,
+        port=args.port,
+        database=args.db,
+        zenoh_listen=args.zenoh_listen,
+        zenoh_connect=args.zenoh_connect,
+        model_path=args.model,
+        **extra,
+    )
     if args.no_scene:
         overrides["scene_enabled"] = False
     try:
@@ -93,5 +104,14 @@ def _demo(args: argparse.Namespace) -> int:
             extra["policy"] = "constant"
     settings = _settings_from(args, **extra)
     ros_config = Path(args.ros_config) if args.ros_config else None
-    return _run(args, lambda: demo(settings, robot_id=args.robot, open_browser=not args.no_open, secure=args.secure,
-                                   backend=args.backend, ros_config=ros_config))  # fmt: skip
+    return _run(
+        args,
+        lambda: demo(
+            settings,
+            robot_id=args.robot,
+            open_browser=not args.no_open,
+            secure=args.secure,
+            backend=args.backend,
+            ros_config=ros_config,
+        ),
+    )

@@ -61,10 +61,25 @@ class Instrument:
         raise InstrumentError(f"instrument {self.id!r} has no scale {scale_id!r}")
 
     def as_dict(self) -> dict:
-        return {"id": self.id, "title": self.title, "when": self.when, "scales": [
-            {"id": s.id, "title": s.title, "prompt": s.prompt, "points": s.points, "anchors": list(s.anchors),
-             "items": [{"id": i.id, "text": i.text, "left": i.left, "right": i.right, "reverse": i.reverse}
-                       for i in s.items]} for s in self.scales]}  # fmt: skip
+        return {
+            "id": self.id,
+            "title": self.title,
+            "when": self.when,
+            "scales": [
+                {
+                    "id": s.id,
+                    "title": s.title,
+                    "prompt": s.prompt,
+                    "points": s.points,
+                    "anchors": list(s.anchors),
+                    "items": [
+                        {"id": i.id, "text": i.text, "left": i.left, "right": i.right, "reverse": i.reverse}
+                        for i in s.items
+                    ],
+                }
+                for s in self.scales
+            ],
+        }
 
 
 def parse_instrument(data: dict, source: str) -> Instrument:
@@ -89,13 +104,24 @@ def parse_instrument(data: dict, source: str) -> Instrument:
                 f"scale {sid!r}: item id missing or repeated",
             )
             seen.add(it["id"])
-            need(bool(it.get("text")) or (bool(it.get("left")) and bool(it.get("right"))),
-                 f"item {it['id']!r}: needs 'text' or both 'left' and 'right'")  # fmt: skip
-            items.append(Item(it["id"], it.get("text", ""), it.get("left", ""), it.get("right", ""),
-                              bool(it.get("reverse", False))))  # fmt: skip
+            need(
+                bool(it.get("text")) or (bool(it.get("left")) and bool(it.get("right"))),
+                f"item {it['id']!r}: needs 'text' or both 'left' and 'right'",
+            )
+            items.append(
+                Item(
+                    it["id"],
+                    it.get("text", ""),
+                    it.get("left", ""),
+                    it.get("right", ""),
+                    bool(it.get("reverse", False)),
+                )
+            )
         need(bool(items), f"scale {sid!r} has no items")
-        need(len(anchors) in (2, points) or all(i.left for i in items),
-             f"scale {sid!r}: 'anchors' needs 2 or {points} labels (or left/right on every item)")  # fmt: skip
+        need(
+            len(anchors) in (2, points) or all(i.left for i in items),
+            f"scale {sid!r}: 'anchors' needs 2 or {points} labels (or left/right on every item)",
+        )
         scales.append(Scale(sid, s.get("title", sid), s.get("prompt", ""), points, anchors, tuple(items)))
     need(bool(scales), "has no scales")
     return Instrument(data["id"], data.get("title", data["id"]), data["when"], tuple(scales))

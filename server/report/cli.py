@@ -15,15 +15,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="the study report of sessions: HTML + PNG + CSV (docs/REPORT.md)",
         description="Tables, plots and the condition comparison of the chosen sessions, written to a folder.",
     )
-    p.add_argument("sessions", nargs="*", metavar="SESSION",
-                   help="session id, range (3-7), participant code or condition; none = every session")  # fmt: skip
+    p.add_argument(
+        "sessions",
+        nargs="*",
+        metavar="SESSION",
+        help="session id, range (3-7), participant code or condition; none = every session",
+    )
     p.add_argument(
         "--out", required=True, type=Path, metavar="DIR", help="folder for index.html, *.csv, *.png"
     )
     p.add_argument("--db", help=DB_HELP)
     p.add_argument("--seed", type=int, default=0, help="seed of the Bayesian tests' posterior draws")
-    p.add_argument("--model", metavar="BUNDLE_DIR|VERSION",
-                   help="also replay the sessions through this model (policy.shadow): its timing against the operator")  # fmt: skip
+    p.add_argument(
+        "--model",
+        metavar="BUNDLE_DIR|VERSION",
+        help="also replay the sessions through this model (policy.shadow): its timing against the operator",
+    )
     p.set_defaults(func=run_report)
     q = subparsers.add_parser(
         "export-questionnaires",
@@ -101,8 +108,10 @@ def _bundle(args: argparse.Namespace):
         finally:
             store.close()
         if not found:
-            raise SystemExit(f"handover-console report: error: --model {args.model!r}: neither a bundle folder"
-                             " nor a registered model version")  # fmt: skip
+            raise SystemExit(
+                f"handover-console report: error: --model {args.model!r}: neither a bundle folder"
+                " nor a registered model version"
+            )
         path = Path(found[0])
     try:
         return load_bundle(path)

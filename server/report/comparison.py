@@ -44,14 +44,47 @@ def poisson_table(sessions: Sequence[SessionRecord], seed: int = 0) -> Table:
             if ta <= 0 or tb <= 0:
                 continue
             r = poisson_ab(ka, ta, kb, tb, seed=seed)
-            rows.append({"metric": metric, "a": a, "b": b, "count_a": ka, "exposure_a": ta, "count_b": kb,
-                         "exposure_b": tb, "rate_a": ka / ta, "rate_b": kb / tb, "p_a_greater": r.p_a_greater,
-                         "ratio_ci_low": r.ratio_ci[0], "ratio_ci_high": r.ratio_ci[1],
-                         "difference_ci_low": r.difference_ci[0], "difference_ci_high": r.difference_ci[1]})  # fmt: skip
-    columns = ["metric", "a", "b", "count_a", "exposure_a", "count_b", "exposure_b", "rate_a", "rate_b",
-               "p_a_greater", "ratio_ci_low", "ratio_ci_high", "difference_ci_low", "difference_ci_high"]  # fmt: skip
-    return Table("bayes_counts", "Bayesian A/B on counts (Poisson, Gamma prior): P(rate A > rate B), 90 % "
-                 "credible intervals of A/B and A-B", columns, rows)  # fmt: skip
+            rows.append(
+                {
+                    "metric": metric,
+                    "a": a,
+                    "b": b,
+                    "count_a": ka,
+                    "exposure_a": ta,
+                    "count_b": kb,
+                    "exposure_b": tb,
+                    "rate_a": ka / ta,
+                    "rate_b": kb / tb,
+                    "p_a_greater": r.p_a_greater,
+                    "ratio_ci_low": r.ratio_ci[0],
+                    "ratio_ci_high": r.ratio_ci[1],
+                    "difference_ci_low": r.difference_ci[0],
+                    "difference_ci_high": r.difference_ci[1],
+                }
+            )
+    columns = [
+        "metric",
+        "a",
+        "b",
+        "count_a",
+        "exposure_a",
+        "count_b",
+        "exposure_b",
+        "rate_a",
+        "rate_b",
+        "p_a_greater",
+        "ratio_ci_low",
+        "ratio_ci_high",
+        "difference_ci_low",
+        "difference_ci_high",
+    ]
+    return Table(
+        "bayes_counts",
+        "Bayesian A/B on counts (Poisson, Gamma prior): P(rate A > rate B), 90 % "
+        "credible intervals of A/B and A-B",
+        columns,
+        rows,
+    )
 
 
 DURATIONS = ("length_s", "pause_work_s", "pause_storage_s")
@@ -61,15 +94,28 @@ def anova_table(sessions: Sequence[SessionRecord]) -> Table:
     by_condition = groups_of(sessions, "condition")
     rows = []
     for name in DURATIONS:
-        groups = [[getattr(e, name) for s in by_condition[c] for e in s.episodes if getattr(e, name) is not None]
-                  for c in sorted(by_condition)]  # fmt: skip
+        groups = [
+            [getattr(e, name) for s in by_condition[c] for e in s.episodes if getattr(e, name) is not None]
+            for c in sorted(by_condition)
+        ]
         result = one_way_anova(groups)
-        rows.append({"measure": f"episode {name}", "conditions": " / ".join(sorted(by_condition)),
-                     "means": " / ".join("-" if not g else f"{np.mean(g):.2f}" for g in groups),
-                     "f": result.f if result else None, "df": f"{result.df_between}, {result.df_within}" if result else "",
-                     "p": result.p if result else None, "eta_squared": result.eta_squared if result else None})  # fmt: skip
-    return Table("anova_durations", "One-way ANOVA across conditions on episode and pause durations (eta squared)",
-                 ["measure", "conditions", "means", "f", "df", "p", "eta_squared"], rows)  # fmt: skip
+        rows.append(
+            {
+                "measure": f"episode {name}",
+                "conditions": " / ".join(sorted(by_condition)),
+                "means": " / ".join("-" if not g else f"{np.mean(g):.2f}" for g in groups),
+                "f": result.f if result else None,
+                "df": f"{result.df_between}, {result.df_within}" if result else "",
+                "p": result.p if result else None,
+                "eta_squared": result.eta_squared if result else None,
+            }
+        )
+    return Table(
+        "anova_durations",
+        "One-way ANOVA across conditions on episode and pause durations (eta squared)",
+        ["measure", "conditions", "means", "f", "df", "p", "eta_squared"],
+        rows,
+    )
 
 
 def scale_scores(session: SessionRecord) -> dict[tuple[str, str, str], float]:
@@ -99,11 +145,25 @@ def participant_scores(sessions: Sequence[SessionRecord]) -> dict[tuple[str, str
 
 
 def scores_table(sessions: Sequence[SessionRecord]) -> Table:
-    rows = [{"session": s.id, "participant": s.participant, "condition": s.condition, "stage": stage,
-             "instrument": inst, "scale": scale, "score": score}
-            for s in sessions for (stage, inst, scale), score in sorted(scale_scores(s).items())]  # fmt: skip
-    return Table("scale_scores", "Questionnaire scale scores (reverse items mirrored)",
-                 ["session", "participant", "condition", "stage", "instrument", "scale", "score"], rows)  # fmt: skip
+    rows = [
+        {
+            "session": s.id,
+            "participant": s.participant,
+            "condition": s.condition,
+            "stage": stage,
+            "instrument": inst,
+            "scale": scale,
+            "score": score,
+        }
+        for s in sessions
+        for (stage, inst, scale), score in sorted(scale_scores(s).items())
+    ]
+    return Table(
+        "scale_scores",
+        "Questionnaire scale scores (reverse items mirrored)",
+        ["session", "participant", "condition", "stage", "instrument", "scale", "score"],
+        rows,
+    )
 
 
 def wilcoxon_table(sessions: Sequence[SessionRecord]) -> Table:
@@ -113,16 +173,35 @@ def wilcoxon_table(sessions: Sequence[SessionRecord]) -> Table:
     rows = []
     for a, b in combinations(conditions, 2):
         for instrument, scale in scales:
-            people = sorted({k[0] for k in scores if (k[0], a, instrument, scale) in scores
-                             and (k[0], b, instrument, scale) in scores})  # fmt: skip
+            people = sorted(
+                {
+                    k[0]
+                    for k in scores
+                    if (k[0], a, instrument, scale) in scores and (k[0], b, instrument, scale) in scores
+                }
+            )
             xa = [scores[(p, a, instrument, scale)] for p in people]
             xb = [scores[(p, b, instrument, scale)] for p in people]
             result = wilcoxon_paired(xa, xb)
-            rows.append({"instrument": instrument, "scale": scale, "a": a, "b": b, "pairs": len(people),
-                         "median_a": float(np.median(xa)) if xa else None, "median_b": float(np.median(xb)) if xb else None,
-                         "w": result.statistic if result else None, "p": result.p if result else None})  # fmt: skip
-    return Table("wilcoxon_scales", "Wilcoxon signed-rank on scale scores, paired by participant",
-                 ["instrument", "scale", "a", "b", "pairs", "median_a", "median_b", "w", "p"], rows)  # fmt: skip
+            rows.append(
+                {
+                    "instrument": instrument,
+                    "scale": scale,
+                    "a": a,
+                    "b": b,
+                    "pairs": len(people),
+                    "median_a": float(np.median(xa)) if xa else None,
+                    "median_b": float(np.median(xb)) if xb else None,
+                    "w": result.statistic if result else None,
+                    "p": result.p if result else None,
+                }
+            )
+    return Table(
+        "wilcoxon_scales",
+        "Wilcoxon signed-rank on scale scores, paired by participant",
+        ["instrument", "scale", "a", "b", "pairs", "median_a", "median_b", "w", "p"],
+        rows,
+    )
 
 
 def comparison_tables(sessions: Sequence[SessionRecord], seed: int = 0) -> list[Table]:

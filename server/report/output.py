@@ -19,8 +19,11 @@ def report_tables(sessions: Sequence[SessionRecord], seed: int = 0) -> list[Tabl
 
 
 def report_dict(sessions: Sequence[SessionRecord], seed: int = 0) -> dict:
-    return {"sessions": [s.id for s in sessions], "tables": [t.as_dict() for t in report_tables(sessions, seed)],
-            "plots": list(PLOTS)}  # fmt: skip
+    return {
+        "sessions": [s.id for s in sessions],
+        "tables": [t.as_dict() for t in report_tables(sessions, seed)],
+        "plots": list(PLOTS),
+    }
 
 
 def cell(value: object) -> str:
@@ -49,14 +52,18 @@ def _html_table(table: Table) -> str:
         )
         or f'<tr><td colspan="{len(table.columns)}">no data</td></tr>'
     )
-    return (f'<section id="{table.name}"><h2>{html.escape(table.title)}</h2>'
-            f'<p><a href="{table.name}.csv">{table.name}.csv</a></p>'
-            f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></section>")  # fmt: skip
+    return (
+        f'<section id="{table.name}"><h2>{html.escape(table.title)}</h2>'
+        f'<p><a href="{table.name}.csv">{table.name}.csv</a></p>'
+        f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table></section>"
+    )
 
 
-STYLE = ("body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;"
-         "font-size:.85rem}td,th{border:1px solid #ccc;padding:.2rem .5rem;text-align:right}"
-         "th{background:#f2f2f2}td:first-child{text-align:left}img{max-width:100%}")  # fmt: skip
+STYLE = (
+    "body{font-family:system-ui,sans-serif;margin:1.5rem;color:#222}table{border-collapse:collapse;"
+    "font-size:.85rem}td,th{border:1px solid #ccc;padding:.2rem .5rem;text-align:right}"
+    "th{background:#f2f2f2}td:first-child{text-align:left}img{max-width:100%}"
+)
 
 
 def write_report(
@@ -83,10 +90,13 @@ def write_report(
         path.write_bytes(draw())
         written.append(path)
     ids = ", ".join(str(s.id) for s in sessions)
-    page = (f'<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Study report</title>'
-            f"<style>{STYLE}</style></head><body><h1>Study report: sessions {html.escape(ids)}</h1>"
-            + "".join(f'<figure><img src="{n}.png" alt="{n}"></figure>' for n in plots)
-            + "".join(_html_table(t) for t in tables) + "</body></html>")  # fmt: skip
+    page = (
+        f'<!doctype html><html lang="en"><head><meta charset="utf-8"><title>Study report</title>'
+        f"<style>{STYLE}</style></head><body><h1>Study report: sessions {html.escape(ids)}</h1>"
+        + "".join(f'<figure><img src="{n}.png" alt="{n}"></figure>' for n in plots)
+        + "".join(_html_table(t) for t in tables)
+        + "</body></html>"
+    )
     index = out / "index.html"
     index.write_text(page, encoding="utf-8")
     return [index, *written]

@@ -35,8 +35,11 @@ def timing_errors_png(sessions: Sequence[SessionRecord]) -> bytes:
     for primitive in sorted({t.primitive for t in errors}):
         ax.hist([t.error_s for t in errors if t.primitive == primitive], bins=20, alpha=0.6, label=primitive)
     ax.axvline(0.0, color="black", linewidth=1)
-    ax.set(title="Policy minus operator start time", xlabel="s (negative: the policy was earlier)",
-           ylabel="operator starts")  # fmt: skip
+    ax.set(
+        title="Policy minus operator start time",
+        xlabel="s (negative: the policy was earlier)",
+        ylabel="operator starts",
+    )
     if errors:
         ax.legend(fontsize=8)
     else:
@@ -51,8 +54,13 @@ def otp_by_fifth_png(sessions: Sequence[SessionRecord]) -> bytes:
         kept, decided = otp_by_fifth(group)
         y = [100.0 * k / d if d else np.nan for k, d in zip(kept, decided)]
         ax.plot(x, y, marker="o", label=condition)
-    ax.set(title="OTP accuracy by fifth of episodes", xlabel="fifth of the session's episodes",
-           ylabel="operator kept the policy's OTP, %", ylim=(0, 105), xticks=x)  # fmt: skip
+    ax.set(
+        title="OTP accuracy by fifth of episodes",
+        xlabel="fifth of the session's episodes",
+        ylabel="operator kept the policy's OTP, %",
+        ylim=(0, 105),
+        xticks=x,
+    )
     ax.legend(fontsize=8)
     return _png(figure)
 
@@ -70,5 +78,8 @@ def episode_length_png(sessions: Sequence[SessionRecord]) -> bytes:
 def plot_png(name: str, sessions: Sequence[SessionRecord]) -> bytes:
     if name not in PLOTS:
         raise KeyError(name)
-    return {"timing_errors": timing_errors_png, "otp_by_fifth": otp_by_fifth_png,
-            "episode_length": episode_length_png}[name](sessions)  # fmt: skip
+    return {
+        "timing_errors": timing_errors_png,
+        "otp_by_fifth": otp_by_fifth_png,
+        "episode_length": episode_length_png,
+    }[name](sessions)

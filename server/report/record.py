@@ -96,8 +96,12 @@ def select_sessions(store: Store, selectors: Iterable[str] | None) -> list[int]:
         if not every:
             raise StoreError(f"{store.path}: no sessions in the study record")
         return every
-    by_name = list(store.db.query("SELECT s.id, s.condition, p.code FROM sessions s LEFT JOIN participants p"
-                    " ON p.id = s.participant_id ORDER BY s.id"))  # fmt: skip
+    by_name = list(
+        store.db.query(
+            "SELECT s.id, s.condition, p.code FROM sessions s LEFT JOIN participants p"
+            " ON p.id = s.participant_id ORDER BY s.id"
+        )
+    )
     chosen: list[int] = []
     for item in selectors:
         text = str(item).strip()
@@ -127,13 +131,23 @@ def _duration(store: Store, session_id: int, meta: dict) -> float:
 
 def _episodes(store: Store, session_id: int) -> list[EpisodeRecord]:
     labels = {}
-    for r in list(store.db.query("SELECT a.episode, a.quality, a.handover_type, a.errors FROM annotations a JOIN"
-                   " (SELECT episode, max(revision) r FROM annotations WHERE session_id = ? GROUP BY episode) m"
-                   " ON a.episode = m.episode AND a.revision = m.r WHERE a.session_id = ?", [session_id, session_id])):  # fmt: skip
+    for r in list(
+        store.db.query(
+            "SELECT a.episode, a.quality, a.handover_type, a.errors FROM annotations a JOIN"
+            " (SELECT episode, max(revision) r FROM annotations WHERE session_id = ? GROUP BY episode) m"
+            " ON a.episode = m.episode AND a.revision = m.r WHERE a.session_id = ?",
+            [session_id, session_id],
+        )
+    ):
         labels[r["episode"]] = r
     out = []
-    for r in list(store.db.query("SELECT number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
-                   " pause_storage_s FROM episodes WHERE session_id = ? ORDER BY number", [session_id])):  # fmt: skip
+    for r in list(
+        store.db.query(
+            "SELECT number, start_time_s, end_time_s, handover_type, otp, length_s, pause_work_s,"
+            " pause_storage_s FROM episodes WHERE session_id = ? ORDER BY number",
+            [session_id],
+        )
+    ):
         label = labels.get(r["number"])
         episode = EpisodeRecord(**r)
         if label is not None:
@@ -149,21 +163,39 @@ def _answers(store: Store, session_id: int) -> list[AnswerRecord]:
     has = store.db.execute("SELECT 1 FROM sqlite_master WHERE name = 'questionnaire_answers'").fetchone()
     if not has:
         return []
-    return [AnswerRecord(**r) for r in list(store.db.query("SELECT stage, instrument, scale, item, value FROM questionnaire_answers WHERE session_id = ?"
-        " ORDER BY id", [session_id]))]  # fmt: skip
+    return [
+        AnswerRecord(**r)
+        for r in list(
+            store.db.query(
+                "SELECT stage, instrument, scale, item, value FROM questionnaire_answers WHERE session_id = ?"
+                " ORDER BY id",
+                [session_id],
+            )
+        )
+    ]
 
 
 def load_session(store: Store, session_id: int) -> SessionRecord:
-    metas = list(store.db.query("SELECT s.*, p.code AS participant FROM sessions s LEFT JOIN participants p"
-                  " ON p.id = s.participant_id WHERE s.id = ?", [session_id]))  # fmt: skip
+    metas = list(
+        store.db.query(
+            "SELECT s.*, p.code AS participant FROM sessions s LEFT JOIN participants p"
+            " ON p.id = s.participant_id WHERE s.id = ?",
+            [session_id],
+        )
+    )
     if not metas:
         raise StoreError(f"no session {session_id} in {store.path}")
     meta = metas[0]
     versions: dict[str, int] = {}
     if meta["model_version"]:
         versions[meta["model_version"]] = 0
-    for r in list(store.db.query("SELECT model_version v, count(*) n FROM predictions WHERE session_id = ?"
-                   " GROUP BY model_version ORDER BY min(id)", [session_id])):  # fmt: skip
+    for r in list(
+        store.db.query(
+            "SELECT model_version v, count(*) n FROM predictions WHERE session_id = ?"
+            " GROUP BY model_version ORDER BY min(id)",
+            [session_id],
+        )
+    ):
         versions[r["v"]] = int(r["n"])
     return SessionRecord(
         id=session_id,
@@ -172,12 +204,28 @@ def load_session(store: Store, session_id: int) -> SessionRecord:
         duration_s=_duration(store, session_id, meta),
         model_versions=versions,
         episodes=_episodes(store, session_id),
-        proposals=[ProposalRecord(**r) for r in list(store.db.query("SELECT id, time_s, primitive, otp, status, mode, model_version FROM proposals"
-            " WHERE session_id = ? ORDER BY time_s, created_at", [session_id]))],
-        decisions=[DecisionRecord(**r) for r in list(store.db.query("SELECT time_s, actor, action, proposal_id, proposed_primitive, proposed_otp, executed_primitive,"
-            " executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id", [session_id]))],
+        proposals=[
+            ProposalRecord(**r)
+            for r in list(
+                store.db.query(
+                    "SELECT id, time_s, primitive, otp, status, mode, model_version FROM proposals"
+                    " WHERE session_id = ? ORDER BY time_s, created_at",
+                    [session_id],
+                )
+            )
+        ],
+        decisions=[
+            DecisionRecord(**r)
+            for r in list(
+                store.db.query(
+                    "SELECT time_s, actor, action, proposal_id, proposed_primitive, proposed_otp, executed_primitive,"
+                    " executed_otp, reaction_time_s FROM decisions WHERE session_id = ? ORDER BY id",
+                    [session_id],
+                )
+            )
+        ],
         answers=_answers(store, session_id),
-    )  # fmt: skip
+    )
 
 
 def load_record(store: Store, selectors: Iterable[str] | None = None) -> list[SessionRecord]:

@@ -22,15 +22,34 @@ def shadow_report(store: Store, session_ids: Sequence[int], bundle):
 
 
 def shadow_table(report) -> Table:
-    columns = ["decision_point", "decisions", "agree_pct", "early", "late", "missed", "p10_error_s",
-               "median_error_s", "p90_error_s"]  # fmt: skip
+    columns = [
+        "decision_point",
+        "decisions",
+        "agree_pct",
+        "early",
+        "late",
+        "missed",
+        "p10_error_s",
+        "median_error_s",
+        "p90_error_s",
+    ]
     rows = []
     if report is not None:
         for point, p in report.points.items():
             q = p.error_quantiles() or {}
-            rows.append({"decision_point": point, "decisions": p.decisions, "agree_pct": p.percent(p.agree),
-                         "early": p.early, "late": p.late, "missed": p.missed, "p10_error_s": q.get("p10"),
-                         "median_error_s": q.get("median"), "p90_error_s": q.get("p90")})  # fmt: skip
+            rows.append(
+                {
+                    "decision_point": point,
+                    "decisions": p.decisions,
+                    "agree_pct": p.percent(p.agree),
+                    "early": p.early,
+                    "late": p.late,
+                    "missed": p.missed,
+                    "p10_error_s": q.get("p10"),
+                    "median_error_s": q.get("median"),
+                    "p90_error_s": q.get("p90"),
+                }
+            )
     title = "Replayed policy timing against the operator (policy.shadow" + (
         f", model {report.model_version}, tolerance {report.tolerance_s:g} s)" if report else ")"
     )
@@ -46,8 +65,11 @@ def shadow_png(report) -> bytes:
         if p.errors_s:
             ax.hist(p.errors_s, bins=20, alpha=0.6, label=point)
     ax.axvline(0.0, color="black", linewidth=1)
-    ax.set(title="Replayed policy minus operator (shadow)", xlabel="s (negative: the policy was earlier)",
-           ylabel="decisions")  # fmt: skip
+    ax.set(
+        title="Replayed policy minus operator (shadow)",
+        xlabel="s (negative: the policy was earlier)",
+        ylabel="decisions",
+    )
     if any(p.errors_s for p in points.values()):
         ax.legend(fontsize=8)
     return _png(figure)

@@ -61,9 +61,19 @@ def poisson_ab(
     tails = [(1 - CREDIBLE) / 2, 1 - (1 - CREDIBLE) / 2]
     ratio, diff = np.quantile(a / b, tails), np.quantile(a - b, tails)
     return PoissonAB(
-        count_a, float(exposure_a), count_b, float(exposure_b), shape_a, rate_a, shape_b, rate_b,
-        float(np.mean(a > b)), (float(ratio[0]), float(ratio[1])), (float(diff[0]), float(diff[1])), draws,
-    )  # fmt: skip
+        count_a,
+        float(exposure_a),
+        count_b,
+        float(exposure_b),
+        shape_a,
+        rate_a,
+        shape_b,
+        rate_b,
+        float(np.mean(a > b)),
+        (float(ratio[0]), float(ratio[1])),
+        (float(diff[0]), float(diff[1])),
+        draws,
+    )
 
 
 @dataclass(frozen=True)
@@ -91,8 +101,15 @@ def one_way_anova(groups: Sequence[Sequence[float]]) -> Anova | None:
     if ss_total == 0 or ss_total - ss_between <= 1e-12 * ss_total:
         return None
     result = stats.f_oneway(*groups)
-    return Anova(float(result.statistic), float(result.pvalue), len(groups) - 1, n - len(groups),
-                 ss_between / ss_total, len(groups), n)  # fmt: skip
+    return Anova(
+        float(result.statistic),
+        float(result.pvalue),
+        len(groups) - 1,
+        n - len(groups),
+        ss_between / ss_total,
+        len(groups),
+        n,
+    )
 
 
 @dataclass(frozen=True)

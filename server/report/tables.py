@@ -130,11 +130,20 @@ def otp_fifths_table(sessions: Sequence[SessionRecord], by: str = "condition") -
     rows = []
     for key, group in groups_of(sessions, by).items():
         kept, decided = otp_by_fifth(group)
-        rows.append({by: key, **{f"fifth_{i + 1}_pct": pct(kept[i], decided[i]) for i in range(FIFTHS)},
-                     "decisions": sum(decided)})  # fmt: skip
+        rows.append(
+            {
+                by: key,
+                **{f"fifth_{i + 1}_pct": pct(kept[i], decided[i]) for i in range(FIFTHS)},
+                "decisions": sum(decided),
+            }
+        )
     columns = [by, *(f"fifth_{i + 1}_pct" for i in range(FIFTHS)), "decisions"]
-    return Table("otp_by_fifth", f"OTP accuracy (operator kept the policy's OTP) by fifth of episodes, by {by}",
-                 columns, rows)  # fmt: skip
+    return Table(
+        "otp_by_fifth",
+        f"OTP accuracy (operator kept the policy's OTP) by fifth of episodes, by {by}",
+        columns,
+        rows,
+    )
 
 
 # ------------------------------------------------------------ the policy's timing against the operator
@@ -158,11 +167,17 @@ def timing_errors(session: SessionRecord) -> list[TimingError]:
         episode, primitive = session.episode_of(d.time_s, d.executed_primitive), d.executed_primitive
         start = since.get((episode, primitive), -np.inf)  # the episode itself bounds the first one
         candidates = [
-            p.time_s for p in session.proposals
-            if p.primitive == primitive and p.time_s >= start - 1e-9 and session.episode_of(p.time_s, primitive) == episode
-        ]  # fmt: skip
-        out.append(TimingError(session.id, episode, primitive, d.time_s,
-                               (min(candidates) - d.time_s) if candidates else None))  # fmt: skip
+            p.time_s
+            for p in session.proposals
+            if p.primitive == primitive
+            and p.time_s >= start - 1e-9
+            and session.episode_of(p.time_s, primitive) == episode
+        ]
+        out.append(
+            TimingError(
+                session.id, episode, primitive, d.time_s, (min(candidates) - d.time_s) if candidates else None
+            )
+        )
         since[(episode, primitive)] = d.time_s + 1e-6
     return out
 
@@ -174,12 +189,28 @@ def timing_table(sessions: Sequence[SessionRecord], by: str = "condition") -> Ta
         for primitive in sorted({t.primitive for t in errors}):
             mine = [t for t in errors if t.primitive == primitive]
             seen = [t.error_s for t in mine if t.error_s is not None]
-            rows.append({by: key, "primitive": primitive, "operator_starts": len(mine),
-                         "missed": len(mine) - len(seen), "median_error_s": median(seen), "mean_error_s": mean(seen),
-                         "p10_error_s": float(np.quantile(seen, 0.1)) if seen else None,
-                         "p90_error_s": float(np.quantile(seen, 0.9)) if seen else None})  # fmt: skip
-    columns = [by, "primitive", "operator_starts", "missed", "median_error_s", "mean_error_s", "p10_error_s",
-               "p90_error_s"]  # fmt: skip
+            rows.append(
+                {
+                    by: key,
+                    "primitive": primitive,
+                    "operator_starts": len(mine),
+                    "missed": len(mine) - len(seen),
+                    "median_error_s": median(seen),
+                    "mean_error_s": mean(seen),
+                    "p10_error_s": float(np.quantile(seen, 0.1)) if seen else None,
+                    "p90_error_s": float(np.quantile(seen, 0.9)) if seen else None,
+                }
+            )
+    columns = [
+        by,
+        "primitive",
+        "operator_starts",
+        "missed",
+        "median_error_s",
+        "mean_error_s",
+        "p10_error_s",
+        "p90_error_s",
+    ]
     return Table(
         "timing", f"Policy timing against the operator (policy minus operator, s), by {by}", columns, rows
     )
@@ -191,8 +222,12 @@ def timing_table(sessions: Sequence[SessionRecord], by: str = "condition") -> Ta
 def workload_row(sessions: Sequence[SessionRecord]) -> dict:
     actions = Counter(d.action for s in sessions for d in s.decisions if d.actor != "policy")
     statuses = Counter(p.status for s in sessions for p in s.proposals)
-    reactions = [d.reaction_time_s for s in sessions for d in s.decisions
-                 if d.reaction_time_s is not None and d.actor != "policy"]  # fmt: skip
+    reactions = [
+        d.reaction_time_s
+        for s in sessions
+        for d in s.decisions
+        if d.reaction_time_s is not None and d.actor != "policy"
+    ]
     minutes = sum(s.duration_s for s in sessions) / 60.0
     proposals = sum(len(s.proposals) for s in sessions)
     return {
@@ -223,17 +258,40 @@ def observer_errors_table(sessions: Sequence[SessionRecord], by: str = "conditio
     for key, group in groups_of(sessions, by).items():
         episodes = [e for s in group for e in s.episodes]
         counts = Counter(err for e in episodes for err in e.errors)
-        rows.append({by: key, "episodes": len(episodes), "unlabelled": sum(not e.labelled for e in episodes),
-                     **{err: counts[err] for err in ERRORS}})  # fmt: skip
-    return Table("observer_errors", f"Observer error categories (episodes), by {by}",
-                 [by, "episodes", "unlabelled", *ERRORS], rows)  # fmt: skip
+        rows.append(
+            {
+                by: key,
+                "episodes": len(episodes),
+                "unlabelled": sum(not e.labelled for e in episodes),
+                **{err: counts[err] for err in ERRORS},
+            }
+        )
+    return Table(
+        "observer_errors",
+        f"Observer error categories (episodes), by {by}",
+        [by, "episodes", "unlabelled", *ERRORS],
+        rows,
+    )
 
 
 def models_table(sessions: Sequence[SessionRecord]) -> Table:
-    rows = [{"session": s.id, "participant": s.participant, "condition": s.condition, "model_version": v,
-             "predictions": n} for s in sessions for v, n in s.model_versions.items()]  # fmt: skip
-    return Table("models", "Model versions in use", ["session", "participant", "condition", "model_version",
-                                                     "predictions"], rows)  # fmt: skip
+    rows = [
+        {
+            "session": s.id,
+            "participant": s.participant,
+            "condition": s.condition,
+            "model_version": v,
+            "predictions": n,
+        }
+        for s in sessions
+        for v, n in s.model_versions.items()
+    ]
+    return Table(
+        "models",
+        "Model versions in use",
+        ["session", "participant", "condition", "model_version", "predictions"],
+        rows,
+    )
 
 
 def all_tables(sessions: Sequence[SessionRecord]) -> list[Table]:

@@ -25,10 +25,18 @@ class CameraView(BaseModel):
 async def list_cameras(robot_id: RobotId, runtime: RuntimeDep, principal: AnyRole) -> list[CameraView]:
     now = time.time()
     return [
-        CameraView(camera=f.camera, seq=f.seq, stamp=f.stamp, age_s=round(now - f.stamp, 3), width=f.width,
-                   height=f.height, bytes=len(f.data), url=f"/api/robots/{robot_id}/cameras/{f.camera}.jpg")
+        CameraView(
+            camera=f.camera,
+            seq=f.seq,
+            stamp=f.stamp,
+            age_s=round(now - f.stamp, 3),
+            width=f.width,
+            height=f.height,
+            bytes=len(f.data),
+            url=f"/api/robots/{robot_id}/cameras/{f.camera}.jpg",
+        )
         for f in (stored.frame for stored in runtime.cameras.cameras(robot_id))
-    ]  # fmt: skip
+    ]
 
 
 @router.get(

@@ -31,7 +31,7 @@ from server.questionnaires import (
     check_instruments,
     default_instruments,
     store_answers,
-)  # fmt: skip
+)
 from server.routes.sessions import CSV
 from server.store import as_json
 
@@ -49,10 +49,15 @@ def _view(runtime, q: OpenQuestionnaire | None, held: str | None = None) -> Ques
         return QuestionnaireView(open=False)
     code = runtime.read(lambda s: study.session_view(s, q.session_id)).participant_code
     return QuestionnaireView(
-        open=True, session_id=q.session_id, participant_code=code, stage=q.stage,
+        open=True,
+        session_id=q.session_id,
+        participant_code=code,
+        stage=q.stage,
         instruments=[InstrumentView(**i.as_dict()) for i in q.instruments()],
-        answered=sorted(f"{i}/{s}" for i, s in q.answered), opened_at=q.opened_at, held_robot=held,
-    )  # fmt: skip
+        answered=sorted(f"{i}/{s}" for i, s in q.answered),
+        opened_at=q.opened_at,
+        held_robot=held,
+    )
 
 
 def _held_robot(runtime, session_id: int) -> str | None:
@@ -83,9 +88,12 @@ def _answer_stage(session, asked: str | None) -> str:
 
 def _record(runtime, session_id: int, what: str, details: dict):
     time_s = runtime.session_time(session_id)
-    return runtime.recorder.durable(lambda s: s.conn.execute(
-        "INSERT INTO events (session_id, created_at, time_s, kind, details) VALUES (?, ?, ?, 'questionnaire', ?)",
-        [session_id, time.time(), time_s, as_json({"what": what, **details})]))  # fmt: skip
+    return runtime.recorder.durable(
+        lambda s: s.conn.execute(
+            "INSERT INTO events (session_id, created_at, time_s, kind, details) VALUES (?, ?, ?, 'questionnaire', ?)",
+            [session_id, time.time(), time_s, as_json({"what": what, **details})],
+        )
+    )
 
 
 @router.get("/instruments", response_model=list[InstrumentView])
@@ -160,8 +168,12 @@ async def close_questionnaire(
     robot = _held_robot(runtime, q.session_id)
     if robot is not None:  # the robot stays held; the operator may resume it now
         runtime.lives[robot].motion_paused_for = None
-    await _record(runtime, q.session_id, "close", {"stage": q.stage, "answered": sorted(f"{i}/{s}" for i, s in q.answered),
-                                                   "by": principal.client_id})  # fmt: skip
+    await _record(
+        runtime,
+        q.session_id,
+        "close",
+        {"stage": q.stage, "answered": sorted(f"{i}/{s}" for i, s in q.answered), "by": principal.client_id},
+    )
     return QuestionnaireView(open=False, session_id=q.session_id, stage=q.stage)
 
 
@@ -174,5 +186,8 @@ async def export_answers(
 ) -> Response:
     await runtime.recorder.durable(lambda s: None)  # everything queued so far is in the file
     text = runtime.read(lambda s: answers_csv(s, sessions))
-    return Response(text, media_type="text/csv",
-                    headers={"Content-Disposition": 'attachment; filename="questionnaires.csv"'})  # fmt: skip
+    return Response(
+        text,
+        media_type="text/csv",
+        headers={"Content-Disposition": 'attachment; filename="questionnaires.csv"'},
+    )

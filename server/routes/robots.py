@@ -22,7 +22,7 @@ from server.api_models import (
     RobotView,
     SetModeMsg,
     VetoMsg,
-)  # fmt: skip
+)
 from server.api_models.ws_client import ArmMsg
 from server.deps import AnyRole, RobotId, RuntimeDep, may
 

@@ -18,7 +18,7 @@ from server.api_models import (
     SessionIn,
     SessionView,
     StageIn,
-)  # fmt: skip
+)
 from server.deps import AnyRole, EpisodeNo, Operator, RuntimeDep, SessionId, may
 from server.hub_messages import announce_session
 

@@ -105,5 +105,10 @@ async def handle_client_message(runtime, role: Role, client_id: str, text: str):
         return ResultMsg(
             request_id=message.request_id, ok=False, status=500, detail="internal error (logged)"
         )
-    return ResultMsg(request_id=message.request_id, ok=True, detail=result.detail, decision_id=result.decision_id,
-                     command_id=result.command_id)  # fmt: skip
+    return ResultMsg(
+        request_id=message.request_id,
+        ok=True,
+        detail=result.detail,
+        decision_id=result.decision_id,
+        command_id=result.command_id,
+    )

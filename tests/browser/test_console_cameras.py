@@ -27,9 +27,15 @@ def test_cameras_show_frames_and_look_frozen_when_the_bridge_stops(pages, tmp_pa
     try:
         page = pages.open(operator_url(server, "cams"), viewport=SMALL)
         live = wait_until(
-            lambda: (c := camera_ages(page)) and len(c) == 2 and all(v["width"] > 0 and v["age"] < 1.0 for v in c.values()) and c,
-            30.0, "both camera frames shown, younger than 1 s",
-        )  # fmt: skip
+            lambda: (
+                (c := camera_ages(page))
+                and len(c) == 2
+                and all(v["width"] > 0 and v["age"] < 1.0 for v in c.values())
+                and c
+            ),
+            30.0,
+            "both camera frames shown, younger than 1 s",
+        )
         assert sorted(live) == ["head", "room"] and not any(
             v["frozen"] or v["overlay"] for v in live.values()
         )
@@ -44,8 +50,9 @@ def test_cameras_show_frames_and_look_frozen_when_the_bridge_stops(pages, tmp_pa
         bridge.stop()
         frozen = wait_until(
             lambda: (c := camera_ages(page)) and all(v["frozen"] and v["overlay"] for v in c.values()) and c,
-            15.0, "both cameras marked FROZEN",
-        )  # fmt: skip
+            15.0,
+            "both cameras marked FROZEN",
+        )
         assert all(v["age"] >= 1.0 for v in frozen.values())  # the text has one decimal: 1.04 s reads "1.0 s"
         assert page.inner_text("#cameras figure[data-camera='head'] .camera-frozen").startswith("FROZEN")
         page.screenshot(path=str(screenshot_dir / "console-cameras-frozen.png"))

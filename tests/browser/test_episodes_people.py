@@ -72,8 +72,12 @@ def test_hold_resume_keep_one_episode_and_the_timeline_matches_the_list(pages, s
     console.keyboard.press("a")  # manual approach, held and resumed twice on the way
     hold_and_resume(console, server, robot)
     hold_and_resume(console, server, robot)
-    wait_robot_state(server, robot, lambda s: s["primitive"] is None and s["status"] == "TO PARTICIPANT",
-                     what="the robot at the participant")  # fmt: skip
+    wait_robot_state(
+        server,
+        robot,
+        lambda s: s["primitive"] is None and s["status"] == "TO PARTICIPANT",
+        what="the robot at the participant",
+    )
     timeline_agrees_with_the_list(console, 0)
     episodes = query(server, "SELECT number, mode FROM episodes WHERE session_id = ?", (session_id,))
     assert [tuple(e) for e in episodes] == [(0, "teleop")]

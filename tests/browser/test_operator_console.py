@@ -46,8 +46,12 @@ def test_keyboard_approval_with_a_changed_otp_drives_the_sim_robot(pages, server
     assert "Approve as RIGHT" in page.inner_text("#approve")
     page.keyboard.press("Enter")
 
-    state = wait_robot_state(server, robot, lambda s: s["primitive"] == "APPROACH" or s["status"] == "PARTICIPANT HANDOVER",
-                             what="the robot approaching the participant")  # fmt: skip
+    state = wait_robot_state(
+        server,
+        robot,
+        lambda s: s["primitive"] == "APPROACH" or s["status"] == "PARTICIPANT HANDOVER",
+        what="the robot approaching the participant",
+    )
     page.wait_for_selector("#run-primitive:text('Approach')")
     decision = wait_rows(server, "SELECT * FROM decisions WHERE proposal_id = ?", (first,))[0]
     assert (decision["action"], decision["proposed_otp"], decision["executed_otp"]) == (

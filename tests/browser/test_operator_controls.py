@@ -45,8 +45,14 @@ def test_hold_and_resume_keys_pause_the_running_primitive(pages, server, robot):
     wait_robot_state(
         server, robot, lambda s: not s["held"] and s["primitive"] == "APPROACH", what="the robot moving again"
     )
-    actions = [r["action"] for r in query(server, "SELECT action FROM decisions WHERE session_id = ? ORDER BY id",
-                                          (server.robot(robot)["session_id"],))]  # fmt: skip
+    actions = [
+        r["action"]
+        for r in query(
+            server,
+            "SELECT action FROM decisions WHERE session_id = ? ORDER BY id",
+            (server.robot(robot)["session_id"],),
+        )
+    ]
     assert actions[-2:] == ["hold", "resume"]
 
 
@@ -113,8 +119,11 @@ def test_teleop_manual_primitive_by_key_runs_with_the_chosen_otp(pages, server, 
         server, robot, lambda s: s["primitive"] == "APPROACH", what="the manual approach"
     )
     assert state["otp"] == "RIGHT"
-    decision = query(server, "SELECT action, executed_primitive, executed_otp FROM decisions WHERE session_id = ? ORDER BY id DESC LIMIT 1",
-                     (server.robot(robot)["session_id"],))[0]  # fmt: skip
+    decision = query(
+        server,
+        "SELECT action, executed_primitive, executed_otp FROM decisions WHERE session_id = ? ORDER BY id DESC LIMIT 1",
+        (server.robot(robot)["session_id"],),
+    )[0]
     assert tuple(decision) == ("manual", "APPROACH", "RIGHT")
 
 

@@ -72,8 +72,11 @@ def test_the_card_shows_the_otp_executed_after_approve_as_another(pages, server,
     page.wait_for_selector(f"#proposal-card[data-outcome='approved as {other}']")
     assert page.inner_text("#proposal-otp") == other
     assert page.inner_text("#proposal-status").lower() == f"approved as {other}".lower()
-    rows = query(server, "SELECT executed_otp FROM decisions WHERE proposal_id = ?",
-                 (page.get_attribute("#proposal-card", "data-proposal-id"),))  # fmt: skip
+    rows = query(
+        server,
+        "SELECT executed_otp FROM decisions WHERE proposal_id = ?",
+        (page.get_attribute("#proposal-card", "data-proposal-id"),),
+    )
     assert [r["executed_otp"] for r in rows] == [other]
 
 
@@ -166,5 +169,8 @@ def test_end_session_stays_armed_for_ten_seconds(pages, server, robot):
     assert "Click again" in page.inner_text("#session-end")
     sid = server.robot(robot)["session_id"]
     page.click("#session-end")
-    wait_until(lambda: query(server, "SELECT ended_at FROM sessions WHERE id = ?", (sid,))[0]["ended_at"],
-               10, "the session ended")  # fmt: skip
+    wait_until(
+        lambda: query(server, "SELECT ended_at FROM sessions WHERE id = ?", (sid,))[0]["ended_at"],
+        10,
+        "the session ended",
+    )

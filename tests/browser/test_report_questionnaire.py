@@ -150,10 +150,16 @@ def test_questionnaire_tablet_holds_the_robot_and_stores_answers(pages, server, 
         screens += 1
         assert server.robot(ROBOT)["state"]["held"], "the robot moved while the questionnaire was open"
     assert screens == 7  # collaboration (3 scales) + perception (4), one per screen
-    rows = query(server, "SELECT stage, instrument, count(*) n FROM questionnaire_answers WHERE session_id = ?"
-                 " GROUP BY stage, instrument ORDER BY instrument", (session,))  # fmt: skip
-    assert [(r["stage"], r["instrument"], r["n"]) for r in rows] == [("Assembly", "collaboration", 10),
-                                                                     ("Assembly", "perception", 12)]  # fmt: skip
+    rows = query(
+        server,
+        "SELECT stage, instrument, count(*) n FROM questionnaire_answers WHERE session_id = ?"
+        " GROUP BY stage, instrument ORDER BY instrument",
+        (session,),
+    )
+    assert [(r["stage"], r["instrument"], r["n"]) for r in rows] == [
+        ("Assembly", "collaboration", 10),
+        ("Assembly", "perception", 12),
+    ]
     operator.click("#q-close")
     operator.wait_for_selector("#q-operator-status:text('no questionnaire open')")
     tablet.wait_for_selector("#q-waiting")
@@ -168,11 +174,19 @@ def test_questionnaire_tablet_holds_the_robot_and_stores_answers(pages, server, 
 @pytest.mark.parametrize("size", SIZES)
 def test_observer_labels_an_ended_session(pages, server, session, size, screenshot_dir):
     assert server.get(f"/api/sessions/{session}").json()["ended_at"] is not None
-    episodes = [r["number"] for r in query(server, "SELECT number FROM episodes WHERE session_id = ? ORDER BY number",
-                                            (session,))]  # fmt: skip
+    episodes = [
+        r["number"]
+        for r in query(server, "SELECT number FROM episodes WHERE session_id = ? ORDER BY number", (session,))
+    ]
     assert len(episodes) >= 3
-    labelled = {r["episode"] for r in query(server, "SELECT DISTINCT episode FROM annotations WHERE session_id = ?"
-                                            " AND quality IS NOT NULL", (session,))}  # fmt: skip
+    labelled = {
+        r["episode"]
+        for r in query(
+            server,
+            "SELECT DISTINCT episode FROM annotations WHERE session_id = ? AND quality IS NOT NULL",
+            (session,),
+        )
+    }
     page = pages.open(observer_url(server), SIZES[size])
     page.wait_for_selector(f"#session-select option[value='{session}']:has-text('ended')", state="attached")
     page.select_option("#session-select", str(session))
@@ -181,8 +195,10 @@ def test_observer_labels_an_ended_session(pages, server, session, size, screensh
         f"#unlabelled-count:has-text('{len(missing)} of {len(episodes)} episodes without a label')"
     )
     page.check("#only-unlabelled")
-    page.wait_for_function("n => document.querySelectorAll('#past-episodes .episode-card.unlabelled').length === n",
-                           arg=len(missing))  # fmt: skip
+    page.wait_for_function(
+        "n => document.querySelectorAll('#past-episodes .episode-card.unlabelled').length === n",
+        arg=len(missing),
+    )
     page.screenshot(path=str(screenshot_dir / f"observer-review{SHOT_SIZES[size]}.png"))
     page.click("#next-unlabelled")
     first = missing[0]
@@ -190,8 +206,11 @@ def test_observer_labels_an_ended_session(pages, server, session, size, screensh
     page.click(f"{card} .group.quality button[data-quality='GOOD']")
     page.wait_for_selector(f"#unlabelled-count:has-text('{len(missing) - 1} of {len(episodes)}')")
     page.wait_for_selector(card, state="detached")  # only unlabelled ones are listed
-    rows = query(server, "SELECT quality FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision DESC",
-                 (session, first))  # fmt: skip
+    rows = query(
+        server,
+        "SELECT quality FROM annotations WHERE session_id = ? AND episode = ? ORDER BY revision DESC",
+        (session, first),
+    )
     assert rows[0]["quality"] == "GOOD"
     page.click("#obs-report")  # same tab: the observer's token comes along (sessionStorage)
     page.wait_for_selector("#r-status:has-text('session(s)')")
@@ -205,8 +224,10 @@ def test_report_page_shows_the_reports_numbers(pages, server, session, size, scr
     page.check(f"#r-sessions input[value='{session}']")
     page.wait_for_selector(f"#r-chosen:text('{session}')")
     page.wait_for_selector("#r-status:text('1 session(s)')")
-    page.wait_for_function("() => [...document.querySelectorAll('#r-plots img')].length === 3 && "
-                           "[...document.querySelectorAll('#r-plots img')].every(i => i.complete && i.naturalWidth > 300)")  # fmt: skip
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('#r-plots img')].length === 3 && "
+        "[...document.querySelectorAll('#r-plots img')].every(i => i.complete && i.naturalWidth > 300)"
+    )
     store = open_existing_store(server.db)
     try:
         record = load_record(store, [str(session)])
@@ -233,7 +254,13 @@ def test_report_page_shows_the_reports_numbers(pages, server, session, size, scr
     assert dict(zip(heads, manual))["manual"] == str(work["manual"]) and work["manual"] >= 7
     fifths = otp_fifths_table(record).rows[0]
     assert fifths["decisions"] == 2  # the approved APPROACH kept MIDDLE, the REACH was changed to RIGHT
-    shown = dict(zip(page.eval_on_selector_all("#table-otp_by_fifth thead th", "hs => hs.map(h => h.textContent)"),
-                     page.eval_on_selector_all("#table-otp_by_fifth tbody tr:first-child td", "ds => ds.map(d => d.textContent)")))  # fmt: skip
+    shown = dict(
+        zip(
+            page.eval_on_selector_all("#table-otp_by_fifth thead th", "hs => hs.map(h => h.textContent)"),
+            page.eval_on_selector_all(
+                "#table-otp_by_fifth tbody tr:first-child td", "ds => ds.map(d => d.textContent)"
+            ),
+        )
+    )
     assert shown["decisions"] == "2"
     page.screenshot(path=str(screenshot_dir / f"report{SHOT_SIZES[size]}.png"), full_page=False)

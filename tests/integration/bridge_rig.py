@@ -193,9 +193,20 @@ def start_server_stub(
     """tests/integration/bridge_server_stub.py commanding `primitive` on the bridge's robot, once it reports
     MOVING (the caller kills it to play a lost server). A stub that fails to start is killed here."""
     stub = subprocess.Popen(
-        [sys.executable, "-m", "tests.integration.bridge_server_stub", bridge.endpoint, "fetch1", primitive, otp],
-        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "tests.integration.bridge_server_stub",
+            bridge.endpoint,
+            "fetch1",
+            primitive,
+            otp,
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     line = stub.stdout.readline().strip()  # blocks until the stub reports (or dies)
     if line != "MOVING":
         said = stub.stdout.read() if stub.poll() is not None else ""

@@ -27,17 +27,30 @@ class ServerProcess:
     def __init__(self, tmp: Path, **settings):
         self.zenoh_port = free_port()
         self.db = tmp / "study.db"
-        values = dict(database=str(self.db), port=0, zenoh_listen=[f"tcp/127.0.0.1:{self.zenoh_port}"],
-                      operator_token=TOKENS["operator"], observer_token=TOKENS["observer"],
-                      viewer_token=TOKENS["viewer"], policy="constant", scene_enabled=False,
-                      grace_period_s=0.3, proposal_expiry_s=1.5, reject_cooldown_s=0.0, log_level="WARNING")  # fmt: skip
+        values = dict(
+            database=str(self.db),
+            port=0,
+            zenoh_listen=[f"tcp/127.0.0.1:{self.zenoh_port}"],
+            operator_token=TOKENS["operator"],
+            observer_token=TOKENS["observer"],
+            viewer_token=TOKENS["viewer"],
+            policy="constant",
+            scene_enabled=False,
+            grace_period_s=0.3,
+            proposal_expiry_s=1.5,
+            reject_cooldown_s=0.0,
+            log_level="WARNING",
+        )
         values.update(settings)
         config = tmp / "server.toml"
         config.write_text("".join(f"{k} = {json.dumps(v)}\n" for k, v in values.items()))
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", "--config", str(config)], cwd=REPO,
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )  # fmt: skip
+            [sys.executable, "-m", "server.cli", "serve", "--config", str(config)],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         self.lines: list[str] = []
         threading.Thread(target=self._read, daemon=True).start()
         found = wait_until(
@@ -96,9 +109,25 @@ class SimBridge:
 
     def __init__(self, robot_id: str, server_endpoint: str, speed: float = 10.0, *extra: str):
         self.robot_id = robot_id
-        cmd = [sys.executable, "-m", "server.cli", "bridge", "--backend", "sim", "--robot", robot_id,
-               "--connect", server_endpoint, "--listen", f"tcp/127.0.0.1:{free_port()}", "--speed", str(speed),
-               "--log-level", "WARNING", *extra]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "bridge",
+            "--backend",
+            "sim",
+            "--robot",
+            robot_id,
+            "--connect",
+            server_endpoint,
+            "--listen",
+            f"tcp/127.0.0.1:{free_port()}",
+            "--speed",
+            str(speed),
+            "--log-level",
+            "WARNING",
+            *extra,
+        ]
         self.proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
     def kill(self) -> None:
@@ -150,8 +179,13 @@ def is_proposal(
 
     def check(m: dict) -> bool:
         p = m.get("proposal") if m["type"] == "proposal" else None
-        return (bool(p) and p["robot_id"] == robot_id and p["status"] == status and (point is None or p["decision_point"] == point)
-                and (session_id is None or p["session_id"] == session_id))  # fmt: skip
+        return (
+            bool(p)
+            and p["robot_id"] == robot_id
+            and p["status"] == status
+            and (point is None or p["decision_point"] == point)
+            and (session_id is None or p["session_id"] == session_id)
+        )
 
     return check
 

@@ -8,6 +8,9 @@ from tests.integration.bridge_rig import wait_until
 
 
 def participant_token(server) -> str:
-    line = wait_until(lambda: next((x for x in server.lines if "questionnaire.html?token=" in x), None), 10,
-                      "the participant's login URL")  # fmt: skip
+    line = wait_until(
+        lambda: next((x for x in server.lines if "questionnaire.html?token=" in x), None),
+        10,
+        "the participant's login URL",
+    )
     return re.search(r"token=(\S+)", line)[1]

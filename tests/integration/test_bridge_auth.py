@@ -42,9 +42,16 @@ def secured(tmp_path):
     link = write_secure_link(tmp_path)
     fact = write_fact_file(tmp_path / "p4.csv")
     bridge, server = start_bridge_and_observer(
-        ROBOT, "replay", "--file", str(fact), "--zenoh-config", str(link.robot_config),
-        config_file=link.server_config, server_id="lab-server", scheme="tls",
-    )  # fmt: skip
+        ROBOT,
+        "replay",
+        "--file",
+        str(fact),
+        "--zenoh-config",
+        str(link.robot_config),
+        config_file=link.server_config,
+        server_id="lab-server",
+        scheme="tls",
+    )
     server.client.attach()  # controller token + heartbeats, like the real server
     yield link, bridge, server
     server.close()
@@ -59,10 +66,17 @@ def _counters(server: Observer):
 
 def _rogue(link, bridge, server, name: str, **localised) -> Observer:
     """A peer with the given credentials that dials both the robot and the server."""
-    config = localise("server.json5", link.folder, out=link.folder / f"{name}.json5", no_access_control=True,
-                      **localised)  # fmt: skip
-    return Observer(bridge.endpoint, ROBOT, config_file=config, server_id=name, scheme="tls",
-                    also_connect=(server.endpoint,))  # fmt: skip
+    config = localise(
+        "server.json5", link.folder, out=link.folder / f"{name}.json5", no_access_control=True, **localised
+    )
+    return Observer(
+        bridge.endpoint,
+        ROBOT,
+        config_file=config,
+        server_id=name,
+        scheme="tls",
+        also_connect=(server.endpoint,),
+    )
 
 
 def test_the_credentialed_server_commands_the_robot_over_tls(secured):
@@ -109,8 +123,15 @@ def test_a_peer_without_valid_credentials_reaches_nobody(secured, name, localise
 def test_an_authenticated_observer_may_watch_but_not_command_keep_alive_spoof_or_listen(secured):
     link, bridge, server = secured
     heard = Collector()
-    observer = _rogue(link, bridge, server, "observer", user="observer", password=link.passwords["observer"],
-                      certificate="observer")  # fmt: skip
+    observer = _rogue(
+        link,
+        bridge,
+        server,
+        "observer",
+        user="observer",
+        password=link.passwords["observer"],
+        certificate="observer",
+    )
     try:
         observer.wait_robot_alive(timeout=10.0)
         observer.states.wait_for(lambda s: True, 5.0, "state reaching the observer")  # it may watch
@@ -119,8 +140,10 @@ def test_an_authenticated_observer_may_watch_but_not_command_keep_alive_spoof_or
         # command: not delivered
         assert observer.client.send_and_wait(Control.RESUME, timeout=1.0) is None
         # keep the robot alive: a controller token + heartbeats of its own
-        tokens = [observer.session.liveliness().declare_token(controller_alive_key(ROBOT, "observer")),
-                  observer.session.liveliness().declare_token(robot_alive_key("fake-robot"))]  # fmt: skip
+        tokens = [
+            observer.session.liveliness().declare_token(controller_alive_key(ROBOT, "observer")),
+            observer.session.liveliness().declare_token(robot_alive_key("fake-robot")),
+        ]
         for seq in range(5):
             beat = Heartbeat(
                 sender="observer", seq=seq, sent_at=time.time(), protocol_version=PROTOCOL_VERSION
@@ -130,8 +153,19 @@ def test_an_authenticated_observer_may_watch_but_not_command_keep_alive_spoof_or
         spoof = json.loads(server.states.snapshot()[-1].to_bytes())
         spoof.update(estopped=True, seq=10**12)
         observer.session.put(state_key(ROBOT), json.dumps(spoof))
-        observer.session.put(ack_key(ROBOT), json.dumps({"type": "ack", "robot_id": ROBOT, "command_id": "x",
-                                                         "seq": 1, "accepted": True, "received_at": 1.0}))  # fmt: skip
+        observer.session.put(
+            ack_key(ROBOT),
+            json.dumps(
+                {
+                    "type": "ack",
+                    "robot_id": ROBOT,
+                    "command_id": "x",
+                    "seq": 1,
+                    "accepted": True,
+                    "received_at": 1.0,
+                }
+            ),
+        )
         before = len(server.states.snapshot())
         wait_until(lambda: len(server.states.snapshot()) > before + 10, 5.0, "more states at the server")
         sub.undeclare()

@@ -64,8 +64,9 @@ def test_frames_arrive_newest_wins_and_age_grows_after_the_bridge_stops(tmp_path
         last = frame(server, "cam1", "head")
         stale = wait_until(
             lambda: (r := frame(server, "cam1", "head")) and float(r.headers["x-frame-age"]) > 1.5 and r,
-            10.0, "the kept frame to age past 1.5 s",
-        )  # fmt: skip
+            10.0,
+            "the kept frame to age past 1.5 s",
+        )
         assert stale.headers["x-frame-seq"] == last.headers["x-frame-seq"]  # frozen: the same frame, older
         # record_cameras: the kept frames are files beside the database too, named by stamp and seq
         recorded = sorted((tmp_path / "study.db.cameras" / "cam1" / "head").glob("*.jpg"))

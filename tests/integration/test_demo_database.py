@@ -57,8 +57,14 @@ def test_the_readme_export_finds_the_demos_session(tmp_path):
             proc.kill()
             proc.wait()
     cli = [sys.executable, "-m", "server.cli"]
-    export = subprocess.run([*cli, "export", str(session_id), "--out", "FILE.csv"], cwd=tmp_path, env=env,
-                            capture_output=True, text=True, timeout=120)  # fmt: skip
+    export = subprocess.run(
+        [*cli, "export", str(session_id), "--out", "FILE.csv"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert export.returncode == 0, export.stderr
     rows = (tmp_path / "FILE.csv").read_text().splitlines()
     assert len(rows) - 1 == frames_of(db, session_id) >= 5

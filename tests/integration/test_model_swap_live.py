@@ -51,8 +51,14 @@ def test_put_model_mid_session_changes_the_version_on_later_predictions(tmp_path
         r = server.put("/api/robots/swap1/model", {"path": str(new.path)})
         assert r.status_code == 200, r.text
         assert r.json()["model_version"] == new.version
-        ws.wait(lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == "swap1" and m["robot"]["model_version"] == new.version,
-                what="the robot message with the new version")  # fmt: skip
+        ws.wait(
+            lambda m: (
+                m["type"] == "robot"
+                and m["robot"]["robot_id"] == "swap1"
+                and m["robot"]["model_version"] == new.version
+            ),
+            what="the robot message with the new version",
+        )
         wait_until(
             lambda: versions().count(new.version) >= 10, 15, "predictions with the new model", poll=0.05
         )

@@ -35,8 +35,11 @@ def test_robot_held_while_the_questionnaire_is_open(rig):
     assert server.post(f"/api/sessions/{sid}/stage", {"name": "Assembly"}).status_code == 200
     moving = server.post("/api/robots/r1/primitive", {"primitive": "APPROACH", "otp": "LEFT"})
     assert moving.status_code == 200, moving.text
-    wait_until(lambda: (s := server.robot("r1").get("state")) and s["primitive"] == "APPROACH" and not s["held"], 15,
-               "the robot approaching")  # fmt: skip
+    wait_until(
+        lambda: (s := server.robot("r1").get("state")) and s["primitive"] == "APPROACH" and not s["held"],
+        15,
+        "the robot approaching",
+    )
 
     opened = server.post("/api/questionnaires/open", {"session_id": sid})
     assert opened.status_code == 200, opened.text
@@ -51,20 +54,28 @@ def test_robot_held_while_the_questionnaire_is_open(rig):
     assert current["open"] and current["participant_code"] == "P01"
     answer = {"instrument": "perception", "scale": "safety", "values": {"sa1": 4, "sa2": 2, "sa3": 1}}
     assert server.http.post("/api/questionnaires/answers", json=answer, headers=tablet).status_code == 200
-    for path, body in (("/api/robots/r1/control", {"control": "RESUME"}),
-                       ("/api/robots/r1/primitive", {"primitive": "RETRACT"}), ("/api/robots/r1/estop/reset", {}),
-                       ("/api/questionnaires/close", {})):  # fmt: skip
+    for path, body in (
+        ("/api/robots/r1/control", {"control": "RESUME"}),
+        ("/api/robots/r1/primitive", {"primitive": "RETRACT"}),
+        ("/api/robots/r1/estop/reset", {}),
+        ("/api/questionnaires/close", {}),
+    ):
         refused = server.http.post(path, json=body, headers=tablet)
         assert refused.status_code == 403 and "participant" in refused.json()["detail"], (path, refused.text)
     for path in ("/api/robots", f"/api/sessions/{sid}/episodes", "/api/report"):
         assert server.http.get(path, headers=tablet).status_code == 403, path
-    bad = server.http.post("/api/questionnaires/answers", headers=tablet,
-                           json={**answer, "values": {"sa1": 9, "sa2": 2, "sa3": 1}})  # fmt: skip
+    bad = server.http.post(
+        "/api/questionnaires/answers",
+        headers=tablet,
+        json={**answer, "values": {"sa1": 9, "sa2": 2, "sa3": 1}},
+    )
     assert bad.status_code == 422 and "1..5" in bad.json()["detail"]
     # the operator cannot move the robot either while the participant is busy with the tablet
-    for path, body in (("/api/robots/r1/control", {"control": "RESUME"}),
-                       ("/api/robots/r1/control", {"control": "REVERSE"}),
-                       ("/api/robots/r1/primitive", {"primitive": "RETRACT"})):  # fmt: skip
+    for path, body in (
+        ("/api/robots/r1/control", {"control": "RESUME"}),
+        ("/api/robots/r1/control", {"control": "REVERSE"}),
+        ("/api/robots/r1/primitive", {"primitive": "RETRACT"}),
+    ):
         refused = server.post(path, body)
         assert refused.status_code == 409 and "questionnaire is open" in refused.json()["detail"], (
             refused.text

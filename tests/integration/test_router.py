@@ -37,8 +37,11 @@ class RouterProcess:
         self.endpoint = f"{scheme}/127.0.0.1:{free_port()}"
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "router", "--listen", self.endpoint, *extra],
-            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-        )  # fmt: skip
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
         line = self.proc.stdout.readline()  # blocks until it reports (or dies)
         if "listening on" not in line:
             self.stop()
@@ -58,8 +61,17 @@ class RouterProcess:
 def routed(tmp_path, scheme: str, robot_config, server_config, router_args=()):
     router = RouterProcess(scheme, *router_args)
     fact = write_fact_file(tmp_path / "p4.csv")
-    bridge = BridgeProcess(ROBOT, "replay", "--file", str(fact), "--connect", router.endpoint,
-                           "--zenoh-config", str(robot_config), scheme=scheme)  # fmt: skip
+    bridge = BridgeProcess(
+        ROBOT,
+        "replay",
+        "--file",
+        str(fact),
+        "--connect",
+        router.endpoint,
+        "--zenoh-config",
+        str(robot_config),
+        scheme=scheme,
+    )
     server = Observer(
         router.endpoint, ROBOT, config_file=server_config, server_id="lab-server", scheme=scheme
     )
@@ -96,13 +108,21 @@ def test_server_and_robot_reach_each_other_only_through_the_router(tmp_path):
 
 def test_the_secure_router_carries_the_server_and_keeps_an_observer_to_watching(tmp_path):
     link = write_secure_link(tmp_path, via_router=True)
-    router, bridge, server = routed(tmp_path, "tls", link.robot_config, link.server_config,
-                                    ("--config", str(link.router_config)))  # fmt: skip
+    router, bridge, server = routed(
+        tmp_path, "tls", link.robot_config, link.server_config, ("--config", str(link.router_config))
+    )
     observer = None
     try:
         server.wait_robot_alive(STARTUP_TIMEOUT_S)
-        config = localise("server.json5", link.folder, out=link.folder / "observer.json5", user="observer",
-                          password=link.passwords["observer"], certificate="observer", no_access_control=True)  # fmt: skip
+        config = localise(
+            "server.json5",
+            link.folder,
+            out=link.folder / "observer.json5",
+            user="observer",
+            password=link.passwords["observer"],
+            certificate="observer",
+            no_access_control=True,
+        )
         observer = Observer(router.endpoint, ROBOT, config_file=config, server_id="observer", scheme="tls")
         observer.wait_robot_alive(10.0)
         observer.states.wait_for(lambda s: True, 5.0, "state reaching the observer")  # it may watch

@@ -132,9 +132,12 @@ def test_session_changes_need_the_lease(server):
     watcher = {
         "stage": server.post(f"/api/sessions/{sid}/stage", {"name": "Assembly"}, client="tab-watch"),
         "end": server.post(f"/api/sessions/{sid}/end", client="tab-watch"),
-        "new": server.post("/api/sessions", {"participant_code": "P7", "condition": "assist", "robot_id": ROBOT},
-                           client="tab-watch"),
-    }  # fmt: skip
+        "new": server.post(
+            "/api/sessions",
+            {"participant_code": "P7", "condition": "assist", "robot_id": ROBOT},
+            client="tab-watch",
+        ),
+    }
     assert {k: r.status_code for k, r in watcher.items()} == dict.fromkeys(watcher, 409), {
         k: r.text for k, r in watcher.items()
     }
@@ -154,8 +157,15 @@ def test_autonomy_acts_only_once_armed_by_the_operator(server):
         later = (
             time.time() + 1.0
         )  # the constant policy says "go" at every step: a second of them, no proposal
-        ws.wait(lambda m: m["type"] == "prediction" and m["prediction"]["decision_point"] is not None
-                and m["server_time"] > later, 10, "predictions at a decision point")  # fmt: skip
+        ws.wait(
+            lambda m: (
+                m["type"] == "prediction"
+                and m["prediction"]["decision_point"] is not None
+                and m["server_time"] > later
+            ),
+            10,
+            "predictions at a decision point",
+        )
         assert not [m for m in ws.messages.snapshot() if is_proposal(ROBOT, session_id=sid)(m)]
         armed = server.post(f"/api/robots/{ROBOT}/arm")
         assert armed.status_code == 200 and armed.json()["armed"], armed.text
@@ -177,8 +187,14 @@ def test_autonomy_acts_only_once_armed_by_the_operator(server):
         f"/api/robots/{ROBOT}/estop"
     )  # stop whatever it does; leave the robot as the next test wants it
     reset(server)
-    wait_until(lambda: rows(server, "SELECT count(*) FROM events WHERE session_id = ? AND kind = 'armed'", [sid]) == [(1,)],
-               10, "the armed event in the record")  # fmt: skip
+    wait_until(
+        lambda: (
+            rows(server, "SELECT count(*) FROM events WHERE session_id = ? AND kind = 'armed'", [sid])
+            == [(1,)]
+        ),
+        10,
+        "the armed event in the record",
+    )
     kinds = rows(
         server,
         "SELECT json_extract(details, '$.reason') FROM events WHERE session_id = ? AND kind = 'disarmed'",

@@ -21,11 +21,23 @@ pytestmark = pytest.mark.integration
 def start_demo(db, cwd=REPO, env: dict | None = None, *extra: str) -> tuple[subprocess.Popen, list[str]]:
     """`handover-console demo` in a subprocess (db None: no --db); its output lines are collected as they come."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "server.cli", "demo", "--port", "0", "--no-open", "--no-scene",
-         *(["--db", str(db)] if db is not None else []), *extra],
-        cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "demo",
+            "--port",
+            "0",
+            "--no-open",
+            "--no-scene",
+            *(["--db", str(db)] if db is not None else []),
+            *extra,
+        ],
+        cwd=cwd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
         env={**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"},
-    )  # fmt: skip
+    )
     lines: list[str] = []
     threading.Thread(
         target=lambda: [lines.append(raw.decode(errors="replace")) for raw in proc.stdout], daemon=True

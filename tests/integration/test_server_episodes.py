@@ -100,8 +100,15 @@ def test_hold_resume_reverse_stay_in_their_episode_with_the_otp_type_people_and_
         switched = (
             time.time()
         )  # let a few 0.1 s rows of episode 0 pass in assist (the policy proposes meanwhile)
-        ws.wait(lambda m: m["type"] == "proposal" and m["proposal"]["robot_id"] == robot_id
-                and m["proposal"]["mode"] == "assist" and m["_received"] > switched + 0.3, what="assist proposals")  # fmt: skip
+        ws.wait(
+            lambda m: (
+                m["type"] == "proposal"
+                and m["proposal"]["robot_id"] == robot_id
+                and m["proposal"]["mode"] == "assist"
+                and m["_received"] > switched + 0.3
+            ),
+            what="assist proposals",
+        )
         op.primitive("APPROACH", "RIGHT")
         op.state(lambda s: s["primitive"] == "APPROACH" and 0.2 < s["progress"] < 0.7, "approach under way")
         op.control("REVERSE")
@@ -112,39 +119,57 @@ def test_hold_resume_reverse_stay_in_their_episode_with_the_otp_type_people_and_
         assert r.status_code == 200, r.text
         # The observer labels both episodes under their own name.
         for number, kind in ((0, "ROBOT TO HUMAN"), (1, "HUMAN TO ROBOT")):
-            r = server.http.post(f"/api/sessions/{sid}/episodes/{number}/annotations",
-                                 json={"handover_type": kind, "quality": "GOOD"},
-                                 headers=named(server, "Grace Hopper", "observer", "obs-tab"))  # fmt: skip
+            r = server.http.post(
+                f"/api/sessions/{sid}/episodes/{number}/annotations",
+                json={"handover_type": kind, "quality": "GOOD"},
+                headers=named(server, "Grace Hopper", "observer", "obs-tab"),
+            )
             assert r.status_code == 201, r.text
             assert r.json()["person"] == "Grace Hopper"
         op.post(f"/api/sessions/{sid}/end")
     finally:
         bridge.stop()
 
-    episodes = db_rows(server, "SELECT number, handover_type, otp, mode, modes FROM episodes WHERE session_id = ?"
-                               " ORDER BY number", [sid])  # fmt: skip
+    episodes = db_rows(
+        server,
+        "SELECT number, handover_type, otp, mode, modes FROM episodes WHERE session_id = ? ORDER BY number",
+        [sid],
+    )
     # The switch to assist came while episode 0 waited at the storage desk (FACT: its last phase).
-    assert episodes == [(0, "ROBOT TO HUMAN", "LEFT", "teleop", "teleop+assist"),
-                        (1, "HUMAN TO ROBOT", None, "assist", "assist")], episodes  # fmt: skip
+    assert episodes == [
+        (0, "ROBOT TO HUMAN", "LEFT", "teleop", "teleop+assist"),
+        (1, "HUMAN TO ROBOT", None, "assist", "assist"),
+    ], episodes
     assert {
         n for (n,) in db_rows(server, "SELECT DISTINCT episode FROM frames WHERE session_id = ?", [sid])
     } == {0, 1}
     condition = db_rows(server, "SELECT condition FROM sessions WHERE id = ?", [sid])[0][0]
     assert condition == "assist"  # the planned condition is kept; the modes in force are recorded per row
-    decisions = db_rows(server, "SELECT action, mode, person, actor FROM decisions WHERE session_id = ? ORDER BY id",
-                        [sid])  # fmt: skip
+    decisions = db_rows(
+        server, "SELECT action, mode, person, actor FROM decisions WHERE session_id = ? ORDER BY id", [sid]
+    )
     assert [d[0] for d in decisions].count("hold") == 4 and decisions[-2][:2] == ("reverse", "assist")
     assert decisions[-1] == ("estop", "assist", "Alan Turing", "tab2")
     operator = [
         d for d in decisions[:-1] if d[3] != "server"
     ]  # the server expires unanswered assist proposals
-    assert {(m, p, a) for _, m, p, a in operator} == {("teleop", "Ada Lovelace", "tab1"),
-                                                      ("assist", "Ada Lovelace", "tab1")}  # fmt: skip
-    estop = [json.loads(d) for (d,) in db_rows(server, "SELECT details FROM events WHERE session_id = ? AND"
-                                                       " kind = 'estop'", [sid])]  # fmt: skip
+    assert {(m, p, a) for _, m, p, a in operator} == {
+        ("teleop", "Ada Lovelace", "tab1"),
+        ("assist", "Ada Lovelace", "tab1"),
+    }
+    estop = [
+        json.loads(d)
+        for (d,) in db_rows(
+            server, "SELECT details FROM events WHERE session_id = ? AND kind = 'estop'", [sid]
+        )
+    ]
     assert [e["person"] for e in estop] == ["Alan Turing"]
-    lease = [json.loads(d) for (d,) in db_rows(server, "SELECT details FROM events WHERE session_id = ? AND"
-                                                       " kind = 'lease'", [sid])]  # fmt: skip
+    lease = [
+        json.loads(d)
+        for (d,) in db_rows(
+            server, "SELECT details FROM events WHERE session_id = ? AND kind = 'lease'", [sid]
+        )
+    ]
     assert lease and all(e["person"] == "Ada Lovelace" for e in lease)
     authors = db_rows(server, "SELECT DISTINCT person FROM annotations WHERE session_id = ?", [sid])
     assert authors == [("Grace Hopper",)]

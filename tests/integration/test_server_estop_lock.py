@@ -79,8 +79,13 @@ def test_estop_reaches_the_robot_while_another_connection_holds_the_write_lock(t
         answer = server.post("/api/robots/lock1/estop")
         assert answer.status_code == 200, answer.text
         command_id = answer.json()["command_id"]
-        ack = ws.wait(lambda m: m["type"] == "command" and m["command"]["command_id"] == command_id
-                      and m["command"]["acked"], 10, "the robot's e-stop ack")  # fmt: skip
+        ack = ws.wait(
+            lambda m: (
+                m["type"] == "command" and m["command"]["command_id"] == command_id and m["command"]["acked"]
+            ),
+            10,
+            "the robot's e-stop ack",
+        )
         held = server.robot("lock1")
         recording = server.http.get("/api/health").json()["recording"]
         assert lock.released_at is None, "the e-stop waited for the lock"
@@ -91,8 +96,9 @@ def test_estop_reaches_the_robot_while_another_connection_holds_the_write_lock(t
         assert ack["_received"] < lock.released_at
         wait_until(
             lambda: rows(server.db, "SELECT name FROM commands WHERE id = ?", [command_id]) == [("ESTOP",)],
-            15, "the e-stop's row in SQLite after the lock",
-        )  # fmt: skip
+            15,
+            "the e-stop's row in SQLite after the lock",
+        )
         assert rows(
             server.db, "SELECT count(*) FROM events WHERE kind = 'estop' AND session_id = ?", [sid]
         ) == [(1,)]

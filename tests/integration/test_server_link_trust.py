@@ -55,18 +55,28 @@ def health(server) -> dict:
 
 
 def _info(robot_id: str, version: int) -> bytes:
-    return RobotInfo(robot_id=robot_id, protocol_version=version, backend="fake", primitives=(), controls=(),
-                     pose_rate_hz=30.0, pose_dtype="float64", heartbeat_timeout_s=0.3,
-                     counters=BridgeCounters()).to_bytes()  # fmt: skip
+    return RobotInfo(
+        robot_id=robot_id,
+        protocol_version=version,
+        backend="fake",
+        primitives=(),
+        controls=(),
+        pose_rate_hz=30.0,
+        pose_dtype="float64",
+        heartbeat_timeout_s=0.3,
+        counters=BridgeCounters(),
+    ).to_bytes()
 
 
 def test_robots_without_info_or_of_another_protocol_version_are_refused_and_never_commanded(server, rogue):
     heard = Collector()  # anything the server sends to the fake robots, or controller tokens it declares
     entities = []
     for robot_id in ("ghost-noinfo", "ghost-v2"):
-        entities += [rogue.declare_subscriber(command_key(robot_id), heard),
-                     rogue.declare_subscriber(heartbeat_key(robot_id), heard),
-                     rogue.liveliness().declare_subscriber(controllers_key(robot_id), heard, history=True)]  # fmt: skip
+        entities += [
+            rogue.declare_subscriber(command_key(robot_id), heard),
+            rogue.declare_subscriber(heartbeat_key(robot_id), heard),
+            rogue.liveliness().declare_subscriber(controllers_key(robot_id), heard, history=True),
+        ]
     entities.append(
         rogue.declare_queryable(
             info_key("ghost-v2"), lambda query: query.reply(info_key("ghost-v2"), _info("ghost-v2", 2))
@@ -201,8 +211,16 @@ def test_malformed_robot_input_is_counted_logged_and_recorded_per_reason(server,
         infinite = json.dumps({**state}).replace(
             f'"base_x": {json.dumps(state["base_x"])}', '"base_x": Infinity'
         )
-        ack = json.dumps({"type": "ack", "robot_id": robot_id, "command_id": "x", "seq": "1", "accepted": True,
-                          "received_at": 1.0})  # fmt: skip
+        ack = json.dumps(
+            {
+                "type": "ack",
+                "robot_id": robot_id,
+                "command_id": "x",
+                "seq": "1",
+                "accepted": True,
+                "received_at": 1.0,
+            }
+        )
         for _ in range(50):
             rogue.put(state_key(robot_id), string_seq)
             rogue.put(state_key(robot_id), infinite)

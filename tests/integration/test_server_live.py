@@ -83,16 +83,37 @@ def test_assist_full_episode_with_an_otp_change_is_executed_and_recorded(server,
         timeout=20,
         what="the next START_EPISODE proposal",
     )
-    decisions = db_rows(server, "SELECT action, proposed_primitive, executed_primitive, executed_otp FROM decisions"
-                                " WHERE session_id = ? ORDER BY id", [sid])  # fmt: skip
+    decisions = db_rows(
+        server,
+        "SELECT action, proposed_primitive, executed_primitive, executed_otp FROM decisions"
+        " WHERE session_id = ? ORDER BY id",
+        [sid],
+    )
     # The OTP is re-estimated at the participant (the constant policy says MIDDLE).
-    assert decisions[:3] == [("change_otp", "APPROACH", "APPROACH", "LEFT"), ("approve", "REACH", "REACH", "MIDDLE"),
-                             ("approve", "RETRACT", "RETRACT", None)]  # fmt: skip
-    acks = db_rows(server, "SELECT c.name, a.accepted FROM commands c JOIN acks a ON a.command_id = c.id"
-                           " WHERE c.session_id = ? ORDER BY c.issued_at", [sid])  # fmt: skip
+    assert decisions[:3] == [
+        ("change_otp", "APPROACH", "APPROACH", "LEFT"),
+        ("approve", "REACH", "REACH", "MIDDLE"),
+        ("approve", "RETRACT", "RETRACT", None),
+    ]
+    acks = db_rows(
+        server,
+        "SELECT c.name, a.accepted FROM commands c JOIN acks a ON a.command_id = c.id"
+        " WHERE c.session_id = ? ORDER BY c.issued_at",
+        [sid],
+    )
     assert acks == [("APPROACH", 1), ("REACH", 1), ("RETRACT", 1)]
-    wait_until(lambda: db_rows(server, "SELECT count(*) FROM episodes WHERE session_id = ? AND number = 0"
-                                       " AND end_time_s IS NULL", [sid])[0][0] == 1, 5, "episode 0 recorded")  # fmt: skip
+    wait_until(
+        lambda: (
+            db_rows(
+                server,
+                "SELECT count(*) FROM episodes WHERE session_id = ? AND number = 0 AND end_time_s IS NULL",
+                [sid],
+            )[0][0]
+            == 1
+        ),
+        5,
+        "episode 0 recorded",
+    )
     assert db_rows(server, "SELECT count(*) FROM frames WHERE session_id = ?", [sid])[0][0] > 20
 
 
@@ -229,19 +250,41 @@ def test_robot_disappearing_mid_primitive(server, robot, ws):
     r = server.post(f"/api/robots/{robot_id}/control", {"control": "RESUME"})
     assert r.status_code == 409 and "not alive" in r.json()["detail"]
     health = server.http.get("/api/health").json()
-    assert {"robot_id": robot_id, "alive": False} == {k: v for k, v in next(
-        x for x in health["robots"] if x["robot_id"] == robot_id).items() if k in ("robot_id", "alive")}  # fmt: skip
-    lost = wait_until(lambda: db_rows(server, "SELECT details FROM events WHERE robot_id = ? AND kind = 'robot_lost'",
-                                      [robot_id]), 3, "robot_lost recorded")  # fmt: skip
+    assert {"robot_id": robot_id, "alive": False} == {
+        k: v
+        for k, v in next(x for x in health["robots"] if x["robot_id"] == robot_id).items()
+        if k in ("robot_id", "alive")
+    }
+    lost = wait_until(
+        lambda: db_rows(
+            server, "SELECT details FROM events WHERE robot_id = ? AND kind = 'robot_lost'", [robot_id]
+        ),
+        3,
+        "robot_lost recorded",
+    )
     assert '"running_primitive":"APPROACH"' in lost[0][0]
     back = SimBridge(robot_id, server.zenoh_endpoint)  # the robot restarts: same id, fresh sim
     try:
-        ws.wait(lambda m: m["type"] == "robot" and m["robot"]["robot_id"] == robot_id and m["robot"]["alive"]
-                and m["_received"] > lost_at, timeout=20, what="the robot found again")  # fmt: skip
+        ws.wait(
+            lambda m: (
+                m["type"] == "robot"
+                and m["robot"]["robot_id"] == robot_id
+                and m["robot"]["alive"]
+                and m["_received"] > lost_at
+            ),
+            timeout=20,
+            what="the robot found again",
+        )
         r = server.post(f"/api/robots/{robot_id}/primitive", {"primitive": "APPROACH", "otp": "LEFT"})
         assert r.status_code == 200, r.text
-        ws.wait(lambda m: m["type"] == "command" and m["command"]["command_id"] == r.json()["command_id"]
-                and m["command"]["acked"], what="the restarted robot accepting a command")  # fmt: skip
+        ws.wait(
+            lambda m: (
+                m["type"] == "command"
+                and m["command"]["command_id"] == r.json()["command_id"]
+                and m["command"]["acked"]
+            ),
+            what="the restarted robot accepting a command",
+        )
     finally:
         back.stop()
 

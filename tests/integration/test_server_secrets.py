@@ -47,8 +47,9 @@ async def scene_messages(url: str, origin: str | None, seconds: float = 1.5) -> 
     """(messages received, close code or None if still open) for a viser client on `url`."""
     count = 0
     try:
-        async with websockets.connect(url, subprotocols=[f"viser-v{viser.__version__}"], origin=origin,
-                                      max_size=None, open_timeout=10) as ws:  # fmt: skip
+        async with websockets.connect(
+            url, subprotocols=[f"viser-v{viser.__version__}"], origin=origin, max_size=None, open_timeout=10
+        ) as ws:
             loop = asyncio.get_running_loop()
             end = loop.time() + seconds
             while loop.time() < end:

@@ -33,17 +33,37 @@ def _log() -> DecisionLog:
     session = make_session("p7_live", len(OTPS), otps=OTPS)
     t = session.time
     decisions = [
-        LoggedDecision(time_s=t[episode_start_row(0)], action="approve", decision_point="START_EPISODE",
-                       proposed_primitive="APPROACH", proposed_otp="MIDDLE", executed_primitive="APPROACH",
-                       executed_otp="MIDDLE", proposal_id="a"),
-        LoggedDecision(time_s=t[CHANGE_ROW], action="change_otp", decision_point="START_TRANSFER",
-                       proposed_primitive="REACH", proposed_otp="MIDDLE", executed_primitive="REACH",
-                       executed_otp="LEFT", proposal_id="b"),
-        LoggedDecision(time_s=REJECT_T + 0.8, proposal_time_s=REJECT_T, action="reject",
-                       decision_point="START_EPISODE", proposed_primitive="APPROACH", proposal_id="c"),
+        LoggedDecision(
+            time_s=t[episode_start_row(0)],
+            action="approve",
+            decision_point="START_EPISODE",
+            proposed_primitive="APPROACH",
+            proposed_otp="MIDDLE",
+            executed_primitive="APPROACH",
+            executed_otp="MIDDLE",
+            proposal_id="a",
+        ),
+        LoggedDecision(
+            time_s=t[CHANGE_ROW],
+            action="change_otp",
+            decision_point="START_TRANSFER",
+            proposed_primitive="REACH",
+            proposed_otp="MIDDLE",
+            executed_primitive="REACH",
+            executed_otp="LEFT",
+            proposal_id="b",
+        ),
+        LoggedDecision(
+            time_s=REJECT_T + 0.8,
+            proposal_time_s=REJECT_T,
+            action="reject",
+            decision_point="START_EPISODE",
+            proposed_primitive="APPROACH",
+            proposal_id="c",
+        ),
         LoggedDecision(time_s=t[MANUAL_ROW], action="manual", executed_primitive="RETRACT"),
         LoggedDecision(time_s=t[MANUAL_ROW] + 2, action="hold"),  # no decision point: ignored
-    ]  # fmt: skip
+    ]
     annotations = {2: EpisodeLabel(2, "BAD", ("wrong_location",)), 0: EpisodeLabel(0, "GOOD")}
     return DecisionLog(session, decisions, annotations, participant="p7")
 
@@ -99,8 +119,14 @@ def test_episode_rated_bad_is_dropped_by_default_and_can_be_weighted():
 def test_veto_removes_the_executed_positive_of_the_vetoed_primitive():
     log = _log()
     start = episode_start_row(1)
-    veto = LoggedDecision(time_s=log.session.time[start] + 0.3, proposal_time_s=log.session.time[start] - 0.2,
-                          action="veto", decision_point="START_EPISODE", proposed_primitive="APPROACH", proposal_id="v")  # fmt: skip
+    veto = LoggedDecision(
+        time_s=log.session.time[start] + 0.3,
+        proposal_time_s=log.session.time[start] - 0.2,
+        action="veto",
+        decision_point="START_EPISODE",
+        proposed_primitive="APPROACH",
+        proposal_id="v",
+    )
     log.decisions.append(veto)
     labels = session_labels(log, 0, "episode_start")
     before = labels.take(

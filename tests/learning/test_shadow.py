@@ -47,10 +47,13 @@ def _bundle() -> SimpleNamespace:
         vote_window_s=0.5, classifiers={n: SimpleNamespace(classes=classes[n]) for n in names}
     )
     return SimpleNamespace(
-        version="oracle-1", manifest=manifest, classifiers=names, thresholds=lambda n: thresholds[n],
+        version="oracle-1",
+        manifest=manifest,
+        classifiers=names,
+        thresholds=lambda n: thresholds[n],
         feature_rule="raw-v1",
         numpy_models={n: _Oracle(len(classes[n])) for n in names},
-    )  # fmt: skip
+    )
 
 
 def _recorded() -> DecisionLog:
@@ -71,8 +74,15 @@ def _recorded() -> DecisionLog:
     reject_t = float(
         s.time[keys.episode_start[1] - 20]
     )  # the operator turned down a proposal during the early cue
-    decisions = [LoggedDecision(time_s=reject_t + 0.5, proposal_time_s=reject_t, action="reject",
-                                decision_point="START_EPISODE", proposal_id="x")]  # fmt: skip
+    decisions = [
+        LoggedDecision(
+            time_s=reject_t + 0.5,
+            proposal_time_s=reject_t,
+            action="reject",
+            decision_point="START_EPISODE",
+            proposal_id="x",
+        )
+    ]
     return DecisionLog(s, decisions, participant="p3")
 
 

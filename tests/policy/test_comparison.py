@@ -54,9 +54,16 @@ def train_data():
 @pytest.mark.slow
 def test_cv_scores_every_model_per_fold(train_data):
     result = cross_validate(
-        train_data, "participant", preset_named("fast"), classifiers=["otp"], folds=[0], progress=False,
-        threads=1, recipe=RAW, models=["hgb", "ensemble"],
-    )  # fmt: skip
+        train_data,
+        "participant",
+        preset_named("fast"),
+        classifiers=["otp"],
+        folds=[0],
+        progress=False,
+        threads=1,
+        recipe=RAW,
+        models=["hgb", "ensemble"],
+    )
     score = result.scores["otp"]
     assert len(score.baseline_fold_accuracies) == 1  # the ensemble needs the logistic baseline
     assert set(score.model_fold_accuracies) == {"hgb", "ensemble"}
@@ -68,9 +75,15 @@ def test_cv_scores_every_model_per_fold(train_data):
 def test_heldout_trains_on_one_population_and_scores_the_other(train_data):
     test = PolicyData.from_sessions(make_sessions(2, episodes=3, seed=100))
     result = heldout_evaluate(
-        train_data, test, preset_named("fast"), recipe=RAW, models=["logistic", "hgb"],
-        classifiers=["transfer_start", "otp"], threads=1, progress=False,
-    )  # fmt: skip
+        train_data,
+        test,
+        preset_named("fast"),
+        recipe=RAW,
+        models=["logistic", "hgb"],
+        classifiers=["transfer_start", "otp"],
+        threads=1,
+        progress=False,
+    )
     assert set(result.accuracy) == {"transfer_start", "otp"}
     assert set(result.accuracy["otp"]) == {"cnn", "logistic", "hgb"}
     assert set(result.otp_per_session["cnn"]) == {"p1", "p2"}
@@ -85,8 +98,25 @@ def test_cv_heldout_command_writes_the_heldout_section(tmp_path, capsys):
         for session in make_sessions(2, episodes=2, seed=seed):
             write_fact_csv(session, folder / f"{session.name}.csv")
     out = tmp_path / "h.json"
-    args = ["cv", str(train_dir), "--by", "none", "--heldout", str(held_dir), "--classifier", "otp",
-            "--models", "hgb", "--features", "raw-v1", "--threads", "1", "--quiet", "--json", str(out)]  # fmt: skip
+    args = [
+        "cv",
+        str(train_dir),
+        "--by",
+        "none",
+        "--heldout",
+        str(held_dir),
+        "--classifier",
+        "otp",
+        "--models",
+        "hgb",
+        "--features",
+        "raw-v1",
+        "--threads",
+        "1",
+        "--quiet",
+        "--json",
+        str(out),
+    ]
     assert main(args) == 0
     report = json.loads(out.read_text())
     assert report["features"]["rule"] == "raw-v1" and set(report["heldout"]["accuracy"]["otp"]) == {

@@ -121,9 +121,24 @@ def test_unix_line_endings_are_kept(fact_session):
         (lambda d: with_cell(d, 8, 70, b"1\r5"), "line 8, column 'right_eye (z)': a carriage return (\\r)"),
         (lambda d: b"\xef\xbb\xbf" + d, "line 1: the file starts with a byte-order mark"),
     ],
-    ids=["status", "keypoint", "episode", "otp", "columns", "header-name", "header-count", "empty", "utf8",
-         "quoted", "blank-line", "blank-last-line", "mixed-endings", "stray-cr", "bom"],
-)  # fmt: skip
+    ids=[
+        "status",
+        "keypoint",
+        "episode",
+        "otp",
+        "columns",
+        "header-name",
+        "header-count",
+        "empty",
+        "utf8",
+        "quoted",
+        "blank-line",
+        "blank-last-line",
+        "mixed-endings",
+        "stray-cr",
+        "bom",
+    ],
+)
 def test_files_that_are_not_fact_are_refused_with_file_line_and_column(
     tmp_path, fact_session, mutate, expected
 ):

@@ -21,10 +21,14 @@ def _report(
         "seconds": {scheme: 100.0},
     }
     for classifier, values in accuracies.items():
-        report[classifier] = {scheme: {
-            "mean_accuracy": sum(values) / len(values), "fold_accuracies": values, "folds": list(folds),
-            "fold_epochs": [10] * len(values),
-        }}  # fmt: skip
+        report[classifier] = {
+            scheme: {
+                "mean_accuracy": sum(values) / len(values),
+                "fold_accuracies": values,
+                "folds": list(folds),
+                "fold_epochs": [10] * len(values),
+            }
+        }
     report.update(extra)
     return report
 
@@ -70,15 +74,31 @@ def test_an_ablation_is_kept_apart_from_the_published_recipe():
 @pytest.mark.parametrize(
     "reports, reference, message",
     [
-        ([_report("fast", "participant", {"otp": [0.7] * 5})], "paper", "no report for the reference preset 'paper'"),
+        (
+            [_report("fast", "participant", {"otp": [0.7] * 5})],
+            "paper",
+            "no report for the reference preset 'paper'",
+        ),
         ([_report("paper", "participant", {"otp": [0.7] * 5})], "paper", "at least one other preset"),
-        ([_report("paper", "participant", {"otp": [0.7] * 5}),
-          _report("fast", "participant", {"otp": [0.7] * 5}, data_fingerprint="xyz")], "paper", "different data"),
-        ([_report("paper", "participant", {"otp": [0.7] * 5}),
-          _report("fast", "participant", {"otp": [0.7] * 5}, seed=1)], "paper", "different seeds"),
+        (
+            [
+                _report("paper", "participant", {"otp": [0.7] * 5}),
+                _report("fast", "participant", {"otp": [0.7] * 5}, data_fingerprint="xyz"),
+            ],
+            "paper",
+            "different data",
+        ),
+        (
+            [
+                _report("paper", "participant", {"otp": [0.7] * 5}),
+                _report("fast", "participant", {"otp": [0.7] * 5}, seed=1),
+            ],
+            "paper",
+            "different seeds",
+        ),
         ([{"otp": {}}], "paper", "not a `cv --json` report"),
     ],
-)  # fmt: skip
+)
 def test_unusable_inputs_are_refused_with_the_reason(reports, reference, message):
     with pytest.raises(CompareError, match=message):
         compare_markdown(reports, reference)

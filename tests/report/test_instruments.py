@@ -12,8 +12,11 @@ def test_shipped_instruments():
     assert set(known) == {"self_efficacy", "perception", "collaboration", "autonomy_belief"}
     reversed_items = {i.id for inst in known.values() for s in inst.scales for i in s.items if i.reverse}
     assert reversed_items == {"li3", "sa3", "fl3", "tr2"}
-    assert all(len(s.anchors) in (2, s.points) or all(i.left for i in s.items)
-               for inst in known.values() for s in inst.scales)  # fmt: skip
+    assert all(
+        len(s.anchors) in (2, s.points) or all(i.left for i in s.items)
+        for inst in known.values()
+        for s in inst.scales
+    )
 
 
 @pytest.mark.parametrize(
@@ -27,7 +30,7 @@ def test_shipped_instruments():
                 or d["scales"][0]["items"].append({"id": "x1", "text": "b"})
             ),
             "item id missing or repeated",
-        ),  # fmt: skip
+        ),
         (lambda d: d["scales"][0]["items"].append({"id": "x2", "left": "only left"}), "needs 'text' or both"),
         (lambda d: d["scales"][0].update(anchors=["a", "b", "c"]), "'anchors' needs 2 or 7 labels"),
     ],

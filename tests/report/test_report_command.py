@@ -28,9 +28,22 @@ def test_report_writes_html_png_csv(db, tmp_path):
     out = tmp_path / "report"
     assert main(["report", "--db", str(db), "--out", str(out)]) == 0
     names = {p.name for p in out.iterdir()}
-    assert {"index.html", "study_by_session.csv", "otp_by_fifth.csv", "timing.csv", "workload_by_condition.csv",
-            "observer_errors.csv", "models.csv", "bayes_counts.csv", "anova_durations.csv", "scale_scores.csv",
-            "wilcoxon_scales.csv", "timing_errors.png", "otp_by_fifth.png", "episode_length.png"} <= names  # fmt: skip
+    assert {
+        "index.html",
+        "study_by_session.csv",
+        "otp_by_fifth.csv",
+        "timing.csv",
+        "workload_by_condition.csv",
+        "observer_errors.csv",
+        "models.csv",
+        "bayes_counts.csv",
+        "anova_durations.csv",
+        "scale_scores.csv",
+        "wilcoxon_scales.csv",
+        "timing_errors.png",
+        "otp_by_fifth.png",
+        "episode_length.png",
+    } <= names
     assert (out / "timing_errors.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rows = list(csv.DictReader((out / "study_by_condition.csv").open()))
     assert {r["condition"]: r["bad_pct"] for r in rows} == {"assist": "50", "teleop": "50"}
@@ -59,12 +72,19 @@ def test_report_selectors_and_errors(db, tmp_path, capsys):
 
 def test_export_questionnaires_csv(db, tmp_path):
     out = tmp_path / "answers.csv"
-    result = subprocess.run([sys.executable, "-m", "server.cli", "export-questionnaires", "--db", str(db), "--out",
-                             str(out)], capture_output=True, text=True, timeout=60)  # fmt: skip
+    result = subprocess.run(
+        [sys.executable, "-m", "server.cli", "export-questionnaires", "--db", str(db), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr
     rows = list(csv.DictReader(out.open()))
     assert [(r["participant"], r["stage"], r["item"], r["value"], r["reverse"]) for r in rows] == [
-        ("P01", "Assembly", "sa1", "5", "0"), ("P01", "Assembly", "sa2", "2", "0"), ("P01", "Assembly", "sa3", "1", "1")]  # fmt: skip
+        ("P01", "Assembly", "sa1", "5", "0"),
+        ("P01", "Assembly", "sa2", "2", "0"),
+        ("P01", "Assembly", "sa3", "1", "1"),
+    ]
 
 
 def test_shadow_table_from_a_hand_made_shadow_report():

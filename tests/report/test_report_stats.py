@@ -14,8 +14,9 @@ def test_poisson_ab_conjugate_posterior_and_probability():
     r = poisson_ab(12, 2.0, 5, 1.5, prior_shape=1.0, prior_rate=0.5, seed=3)
     assert (r.shape_a, r.rate_a, r.shape_b, r.rate_b) == (13.0, 2.5, 6.0, 2.0)  # Gamma(a + k, b + t), exactly
     # P(A > B) = integral of f_B(x) * (1 - F_A(x)); the Monte Carlo estimate is within 5 standard errors
-    exact, _ = integrate.quad(lambda x: stats.gamma.pdf(x, 6, scale=1 / 2.0) * stats.gamma.sf(x, 13, scale=1 / 2.5),
-                              0, np.inf)  # fmt: skip
+    exact, _ = integrate.quad(
+        lambda x: stats.gamma.pdf(x, 6, scale=1 / 2.0) * stats.gamma.sf(x, 13, scale=1 / 2.5), 0, np.inf
+    )
     assert abs(r.p_a_greater - exact) < 5 * math.sqrt(exact * (1 - exact) / DRAWS)
     # (A / B) * (shape_b / rate_b) / (shape_a / rate_a) ~ F(2 shape_a, 2 shape_b)
     scale = (13 / 2.5) / (6 / 2.0)

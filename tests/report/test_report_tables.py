@@ -55,8 +55,13 @@ def test_otp_accuracy_by_fifth(record):
 
 def test_timing_errors_policy_minus_operator(record):
     errors = [(t.episode, t.primitive, t.error_s) for t in timing_errors(record[0])]
-    assert errors == [(0, "REACH", -2.0), (1, "REACH", -10.0), (2, "REACH", -1.0), (3, "APPROACH", -1.5),
-                      (4, "REACH", -4.0)]  # fmt: skip
+    assert errors == [
+        (0, "REACH", -2.0),
+        (1, "REACH", -10.0),
+        (2, "REACH", -1.0),
+        (3, "APPROACH", -1.5),
+        (4, "REACH", -4.0),
+    ]
     rows = {(r["condition"], r["primitive"]): r for r in timing_table(record).rows}
     reach = rows[("assist", "REACH")]
     assert (reach["operator_starts"], reach["missed"]) == (4, 0)

@@ -25,9 +25,15 @@ def _state(i: int) -> dict:
     goal = (*OTP_GOALS["LEFT"][0], *OTP_GOALS["LEFT"][1])
     gripper = tuple(np.array((*TUCKED_GRIPPER, 0, 0, 0, 1)) * (1 - s) + np.array(goal) * s)
     return {
-        "base_x": -0.4 - 1.45 * s, "base_y": 3.2, "base_theta": -3.07 * s + 0.15 * (1 - s),
-        "gripper": gripper, "handover_goal": goal, "primitive": "REACH", "progress": s, "held": i % 7 == 0,
-    }  # fmt: skip
+        "base_x": -0.4 - 1.45 * s,
+        "base_y": 3.2,
+        "base_theta": -3.07 * s + 0.15 * (1 - s),
+        "gripper": gripper,
+        "handover_goal": goal,
+        "primitive": "REACH",
+        "progress": s,
+        "held": i % 7 == 0,
+    }
 
 
 def _buffer_size(lab: LabScene) -> int:

@@ -46,8 +46,16 @@ def test_lab_scene_draws_the_mjcf_fetch_by_default_and_its_joints_follow_the_sta
         )
         scene.flush()
         before = np.array(shoulder.wxyz)
-        scene.update_robot({"base_x": 0.0, "base_y": 0.0, "base_theta": 0.0, "gripper": left, "handover_goal": left,
-                            "torso_lift": 0.3})  # fmt: skip
+        scene.update_robot(
+            {
+                "base_x": 0.0,
+                "base_y": 0.0,
+                "base_theta": 0.0,
+                "gripper": left,
+                "handover_goal": left,
+                "torso_lift": 0.3,
+            }
+        )
         scene.flush()
         arm = solve_arm(left, np.array(left[:3]), torso_lift=0.3)
         # The shoulder pan frame turned by the solved pan angle about z; the torso rose by the lift.

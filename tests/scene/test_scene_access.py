@@ -23,8 +23,9 @@ async def first_messages(url: str, origin: str | None) -> tuple[int, int | None]
     """(messages received within 1 s, close code or None if the connection stayed open)."""
     count = 0
     try:
-        async with websockets.connect(url, subprotocols=[f"viser-v{viser.__version__}"], origin=origin,
-                                      open_timeout=10, max_size=None) as ws:  # fmt: skip
+        async with websockets.connect(
+            url, subprotocols=[f"viser-v{viser.__version__}"], origin=origin, open_timeout=10, max_size=None
+        ) as ws:
             while True:
                 await asyncio.wait_for(ws.recv(), 1.0)
                 count += 1
@@ -37,7 +38,9 @@ async def first_messages(url: str, origin: str | None) -> tuple[int, int | None]
 def test_scene_origins_are_the_views_own_hosts_and_the_consoles_allowed_hosts_on_the_scene_port():
     assert scene_origins("127.0.0.1", 8081) == {"http://127.0.0.1:8081", "http://localhost:8081"}
     assert scene_origins("0.0.0.0", 8081, ["https://lab-pc:8000", "not a url"]) == {
-        "http://0.0.0.0:8081", "https://lab-pc:8081"}  # fmt: skip
+        "http://0.0.0.0:8081",
+        "https://lab-pc:8081",
+    }
 
 
 def test_refusal_rule():

@@ -19,9 +19,17 @@ TOKENS = {"operator": "op-token-123", "observer": "obs-token-123", "viewer": "vi
 
 class InProcessServer:
     def __init__(self, tmp_path, **overrides):
-        values = dict(database=tmp_path / "api.db", zenoh_enabled=False, scene_enabled=False, policy="constant",
-                      operator_token=TOKENS["operator"], observer_token=TOKENS["observer"], viewer_token=TOKENS["viewer"],
-                      log_level="WARNING", telemetry_flush_s=0.05)  # fmt: skip
+        values = dict(
+            database=tmp_path / "api.db",
+            zenoh_enabled=False,
+            scene_enabled=False,
+            policy="constant",
+            operator_token=TOKENS["operator"],
+            observer_token=TOKENS["observer"],
+            viewer_token=TOKENS["viewer"],
+            log_level="WARNING",
+            telemetry_flush_s=0.05,
+        )
         values.update(overrides)
         self.settings = Settings(**values)
         self.sock = socket.socket()

@@ -76,12 +76,19 @@ def test_websocket_messages_are_checked_against_the_role(server):
     from websockets.sync.client import connect
 
     samples = {
-        "approve": {"proposal_id": "x"}, "reject": {"proposal_id": "x"}, "veto": {"robot_id": "r1"},
-        "control": {"robot_id": "r1", "control": "HOLD"}, "manual": {"robot_id": "r1", "primitive": "APPROACH"},
-        "estop": {"robot_id": "r1"}, "estop_reset": {"robot_id": "r1"}, "set_mode": {"robot_id": "r1", "mode": "auto"},
-        "arm": {"robot_id": "r1", "armed": True}, "lease": {"robot_id": "r1"}, "annotate": {"session_id": 1, "episode": 0, "update": {"quality": "GOOD"}},
+        "approve": {"proposal_id": "x"},
+        "reject": {"proposal_id": "x"},
+        "veto": {"robot_id": "r1"},
+        "control": {"robot_id": "r1", "control": "HOLD"},
+        "manual": {"robot_id": "r1", "primitive": "APPROACH"},
+        "estop": {"robot_id": "r1"},
+        "estop_reset": {"robot_id": "r1"},
+        "set_mode": {"robot_id": "r1", "mode": "auto"},
+        "arm": {"robot_id": "r1", "armed": True},
+        "lease": {"robot_id": "r1"},
+        "annotate": {"session_id": 1, "episode": 0, "update": {"quality": "GOOD"}},
         "ping": {"id": 1, "client_time": 1.0},
-    }  # fmt: skip
+    }
     assert set(samples) == WEBSOCKET_ACTIONS | {"ping"}
     sent_before = len(server.link.sent)
     with connect(f"ws://127.0.0.1:{server.runtime.port}/ws?token={TOKENS['viewer']}&client_id=v1") as ws:

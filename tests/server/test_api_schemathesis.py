@@ -55,9 +55,25 @@ def test_api_conforms_to_its_schema(api_schema, api_server, http_session):
 def test_coverage_phase_finds_nothing(api_server, tmp_path):
     # Deterministic: ~1,300 cases at the schema's edges, each judged by every check Schemathesis has.
     run = subprocess.run(
-        [sys.executable, "-m", "schemathesis.cli", "run", api_server.base + "/openapi.json", "--phases", "coverage",
-         "--checks", "all", "--generation-deterministic",
-         "-H", f"Authorization: Bearer {TOKENS['operator']}", "-H", "X-Client-Id: schemathesis-coverage"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=600,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "schemathesis.cli",
+            "run",
+            api_server.base + "/openapi.json",
+            "--phases",
+            "coverage",
+            "--checks",
+            "all",
+            "--generation-deterministic",
+            "-H",
+            f"Authorization: Bearer {TOKENS['operator']}",
+            "-H",
+            "X-Client-Id: schemathesis-coverage",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert run.returncode == 0, run.stdout[-8000:] + run.stderr[-2000:]

@@ -76,8 +76,13 @@ def test_what_disarms(rig, how):
     asyncio.run(scenario())
     assert rig.live.armed_at is None and not rig.live.view().armed
     assert rig.live.proposal is None or rig.live.proposal.mode != Mode.AUTO
-    reasons = {"mode": "mode change", "estop": "e-stop", "session": "new session", "robot_lost": "robot lost",
-               "operator": "operator"}  # fmt: skip
+    reasons = {
+        "mode": "mode change",
+        "estop": "e-stop",
+        "session": "new session",
+        "robot_lost": "robot lost",
+        "operator": "operator",
+    }
     assert [e["reason"] for e in events(rig, "disarmed")] == [reasons[how]]
 
 

@@ -84,18 +84,33 @@ def test_a_duplicate_is_refused_by_the_library_too(tmp_path, good):
     "mutate, expected",
     [
         (lambda d: d.split(b"\r\n", 1)[0] + b"\r\n", "line 2: no data rows (the file has only a header)"),
-        (lambda d: with_cell(d, 6, 1, b"nan"), "line 6, column 'time (s)': time 'nan' is not a finite number"),
+        (
+            lambda d: with_cell(d, 6, 1, b"nan"),
+            "line 6, column 'time (s)': time 'nan' is not a finite number",
+        ),
         (lambda d: with_cell(d, 9, 1, b"-inf"), "line 9, column 'time (s)': time '-inf' is not a finite"),
         (lambda d: with_cell(d, 4, 1, b"N/A"), "line 4, column 'time (s)': time 'N/A' is not a finite"),
-        (lambda d: with_cell(d, 7, 60, b"1" * (20 << 20)), "line 7, column 'left_eye_outer (x)': a 20,971,520"),
+        (
+            lambda d: with_cell(d, 7, 60, b"1" * (20 << 20)),
+            "line 7, column 'left_eye_outer (x)': a 20,971,520",
+        ),
         (lambda d: with_cell(d, 5, 60, b"x" * 300_000), "line 5, column 'left_eye_outer (x)': 'xxxx"),
         (lambda d: with_cell(d, 8, 9, b" 0.5"), "line 8, column 'base (angular)': ' 0.5' is not a number"),
         (lambda d: with_cell(d, 3, 20, b"1_000"), "line 3, column 'gripper (qw)': '1_000' is not a number"),
         (lambda d: with_cell(d, 10, 0, b"99999999999999999999"), "line 10, column 'episode': episode '9999"),
     ],
-    ids=["header-only", "nan-time", "inf-time", "missing-time", "20MB-cell", "300kB-cell", "blank", "underscore",
-         "huge-episode"],
-)  # fmt: skip
+    ids=[
+        "header-only",
+        "nan-time",
+        "inf-time",
+        "missing-time",
+        "20MB-cell",
+        "300kB-cell",
+        "blank",
+        "underscore",
+        "huge-episode",
+    ],
+)
 def test_bad_files_are_refused_with_file_line_and_column(tmp_path, good, capsys, mutate, expected):
     db = tmp_path / "study.db"
     bad = tmp_path / "p3_bad.csv"
@@ -131,13 +146,16 @@ def imported(tmp_path, good):
 @pytest.mark.parametrize(
     "out, expected",
     [
-        ("{tmp}/nonexistent/dir/x.csv", "{tmp}/nonexistent/dir/x.csv: cannot write there, {tmp}/nonexistent/dir does not exist"),
+        (
+            "{tmp}/nonexistent/dir/x.csv",
+            "{tmp}/nonexistent/dir/x.csv: cannot write there, {tmp}/nonexistent/dir does not exist",
+        ),
         ("{tmp}", "{tmp}: is a directory (name the file to write)"),
         ("{tmp}/p1_2022-07-25.csv/x.csv", "{tmp}/p1_2022-07-25.csv is not a directory"),
         ("/proc/version/x.csv", "/proc/version/x.csv: cannot write there, /proc/version is not a directory"),
     ],
     ids=["missing-directory", "a-directory", "under-a-file", "under-proc"],
-)  # fmt: skip
+)
 def test_export_to_a_path_that_cannot_be_written_is_one_line(tmp_path, imported, out, expected):
     before = sorted(tmp_path.rglob("*"))
     message = fails("export", "1", "--db", imported, "--out", out.format(tmp=tmp_path))
@@ -232,8 +250,13 @@ def test_the_terminal_shows_one_line_per_problem_and_no_traceback(tmp_path, good
     db = tmp_path / "study.db"
     cli = [sys.executable, "-m", "server.cli"]
     env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    result = subprocess.run([*cli, "import", str(good), str(good), str(header_only), str(nan_time), "--db", str(db)],
-                            capture_output=True, text=True, timeout=120, env=env)  # fmt: skip
+    result = subprocess.run(
+        [*cli, "import", str(good), str(good), str(header_only), str(nan_time), "--db", str(db)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
     assert result.returncode == 1
     assert result.stderr == "handover-console import: error: 3 of 4 files not imported\n"
     assert result.stdout.splitlines() == [
@@ -245,8 +268,22 @@ def test_the_terminal_shows_one_line_per_problem_and_no_traceback(tmp_path, good
         f"not imported: {header_only}, line 2: no data rows (the file has only a header)",
         f"not imported: {nan_time}, line 6, column 'time (s)': time 'nan' is not a finite number",
     ]
-    result = subprocess.run([*cli, "export", "1", "--db", str(db), "--out", str(tmp_path / "x.csv"),
-                             "--corrections", "/proc/version/c.csv"], capture_output=True, text=True, timeout=120,
-                            env=env)  # fmt: skip
+    result = subprocess.run(
+        [
+            *cli,
+            "export",
+            "1",
+            "--db",
+            str(db),
+            "--out",
+            str(tmp_path / "x.csv"),
+            "--corrections",
+            "/proc/version/c.csv",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+    )
     assert result.returncode == 1 and "Traceback" not in result.stderr
     assert result.stderr.count("\n") == 1 and not (tmp_path / "x.csv").exists()

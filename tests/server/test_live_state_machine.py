@@ -29,9 +29,16 @@ from tests.server.live_fakes import AT_PARTICIPANT, AT_STORAGE, HOLDING_OUT, Fak
 
 CLIENTS = st.sampled_from(["tab-a", "tab-b"])
 PLACES = {
-    "storage": AT_STORAGE, "participant": AT_PARTICIPANT, "holding": HOLDING_OUT,
-    "driving": dict(status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT, primitive=Primitive.APPROACH, progress=0.4),
-}  # fmt: skip
+    "storage": AT_STORAGE,
+    "participant": AT_PARTICIPANT,
+    "holding": HOLDING_OUT,
+    "driving": dict(
+        status=Status.TO_PARTICIPANT,
+        base=BaseStatus.TO_PARTICIPANT,
+        primitive=Primitive.APPROACH,
+        progress=0.4,
+    ),
+}
 SAFETY = {Control.ESTOP.value, Control.RESET.value}
 
 
@@ -47,8 +54,15 @@ class LiveSessionMachine(RuleBasedStateMachine):
     def __init__(self) -> None:
         super().__init__()
         self.loop = asyncio.new_event_loop()
-        s = Settings(database=":memory:", zenoh_enabled=False, scene_enabled=False, policy="constant",
-                     grace_period_s=0.2, proposal_expiry_s=0.3, reject_cooldown_s=0.0)  # fmt: skip
+        s = Settings(
+            database=":memory:",
+            zenoh_enabled=False,
+            scene_enabled=False,
+            policy="constant",
+            grace_period_s=0.2,
+            proposal_expiry_s=0.3,
+            reject_cooldown_s=0.0,
+        )
         self.recorder = Recorder(":memory:", 0.05).start()
         hub = Hub()
         self.link = RequesterLink()

@@ -56,7 +56,10 @@ def test_manual_primitive_records_the_robots_decision_point(rig):
     finally:
         store.close()
     assert [(d.decision_point, d.point) for d in logged] == [
-        ("START_EPISODE", "START_EPISODE"), ("START_TRANSFER", "START_TRANSFER"), (None, "TRANSFER_COMPLETE")]  # fmt: skip
+        ("START_EPISODE", "START_EPISODE"),
+        ("START_TRANSFER", "START_TRANSFER"),
+        (None, "TRANSFER_COMPLETE"),
+    ]
 
 
 def test_a_manual_primitive_of_another_point_is_not_that_points_missed_positive():

@@ -96,7 +96,9 @@ def test_swap_by_path_then_back_by_version_is_recorded_and_announced(server, htt
     assert r.status_code == 200 and r.json()["model_version"] == default
     swaps = _events(server, "model_swap")[-2:]
     assert [(e["old_version"], e["new_version"], e["by"]) for e in swaps] == [
-        (default, other.version, "tab1"), (other.version, default, "tab1")]  # fmt: skip
+        (default, other.version, "tab1"),
+        (other.version, default, "tab1"),
+    ]
 
 
 def test_swap_errors_name_the_problem(server, http, tmp_path):

@@ -32,13 +32,16 @@ def test_settings_precedence_file_then_environment_then_overrides(tmp_path):
     assert s.host == "127.0.0.1"  # loopback unless asked
 
 
-@pytest.mark.parametrize("text, env, message", [
-    ("prot = 1\n", {}, "unknown setting(s) prot"),
-    ("", {"HANDOVER_ZENOH_CONNECT": "tcp/1.2.3.4:7447"}, "HANDOVER_ZENOH_CONNECT: expected JSON"),
-    ('zenoh_connect = ["localhost"]\n', {}, "expected <proto>/<address>"),
-    ("max_prediction_age_s = 2\n", {}, "max_prediction_age_s"),
-    ("port = \n", {}, "settings file"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "text, env, message",
+    [
+        ("prot = 1\n", {}, "unknown setting(s) prot"),
+        ("", {"HANDOVER_ZENOH_CONNECT": "tcp/1.2.3.4:7447"}, "HANDOVER_ZENOH_CONNECT: expected JSON"),
+        ('zenoh_connect = ["localhost"]\n', {}, "expected <proto>/<address>"),
+        ("max_prediction_age_s = 2\n", {}, "max_prediction_age_s"),
+        ("port = \n", {}, "settings file"),
+    ],
+)
 def test_bad_settings_say_what_is_wrong(tmp_path, text, env, message):
     path = tmp_path / "s.toml"
     path.write_text(text)

@@ -99,8 +99,19 @@ def test_live_session_exports_as_fact_csv_and_corrections(server, op, tmp_path):
 
     def drive():
         start = live.session_started_at
-        places = [AT_STORAGE] * 8 + [dict(status=Status.TO_PARTICIPANT, base=BaseStatus.TO_PARTICIPANT,
-                                          primitive=Primitive.APPROACH, progress=0.5)] * 6 + [AT_STORAGE] * 4  # fmt: skip
+        places = (
+            [AT_STORAGE] * 8
+            + [
+                dict(
+                    status=Status.TO_PARTICIPANT,
+                    base=BaseStatus.TO_PARTICIPANT,
+                    primitive=Primitive.APPROACH,
+                    progress=0.5,
+                )
+            ]
+            * 6
+            + [AT_STORAGE] * 4
+        )
         for i, kwargs in enumerate(places):
             live.on_state(state(i + 1, t=0.1 * i, **kwargs))
             live.on_pose(pose(i + 1, 0.1 * i))
@@ -110,8 +121,11 @@ def test_live_session_exports_as_fact_csv_and_corrections(server, op, tmp_path):
     proposal = server.live.proposal
     assert proposal is not None and proposal.primitive == Primitive.APPROACH
     assert op.post(f"/api/proposals/{proposal.id}/reject").status_code == 200
-    httpx.post(f"{server.base}/api/sessions/{sid}/episodes/0/annotations", json={"quality": "GOOD"},
-               headers=server.headers("observer"))  # fmt: skip
+    httpx.post(
+        f"{server.base}/api/sessions/{sid}/episodes/0/annotations",
+        json={"quality": "GOOD"},
+        headers=server.headers("observer"),
+    )
     fact = op.get(f"/api/sessions/{sid}/export/fact.csv")
     assert fact.status_code == 200 and fact.headers["content-type"].startswith("text/csv")
     path = tmp_path / "live.csv"
@@ -135,11 +149,30 @@ def test_export_command_writes_both_files(server, op, tmp_path):
         lambda: [server.live.on_state(state(1, **AT_STORAGE)), server.live.tick(time.time() + 0.5)]
     )
     server.call(server.runtime.recorder.durable(lambda s: None))
-    wait_until(lambda: server.runtime.read(lambda s: s.db.execute("SELECT count(*) FROM frames WHERE session_id = ?",
-                                                                  [sid]).fetchone()[0]), 5, "frames")  # fmt: skip
+    wait_until(
+        lambda: server.runtime.read(
+            lambda s: s.db.execute("SELECT count(*) FROM frames WHERE session_id = ?", [sid]).fetchone()[0]
+        ),
+        5,
+        "frames",
+    )
     out = tmp_path / "s.csv"
-    done = subprocess.run([sys.executable, "-m", "server.cli", "export", str(sid), "--out", str(out), "--db",
-                           str(server.settings.database)], cwd=REPO, capture_output=True, text=True)  # fmt: skip
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "export",
+            str(sid),
+            "--out",
+            str(out),
+            "--db",
+            str(server.settings.database),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+    )
     assert done.returncode == 0, done.stderr
     assert out.exists() and (tmp_path / "s.corrections.csv").read_text().startswith("session_id,time_s,")
 

@@ -21,8 +21,13 @@ def client(tmp_path_factory):
     with warnings.catch_warnings():  # starlette would rather have httpx2; httpx is what this project uses
         warnings.simplefilter("ignore")
         from fastapi.testclient import TestClient
-    settings = Settings(database=tmp_path_factory.mktemp("web") / "web.db", zenoh_enabled=False,
-                        scene_enabled=False, policy="constant", operator_token=TOKEN)  # fmt: skip
+    settings = Settings(
+        database=tmp_path_factory.mktemp("web") / "web.db",
+        zenoh_enabled=False,
+        scene_enabled=False,
+        policy="constant",
+        operator_token=TOKEN,
+    )
     with TestClient(create_app(settings), base_url="http://127.0.0.1:8000") as client:
         client.headers["Authorization"] = f"Bearer {TOKEN}"
         yield client
@@ -94,19 +99,29 @@ def test_the_schema_documents_both_shapes_of_422(client):
 @pytest.mark.parametrize(
     ("text", "expected"),
     [
-        ('"WebSocket /ws?token=abc-123&client_id=t1" [accepted]', '"WebSocket /ws?token=[redacted]&client_id=t1" [accepted]'),
+        (
+            '"WebSocket /ws?token=abc-123&client_id=t1" [accepted]',
+            '"WebSocket /ws?token=[redacted]&client_id=t1" [accepted]',
+        ),
         ("GET /?key=K_9-x HTTP/1.1", "GET /?key=[redacted] HTTP/1.1"),
         ("authorization: Bearer s3cr3t, next", "authorization: Bearer [redacted], next"),
         ("no secrets here", "no secrets here"),
     ],
-)  # fmt: skip
+)
 def test_redact_replaces_secret_values_only(text, expected):
     assert redact(text) == expected
 
 
 def test_log_filter_redacts_the_formatted_message_and_tracebacks():
-    record = logging.LogRecord("uvicorn.error", logging.INFO, __file__, 1, '%s - "WebSocket %s" [accepted]',
-                               ("127.0.0.1:5", "/ws?token=tok-1"), None)  # fmt: skip
+    record = logging.LogRecord(
+        "uvicorn.error",
+        logging.INFO,
+        __file__,
+        1,
+        '%s - "WebSocket %s" [accepted]',
+        ("127.0.0.1:5", "/ws?token=tok-1"),
+        None,
+    )
     assert (
         RedactSecrets().filter(record)
         and record.getMessage() == '127.0.0.1:5 - "WebSocket /ws?token=[redacted]" [accepted]'
