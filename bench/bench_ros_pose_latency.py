@@ -97,9 +97,26 @@ def run_ros(seconds: float, policy: str, rate: float = 30.0) -> np.ndarray:
         fake = FakeFetchProcess(master, config, "--stamp-pose", "--pose-rate", "15")
         server = _server(tmp, policy)
         listen = endpoint(free_port())
-        cmd = [sys.executable, "-m", "server.cli", "bridge", "--backend", "ros", "--robot", "benchros",
-               "--connect", server.zenoh_endpoint, "--listen", listen, "--rate", str(rate), "--ros-config",
-               str(config), "--log-level", "WARNING"]  # fmt: skip
+        cmd = [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "bridge",
+            "--backend",
+            "ros",
+            "--robot",
+            "benchros",
+            "--connect",
+            server.zenoh_endpoint,
+            "--listen",
+            listen,
+            "--rate",
+            str(rate),
+            "--ros-config",
+            str(config),
+            "--log-level",
+            "WARNING",
+        ]
         bridge = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         session = open_session(
             LinkConfig(connect=(listen,), listen=(endpoint(free_port()),), extra=FAST_RETRY)

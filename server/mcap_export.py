@@ -72,8 +72,13 @@ BASE_FRAME, ROBOT_FRAME = "map", "base_link"
 _NUMBER = {"type": ["number", "null"]}
 _TEXT = {"type": ["string", "null"]}
 _TIME = {"time_s": {"type": "number", "description": "session time (s)"}}
-_KEYPOINTS = {"type": "array", "items": {"type": "object", "properties": {
-    "name": {"type": "string"}, **{f: _NUMBER for f in KEYPOINT_FIELDS}}}}  # fmt: skip
+_KEYPOINTS = {
+    "type": "array",
+    "items": {
+        "type": "object",
+        "properties": {"name": {"type": "string"}, **{f: _NUMBER for f in KEYPOINT_FIELDS}},
+    },
+}
 
 
 def _schema(title: str, properties: dict) -> dict:
@@ -82,30 +87,69 @@ def _schema(title: str, properties: dict) -> dict:
 
 # topic -> (JSON schema name, JSON schema); the two PoseStamped topics are listed in TOPICS too
 JSON_TOPICS = {
-    "/robot/state": _schema("handover_console/RobotState", {
-        "episode": {"type": "integer"}, "status": _TEXT, "arm_status": _TEXT, "base_status": _TEXT,
-        "handover_status": _TEXT, "handover_type": _TEXT, "handover_quality": _TEXT,
-        **{c: _NUMBER for c in ROBOT_STATE_COLUMNS}}),
-    "/participant/pose": _schema("handover_console/BodyPose", {
-        "keypoints": _KEYPOINTS}),
-    "/participant/pose_live": _schema("handover_console/LivePose", {
-        "seq": {"type": "integer"}, "robot_time": _NUMBER,
-        "keypoints": _KEYPOINTS}),
-    "/policy/predictions": _schema("handover_console/Prediction", {
-        "model_version": _TEXT, "decision_point": _TEXT, "classifier": _TEXT,
-        "probabilities": {"type": "array"}, "thresholds": {"type": "array"}, "vote_window_s": _NUMBER,
-        "decision": _TEXT}),
-    "/policy/proposals": _schema("handover_console/Proposal", {
-        "id": {"type": "string"}, "decision_point": _TEXT, "primitive": _TEXT, "otp": _TEXT,
-        "confidence": _NUMBER, "probabilities": {"type": "object"}, "model_version": _TEXT, "mode": _TEXT,
-        "status": _TEXT}),
-    "/operator/decisions": _schema("handover_console/Decision", {
-        "proposal_id": _TEXT, "actor": _TEXT, "action": _TEXT, "proposed_primitive": _TEXT,
-        "proposed_otp": _TEXT, "executed_primitive": _TEXT, "executed_otp": _TEXT,
-        "reaction_time_s": _NUMBER, "details": {"type": "object"}}),
-    "/session/events": _schema("handover_console/Event", {
-        "kind": {"type": "string"}, "robot_id": _TEXT, "details": {"type": "object"}}),
-}  # fmt: skip
+    "/robot/state": _schema(
+        "handover_console/RobotState",
+        {
+            "episode": {"type": "integer"},
+            "status": _TEXT,
+            "arm_status": _TEXT,
+            "base_status": _TEXT,
+            "handover_status": _TEXT,
+            "handover_type": _TEXT,
+            "handover_quality": _TEXT,
+            **{c: _NUMBER for c in ROBOT_STATE_COLUMNS},
+        },
+    ),
+    "/participant/pose": _schema("handover_console/BodyPose", {"keypoints": _KEYPOINTS}),
+    "/participant/pose_live": _schema(
+        "handover_console/LivePose",
+        {"seq": {"type": "integer"}, "robot_time": _NUMBER, "keypoints": _KEYPOINTS},
+    ),
+    "/policy/predictions": _schema(
+        "handover_console/Prediction",
+        {
+            "model_version": _TEXT,
+            "decision_point": _TEXT,
+            "classifier": _TEXT,
+            "probabilities": {"type": "array"},
+            "thresholds": {"type": "array"},
+            "vote_window_s": _NUMBER,
+            "decision": _TEXT,
+        },
+    ),
+    "/policy/proposals": _schema(
+        "handover_console/Proposal",
+        {
+            "id": {"type": "string"},
+            "decision_point": _TEXT,
+            "primitive": _TEXT,
+            "otp": _TEXT,
+            "confidence": _NUMBER,
+            "probabilities": {"type": "object"},
+            "model_version": _TEXT,
+            "mode": _TEXT,
+            "status": _TEXT,
+        },
+    ),
+    "/operator/decisions": _schema(
+        "handover_console/Decision",
+        {
+            "proposal_id": _TEXT,
+            "actor": _TEXT,
+            "action": _TEXT,
+            "proposed_primitive": _TEXT,
+            "proposed_otp": _TEXT,
+            "executed_primitive": _TEXT,
+            "executed_otp": _TEXT,
+            "reaction_time_s": _NUMBER,
+            "details": {"type": "object"},
+        },
+    ),
+    "/session/events": _schema(
+        "handover_console/Event",
+        {"kind": {"type": "string"}, "robot_id": _TEXT, "details": {"type": "object"}},
+    ),
+}
 ROS1_TOPICS = {
     "/robot/base_pose": POSE_STAMPED,
     "/robot/gripper_pose": POSE_STAMPED,
@@ -201,9 +245,25 @@ def skeleton_marker_arrays(poses: np.ndarray, first_seq: int, stamps: list[int])
             continue
         sec, nsec = divmod(stamp, 1_000_000_000)
         header = _HEADER.pack(first_seq + i, sec, nsec) + _FRAME_ID
-        out.append(b"".join((_TWO, header, _BONES_PARTS[0], bone_points[i].tobytes(), _BONES_PARTS[1],
-                             bone_rgba[i].tobytes(), _NO_TEXT, header, _JOINTS_PARTS[0], world[i].tobytes(),
-                             _JOINTS_PARTS[1], rgba[i].tobytes(), _NO_TEXT)))  # fmt: skip
+        out.append(
+            b"".join(
+                (
+                    _TWO,
+                    header,
+                    _BONES_PARTS[0],
+                    bone_points[i].tobytes(),
+                    _BONES_PARTS[1],
+                    bone_rgba[i].tobytes(),
+                    _NO_TEXT,
+                    header,
+                    _JOINTS_PARTS[0],
+                    world[i].tobytes(),
+                    _JOINTS_PARTS[1],
+                    rgba[i].tobytes(),
+                    _NO_TEXT,
+                )
+            )
+        )
     return out
 
 
@@ -239,8 +299,16 @@ def _pose_numbers(blob: bytes):
 
 
 _BATCH = 1024  # frames read and turned into skeleton markers at once
-_STATE_NAMES = ("episode", "status", "arm_status", "base_status", "handover_status", "handover_type",
-                "handover_quality", *ROBOT_STATE_COLUMNS)  # fmt: skip
+_STATE_NAMES = (
+    "episode",
+    "status",
+    "arm_status",
+    "base_status",
+    "handover_status",
+    "handover_type",
+    "handover_quality",
+    *ROBOT_STATE_COLUMNS,
+)
 _BASE = [_STATE_NAMES.index(c) for c in ("base_x", "base_y", "base_theta")]
 _GRIPPER = [_STATE_NAMES.index(f"gripper_{c}") for c in ("x", "y", "z", "qx", "qy", "qz", "qw")]
 
@@ -327,8 +395,10 @@ def write_mcap(store: Store, session_id: int, out: str | Path) -> dict[str, int]
         for topic, schema in JSON_TOPICS.items():
             schema_id = writer.register_schema(schema["title"], "jsonschema", json.dumps(schema).encode())
             channels[topic] = writer.register_channel(topic, "json", schema_id)
-        writer.add_metadata("session", {k: str(meta[k]) for k in ("id", "condition", "robot_id", "source",
-                                                                      "source_name", "started_at")})  # fmt: skip
+        writer.add_metadata(
+            "session",
+            {k: str(meta[k]) for k in ("id", "condition", "robot_id", "source", "source_name", "started_at")},
+        )
         sources = [
             _frame_messages(store, session_id, start_ns),
             _live_pose_messages(store, session_id, meta["started_at"]),

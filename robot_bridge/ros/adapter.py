@@ -88,8 +88,14 @@ class Adapter:
             from sensor_msgs.msg import CompressedImage
 
             for name, topic in c.cameras.items():  # newest only: a queue of one, a buffer for a large frame
-                rospy.Subscriber(topic, CompressedImage, self._on_camera, callback_args=name, queue_size=1,
-                                 buff_size=4 * 1024 * 1024)  # fmt: skip
+                rospy.Subscriber(
+                    topic,
+                    CompressedImage,
+                    self._on_camera,
+                    callback_args=name,
+                    queue_size=1,
+                    buff_size=4 * 1024 * 1024,
+                )
         self._gripper = None
         if c.gripper_action:
             import actionlib

@@ -91,8 +91,15 @@ class _RosProcess:
 
     def _launch(self, cmd: list[str], env: dict[str, str], timeout: float, cwd: Path | None = None) -> None:
         with open(self.log, "wb") as out:
-            self.proc = subprocess.Popen(cmd, cwd=cwd, env=env, stdout=out, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+            self.proc = subprocess.Popen(
+                cmd,
+                cwd=cwd,
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+            )
         self.pid = self.proc.pid
         deadline = time.monotonic() + timeout
         while not self._ready():
@@ -135,9 +142,16 @@ class FakeFetchNode(_RosProcess):
 
     what = "the fake Fetch"
 
-    def __init__(self, env: dict[str, str], log: Path, config: Path | None = None, args: Sequence[str] = (),
-                 ros_python: str = "/usr/bin/python3", wrap: Wrap = list,
-                 timeout: float = STARTUP_TIMEOUT_S):  # fmt: skip
+    def __init__(
+        self,
+        env: dict[str, str],
+        log: Path,
+        config: Path | None = None,
+        args: Sequence[str] = (),
+        ros_python: str = "/usr/bin/python3",
+        wrap: Wrap = list,
+        timeout: float = STARTUP_TIMEOUT_S,
+    ):
         self.log = log
         env = {**env, "PYTHONPATH": str(PACKAGE_ROOT), "PYTHONUNBUFFERED": "1"}
         config_args = ["--config", str(config)] if config else []

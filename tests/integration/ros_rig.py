@@ -45,8 +45,14 @@ class FakeFetchProcess(FakeFetchNode):
     def __init__(self, master: RosMaster, config: Path, *extra: str):
         self.record = config.parent / f"fake-fetch-{free_port()}.jsonl"
         log = config.parent / f"{self.record.stem}.log"
-        super().__init__(master.env, log, config, ["--record", str(self.record), *extra],
-                         ros_python=ROS_PYTHON, timeout=ROS_STARTUP_TIMEOUT_S)  # fmt: skip
+        super().__init__(
+            master.env,
+            log,
+            config,
+            ["--record", str(self.record), *extra],
+            ros_python=ROS_PYTHON,
+            timeout=ROS_STARTUP_TIMEOUT_S,
+        )
 
     def commands(self, what: str | None = None, since: float = 0.0) -> list[dict]:
         if not self.record.exists():
@@ -71,8 +77,13 @@ print(json.dumps([t.translation.x, t.translation.y, 2 * math.atan2(t.rotation.z,
 
 def ros_base_pose(env: dict, map_frame: str = "map", base_frame: str = "base_link") -> tuple[float, ...]:
     """(x, y, yaw) of the base on the master of `env`, read by a rospy node of its own from tf."""
-    done = subprocess.run([ROS_PYTHON, "-c", _BASE_POSE, map_frame, base_frame], env=env, capture_output=True,
-                          text=True, timeout=60)  # fmt: skip
+    done = subprocess.run(
+        [ROS_PYTHON, "-c", _BASE_POSE, map_frame, base_frame],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0, f"the tf probe failed: {done.stderr[-2000:]}"
     return tuple(json.loads(done.stdout.strip().splitlines()[-1]))
 

@@ -156,8 +156,13 @@ def test_ros_bag_with_its_own_topics_and_frames_imports_with_ros_config(tmp_path
         fake = FakeFetchProcess(master, config)  # the fake Fetch publishes under the config's names
         try:
             topics = ["/tf", "/tf_static", "/fetch/joint_states", "/person/body_pose"]
-            record = subprocess.run(["rosbag", "record", "--duration=3", "-O", str(bag), *topics], env=master.env,
-                                    capture_output=True, text=True, timeout=60)  # fmt: skip
+            record = subprocess.run(
+                ["rosbag", "record", "--duration=3", "-O", str(bag), *topics],
+                env=master.env,
+                capture_output=True,
+                text=True,
+                timeout=60,
+            )
         finally:
             fake.stop()
     finally:

@@ -100,10 +100,22 @@ def test_demo_backend_ros_drives_the_fake_fetch_through_roscore_and_stops_on_ctr
             driven = http.post("/api/robots/fetch1/primitive", json={"primitive": "APPROACH", "otp": "LEFT"})
             assert driven.status_code == 200, driven.text
             assert driven.json()["ok"], driven.text
-            wait_until(lambda: (s := http.get("/api/robots/fetch1").json()["state"]) and s["primitive"] == "APPROACH",
-                       30, "the approach under way", 0.05)  # fmt: skip
-            done = wait_until(lambda: (s := http.get("/api/robots/fetch1").json()["state"]) and s["primitive"] is None
-                              and s, 60, "the approach done", 0.05)  # fmt: skip
+            wait_until(
+                lambda: (
+                    (s := http.get("/api/robots/fetch1").json()["state"]) and s["primitive"] == "APPROACH"
+                ),
+                30,
+                "the approach under way",
+                0.05,
+            )
+            done = wait_until(
+                lambda: (
+                    (s := http.get("/api/robots/fetch1").json()["state"]) and s["primitive"] is None and s
+                ),
+                60,
+                "the approach done",
+                0.05,
+            )
             assert done["base_x"] == pytest.approx(PARTICIPANT_X, abs=0.05), done
         moved = ros_rig.ros_base_pose(ros)
         assert moved[:2] == pytest.approx((done["base_x"], done["base_y"]), abs=0.02)  # the console saw ROS's
@@ -136,8 +148,9 @@ def test_demo_backend_ros_without_ros_says_how_to_install_it_in_one_line(
 ):
     path = tmp_path / "ros.toml"
     path.write_text(f"[ros]\n{config}")
-    proc, lines = start_demo(tmp_path / "d.db", REPO, {**os.environ, **env_change}, "--backend", "ros",
-                             "--ros-config", str(path))  # fmt: skip
+    proc, lines = start_demo(
+        tmp_path / "d.db", REPO, {**os.environ, **env_change}, "--backend", "ros", "--ros-config", str(path)
+    )
     assert proc.wait(60) != 0
     wait_until(lambda: "error:" in "".join(lines), 5, "the error line")
     out = [line for line in "".join(lines).splitlines() if line.strip()]

@@ -28,7 +28,9 @@ def _live_session(store, code: str, seed: int) -> tuple[int, object]:
         pid = ensure_participant(store, code)
         sid = store.db.execute(
             "INSERT INTO sessions (participant_id, condition, robot_id, model_version, started_at)"
-            " VALUES (?, 'assist', 'fetch1', 'hc-generic', ?)", [pid, now]).lastrowid  # fmt: skip
+            " VALUES (?, 'assist', 'fetch1', 'hc-generic', ?)",
+            [pid, now],
+        ).lastrowid
         insert_frames(store, sid, session)
         keys = key_times(session)
         t = session.time
@@ -38,14 +40,26 @@ def _live_session(store, code: str, seed: int) -> tuple[int, object]:
         ) -> None:
             store.db.execute(
                 "INSERT INTO proposals (id, session_id, created_at, time_s, decision_point, primitive, otp, mode, status)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, 'assist', ?)", [f"{code}-{pid_}", sid, now, time_s, point, primitive, otp, status])  # fmt: skip
+                " VALUES (?, ?, ?, ?, ?, ?, ?, 'assist', ?)",
+                [f"{code}-{pid_}", sid, now, time_s, point, primitive, otp, status],
+            )
 
         def decision(time_s: float, action: str, proposal_id: str | None, **cols) -> None:
             store.db.execute(
                 "INSERT INTO decisions (session_id, proposal_id, created_at, time_s, actor, action, proposed_otp,"
                 " executed_primitive, executed_otp, details) VALUES (?, ?, ?, ?, 'op1', ?, ?, ?, ?, ?)",
-                [sid, proposal_id and f"{code}-{proposal_id}", now, time_s, action, cols.get("proposed_otp"), cols.get("executed_primitive"),
-                 cols.get("executed_otp"), json.dumps(cols.get("details", {}))])  # fmt: skip
+                [
+                    sid,
+                    proposal_id and f"{code}-{proposal_id}",
+                    now,
+                    time_s,
+                    action,
+                    cols.get("proposed_otp"),
+                    cols.get("executed_primitive"),
+                    cols.get("executed_otp"),
+                    json.dumps(cols.get("details", {})),
+                ],
+            )
 
         proposal("a", t[keys.episode_start[0]] - 0.4, "START_EPISODE", "APPROACH", "MIDDLE", "executed")
         decision(
@@ -54,13 +68,21 @@ def _live_session(store, code: str, seed: int) -> tuple[int, object]:
         proposal("b", 3.0, "START_EPISODE", "APPROACH", "MIDDLE", "rejected")
         decision(3.6, "reject", "b")
         proposal("c", t[keys.transfer_start[1]] - 0.5, "START_TRANSFER", "REACH", "MIDDLE", "executed")
-        decision(t[keys.transfer_start[1]], "change_otp", "c", proposed_otp="MIDDLE", executed_primitive="REACH",
-                 executed_otp="LEFT")  # fmt: skip
+        decision(
+            t[keys.transfer_start[1]],
+            "change_otp",
+            "c",
+            proposed_otp="MIDDLE",
+            executed_primitive="REACH",
+            executed_otp="LEFT",
+        )
         decision(t[keys.transfer_complete[2]], "manual", None, executed_primitive="RETRACT")
         for revision, quality in ((1, "GOOD"), (2, "BAD")):  # the observer changed their mind: BAD counts
             store.db.execute(
                 "INSERT INTO annotations (session_id, episode, revision, quality, errors, author, created_at)"
-                " VALUES (?, 3, ?, ?, '[\"timing_late\"]', 'obs', ?)", [sid, revision, quality, now])  # fmt: skip
+                " VALUES (?, 3, ?, ?, '[\"timing_late\"]', 'obs', ?)",
+                [sid, revision, quality, now],
+            )
     return sid, session
 
 
@@ -113,8 +135,26 @@ def test_train_from_db_records_parent_sessions_and_label_sources(db, tmp_path, c
     assert data["label_sources"]["otp"]["otp_change"] == 100
     assert data["label_sources"]["transfer_complete"]["missed"] == 100
     child = tmp_path / "child"
-    assert main(["train", "--from-db", "--db", str(db), "--sessions", "2", "--base", str(out), "--out", str(child),
-                 "--quiet", "--threads", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "train",
+                "--from-db",
+                "--db",
+                str(db),
+                "--sessions",
+                "2",
+                "--base",
+                str(out),
+                "--out",
+                str(child),
+                "--quiet",
+                "--threads",
+                "1",
+            ]
+        )
+        == 0
+    )
     assert load_bundle(child).manifest.parent_version == bundle.version
     store = open_store(db)
     rows = store.db.execute("SELECT version, parent FROM models ORDER BY created_at").fetchall()
@@ -141,8 +181,26 @@ def test_train_from_db_records_parent_sessions_and_label_sources(db, tmp_path, c
     assert report["decision_points"]["START_EPISODE"]["rejected_replayed"] == 1
 
     personal = tmp_path / "p1-personal"
-    assert main(["personalise", "--base", str(out), "--out", str(personal), "--participant", "p1", "--db", str(db),
-                 "--before-episode", "4", "--max-seconds", "2"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "personalise",
+                "--base",
+                str(out),
+                "--out",
+                str(personal),
+                "--participant",
+                "p1",
+                "--db",
+                str(db),
+                "--before-episode",
+                "4",
+                "--max-seconds",
+                "2",
+            ]
+        )
+        == 0
+    )
     manifest = load_bundle(personal).manifest
     assert manifest.parent_version == bundle.version
     assert manifest.training_data["participant"] == "p1" and manifest.training_data["before_episode"] == [4]

@@ -117,9 +117,17 @@ def test_a_session_reads_back_topic_by_topic_with_its_values(study, tmp_path, ca
     assert stamps == sorted(stamps)
     assert set(counts) == set(TOPICS)
     assert counts == {
-        "/robot/base_pose": ROWS - 1, "/robot/gripper_pose": ROWS, "/robot/state": ROWS, "/participant/pose": ROWS,
-        "/participant/pose_live": 3, "/participant/skeleton": ROWS, "/policy/predictions": 1, "/policy/proposals": 1, "/operator/decisions": 2, "/session/events": 1,
-    }  # fmt: skip
+        "/robot/base_pose": ROWS - 1,
+        "/robot/gripper_pose": ROWS,
+        "/robot/state": ROWS,
+        "/participant/pose": ROWS,
+        "/participant/pose_live": 3,
+        "/participant/skeleton": ROWS,
+        "/policy/predictions": 1,
+        "/policy/proposals": 1,
+        "/operator/decisions": 2,
+        "/session/events": 1,
+    }
     assert messages["/session/events"][0][1]["kind"] == "estop"
 
     k = 37  # one step, checked on every frame topic against the study record
