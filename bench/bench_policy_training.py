@@ -15,25 +15,40 @@ epochs (the cap) for the paper preset. Extrapolated figures are named `..._extra
 trains all 20 fits of the participant CV for that many epochs in one stack, then the first
 fold's 4 fits one by one (`train_classifier`), in the same run, and prints the seconds per
 epoch per fit of both.
+
+    .venv/bin/python bench/bench_policy_training.py --step 1 5 20
+
+times one stacked paper-preset step (batch 8, 3 classes) of K fits on random windows, as the
+trainer ran it before issue 14 (autograd over the stack's parameters + `torch.optim.Adam`,
+foreach) and as it runs it now (`forward_backward` + `FlatAdam`), alternating, best of 5 x 500
+steps of CPU time each (the process's own: what a free core would take). No DATA needed.
+Every figure also gives CPU seconds including a second training process (`--workers`).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import resource
 import time
+
+import torch
 
 from policy.cv import cross_validate, prepare_fold
 from policy.dataset import PolicyData
 from policy.folds import NUM_FOLDS, Scheme
 from policy.labels import CLASSIFIERS
+from policy.model import HandoverCNN
 from policy.stacked import StackJob, prefers_stacking, train_stacked
+from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
 from policy.train import preset_named, set_torch_threads, train_classifier
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("data", nargs="+")
+    parser.add_argument("data", nargs="*")
+    parser.add_argument("--step", type=int, nargs="+", metavar="K", help="time one stacked step of K fits")
+    parser.add_argument("--workers", type=int, help="stacked training processes (default: 2 on 2+ cores)")
     parser.add_argument("--preset", choices=("fast", "paper"), default="fast")
     parser.add_argument(
         "--folds", type=int, default=NUM_FOLDS, help="run only the first N folds and extrapolate"
@@ -50,6 +65,13 @@ def main() -> None:
         "--compare-epochs", type=int, metavar="E", help="stacked vs separate, E epochs per fit (see above)"
     )
     args = parser.parse_args()
+    if args.step:
+        set_torch_threads(args.threads)
+        for models in args.step:
+            time_one_step(models)
+        return
+    if not args.data:
+        parser.error("DATA is needed unless --step is given")
     preset = preset_named(args.preset)
     if args.max_epochs:
         preset = dataclasses.replace(preset, max_epochs=args.max_epochs)
@@ -57,7 +79,7 @@ def main() -> None:
     if args.compare_epochs:
         compare_stacked_with_separate(data, args.preset, args.compare_epochs, args.threads)
         return
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), _cpu_seconds()
     classifiers = args.classifier or list(CLASSIFIERS)
     stacked = {"auto": prefers_stacking(preset), "stacked": True, "separate": False}[args.trainer]
     result = cross_validate(
@@ -69,8 +91,9 @@ def main() -> None:
         classifiers=classifiers,
         progress=True,
         stacked=stacked,
+        workers=args.workers,
     )
-    wall = time.perf_counter() - started
+    wall, cpu = time.perf_counter() - started, _cpu_seconds() - cpu_started
     scale = NUM_FOLDS / args.folds
     name = f"policy_cv_participant_{args.preset}"
     print(
@@ -81,6 +104,9 @@ def main() -> None:
         extrapolated = "" if args.folds == NUM_FOLDS else "_extrapolated"
         print(
             f"BENCH {name}_stacked_full_cv{capped}_wall_seconds{extrapolated} {wall * NUM_FOLDS / args.folds:.0f} s"
+        )
+        print(
+            f"BENCH {name}_stacked_full_cv{capped}_cpu_seconds{extrapolated} {cpu * NUM_FOLDS / args.folds:.0f} s"
         )
         for classifier in classifiers:
             score = result.scores[classifier]
@@ -105,6 +131,51 @@ def main() -> None:
         print(f"BENCH {name}_full_cv_wall_seconds{suffix} {wall * scale:.0f} s")
 
 
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its finished children (the stacked trainer's second process)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def time_one_step(models: int, batch: int = 8, repeats: int = 5, steps: int = 500) -> None:
+    torch.manual_seed(0)
+    x, y = torch.randn(models, batch, 5, 100), torch.randint(0, 3, (models, batch))
+
+    def stack() -> StackedCNN:
+        return StackedCNN.from_models([HandoverCNN(3) for _ in range(models)], torch.device("cpu"))
+
+    before = stack()
+    leaves = {k: v.clone().requires_grad_() for k, v in before.params.items()}
+    adam = torch.optim.Adam(leaves.values(), lr=1e-4, foreach=True)
+
+    def autograd_step() -> None:  # the trainer's step before issue 14
+        adam.zero_grad(set_to_none=False)
+        per_model_loss(forward(leaves, before.buffers, x, training=True), y).sum().backward()
+        adam.step()
+
+    after, workspace = stack(), {}
+    flat_adam = FlatAdam(after, lr=1e-4)
+
+    def fused_step() -> None:
+        forward_backward(after.params, after.buffers, x, y, after.flat.grad, workspace)
+        flat_adam.step()
+
+    best = {"autograd": float("inf"), "forward_backward": float("inf")}
+    for _ in range(repeats):
+        for name, step in (("autograd", autograd_step), ("forward_backward", fused_step)):
+            for _ in range(20):
+                step()
+            cpu = time.process_time()
+            for _ in range(steps):
+                step()
+            best[name] = min(best[name], (time.process_time() - cpu) / steps)
+    for name, seconds in best.items():
+        print(f"BENCH policy_train_paper_step_{models}fits_{name}_cpu_ms {seconds * 1e3:.3f} ms")
+    print(
+        f"BENCH policy_train_paper_step_{models}fits_speedup {best['autograd'] / best['forward_backward']:.2f} x"
+    )
+
+
 def compare_stacked_with_separate(data: PolicyData, preset_name: str, epochs: int, threads: int) -> None:
     # Patience beyond the cap: every fit runs exactly `epochs` epochs in both trainers.
     preset = dataclasses.replace(preset_named(preset_name), max_epochs=epochs, patience=epochs + 1)
@@ -115,7 +186,7 @@ def compare_stacked_with_separate(data: PolicyData, preset_name: str, epochs: in
     # CPU seconds as well as wall: on a machine shared with other jobs, the process's own CPU time
     # is what the same work would take on a free core (both trainers use one thread).
     started, cpu_started = time.perf_counter(), time.process_time()
-    stacked = train_stacked(jobs, preset, progress=True, desc=f"{len(jobs)} fits stacked")
+    stacked = train_stacked(jobs, preset, progress=True, desc=f"{len(jobs)} fits stacked", workers=1)
     wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
     name = f"policy_train_{preset_name}"
     model_epochs = sum(r.epochs for r in stacked)

@@ -96,13 +96,15 @@ def cross_validate_schemes(
     on_partial: Callable[[list[CvResult]], None] | None = None,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
     models: Sequence[str] = (),
+    workers: int | None = None,
 ) -> list[CvResult]:
     """One CV per scheme. `stacked` (default: for small-batch presets such as `paper`, see
     policy.stacked) trains every fit of every scheme together in one lockstep stack, each fit
     as `train_classifier` would train it alone; otherwise fold by fold. `on_partial(results)`
     gets the figures of the fits finished so far each time one finishes (stacked runs last
     hours; a crash then keeps what was done). `recipe` makes the windows (feature rule,
-    augmentation, OTP over-sampling; `otp_oversampling` overrides its over-sampling mode)."""
+    augmentation, OTP over-sampling; `otp_oversampling` overrides its over-sampling mode). `workers`:
+    processes of the stacked trainer (`policy.stacked.train_stacked`; default 2 on 2+ cores)."""
     if otp_oversampling is not None:
         recipe = replace(recipe, otp_oversampling=otp_oversampling)
     models = check_models([*models, *(["logistic"] if baseline else [])])
@@ -166,7 +168,9 @@ def cross_validate_schemes(
             on_partial(partial)
 
         desc = f"CV by {names} ({preset.name}): {len(jobs)} fits stacked"
-        trained_all = train_stacked(stack_jobs(), preset, progress=progress, desc=desc, on_done=fit_done)
+        trained_all = train_stacked(
+            stack_jobs(), preset, progress=progress, desc=desc, on_done=fit_done, workers=workers
+        )
         for i, ((result, _, _), fold_data, trained) in enumerate(zip(jobs, prepared, trained_all)):
             _score_fold(data, fold_data, trained, models, result, done[i][1] if i in done else None)
         for result in results:  # the shared wall time of all schemes

@@ -35,6 +35,7 @@ from policy.features import LEGACY_RULE, FeatureRecipe, apply_rule
 from policy.labels import TIMING_CLASSIFIERS, SampleSet, classes_of, windows
 from policy.model import HandoverCNN
 from policy.retrain import LabelRules, build_labels, log_fingerprints
+from policy.train import DEFAULT_THREADS
 
 METHODS = ("finetune", "prior", "both")
 
@@ -50,7 +51,7 @@ class PersonaliseConfig:
     anchor: float = 1e-2  # L2 pull toward the base weights
     recency_half_life: float = 8.0  # episodes; <= 0 weighs all episodes equally
     prior_smoothing: float = 1.0  # pseudo-counts per class in q
-    threads: int = 2
+    threads: int = DEFAULT_THREADS  # torch threads; more spin-wait on a shared CPU (policy.train)
     seed: int = 0
 
     def __post_init__(self) -> None:

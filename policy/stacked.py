@@ -43,7 +43,7 @@ from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward
 from policy.train import TrainedClassifier, TrainPreset, start_fit, training_device
 
 VALIDATION_CHUNK = 4096  # as train_classifier's validation pass
-GATHER_STEPS = 128  # full steps whose batches are gathered from the training windows in one indexing op
+GATHER_WINDOWS = 8192  # full steps are gathered from the training windows in chunks of about this many
 STACK_BELOW_BATCH = 64  # presets with smaller batches are dispatch-bound: the CV stacks their fits
 
 
@@ -340,8 +340,9 @@ class _LockstepTrainer:
         index = torch.from_numpy(np.stack([f.batches[f.position : f.position + count] for f in self.fits], 1))
         params, buffers, grad = self.stack.params, self.stack.buffers, self.stack.flat.grad
         size = float(self.preset.batch_size)
-        for start in range(0, count, GATHER_STEPS):
-            chunk = index[start : start + GATHER_STEPS].to(self.device)
+        per_chunk = max(1, GATHER_WINDOWS // (len(self.fits) * self.preset.batch_size))
+        for start in range(0, count, per_chunk):
+            chunk = index[start : start + per_chunk].to(self.device)
             xs, ys = self.x_all[chunk], self.y_all[chunk]  # (steps, K, batch, ...)
             for x, y in zip(xs, ys):
                 losses, _ = forward_backward(
