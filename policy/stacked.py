@@ -31,6 +31,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import pickle
+import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -90,7 +91,11 @@ class _Fit:
 
 
 def default_workers() -> int:
-    """Processes a stacked run uses: 2 on a machine with 2 or more cores (one torch thread each)."""
+    """Processes a stacked run uses: 2 on a machine with 2 or more cores (one torch thread each), called
+    from the main thread (a server's worker thread trains in one process: forking a process whose other
+    threads may hold locks is not safe)."""
+    if threading.current_thread() is not threading.main_thread():
+        return 1
     return min(2, os.cpu_count() or 1)
 
 

@@ -162,3 +162,15 @@ def test_an_error_in_the_second_process_is_raised_here_as_it_would_be_in_one():
         train_stacked(jobs, PRESET, workers=1)
     with pytest.raises(ValueError, match="need at least 2 training samples, got 1"):
         train_stacked(jobs, PRESET, workers=2)
+
+
+def test_a_worker_thread_trains_in_one_process():
+    import threading
+
+    from policy.stacked import default_workers
+
+    seen: list[int] = []
+    thread = threading.Thread(target=lambda: seen.append(default_workers()))
+    thread.start()
+    thread.join()
+    assert seen == [1]
