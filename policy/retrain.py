@@ -311,7 +311,8 @@ def retrain_bundle(
     """Train the four classifiers on decision logs into a new bundle that records its parent and sessions.
 
     `recipe` (default: the parent's, or the published recipe without a parent) makes the
-    windows; it is recorded in the new bundle.
+    windows and says the model kind (`ensemble`: each classifier's logistic and boosting members
+    are fitted on the same windows); it is recorded in the new bundle.
 
     `on_progress`, if given, is called after every epoch (from the calling thread).
     """
@@ -320,7 +321,7 @@ def retrain_bundle(
     set_threads(threads)
     if recipe is None:
         recipe = parent.recipe if parent else PUBLISHED_RECIPE
-    trained, samples, epochs, counts = {}, {}, {}, {}
+    trained, samples, epochs, counts, members = {}, {}, {}, {}, {}
     for i, classifier in enumerate(
         tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)
     ):
@@ -338,6 +339,10 @@ def retrain_bundle(
         )
         trained[classifier] = (result.model.weights(), result.mean, result.std)
         samples[classifier], epochs[classifier], counts[classifier] = len(y), result.epochs, labelled.counts()
+        if recipe.model == "ensemble":  # the logistic and boosting members on the same windows
+            from policy.comparison import fit_members
+
+            members[classifier] = fit_members(x, y, len(classes_of(classifier)), seed + i)
     parent_thresholds = {c: parent.thresholds(c) for c in parent.classifiers} if parent else None
     return save_bundle(
         out_dir,
@@ -358,6 +363,7 @@ def retrain_bundle(
         parent_version=parent.version if parent else None,
         command=command,
         recipe=recipe,
+        members=members or None,
     )
 
 

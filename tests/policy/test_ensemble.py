@@ -4,6 +4,7 @@ serves the three members, old bundles still load, and training and serving read 
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -189,3 +190,22 @@ def test_personalising_an_ensemble_adapts_the_cnn_and_keeps_the_other_ensembles(
         np.testing.assert_array_equal(
             personal.numpy_models[name].probabilities(x), base.numpy_models[name].probabilities(x)
         )
+
+
+@pytest.mark.slow
+def test_retraining_from_decision_logs_keeps_the_ensemble_kind(tmp_path):
+    from policy.decision_log import logs_from_sessions
+    from policy.retrain import retrain_bundle
+    from policy.train import TrainPreset
+
+    tiny = TrainPreset("tiny", learning_rate=3e-3, batch_size=256, max_epochs=1, patience=1)
+    logs = logs_from_sessions(
+        [make_session(f"p{i}_x", 4, seed=i, otps=[Otp.LEFT, Otp.MIDDLE] * 2) for i in range(2)]
+    )
+    bundle = load_bundle(retrain_bundle(logs, tmp_path / "r", tiny, progress=False, recipe=ENSEMBLE).path)
+    assert bundle.model_kind == "ensemble"
+    assert all(isinstance(m, NumpyEnsemble) for m in bundle.numpy_models.values())
+    cnn_only = retrain_bundle(
+        logs, tmp_path / "c", tiny, progress=False, recipe=replace(ENSEMBLE, model="cnn")
+    )
+    assert cnn_only.model_kind == "cnn"
