@@ -286,9 +286,16 @@ def run_cv(args: argparse.Namespace) -> int:
             from policy.heldout import heldout_evaluate
 
             heldout = heldout_evaluate(
-                data, heldout_data, preset_named(args.preset), args.seed, recipe_from_args(args), models, classifiers,
-                args.threads, progress=not args.quiet,
-            )  # fmt: skip
+                data,
+                heldout_data,
+                preset_named(args.preset),
+                args.seed,
+                recipe_from_args(args),
+                models,
+                classifiers,
+                args.threads,
+                progress=not args.quiet,
+            )
     except ValueError as exc:
         raise _error("cv", str(exc)) from None
     text = _write_cv_reports(args, results, heldout)

@@ -53,9 +53,14 @@ class Boosting:
         from threadpoolctl import threadpool_limits
 
         model = HistGradientBoostingClassifier(
-            max_iter=max_iter, learning_rate=0.1, max_leaf_nodes=31, early_stopping=True,
-            validation_fraction=0.1, n_iter_no_change=10, random_state=seed,
-        )  # fmt: skip
+            max_iter=max_iter,
+            learning_rate=0.1,
+            max_leaf_nodes=31,
+            early_stopping=True,
+            validation_fraction=0.1,
+            n_iter_no_change=10,
+            random_state=seed,
+        )
         with threadpool_limits(threads):
             model.fit(_inputs(windows, extra), labels)
         return cls(model)

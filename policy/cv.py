@@ -115,11 +115,19 @@ def cross_validate_schemes(
     def new_results() -> list[CvResult]:
         return [
             CvResult(
-                Scheme(scheme), preset, seed, data.fingerprint, list(data.names), folds_run,
-                {c: ClassifierScore() for c in classifiers}, [0] * NUM_FOLDS, [0] * NUM_FOLDS, recipe,
+                Scheme(scheme),
+                preset,
+                seed,
+                data.fingerprint,
+                list(data.names),
+                folds_run,
+                {c: ClassifierScore() for c in classifiers},
+                [0] * NUM_FOLDS,
+                [0] * NUM_FOLDS,
+                recipe,
             )
             for scheme in schemes
-        ]  # fmt: skip
+        ]
 
     results = new_results()
     jobs = [(r, c, f) for r in results for c in classifiers for f in folds_run]
@@ -221,9 +229,13 @@ class FoldData:
 
 
 def prepare_fold(
-    data: PolicyData, scheme: Scheme, classifier: str, fold: int, seed: int,
+    data: PolicyData,
+    scheme: Scheme,
+    classifier: str,
+    fold: int,
+    seed: int,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
-) -> FoldData:  # fmt: skip
+) -> FoldData:
     """One fold's training set (balanced / over-sampled) and test set, as the CV builds them."""
     train, test = fold_split(data, classifier, scheme, fold)
     rng = np.random.default_rng([seed, fold, CLASSIFIERS.index(classifier)])
@@ -237,9 +249,13 @@ def _predict_test(fold_data: FoldData, trained: TrainedClassifier) -> np.ndarray
 
 
 def _score_fold(
-    data: PolicyData, fold_data: FoldData, trained: TrainedClassifier, models: Sequence[str], result: CvResult,
+    data: PolicyData,
+    fold_data: FoldData,
+    trained: TrainedClassifier,
+    models: Sequence[str],
+    result: CvResult,
     predicted: np.ndarray | None = None,
-) -> None:  # fmt: skip
+) -> None:
     x_train, y_train, x_test, y_test = (
         fold_data.x_train,
         fold_data.y_train,

@@ -143,9 +143,13 @@ class NumpyForest:
         num_classes, depth = (int(v) for v in a["shape"])
         forest = cls(
             *(np.asarray(a[k]) for k in ("feature", "threshold", "left", "right", "value")),
-            roots=np.asarray(a["roots"]), output=np.asarray(a["output"]), baseline=np.asarray(a["baseline"]),
-            classes=np.asarray(a["classes"]), num_classes=num_classes, depth=depth,
-        )  # fmt: skip
+            roots=np.asarray(a["roots"]),
+            output=np.asarray(a["output"]),
+            baseline=np.asarray(a["baseline"]),
+            classes=np.asarray(a["classes"]),
+            num_classes=num_classes,
+            depth=depth,
+        )
         forest.check()
         return forest
 

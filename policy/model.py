@@ -24,7 +24,7 @@ from policy.network_numpy import (  # noqa: F401  (re-exported: the network's pu
     NumpyHandoverCNN,
     normalisation_stats,
     softmax,
-)  # fmt: skip
+)
 
 
 class HandoverCNN(nn.Module):

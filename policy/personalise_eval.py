@@ -82,12 +82,16 @@ class PersonalisationResult:
                 "paper_generic": list(PAPER_GENERIC_BY_FIFTH),
             },
             "samples_by_fifth": self.generic.total,
-            "gain_last_three_fifths_points": {label: self.gain_last_three(label) for label in self.personalised},
+            "gain_last_three_fifths_points": {
+                label: self.gain_last_three(label) for label in self.personalised
+            },
             "per_participant": self.per_participant,
-            "adapt_seconds": {"median": float(np.median(self.adapt_seconds)) if self.adapt_seconds else None,
-                              "max": float(np.max(self.adapt_seconds)) if self.adapt_seconds else None},
+            "adapt_seconds": {
+                "median": float(np.median(self.adapt_seconds)) if self.adapt_seconds else None,
+                "max": float(np.max(self.adapt_seconds)) if self.adapt_seconds else None,
+            },
             "seconds": round(self.seconds, 1),
-        }  # fmt: skip
+        }
 
 
 def _predict(model, x: np.ndarray) -> np.ndarray:
@@ -121,8 +125,12 @@ def evaluate_personalisation(
     per_participant: dict[str, dict[str, list[float | None]]] = {}
     adapt_seconds: list[float] = []
     classes = len(classes_of("otp"))
-    bar = tqdm(total=len(logs), desc=f"personalisation ({preset.name}, {', '.join(configs)})", unit="participant",
-               disable=not progress)  # fmt: skip
+    bar = tqdm(
+        total=len(logs),
+        desc=f"personalisation ({preset.name}, {', '.join(configs)})",
+        unit="participant",
+        disable=not progress,
+    )
     for fold in range(folds):
         train_logs = [log for log, f in zip(logs, fold_of) if f != fold]
         labelled = build_labels(train_logs, "otp", rules)
@@ -157,8 +165,10 @@ def evaluate_personalisation(
                         predicted = _predict(model, x_test)
                     for scores in (personal[label], p_scores[label]):
                         scores.add(n, predicted, y_test)
-            per_participant[log.name] = {"generic": g_scores.percent,
-                                         **{label: sc.percent for label, sc in p_scores.items()}}  # fmt: skip
+            per_participant[log.name] = {
+                "generic": g_scores.percent,
+                **{label: sc.percent for label, sc in p_scores.items()},
+            }
             bar.update()
     bar.close()
     return PersonalisationResult(

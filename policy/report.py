@@ -178,9 +178,12 @@ def report_markdown(results: Sequence[CvResult], command: str | None = None) -> 
 
 
 def write_reports(
-    results: Sequence[CvResult], json_path: Path | None, markdown_path: Path | None, command: str | None,
+    results: Sequence[CvResult],
+    json_path: Path | None,
+    markdown_path: Path | None,
+    command: str | None,
     partial: str | None = None,
-) -> None:  # fmt: skip
+) -> None:
     """Write the reports; `partial` (e.g. "3 of 20 fits done") marks a report of an unfinished run."""
     if json_path is not None:
         report = report_json(results)

@@ -114,8 +114,11 @@ def compare_markdown(reports: Sequence[dict], reference: str) -> str:
                     continue
                 other_folds = _fold_map(by_preset[other][classifier][scheme.value])
                 diffs = [100 * (other_folds[f] - ref_folds[f]) for f in folds]
-                row += [f"{100 * _mean([other_folds[f] for f in folds]):.1f}", f"{_mean(diffs):+.1f}",
-                        f"{min(diffs):+.1f} / {max(diffs):+.1f}"]  # fmt: skip
+                row += [
+                    f"{100 * _mean([other_folds[f] for f in folds]):.1f}",
+                    f"{_mean(diffs):+.1f}",
+                    f"{min(diffs):+.1f} / {max(diffs):+.1f}",
+                ]
             for preset in [reference] + others:
                 entry = by_preset[preset].get(classifier, {}).get(scheme.value, {})
                 epochs = dict(zip(entry.get("folds", []), entry.get("fold_epochs", [])))
@@ -130,9 +133,15 @@ def compare_markdown(reports: Sequence[dict], reference: str) -> str:
             compared += 1
     if not compared:
         raise CompareError("the reports share no classifier, scheme and fold to compare")
-    seconds = [f"`{p}`{_baseline_note(by_preset[p])} "
-               + ", ".join(f"{s} CV {v:.0f} s" for s, v in sorted(by_preset[p].get("seconds", {}).items()))
-               for p in [reference] + others]  # fmt: skip
-    lines += ["", "Wall time per scheme, as each run recorded it (it moves with the machine's load): "
-              + "; ".join(seconds) + "."]  # fmt: skip
+    seconds = [
+        f"`{p}`{_baseline_note(by_preset[p])} "
+        + ", ".join(f"{s} CV {v:.0f} s" for s, v in sorted(by_preset[p].get("seconds", {}).items()))
+        for p in [reference] + others
+    ]
+    lines += [
+        "",
+        "Wall time per scheme, as each run recorded it (it moves with the machine's load): "
+        + "; ".join(seconds)
+        + ".",
+    ]
     return "\n".join(lines) + "\n"

@@ -223,9 +223,12 @@ def repeat_by_weight(weight: np.ndarray, rng: np.random.Generator) -> np.ndarray
 
 
 def training_arrays(
-    logs: Sequence[DecisionLog], labelled: LabelledSet, classifier: str, rng: np.random.Generator,
+    logs: Sequence[DecisionLog],
+    labelled: LabelledSet,
+    classifier: str,
+    rng: np.random.Generator,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+) -> tuple[np.ndarray, np.ndarray]:
     """Windows and labels ready to train on: executed timing samples balanced, corrections all kept;
     augmented, feature rule applied and OTP over-sampled by `recipe`."""
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
@@ -382,6 +385,14 @@ def label_summary(logs: Sequence[DecisionLog], rules: LabelRules = LabelRules())
 
 
 __all__ = [
-    "LabelRules", "LabelledSet", "LoggedDecision", "RetrainProgress", "Source", "build_labels", "label_summary",
-    "retrain_bundle", "session_labels", "training_arrays",
-]  # fmt: skip
+    "LabelRules",
+    "LabelledSet",
+    "LoggedDecision",
+    "RetrainProgress",
+    "Source",
+    "build_labels",
+    "label_summary",
+    "retrain_bundle",
+    "session_labels",
+    "training_arrays",
+]

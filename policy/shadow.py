@@ -122,16 +122,25 @@ class ShadowReport:
             "tolerance_s": self.tolerance_s,
             "timing_agreement": self.timing_agreement,
             "otp_agreement": self.otp_agreement,
-            "otp_confusion": {"classes": list(OTP_CLASSES), "rows_operator_columns_policy": self.otp_confusion.tolist()},
+            "otp_confusion": {
+                "classes": list(OTP_CLASSES),
+                "rows_operator_columns_policy": self.otp_confusion.tolist(),
+            },
             "decision_points": {
                 name: {
-                    "decisions": p.decisions, "agree": p.agree, "early": p.early, "late": p.late, "missed": p.missed,
-                    "agree_pct": p.percent(p.agree), "timing_error_s": p.error_quantiles(),
-                    "rejected_replayed": p.rejected_replayed, "rejected_repeated": p.rejected_repeated,
+                    "decisions": p.decisions,
+                    "agree": p.agree,
+                    "early": p.early,
+                    "late": p.late,
+                    "missed": p.missed,
+                    "agree_pct": p.percent(p.agree),
+                    "timing_error_s": p.error_quantiles(),
+                    "rejected_replayed": p.rejected_replayed,
+                    "rejected_repeated": p.rejected_repeated,
                 }
                 for name, p in self.points.items()
             },
-        }  # fmt: skip
+        }
 
 
 def _replay(runner: PolicyRunner, log: DecisionLog, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -183,9 +192,11 @@ def shadow_session(
             end = min(k + slack_rows, len(session))
             fired = np.flatnonzero(go[start:end])
             result = DecisionResult(
-                session=log.name, decision_point=point, operator_time_s=float(session.time[k]),
+                session=log.name,
+                decision_point=point,
+                operator_time_s=float(session.time[k]),
                 policy_time_s=float(session.time[start + fired[0]]) if len(fired) else None,
-            )  # fmt: skip
+            )
             if point in (DecisionPoint.START_EPISODE, DecisionPoint.START_TRANSFER):
                 code = int(handover[min(k + 1, len(session) - 1)])
                 result.operator_otp = Otp.from_code(code).value if code >= 0 else None

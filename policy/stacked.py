@@ -152,9 +152,14 @@ def split_for_workers(jobs: Sequence[StackJob], preset: TrainPreset) -> tuple[li
 
 
 def _train_in_two(
-    jobs: list[StackJob], here: list[int], there: list[int], preset: TrainPreset, progress: bool, desc: str,
+    jobs: list[StackJob],
+    here: list[int],
+    there: list[int],
+    preset: TrainPreset,
+    progress: bool,
+    desc: str,
     on_done: Callable[[int, TrainedClassifier], None] | None,
-) -> list[TrainedClassifier]:  # fmt: skip
+) -> list[TrainedClassifier]:
     context = mp.get_context("fork")  # the child reads the jobs' arrays from the parent's memory
     receive, send = context.Pipe(duplex=False)
 
@@ -219,9 +224,13 @@ def _train_in_two(
 
 
 def _train_here(
-    jobs: Iterable[StackJob], preset: TrainPreset, progress: bool, desc: str,
-    on_done: Callable[[int, TrainedClassifier], None] | None = None, poll: Callable[[], None] | None = None,
-) -> list[TrainedClassifier]:  # fmt: skip
+    jobs: Iterable[StackJob],
+    preset: TrainPreset,
+    progress: bool,
+    desc: str,
+    on_done: Callable[[int, TrainedClassifier], None] | None = None,
+    poll: Callable[[], None] | None = None,
+) -> list[TrainedClassifier]:
     started = time.perf_counter()
     device = training_device()
     fits, models, parts = [], [], []
@@ -266,10 +275,16 @@ def _train_here(
 
 class _LockstepTrainer:
     def __init__(
-        self, fits: list[_Fit], stack: StackedCNN, preset: TrainPreset, x_all: torch.Tensor, y_all: torch.Tensor,
-        started: float, on_done: Callable[[int, TrainedClassifier], None] | None = None,
+        self,
+        fits: list[_Fit],
+        stack: StackedCNN,
+        preset: TrainPreset,
+        x_all: torch.Tensor,
+        y_all: torch.Tensor,
+        started: float,
+        on_done: Callable[[int, TrainedClassifier], None] | None = None,
         poll: Callable[[], None] | None = None,
-    ):  # fmt: skip
+    ):
         self.all_fits, self.on_done, self.poll = list(fits), on_done, poll
         self.fits, self.stack, self.preset = list(fits), stack, preset
         self.x_all, self.y_all, self.started = x_all, y_all, started

@@ -287,10 +287,20 @@ class FlatAdam:
     def step(self) -> None:
         self.steps.add_(1)
         torch._fused_adam_(
-            [self.stack.flat.detach()], [self.stack.flat.grad], [self.exp_avg], [self.exp_avg_sq], [],
-            [self.steps], amsgrad=False, lr=self.lr, beta1=self.BETAS[0], beta2=self.BETAS[1],
-            weight_decay=0.0, eps=self.EPS, maximize=False,
-        )  # fmt: skip
+            [self.stack.flat.detach()],
+            [self.stack.flat.grad],
+            [self.exp_avg],
+            [self.exp_avg_sq],
+            [],
+            [self.steps],
+            amsgrad=False,
+            lr=self.lr,
+            beta1=self.BETAS[0],
+            beta2=self.BETAS[1],
+            weight_decay=0.0,
+            eps=self.EPS,
+            maximize=False,
+        )
 
     def select(self, rows: Sequence[int], new_stack: StackedCNN) -> FlatAdam:
         """This optimiser's state for `new_stack = self.stack.select(rows)`: the kept rows' moments."""

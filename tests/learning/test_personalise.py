@@ -56,8 +56,14 @@ def test_unknown_method_is_refused():
 
 def test_per_fifth_evaluation_shape_and_first_fifth_equals_generic():
     logs = logs_from_sessions([_drifting(f"p{i}_x", i) for i in range(2)])
-    result = evaluate_personalisation(logs, TINY, {"prior": PersonaliseConfig(method="prior", threads=1)}, folds=2,
-                                      progress=False, threads=1)  # fmt: skip
+    result = evaluate_personalisation(
+        logs,
+        TINY,
+        {"prior": PersonaliseConfig(method="prior", threads=1)},
+        folds=2,
+        progress=False,
+        threads=1,
+    )
     assert result.generic.total == [400] * 5  # 2 participants x 2 episodes x 2 starts x 50 steps
     assert result.personalised["prior"].percent[0] == result.generic.percent[0]
     text = personalisation_markdown(result)

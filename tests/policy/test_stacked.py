@@ -234,8 +234,17 @@ def test_partial_reports_keep_finished_fits_and_go_when_the_run_ends(trainer):
             report_json(results), allow_nan=False
         )  # a classifier with no finished fold is left out, not NaN
 
-    final = cross_validate(data, "participant", preset, classifiers=["transfer_start", "otp"], folds=[0, 3],
-                           progress=False, threads=1, stacked=trainer == "stacked", on_partial=keep)  # fmt: skip
+    final = cross_validate(
+        data,
+        "participant",
+        preset,
+        classifiers=["transfer_start", "otp"],
+        folds=[0, 3],
+        progress=False,
+        threads=1,
+        stacked=trainer == "stacked",
+        on_partial=keep,
+    )
     assert len(snapshots) == 3  # after each of the 4 fits but the last
     done = [sum(len(folds) for folds, _ in snap.values()) for snap in snapshots]
     assert done == [1, 2, 3]
@@ -256,8 +265,27 @@ def test_cv_command_writes_partial_reports_beside_the_final_ones_and_removes_the
     for session in make_sessions(5, episodes=2):
         write_fact_csv(session, tmp_path / f"{session.name}.csv")
     out, report = tmp_path / "out" / "cv.json", tmp_path / "out" / "cv.md"
-    args = ["cv", str(tmp_path), "--by", "participant", "--classifier", "transfer_complete", "--fold", "1", "--fold", "2",
-            "--trainer", "stacked", "--quiet", "--threads", "1", "--json", str(out), "--report", str(report)]  # fmt: skip
+    args = [
+        "cv",
+        str(tmp_path),
+        "--by",
+        "participant",
+        "--classifier",
+        "transfer_complete",
+        "--fold",
+        "1",
+        "--fold",
+        "2",
+        "--trainer",
+        "stacked",
+        "--quiet",
+        "--threads",
+        "1",
+        "--json",
+        str(out),
+        "--report",
+        str(report),
+    ]
     with pytest.raises(SystemExit, match="folder .*out does not exist"):
         main(args)  # refused before any training
     out.parent.mkdir()
