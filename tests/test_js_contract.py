@@ -193,3 +193,11 @@ def test_the_values_the_pages_list_are_the_apis(openapi):
     assert _label_keys("decisionPoint") == points
     needs_otp = re.search(r"const needsOtp = ([^;]*);", JS["operator/actions.js"]).group(1)
     assert set(re.findall(r'"(\w+)"', needs_otp)) == {p.value for p in NEEDS_OTP}
+
+
+def test_the_decision_actions_the_pages_compare_with_are_the_vocabularys():
+    from policy.vocabulary import DecisionAction
+
+    compared = {m for text in JS.values() for m in re.findall(r'\.action\s*===?\s*"(\w+)"', text)}
+    assert compared, "no decision action compared in web/js (the pattern went stale)"
+    assert compared <= {a.value for a in DecisionAction}
