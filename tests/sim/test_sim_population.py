@@ -108,8 +108,24 @@ def test_roll_aspect_and_proportions_change_the_body():
 
 
 def test_synth_population_option_writes_the_population_into_the_truth(tmp_path, capsys):
-    assert main(["synth", "--participants", "1", "--minutes", "1", "--out", str(tmp_path), "--population",
-                 "heldout", "--workers", "1"]) == 0  # fmt: skip
+    assert (
+        main(
+            [
+                "synth",
+                "--participants",
+                "1",
+                "--minutes",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--population",
+                "heldout",
+                "--workers",
+                "1",
+            ]
+        )
+        == 0
+    )
     truth = json.loads((tmp_path / "p01_sim.truth.json").read_text())
     assert truth["population"]["name"] == "heldout" and truth["profile"]["population"] == "heldout"
     with pytest.raises(SystemExit, match="synth: error: unknown population 'nope'"):
