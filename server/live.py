@@ -14,7 +14,6 @@ import asyncio
 import logging
 import math
 import time
-import uuid
 from collections.abc import Callable
 from typing import Any, Protocol
 
@@ -22,11 +21,7 @@ import numpy as np
 
 from policy.fact_schema import Otp
 from policy.vocabulary import (
-    NEEDS_OTP,
-    OTP_CLASSIFIER,
-    PRIMITIVE_FOR_DECISION,
     STEP_S,
-    TIMING_CLASSIFIER,
     Control,
     DecisionAction,
     DecisionPoint,
@@ -52,8 +47,9 @@ from server.command_log import CommandLog
 from server.control import ActionError, EstopLatch, Lease
 from server.live_actions import OperatorActions
 from server.live_episodes import decision_point
-from server.live_views import decision_view, prediction_view, state_view
+from server.live_views import decision_view, prediction_view, proposal_otp_probability, state_view
 from server.people import PersonBook
+from server.proposals import go_probability, new_proposal
 from server.recorder import RecordClosed
 from server.session_log import SessionLog
 from server.store import as_json
@@ -61,12 +57,6 @@ from server.store import as_json
 log = logging.getLogger(__name__)
 STOPPING = (Control.ESTOP, Control.HOLD)  # published before their record is fsynced: stopping is always safe
 RUNNING_GRACE_S = 1.0  # a primitive command counts as running at least this long
-
-
-def _go_probability(step, point: DecisionPoint) -> float:
-    """The timing classifier's "go" probability at `point` (a proposal's confidence)."""
-    timing = step.outputs[TIMING_CLASSIFIER[point]]
-    return float(timing.probabilities[timing.classes.index("go")])
 
 
 class CommandLink(Protocol):
@@ -302,7 +292,7 @@ class LiveSession(OperatorActions):
         self.hub.publish(PredictionMsg(prediction=self.last_prediction))
         self._scene("update_otp", self.last_prediction.otp_probabilities, step.otp)
         if self.rearm_point is not None and (
-            point != self.rearm_point or _go_probability(step, point) < self.settings.proposal_rearm_p
+            point != self.rearm_point or go_probability(step, point) < self.settings.proposal_rearm_p
         ):
             self.rearm_point = None  # the robot moved on, or the classifier let go: the next "go" may propose
         if point is not None and step.go:
@@ -329,56 +319,22 @@ class LiveSession(OperatorActions):
             or point == self.rearm_point
         ):
             return  # auto mode unarmed: predictions are hints, as in teleop
-        confidence = _go_probability(step, point)
+        confidence = go_probability(step, point)
         if confidence < self.settings.proposal_min_confidence:
             return  # the confidence floor: a "go" this unsure is not worth the operator's attention
-        primitive = PRIMITIVE_FOR_DECISION[point]
-        otp = (
-            Otp(step.otp)
-            if primitive in NEEDS_OTP and step.otp
-            else (Otp.MIDDLE if primitive in NEEDS_OTP else None)
-        )
-        self.proposal = ProposalView(
-            id=uuid.uuid4().hex,
+        self.proposal = p = new_proposal(
             robot_id=self.robot_id,
             session_id=self.session_id,
-            decision_point=point,
-            primitive=primitive,
-            otp=otp,
+            point=point,
+            step=step,
             confidence=confidence,
-            probabilities={o.classifier: list(o.probabilities) for o in step.outputs.values()},
-            model_version=step.model_version,
             mode=self.mode,
-            created_at=now,
-            expires_at=now + self.settings.proposal_expiry_s if self.mode == Mode.ASSIST else None,
-            execute_at=now + self.settings.grace_period_s if self.mode == Mode.AUTO else None,
-            status=ProposalStatus.PENDING,
-            resolved_at=None,
+            now=now,
             frame_stamp=frame_stamp,
+            settings=self.settings,
         )
-        p = self.proposal
         if self.session_id is not None:
-            self._note(
-                [
-                    [
-                        rec.INSERT_PROPOSAL,
-                        [
-                            p.id,
-                            self.session_id,
-                            now,
-                            self.session_time(now),
-                            point.value,
-                            primitive.value,
-                            otp.value if otp else None,
-                            p.confidence,
-                            as_json(p.probabilities),
-                            p.model_version,
-                            p.mode.value,
-                            p.expires_at or p.execute_at,
-                        ],
-                    ]
-                ]
-            )
+            self._note([rec.proposal_item(p, self.session_id, self.session_time(now))])
         self.hub.publish(ProposalMsg(proposal=p))
         self._publish_robot()
 
@@ -564,11 +520,7 @@ class LiveSession(OperatorActions):
         if self.scene is None or p is None or p.status != ProposalStatus.PENDING or p.otp is None:
             self._scene("update_proposal_otp", None)
             return
-        probabilities = (p.probabilities or {}).get(OTP_CLASSIFIER)
-        shown = self.last_prediction.classifiers if self.last_prediction is not None else []
-        classes = next((list(c.classes) for c in shown if c.name == OTP_CLASSIFIER), [o.value for o in Otp])
-        i = classes.index(p.otp.value) if p.otp.value in classes else -1
-        probability = probabilities[i] if probabilities and 0 <= i < len(probabilities) else None
+        probability = proposal_otp_probability(p, self.last_prediction)
         self._scene("update_proposal_otp", p.otp, probability)
 
     def view(self) -> RobotView:

@@ -10,9 +10,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from robot_bridge.protocol import Command, PrimitiveCommand
 from server.store import Store, as_json
+
+if TYPE_CHECKING:
+    from server.api_models import ProposalView
 
 INSERT_PROPOSAL = (
     "INSERT INTO proposals (id, session_id, prediction_id, created_at, time_s, decision_point, primitive, otp,"
@@ -121,6 +125,13 @@ def event_item(session_id: int | None, robot_id: str, time_s: float | None, kind
 
 
 JOURNAL_SQL = frozenset({INSERT_PROPOSAL, UPDATE_PROPOSAL, INSERT_DECISION, INSERT_COMMAND, INSERT_EVENT})
+
+
+def proposal_item(p: ProposalView, session_id: int, time_s: float) -> list:
+    """The journal item that records a new pending proposal."""
+    row = [p.id, session_id, p.created_at, time_s, p.decision_point.value, p.primitive.value]
+    row += [p.otp.value if p.otp else None, p.confidence, as_json(p.probabilities), p.model_version]
+    return [INSERT_PROPOSAL, [*row, p.mode.value, p.expires_at or p.execute_at]]
 
 
 def apply_item(store: Store, item: list) -> None:

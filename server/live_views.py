@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+from policy.fact_schema import Otp
 from policy.vocabulary import OTP_CLASSIFIER, DecisionPoint
 from robot_bridge.protocol import PoseFrame, RobotState
 from server import live_record as rec
-from server.api_models import ClassifierView, DecisionView, PredictionView, RobotStateView
+from server.api_models import ClassifierView, DecisionView, PredictionView, ProposalView, RobotStateView
 
 _STATE_FIELDS = set(RobotStateView.model_fields) - {
     "received_at"
@@ -60,3 +61,13 @@ def decision_view(d: rec.DecisionRow, decision_id: int | None, created_at: float
         executed_otp=d.executed_otp,
         reaction_time_s=d.reaction_time_s,
     )
+
+
+def proposal_otp_probability(p: ProposalView, prediction: PredictionView | None) -> float | None:
+    """The OTP classifier's probability of a proposal's OTP in the proposal's own frame (the 3D label's
+    figure), or None when the proposal carries no OTP probabilities."""
+    probabilities = (p.probabilities or {}).get(OTP_CLASSIFIER)
+    shown = prediction.classifiers if prediction is not None else []
+    classes = next((list(c.classes) for c in shown if c.name == OTP_CLASSIFIER), [o.value for o in Otp])
+    i = classes.index(p.otp.value) if p.otp is not None and p.otp.value in classes else -1
+    return probabilities[i] if probabilities and 0 <= i < len(probabilities) else None
