@@ -11,7 +11,11 @@ Two cheap steps, both bounded so a new version is ready within seconds on
    participant's recent class frequencies, p = the mean probabilities the
    model gives their samples (a label-shift correction; with drifting
    preferences the recent episodes matter most, so samples are weighted
-   by recency with a half-life in episodes).
+   by recency with a half-life in episodes, the prior's own if
+   `prior_half_life` is set). `prior_pseudo_episodes` shrinks q toward p
+   (a Dirichlet prior centred on the model, worth that many episodes): few
+   recent episodes then move the biases less, and with none the shift is 0.
+   Cheap (one forward pass), so it can run before every episode.
 
 The result is saved as a new immutable bundle whose parent is the base and
 whose training data names the participant, the sessions and the episodes used.
@@ -51,6 +55,8 @@ class PersonaliseConfig:
     anchor: float = 1e-2  # L2 pull toward the base weights
     recency_half_life: float = 8.0  # episodes; <= 0 weighs all episodes equally
     prior_smoothing: float = 1.0  # pseudo-counts per class in q
+    prior_half_life: float | None = None  # episodes, for q and p only; None: recency_half_life
+    prior_pseudo_episodes: float = 0.0  # q shrunk toward p by this many episodes' worth of samples
     threads: int = DEFAULT_THREADS  # torch threads; more spin-wait on a shared CPU (policy.train)
     seed: int = 0
 
@@ -61,6 +67,13 @@ class PersonaliseConfig:
             )
         for name in self.classifiers:
             classes_of(name)
+        if self.prior_pseudo_episodes < 0:
+            raise ValueError(f"prior_pseudo_episodes must be >= 0, got {self.prior_pseudo_episodes}")
+
+    @property
+    def prior_recency(self) -> float:
+        """The recency half-life (episodes) of the prior recalibration."""
+        return self.recency_half_life if self.prior_half_life is None else self.prior_half_life
 
     def as_dict(self) -> dict:
         out = asdict(self)
@@ -81,6 +94,15 @@ class AdaptationSet:
     y: np.ndarray  # int64
     w: np.ndarray  # float64 recency weights
     episodes: int  # distinct episodes the samples come from
+    rank: np.ndarray | None = None  # each sample's episode rank (0 = the oldest episode)
+    label_w: np.ndarray | None = None  # the weights before recency
+    source_episode: np.ndarray | None = None  # each sample's episode number in its session
+
+    def weights(self, half_life: float) -> np.ndarray:
+        """The samples' weights with another recency half-life (episodes)."""
+        if self.rank is None or self.label_w is None:
+            return self.w
+        return recency_weights(self.rank, half_life) * self.label_w
 
 
 def adaptation_set(
@@ -109,13 +131,17 @@ def adaptation_set(
             chosen.weight[~go] *= go.sum() / (~go).sum()
     rank = samples.session.astype(np.int64) * 10_000 + samples.episode
     _, dense_rank = np.unique(rank, return_inverse=True)
-    w = recency_weights(dense_rank.astype(np.float64), config.recency_half_life) * chosen.weight
+    dense_rank = dense_rank.astype(np.float64)
+    w = recency_weights(dense_rank, config.recency_half_life) * chosen.weight
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
     return AdaptationSet(
         apply_rule(windows(poses, samples), rule),
         samples.label.astype(np.int64),
         w,
         int(len(np.unique(rank))),
+        dense_rank,
+        np.asarray(chosen.weight, np.float64),
+        samples.episode.astype(np.int64),
     )
 
 
@@ -154,17 +180,32 @@ def finetune(
     return model.eval(), epochs, time.perf_counter() - started
 
 
-def recalibrate_prior(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> np.ndarray:
-    """Shift the output biases by log(q / p); returns the shift applied."""
-    classes = model.num_classes
-    q = np.bincount(data.y, weights=data.w, minlength=classes) + config.prior_smoothing
-    q /= q.sum()
-    probs = _probabilities(model, data.x)
-    p = (probs * data.w[:, None]).sum(axis=0) + 1e-6
+def prior_shift(probs: np.ndarray, data: AdaptationSet, config: PersonaliseConfig) -> np.ndarray:
+    """log(q / p) for the model's probabilities `probs` on the samples of `data` (prior's recency weights).
+
+    q = the weighted class counts plus `prior_smoothing` per class, plus `prior_pseudo_episodes` episodes'
+    worth of samples spread as p (shrinkage toward the model: q = p and no shift when that dominates)."""
+    w = data.weights(config.prior_recency)
+    p = (probs * w[:, None]).sum(axis=0) + 1e-6
     p /= p.sum()
-    shift = np.log(q / p)
+    counts = np.bincount(data.y, weights=w, minlength=probs.shape[1]) + config.prior_smoothing
+    if config.prior_pseudo_episodes > 0 and data.episodes:
+        per_episode = float(data.label_w.sum() if data.label_w is not None else len(data.y)) / data.episodes
+        counts = counts + config.prior_pseudo_episodes * per_episode * p
+    return np.log(counts / counts.sum() / p)
+
+
+def shift_bias(model: HandoverCNN, shift: np.ndarray) -> HandoverCNN:
+    """Add `shift` to the output biases (in place)."""
     with torch.no_grad():
         model.out.bias += torch.as_tensor(shift, dtype=torch.float32)
+    return model
+
+
+def recalibrate_prior(model: HandoverCNN, data: AdaptationSet, config: PersonaliseConfig) -> np.ndarray:
+    """Shift the output biases by log(q / p) (`prior_shift`); returns the shift applied."""
+    shift = prior_shift(_probabilities(model, data.x), data, config)
+    shift_bias(model, shift)
     return shift
 
 

@@ -94,6 +94,36 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("finetune", "prior", "both"),
         help="adaptation(s) to score on the same generic models (repeatable; default both)",
     )
+    p.add_argument(
+        "--schedule",
+        action="append",
+        choices=("fifth", "online"),
+        help="when each --method adapts: once before each fifth on the fifths before it, or online before "
+        "every episode on all earlier ones (repeatable; default fifth)",
+    )
+    p.add_argument(
+        "--every-episodes",
+        type=int,
+        default=2,
+        metavar="K",
+        help="online: fine-tune every K episodes, the prior recalibration before every episode (default 2, "
+        "about the console's hot swap every 3-4 minutes)",
+    )
+    p.add_argument(
+        "--variant",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE,...",
+        help="one more adaptation to score: PersonaliseConfig fields and every=K|fifth, e.g. "
+        "method=prior,prior_half_life=2,every=1 (repeatable)",
+    )
+    p.add_argument(
+        "--max-seconds",
+        type=float,
+        default=20.0,
+        help="fine-tune compute cap per update (default 20 s; inf: epochs only)",
+    )
+    p.add_argument("--max-epochs", type=int, default=20, help="fine-tune epochs per update (default 20)")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, metavar="FILE")
@@ -337,17 +367,29 @@ def run_personalise(args: argparse.Namespace) -> int:
 
 
 def run_personalise_eval(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from policy.personalise import PersonaliseConfig
     from policy.personalise_eval import (
         PAPER_GENERIC_BY_FIFTH,
+        Schedule,
         evaluate_personalisation,
         personalisation_markdown,
+        schedule_from_text,
     )
     from policy.train import preset_named
 
     logs = _fact_logs("personalise-eval", args.data)
-    configs = {m: PersonaliseConfig(method=m, seed=args.seed) for m in (args.method or ["both"])}
+    base = PersonaliseConfig(seed=args.seed, max_seconds=args.max_seconds, max_epochs=args.max_epochs)
     try:
+        configs = {
+            m if s == "fifth" else f"{m}, online/{args.every_episodes}": Schedule(
+                dataclasses.replace(base, method=m), None if s == "fifth" else args.every_episodes
+            )
+            for s in (args.schedule or ["fifth"])
+            for m in (args.method or (["both"] if not args.variant else []))
+        }
+        configs |= {text: schedule_from_text(text, base) for text in args.variant}
         result = evaluate_personalisation(
             logs,
             preset_named(args.preset),
