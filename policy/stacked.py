@@ -21,7 +21,10 @@ sum in another order; tests/policy/test_stacked.py bounds the difference).
 
 A step is `stacked_model.forward_backward` (the backward written out, no autograd)
 and one fused Adam kernel (`FlatAdam`); runs of full-batch steps gather their
-batches in one indexing op and check nothing per step. With 2 cores the fits are
+batches in one indexing op and check nothing per step. On a CPU, full steps of
+batches under NUMPY_BELOW_BATCH (the paper preset's 8) run as
+`stacked_numpy.NumpyStep`, the same step in numpy on the same memory (a paper
+step of 5 fits: ~1.3 ms -> ~0.7 ms CPU, docs/BENCHMARKS.md). With 2 cores the fits are
 split into two stacks of about equal time, the second in a forked process
 (`train_stacked(workers=...)`).
 """
@@ -41,11 +44,13 @@ import torch
 from tqdm import tqdm
 
 from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
+from policy.stacked_numpy import NumpyStep
 from policy.train import TrainedClassifier, TrainPreset, start_fit, training_device
 
 VALIDATION_CHUNK = 4096  # as train_classifier's validation pass
 GATHER_WINDOWS = 8192  # full steps are gathered from the training windows in chunks of about this many
 STACK_BELOW_BATCH = 64  # presets with smaller batches are dispatch-bound: the CV stacks their fits
+NUMPY_BELOW_BATCH = 64  # on a CPU, full steps of smaller batches run as `NumpyStep` (less overhead per op)
 
 
 def prefers_stacking(preset: TrainPreset) -> bool:
@@ -291,12 +296,18 @@ class _LockstepTrainer:
         self.device = x_all.device
         self.optimiser = FlatAdam(stack, preset.learning_rate)
         self.workspace: dict = {}  # im2col buffers, reused step after step
+        self.numpy_step = self._numpy_step()
         self.steps = 0
         # Per fit, the sum of loss * batch size over the epoch, in float64 on the device (no sync per step);
         # float32 losses summed in float64 are train_classifier's Python sums of loss.item() * len(batch).
         self.loss_sums = torch.zeros(len(fits), dtype=torch.float64, device=self.device)
         for f in self.fits:
             self._start_epoch(f)
+
+    def _numpy_step(self) -> NumpyStep | None:
+        if self.device.type != "cpu" or self.preset.batch_size >= NUMPY_BELOW_BATCH:
+            return None
+        return NumpyStep(self.stack, self.preset.batch_size)
 
     def run(self, progress: bool, desc: str) -> None:
         bar = tqdm(
@@ -364,12 +375,18 @@ class _LockstepTrainer:
         for start in range(0, count, per_chunk):
             chunk = index[start : start + per_chunk].to(self.device)
             xs, ys = self.x_all[chunk], self.y_all[chunk]  # (steps, K, batch, ...)
-            for x, y in zip(xs, ys):
-                losses, _ = forward_backward(
-                    params, buffers, x, y, grad, self.workspace, normalised=True
-                )  # overwrites the grads
-                self.optimiser.step()
-                self.loss_sums.add_(losses, alpha=size)
+            if self.numpy_step is not None:  # the same step on numpy views of the same tensors
+                sums, step = self.loss_sums.numpy(), self.numpy_step
+                for x, y in zip(xs.numpy(), ys.numpy()):
+                    sums += step(x, y) * size  # float32 losses, float64 sums
+                    self.optimiser.step()
+            else:
+                for x, y in zip(xs, ys):
+                    losses, _ = forward_backward(
+                        params, buffers, x, y, grad, self.workspace, normalised=True
+                    )  # overwrites the grads
+                    self.optimiser.step()
+                    self.loss_sums.add_(losses, alpha=size)
             self.steps += len(chunk)
             bar.update(len(chunk))
         for f in self.fits:
@@ -459,3 +476,4 @@ class _LockstepTrainer:
         stack = self.stack.select(keep)
         self.optimiser = self.optimiser.select(keep, stack)
         self.stack, self.workspace = stack, {}
+        self.numpy_step = self._numpy_step()

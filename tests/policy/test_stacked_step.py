@@ -1,7 +1,7 @@
 """The stacked step without autograd computes what autograd computes on each `HandoverCNN` alone.
 
-`forward_backward` writes the backward pass out by hand; these tests hold it to autograd's
-gradients of `nn.CrossEntropyLoss` on separate `HandoverCNN`s (the per-fit step of
+`forward_backward` (torch) and `NumpyStep` (numpy, the trainer's full-batch step on a CPU at small
+batches) write the backward pass out by hand; these tests hold both to autograd's gradients of `nn.CrossEntropyLoss` on separate `HandoverCNN`s (the per-fit step of
 `train_classifier`), and `FlatAdam` to `torch.optim.Adam`'s update. Tolerances are float32
 rounding of sums of at most a few hundred terms (relative 1e-4 of the largest gradient of a
 tensor), not one machine's rounding: no check depends on an exact bit pattern.
@@ -17,9 +17,23 @@ from torch import nn
 from policy.model import HandoverCNN
 from policy.stacked import StackJob, split_for_workers, train_stacked
 from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
+from policy.stacked_numpy import NumpyStep
 from policy.train import TrainPreset, train_classifier
 
 BATCH = 8
+
+
+def _torch_step(stack: StackedCNN, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    losses, _ = forward_backward(stack.params, stack.buffers, x, y, stack.flat.grad)
+    return losses
+
+
+def _numpy_step(stack: StackedCNN, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    normalised = (x - stack.buffers["input_mean"]) / stack.buffers["input_std"]  # as the trainer's windows
+    return torch.from_numpy(NumpyStep(stack, x.shape[1])(normalised.numpy(), y.numpy()))
+
+
+STEPS = pytest.mark.parametrize("step", [_torch_step, _numpy_step], ids=["forward_backward", "numpy"])
 
 
 def _models_and_batches(seed: int = 0):
@@ -58,11 +72,13 @@ def _close(a: torch.Tensor, b: torch.Tensor) -> bool:
     return bool(torch.allclose(a, b, rtol=1e-4, atol=1e-4 * scale))
 
 
-def test_forward_backward_gives_autograds_gradients_and_running_stats_for_every_fit():
+@STEPS
+def test_the_step_gives_autograds_gradients_and_running_stats_for_every_fit(step):
     models, x, y = _models_and_batches()
     stack = StackedCNN.from_models(models, torch.device("cpu"))
-    losses, grads = forward_backward(stack.params, stack.buffers, x, y, stack.flat.grad)
-    assert [g.shape for g in grads] == [p.shape for p in stack.params.values()]
+    stack.flat.grad.fill_(float("nan"))  # every gradient must be written
+    losses = step(stack, x, y)
+    assert not torch.isnan(stack.flat.grad).any()
     for row, model in enumerate(models):
         loss, reference = _autograd_step(model, x[row], y[row])
         assert float(losses[row]) == pytest.approx(loss, rel=1e-5)
@@ -99,15 +115,21 @@ def test_training_forward_of_forward_backward_is_the_forward_of_the_stack():
     assert torch.allclose(losses, expected, rtol=1e-6, atol=0)
 
 
-def test_one_flat_adam_step_is_torch_adams_step_on_each_fit():
+@STEPS
+def test_two_steps_and_flat_adam_are_torch_adams_steps_on_each_fit(step):
     # Adam's first step moves every weight by lr * g / (|g| + eps): +-lr wherever |g| >> eps, so
     # gradients that agree to rounding give updates that agree to rounding.
     lr = 1e-3
     models, x, y = _models_and_batches(3)
     stack = StackedCNN.from_models(models, torch.device("cpu"))
     optimiser = FlatAdam(stack, lr)
+    numpy_step = NumpyStep(stack, BATCH)  # one step object for both steps, as in the trainer
+    normalised = ((x - stack.buffers["input_mean"]) / stack.buffers["input_std"]).numpy()
     for _ in range(2):
-        forward_backward(stack.params, stack.buffers, x, y, stack.flat.grad)
+        if step is _numpy_step:
+            numpy_step(normalised, y.numpy())
+        else:
+            step(stack, x, y)
         optimiser.step()
     for row, model in enumerate(models):
         reference = torch.optim.Adam(model.parameters(), lr=lr, foreach=True)
@@ -174,3 +196,30 @@ def test_a_worker_thread_trains_in_one_process():
     thread.start()
     thread.join()
     assert seen == [1]
+
+
+def test_the_trainer_takes_its_full_small_batch_steps_in_numpy_and_large_ones_in_torch(monkeypatch):
+    import policy.stacked as stacked
+
+    calls = {"numpy": 0, "torch": 0}
+
+    class CountingStep(NumpyStep):
+        def __call__(self, x, labels):
+            calls["numpy"] += 1
+            return super().__call__(x, labels)
+
+    def counting_forward_backward(*args, **kwargs):
+        calls["torch"] += 1
+        return forward_backward(*args, **kwargs)
+
+    monkeypatch.setattr(stacked, "NumpyStep", CountingStep)
+    monkeypatch.setattr(stacked, "forward_backward", counting_forward_backward)
+    jobs = [_cue_job(n, c, s) for n, c, s in [(160, 2, 1), (90, 3, 2)]]  # 144 and 81 training windows
+    train_stacked(jobs, PRESET, workers=1)
+    # 81 windows are 10 full batches and a last one of 1 (skipped), 144 are 18 full batches: every
+    # step of the 3 epochs is full, the one-fit steps after the shorter fit's end included.
+    assert calls == {"numpy": 3 * 18, "torch": 0}
+    calls.update(numpy=0, torch=0)
+    large = TrainPreset("large-batch", learning_rate=3e-3, batch_size=64, max_epochs=1, patience=2)
+    train_stacked(jobs, large, workers=1)
+    assert calls["numpy"] == 0 and calls["torch"] > 0
