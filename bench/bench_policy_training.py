@@ -20,8 +20,9 @@ epoch per fit of both.
 
 times one stacked paper-preset step (batch 8, 3 classes) of K fits on random windows, as the
 trainer ran it before issue 14 (autograd over the stack's parameters + `torch.optim.Adam`,
-foreach) and as it runs it now (`forward_backward` + `FlatAdam`), alternating, best of 5 x 500
-steps of CPU time each (the process's own: what a free core would take). No DATA needed.
+foreach), with the backward written out in torch (`forward_backward` + `FlatAdam`) and in numpy
+(`NumpyStep` + `FlatAdam`, what the trainer runs now), alternating, best of 5 x 500 steps of CPU
+time each (the process's own: what a free core would take). No DATA needed.
 Every figure also gives CPU seconds including a second training process (`--workers`).
 """
 
@@ -41,6 +42,7 @@ from policy.labels import CLASSIFIERS
 from policy.model import HandoverCNN
 from policy.stacked import StackJob, prefers_stacking, train_stacked
 from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
+from policy.stacked_numpy import NumpyStep
 from policy.train import preset_named, set_torch_threads, train_classifier
 
 
@@ -160,9 +162,18 @@ def time_one_step(models: int, batch: int = 8, repeats: int = 5, steps: int = 50
         forward_backward(after.params, after.buffers, x, y, after.flat.grad, workspace)
         flat_adam.step()
 
-    best = {"autograd": float("inf"), "forward_backward": float("inf")}
+    in_numpy = stack()
+    numpy_step, numpy_adam = NumpyStep(in_numpy, batch), FlatAdam(in_numpy, lr=1e-4)
+    x_numpy, y_numpy = x.numpy(), y.numpy()
+
+    def numpy_step_and_adam() -> None:
+        numpy_step(x_numpy, y_numpy)
+        numpy_adam.step()
+
+    steps_by_name = {"autograd": autograd_step, "forward_backward": fused_step, "numpy": numpy_step_and_adam}
+    best = dict.fromkeys(steps_by_name, float("inf"))
     for _ in range(repeats):
-        for name, step in (("autograd", autograd_step), ("forward_backward", fused_step)):
+        for name, step in steps_by_name.items():
             for _ in range(20):
                 step()
             cpu = time.process_time()
@@ -171,8 +182,13 @@ def time_one_step(models: int, batch: int = 8, repeats: int = 5, steps: int = 50
             best[name] = min(best[name], (time.process_time() - cpu) / steps)
     for name, seconds in best.items():
         print(f"BENCH policy_train_paper_step_{models}fits_{name}_cpu_ms {seconds * 1e3:.3f} ms")
+    for name in ("forward_backward", "numpy"):
+        print(
+            f"BENCH policy_train_paper_step_{models}fits_{name}_speedup {best['autograd'] / best[name]:.2f} x"
+        )
     print(
-        f"BENCH policy_train_paper_step_{models}fits_speedup {best['autograd'] / best['forward_backward']:.2f} x"
+        f"BENCH policy_train_paper_step_{models}fits_numpy_over_forward_backward "
+        f"{best['forward_backward'] / best['numpy']:.2f} x"
     )
 
 

@@ -22,8 +22,6 @@ import numpy as np
 from policy.network_numpy import BN_EPS, CONV_FILTERS, KERNEL_SIZE
 from policy.stacked_model import BN_MOMENTUM, StackedCNN
 
-add_reduce = np.add.reduce  # np.sum / np.mean without their Python wrappers (a few us each, ~40 a step)
-
 
 class NumpyStep:
     """One training step's forward and backward of `stack` on (K, batch, window, 100) normalised windows."""
@@ -48,9 +46,9 @@ class NumpyStep:
                     "xhat": np.empty((k, rows, channels), f32),
                     "out": np.empty((k, rows, channels), f32),
                     "tmp": np.empty((k, rows, channels), f32),
-                    "mean": np.empty((k, 1, channels), np.float64),
-                    "var": np.empty((k, 1, channels), np.float64),
-                    "invstd": np.empty((k, 1, channels), np.float64),
+                    "mean": np.empty((k, 1, channels), f32),
+                    "var": np.empty((k, 1, channels), f32),
+                    "invstd": np.empty((k, 1, channels), f32),
                     "g_cols": np.empty((k, rows, KERNEL_SIZE * features), f32),
                 }
             )
@@ -60,7 +58,11 @@ class NumpyStep:
         self.logits = np.empty((k, batch, self.width), np.float32)
         self.g_h = np.empty((k, batch, self.steps * CONV_FILTERS[-1]), np.float32)
         self.g_hd = np.empty_like(self.hd)
-        self.inv_rows = np.float32(1 / rows)
+        # Sums and means over a model's rows as (K, 1, n) @ (K, n, C) products: a reduction over the
+        # middle axis costs numpy ~8 us at these sizes, the product ~2 us.
+        self.ones_rows = np.ones((k, 1, rows), np.float32)
+        self.mean_rows = np.full((k, 1, rows), 1 / rows, np.float32)
+        self.ones_batch = np.ones((k, 1, batch), np.float32)
         self.unbias = rows / (rows - 1)  # batch norm's running variance is the unbiased one
         self.picked = (np.arange(k)[:, None], np.arange(batch)[None, :])
 
@@ -79,13 +81,10 @@ class NumpyStep:
             a += p[f"conv{i}.bias"]
             np.maximum(a, 0, out=a)
             mean, var, invstd, xhat, tmp = (layer[n] for n in ("mean", "var", "invstd", "xhat", "tmp"))
-            # Statistics summed in float64, as torch's CPU batch norm accumulates (acc_type<float> = double).
-            add_reduce(a, 1, np.float64, mean, True)
-            mean *= self.inv_rows
-            np.subtract(a, mean, out=xhat, casting="same_kind")  # a - mean, in float32
+            np.matmul(self.mean_rows, a, out=mean)
+            np.subtract(a, mean, out=xhat)
             np.multiply(xhat, xhat, out=tmp)
-            add_reduce(tmp, 1, np.float64, var, True)
-            var *= self.inv_rows  # biased, as batch norm normalises with
+            np.matmul(self.mean_rows, tmp, out=var)  # biased, as batch norm normalises with
             np.add(var, BN_EPS, out=invstd)
             np.sqrt(invstd, out=invstd)
             np.divide(1, invstd, out=invstd)
@@ -117,30 +116,30 @@ class NumpyStep:
         go = logits
         go[self.picked[0], self.picked[1], labels] -= 1 / self.batch
         np.matmul(hd.transpose(0, 2, 1), go, out=g["out.weight"])
-        add_reduce(go, 1, None, g["out.bias"], True)
+        np.matmul(self.ones_batch, go, out=g["out.bias"])
         g_hd = self.g_hd
         np.matmul(go, p["out.weight"].transpose(0, 2, 1), out=g_hd)
         g_hd *= hd > 0
         np.matmul(h.transpose(0, 2, 1), g_hd, out=g["dense.weight"])
-        add_reduce(g_hd, 1, None, g["dense.bias"], True)
+        np.matmul(self.ones_batch, g_hd, out=g["dense.bias"])
         np.matmul(g_hd, p["dense.weight"].transpose(0, 2, 1), out=self.g_h)
         grad = self.g_h.reshape(self.models, self.rows, -1)
         for i in reversed(range(len(self.layers))):
             layer = self.layers[i]
             a, xhat, invstd, tmp = layer["a"], layer["xhat"], layer["invstd"], layer["tmp"]
-            g_beta, g_gamma = g[f"bn{i}.bias"], g[f"bn{i}.weight"]
-            add_reduce(grad, 1, None, g_beta)
+            g_beta, g_gamma = g[f"bn{i}.bias"][:, None], g[f"bn{i}.weight"][:, None]  # (K, 1, C) views
+            np.matmul(self.ones_rows, grad, out=g_beta)
             np.multiply(grad, xhat, out=tmp)
-            add_reduce(tmp, 1, None, g_gamma)
+            np.matmul(self.ones_rows, tmp, out=g_gamma)
             # Batch norm's training backward: gamma * invstd * (g - mean(g) - xhat * mean(g * xhat)).
-            np.multiply(xhat, g_gamma[:, None] / self.rows, out=tmp)
+            np.multiply(xhat, g_gamma / self.rows, out=tmp)
             np.subtract(grad, tmp, out=tmp)
-            tmp -= g_beta[:, None] / self.rows
+            tmp -= g_beta / self.rows
             tmp *= invstd * p[f"bn{i}.weight"][:, None]
             tmp *= a > 0  # ReLU's backward
             cols = layer["cols"].reshape(self.models, self.rows, -1)
             np.matmul(cols.transpose(0, 2, 1), tmp, out=g[f"conv{i}.weight"])
-            add_reduce(tmp, 1, None, g[f"conv{i}.bias"], True)
+            np.matmul(self.ones_rows, tmp, out=g[f"conv{i}.bias"])
             if i == 0:
                 break  # no gradient for the input
             g_cols = layer["g_cols"]
