@@ -8,7 +8,7 @@ With `--folds N` only the first N folds run and the full CV time is extrapolated
 with `--max-epochs E` each fit is capped at E epochs and the time per epoch is reported with
 the full-CV time for 21 epochs (the fewest early stopping allows with patience 20) and 100
 epochs (the cap) for the paper preset. Extrapolated figures are named `..._extrapolated`.
-`--trainer stacked|separate` forces how the CV trains (default: stacked for `paper`, see policy.stacked).
+`--trainer stacked|separate` forces how the CV trains (default: as `cv`, policy.stacked.cv_prefers_stacking).
 
     .venv/bin/python bench/bench_policy_training.py DATA... --preset paper --compare-epochs 1
 
@@ -40,7 +40,7 @@ from policy.dataset import PolicyData
 from policy.folds import NUM_FOLDS, Scheme
 from policy.labels import CLASSIFIERS
 from policy.model import HandoverCNN
-from policy.stacked import StackJob, prefers_stacking, train_stacked
+from policy.stacked import StackJob, cv_prefers_stacking, train_stacked
 from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
 from policy.stacked_numpy import NumpyStep
 from policy.train import preset_named, set_torch_threads, train_classifier
@@ -83,7 +83,7 @@ def main() -> None:
         return
     started, cpu_started = time.perf_counter(), _cpu_seconds()
     classifiers = args.classifier or list(CLASSIFIERS)
-    stacked = {"auto": prefers_stacking(preset), "stacked": True, "separate": False}[args.trainer]
+    stacked = {"auto": cv_prefers_stacking(preset), "stacked": True, "separate": False}[args.trainer]
     result = cross_validate(
         data,
         "participant",

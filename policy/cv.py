@@ -20,7 +20,7 @@ from policy.dataset import PolicyData
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.folds import NUM_FOLDS, Scheme, episode_fifth, fold_of
 from policy.labels import CLASSIFIERS, SampleSet, classes_of
-from policy.stacked import StackJob, prefers_stacking, train_stacked
+from policy.stacked import StackJob, cv_prefers_stacking, train_stacked
 from policy.train import TrainedClassifier, TrainPreset, set_torch_threads, train_classifier
 
 
@@ -98,9 +98,9 @@ def cross_validate_schemes(
     models: Sequence[str] = (),
     workers: int | None = None,
 ) -> list[CvResult]:
-    """One CV per scheme. `stacked` (default: for small-batch presets such as `paper`, see
-    policy.stacked) trains every fit of every scheme together in one lockstep stack, each fit
-    as `train_classifier` would train it alone; otherwise fold by fold. `on_partial(results)`
+    """One CV per scheme. `stacked` (default `policy.stacked.cv_prefers_stacking`: small-batch presets
+    such as `paper`, and every preset on 2+ cores) trains every fit of every scheme together in one
+    lockstep stack, each fit as `train_classifier` would train it alone; otherwise fold by fold. `on_partial(results)`
     gets the figures of the fits finished so far each time one finishes (stacked runs last
     hours; a crash then keeps what was done). `recipe` makes the windows (feature rule,
     augmentation, OTP over-sampling; `otp_oversampling` overrides its over-sampling mode). `workers`:
@@ -132,7 +132,7 @@ def cross_validate_schemes(
     results = new_results()
     jobs = [(r, c, f) for r in results for c in classifiers for f in folds_run]
     names = "+".join(r.scheme.value for r in results)
-    if prefers_stacking(preset) if stacked is None else stacked:
+    if cv_prefers_stacking(preset) if stacked is None else stacked:
         prepared: list[FoldData] = []
 
         def stack_jobs() -> Iterator[StackJob]:

@@ -54,7 +54,15 @@ NUMPY_BELOW_BATCH = 64  # on a CPU, full steps of smaller batches run as `NumpyS
 
 
 def prefers_stacking(preset: TrainPreset) -> bool:
+    """`train`'s default (policy.fit): stacked for small-batch presets only."""
     return preset.batch_size < STACK_BELOW_BATCH
+
+
+def cv_prefers_stacking(preset: TrainPreset) -> bool:
+    """The CV's default trainer: stacked for small-batch presets, and for every preset when the stack can
+    use two processes (`default_workers()`): a fast CV of 20 x 60 min on 2 idle cores took 239 s fold by
+    fold, 157 s stacked (docs/BENCHMARKS.md). `cv --trainer separate` keeps fold by fold."""
+    return prefers_stacking(preset) or default_workers() >= 2
 
 
 @dataclass

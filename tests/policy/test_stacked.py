@@ -308,3 +308,21 @@ def test_cv_command_writes_partial_reports_beside_the_final_ones_and_removes_the
     assert partial_md.startswith("**Partial report of an unfinished run: 1 of 2 fits done.**")
     assert sorted(p.name for p in out.parent.iterdir()) == ["cv.json", "cv.md"]
     assert "partial" not in json.loads(out.read_text())
+
+
+def test_the_cv_stacks_every_preset_when_it_has_two_processes_and_train_only_small_batches(monkeypatch):
+    import threading
+
+    import policy.stacked as stacked
+
+    fast, paper = preset_named("fast"), preset_named("paper")
+    monkeypatch.setattr(stacked.os, "cpu_count", lambda: 2)
+    assert stacked.cv_prefers_stacking(fast) and stacked.cv_prefers_stacking(paper)
+    assert not prefers_stacking(fast) and prefers_stacking(paper)  # train_bundle's default
+    seen: list[bool] = []
+    thread = threading.Thread(target=lambda: seen.append(stacked.cv_prefers_stacking(fast)))
+    thread.start()
+    thread.join()
+    assert seen == [False]  # one process from a worker thread: fold by fold
+    monkeypatch.setattr(stacked.os, "cpu_count", lambda: 1)
+    assert not stacked.cv_prefers_stacking(fast) and stacked.cv_prefers_stacking(paper)
