@@ -98,6 +98,23 @@ class AdaptationSet:
     label_w: np.ndarray | None = None  # the weights before recency
     source_episode: np.ndarray | None = None  # each sample's episode number in its session
 
+    def before(self, episode: int, half_life: float) -> AdaptationSet:
+        """The samples of episodes before `episode` (one session's set), weighed as `adaptation_set` would."""
+        if self.rank is None or self.label_w is None or self.source_episode is None:
+            raise ValueError("this adaptation set has no episode ranks to select by")
+        keep = np.flatnonzero(self.source_episode < episode)
+        rank = self.rank[keep] - (self.rank[keep].min() if len(keep) else 0.0)
+        label_w = self.label_w[keep]
+        return AdaptationSet(
+            self.x[keep],
+            self.y[keep],
+            recency_weights(rank, half_life) * label_w,
+            int(len(np.unique(rank))),
+            rank,
+            label_w,
+            self.source_episode[keep],
+        )
+
     def weights(self, half_life: float) -> np.ndarray:
         """The samples' weights with another recency half-life (episodes)."""
         if self.rank is None or self.label_w is None:

@@ -51,7 +51,7 @@ from policy.train import TrainPreset, train_classifier
 
 PAPER_GENERIC_BY_FIFTH = (92.2, 81.6, 71.6, 71.4, 76.5)
 # The console's hot swap every few minutes (docs/PERSONALISATION.md: `simstudy --personalise-every 3`) at about
-# 1.9 minutes per simulated episode: a fine-tune every 2 episodes.
+# 1.4 minutes per simulated episode (synth, 60 min: 38-50 episodes): a fine-tune every 2 episodes.
 ONLINE_EVERY_EPISODES = 2
 
 
@@ -141,6 +141,7 @@ class PersonalisationResult:
     adapt_seconds: dict[str, list[float]]  # label -> wall seconds of each update (fine-tune and/or prior)
     seconds: float = 0.0
     previous: FifthScores = field(default_factory=FifthScores)  # the previous episode's last OTP, no model
+    oracle: FifthScores = field(default_factory=FifthScores)  # the majority OTP of the participant's fifth
     trace: dict[str, list[tuple[str, int, int]]] = field(default_factory=dict)
     # label -> (session, scored episode, last episode the adaptation used; -1: none)
     finetune_seconds: dict[str, list[float]] = field(default_factory=dict)  # online: each fine-tune alone
@@ -167,6 +168,7 @@ class PersonalisationResult:
                 "generic": self.generic.percent,
                 **{f"personalised ({label})": s.percent for label, s in self.personalised.items()},
                 "previous_episode_otp": self.previous.percent,
+                "oracle_fifth_majority": self.oracle.percent,
                 "paper_generic": list(PAPER_GENERIC_BY_FIFTH),
             },
             "samples_by_fifth": self.generic.total,
@@ -214,11 +216,13 @@ def _online(base, log, x_test, episode, schedule, rules, rule, seconds, tune_sec
     config, every = schedule.config, schedule.every_episodes or 1
     finetunes, prior = config.method in ("finetune", "both"), config.method in ("prior", "both")
     predicted = _predict(base, x_test)
+    whole = adaptation_set([log], "otp", [None], config, rules, rule)  # cut before each episode below
     model, tuned_at, tuned_seen = base, None, -1
+    probs = torch.softmax(torch.from_numpy(_logits(base, whole.x)), -1).numpy() if prior else None
     for k, e in enumerate(np.unique(episode).tolist()):
         at = np.flatnonzero(episode == e)
         started = time.perf_counter()
-        data = adaptation_set([log], "otp", [e], config, rules, rule)  # episodes before e only
+        data = whole.before(e, config.recency_half_life)  # episodes before e only
         if len(data.y) == 0:
             trace.append((log.name, e, -1))
             continue
@@ -228,10 +232,11 @@ def _online(base, log, x_test, episode, schedule, rules, rule, seconds, tune_sec
             model, _, tuned = finetune(copy.deepcopy(base), data, config)
             tuned_at, tuned_seen = k, seen
             tune_seconds.append(tuned)
+            if prior:
+                probs = torch.softmax(torch.from_numpy(_logits(model, whole.x)), -1).numpy()
         logits = _logits(model, x_test[at])
         if prior:
-            probs = torch.softmax(torch.from_numpy(_logits(model, data.x)), -1).numpy()
-            logits = logits + prior_shift(probs, data, config)
+            logits = logits + prior_shift(probs[whole.source_episode < e], data, config)
         predicted[at] = logits.argmax(-1)
         seconds.append(time.perf_counter() - started)
         trace.append((log.name, e, seen if prior else tuned_seen))
@@ -277,7 +282,7 @@ def evaluate_personalisation(
     started = time.perf_counter()
     set_threads(threads)
     fold_of = participant_fold_of_session(len(logs), folds)
-    generic, previous = FifthScores(), FifthScores()
+    generic, previous, oracle = FifthScores(), FifthScores(), FifthScores()
     personal = {label: FifthScores() for label in schedules}
     per_participant: dict[str, dict[str, list[float | None]]] = {}
     adapt_seconds: dict[str, list[float]] = {label: [] for label in schedules}
@@ -347,6 +352,7 @@ def evaluate_personalisation(
                     for scores in (generic if name == "generic" else personal[name], mine[name]):
                         scores.add(n, predicted[at], y_test[at])
                 previous.add(n, last_otp[at], y_test[at])
+                oracle.add(n, np.full(len(at), np.bincount(y_test[at]).argmax()), y_test[at])
             per_participant[log.name] = {name: scores.percent for name, scores in mine.items()}
             bar.update()
     bar.close()
@@ -360,6 +366,7 @@ def evaluate_personalisation(
         adapt_seconds,
         time.perf_counter() - started,
         previous,
+        oracle,
         trace,
         tune_seconds,
     )
@@ -381,6 +388,11 @@ def personalisation_markdown(result: PersonalisationResult, command: str = "") -
         lines.append(f"| personalised ({label}) | " + " | ".join(cell(v) for v in scores.percent) + " |")
     lines.append(
         "| previous episode's OTP (no model) | " + " | ".join(cell(v) for v in result.previous.percent) + " |"
+    )
+    lines.append(
+        "| oracle: the majority OTP of the participant's fifth (sees the labels) | "
+        + " | ".join(cell(v) for v in result.oracle.percent)
+        + " |"
     )
     lines.append("| OTP samples | " + " | ".join(str(t) for t in result.generic.total) + " |")
     gains = ", ".join(f"{label} {cell(result.gain_last_three(label))}" for label in result.personalised)

@@ -8,7 +8,7 @@ import pytest
 from policy.decision_log import logs_from_sessions
 from policy.fact_csv_write import write_fact_csv
 from policy.fact_schema import Otp
-from policy.personalise import AdaptationSet, PersonaliseConfig, prior_shift, recency_weights
+from policy.personalise import AdaptationSet, PersonaliseConfig, adaptation_set, prior_shift, recency_weights
 from policy.personalise_eval import Schedule, evaluate_personalisation, schedule_from_text
 from policy.train import TrainPreset
 from server.cli import main
@@ -67,6 +67,16 @@ def test_prior_half_life_weighs_q_by_its_own_recency():
     assert np.allclose(shift[:2], np.log(q[:2] * 3), atol=1e-12)
 
 
+def test_cutting_the_whole_set_before_an_episode_equals_building_it_there():
+    log = logs_from_sessions([make_session("p1_x", 6, seed=3)])[0]
+    config = PersonaliseConfig(recency_half_life=2.0)
+    whole = adaptation_set([log], "otp", [None], config)
+    for e in (1, 4, 6):
+        built, cut = adaptation_set([log], "otp", [e], config), whole.before(e, config.recency_half_life)
+        assert np.array_equal(built.x, cut.x) and np.array_equal(built.y, cut.y)
+        assert np.array_equal(built.w, cut.w) and built.episodes == cut.episodes == e
+
+
 def _alternating(name: str, seed: int):
     """Ten episodes whose OTP alternates, so the previous episode's label is always the wrong one."""
     return make_session(name, 10, seed=seed, otps=[Otp.MIDDLE, Otp.LEFT] * 5)
@@ -95,6 +105,7 @@ def test_online_episode_is_never_scored_by_a_model_that_saw_it():
     assert scores.correct[1:] == [0, 0, 0, 0]  # fifths 2-5: never the episode's own label
     assert scores.correct[0] < scores.total[0]  # fifth 1 = episodes 0 and 1; episode 1 is wrong too
     assert result.previous.correct[1:] == [0, 0, 0, 0]  # the no-model row says the same
+    assert result.oracle.percent == [50.0] * 5  # each fifth: one MIDDLE and one LEFT episode
     # fine-tunes only every 3rd episode; a prior update before every episode with earlier data
     assert len(result.finetune_seconds["both"]) == 2 * 3 and len(result.adapt_seconds["both"]) == 2 * 9
 
