@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from policy.baseline import LogisticBaseline
-from policy.ensemble import NumpyForest, boosting_features, member_arrays
+from policy.ensemble import NumpyForest, forest_inputs, logistic_inputs, member_arrays
 
 MODELS: tuple[str, ...] = ("logistic", "hgb", "ensemble")  # beside the CNN, in report order
 
@@ -27,11 +27,6 @@ def check_models(names: Sequence[str]) -> list[str]:
     if unknown:
         raise ValueError(f"unknown model {unknown[0]!r}; expected some of {', '.join(MODELS)}")
     return [m for m in MODELS if m in names]
-
-
-def _inputs(windows: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
-    x = boosting_features(windows)
-    return x if extra is None else np.concatenate([x, extra], axis=1)
 
 
 @dataclass
@@ -62,7 +57,7 @@ class Boosting:
             random_state=seed,
         )
         with threadpool_limits(threads):
-            model.fit(_inputs(windows, extra), labels)
+            model.fit(forest_inputs(windows, extra), labels)
         return cls(model)
 
     def forest(self, num_classes: int) -> NumpyForest:
@@ -77,17 +72,23 @@ class Boosting:
         if len(classes) == 1:  # trained on one class only: it is certain
             out[:, classes[0]] = 1.0
             return out
-        out[:, classes] = self.model.predict_proba(_inputs(windows, extra))  # absent classes: 0
+        out[:, classes] = self.model.predict_proba(forest_inputs(windows, extra))  # absent classes: 0
         return out
 
 
 def fit_members(
-    x_train: np.ndarray, y_train: np.ndarray, num_classes: int, seed: int = 0, threads: int | None = 1
+    x_train: np.ndarray,
+    y_train: np.ndarray,
+    num_classes: int,
+    seed: int = 0,
+    threads: int | None = 1,
+    context: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """The ensemble's logistic and gradient-boosting members fitted on a CNN's training windows, as the
-    arrays a bundle of kind `ensemble` holds (policy.ensemble.member_arrays)."""
-    logistic = LogisticBaseline.fit(x_train, y_train, num_classes).numpy_model()
-    forest = Boosting.fit(x_train, y_train, seed, threads).forest(num_classes)
+    """The ensemble's logistic and gradient-boosting members fitted on a CNN's training windows (and
+    their context vectors, policy.temporal, if given), as the arrays a bundle of kind `ensemble` holds
+    (policy.ensemble.member_arrays)."""
+    logistic = LogisticBaseline.fit(logistic_inputs(x_train, context), y_train, num_classes).numpy_model()
+    forest = Boosting.fit(x_train, y_train, seed, threads, extra=context).forest(num_classes)
     return member_arrays(logistic, forest)
 
 

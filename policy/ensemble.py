@@ -198,22 +198,66 @@ class NumpyForest:
         return out
 
 
-class NumpyEnsemble:
-    """The members' class probabilities on the same windows, averaged with equal weights."""
+def logistic_inputs(windows: np.ndarray, context: np.ndarray | None) -> np.ndarray:
+    """The logistic member's input: the flattened window, then the context vector if any."""
+    flat = windows.reshape(len(windows), -1)
+    return flat if context is None else np.concatenate([flat, context], axis=1)
 
-    def __init__(self, cnn: NumpyHandoverCNN, logistic: NumpyLogistic, forest: NumpyForest):
+
+def forest_inputs(windows: np.ndarray, context: np.ndarray | None) -> np.ndarray:
+    """The boosting member's input: `boosting_features`, then the context vector if any."""
+    x = boosting_features(windows)
+    return x if context is None else np.concatenate([x, context], axis=1)
+
+
+class NumpyEnsemble:
+    """The members' class probabilities on the same windows, averaged with equal weights. With
+    `context_width` > 0 the logistic and boosting members also read a context vector of that many
+    values per window (policy.temporal); the CNN reads the window only."""
+
+    def __init__(
+        self, cnn: NumpyHandoverCNN, logistic: NumpyLogistic, forest: NumpyForest, context_width: int = 0
+    ):
         self.cnn, self.logistic, self.forest = cnn, logistic, forest
         self.num_classes = cnn.num_classes
+        self.context_width = int(context_width)
+        width = len(cnn.mean) * cnn.window + self.context_width
+        if len(logistic.mean) != width or logistic.weight.shape[0] != width:
+            raise ValueError(f"the logistic member reads {len(logistic.mean)} inputs, expected {width}")
+        forest_width = width + NUM_KEYPOINTS * 3
+        if len(forest.feature) and int(forest.feature.max()) >= forest_width:
+            raise ValueError(f"the boosting member reads input {int(forest.feature.max())} of {forest_width}")
 
-    def member_probabilities(self, windows: np.ndarray) -> dict[str, np.ndarray]:
+    def member_probabilities(
+        self, windows: np.ndarray, context: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        if (context is None) != (self.context_width == 0):
+            raise ValueError(
+                f"this ensemble reads a context of {self.context_width} values per window"
+                if self.context_width
+                else "this ensemble reads no context"
+            )
+        if context is not None and context.shape != (len(windows), self.context_width):
+            raise ValueError(
+                f"context of shape {context.shape}, expected ({len(windows)}, {self.context_width})"
+            )
         return {
             "cnn": self.cnn.probabilities(windows),
-            "logistic": self.logistic.probabilities(windows),
-            "hgb": self.forest.probabilities(boosting_features(windows)),
+            "logistic": self.logistic.probabilities(logistic_inputs(windows, context)),
+            "hgb": self.forest.probabilities(forest_inputs(windows, context)),
         }
 
-    def probabilities(self, windows: np.ndarray) -> np.ndarray:
-        return sum(self.member_probabilities(windows).values()) / len(ENSEMBLE_MEMBERS)
+    def probabilities(self, windows: np.ndarray, context: np.ndarray | None = None) -> np.ndarray:
+        return sum(self.member_probabilities(windows, context).values()) / len(ENSEMBLE_MEMBERS)
+
+
+def model_probabilities(
+    model: NumpyHandoverCNN | NumpyEnsemble, windows: np.ndarray, context: np.ndarray | None
+) -> np.ndarray:
+    """A bundle model's probabilities: the context goes to an ensemble that reads one, never to a CNN."""
+    if isinstance(model, NumpyEnsemble) and model.context_width:
+        return model.probabilities(windows, context)
+    return model.probabilities(windows)
 
 
 def member_arrays(logistic: NumpyLogistic, forest: NumpyForest) -> dict[str, np.ndarray]:

@@ -148,22 +148,36 @@ MODELS: tuple[str, ...] = ("cnn", "ensemble")  # what `train` fits per classifie
 class FeatureRecipe:
     """How training windows are made (the feature rule, augmentation, OTP over-sampling) and what is
     trained on them: `model` `cnn` (the published network) or `ensemble` (the CNN, the logistic
-    baseline and gradient boosting, probabilities averaged; policy.ensemble)."""
+    baseline and gradient boosting, probabilities averaged; policy.ensemble); `context`: a
+    policy.temporal rule whose features the logistic and boosting members get beside the window."""
 
     rule: str = RAW_V1
     augment: bool = False
     otp_oversampling: str = "published"
     model: str = "cnn"
+    context: str | None = None  # a policy.temporal context rule for the ensemble's members, or none
 
     def __post_init__(self) -> None:
         check_rule(self.rule)
         object.__setattr__(self, "otp_oversampling", check_oversampling(self.otp_oversampling))
         if self.model not in MODELS:
             raise ValueError(f"unknown model {self.model!r}; expected one of {', '.join(MODELS)}")
+        if self.context is None:
+            return
+        from policy.temporal import check_context  # policy.temporal builds on this module
+
+        check_context(self.context, self.rule, self.otp_oversampling)
+        if self.model != "ensemble":
+            raise ValueError(
+                f"temporal context {self.context!r} feeds the ensemble's logistic and boosting members; "
+                f"model {self.model!r} has none"
+            )
 
     def as_dict(self) -> dict:
         out = asdict(self)
         out["augment_config"] = AugmentConfig().as_dict() if self.augment else None
+        if self.context is None:  # as recipes were recorded before context existed
+            del out["context"]
         return out
 
 

@@ -13,6 +13,7 @@ from policy.dataset import PolicyData
 from policy.features import PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
 from policy.stacked import StackJob, prefers_stacking, train_stacked
+from policy.temporal import context_arrays
 from policy.train import TrainPreset, set_torch_threads, train_classifier
 
 
@@ -38,10 +39,14 @@ def train_bundle(
     if not data.names:
         raise ValueError("no training sessions given")
     set_torch_threads(threads)
-    sets = {}
+    sets, contexts = {}, {}
     for i, classifier in enumerate(classifiers):
         rng = np.random.default_rng([seed, 99, i])
-        x, y = data.arrays(classifier, data.samples[classifier], rng, training=True, recipe=recipe)
+        samples = data.samples[classifier]
+        if recipe.context:  # windows and their context vectors from the same histories (policy.temporal)
+            x, contexts[classifier], y = context_arrays(data.poses, classifier, samples, rng, True, recipe)
+        else:
+            x, y = data.arrays(classifier, samples, rng, training=True, recipe=recipe)
         if len(np.unique(y)) < 2:
             raise ValueError(
                 f"classifier {classifier!r}: the data has only class(es) {sorted(set(y.tolist()))} of "
@@ -68,7 +73,7 @@ def train_bundle(
     if recipe.model == "ensemble":  # the logistic and boosting members on the CNN's training windows
         from policy.comparison import fit_members
 
-        members = {c: fit_members(x, y, n, s) for c, (x, y, n, s) in sets.items()}
+        members = {c: fit_members(x, y, n, s, context=contexts.get(c)) for c, (x, y, n, s) in sets.items()}
     samples = {c: len(sets[c][1]) for c in sets}
     epochs = {c: r.epochs for c, r in results.items()}
     return save_bundle(

@@ -47,8 +47,7 @@ def _random_windows(n: int, seed: int = 0, dropout: float = 0.1) -> np.ndarray:
     return w.reshape(n, 5, 100)
 
 
-@pytest.fixture(scope="module")
-def session():
+def simulated_session_with_drops():
     """Two minutes of the real simulator (episodes, detector dropouts), with extra dropped keypoints
     written as synth writes them (zeros), so the OTP windows surely contain some."""
     s, _ = simulate_session(0, 2.0, seed=3)
@@ -57,6 +56,11 @@ def session():
     dropped[:, [LS, RS]] = False
     k[dropped] = 0.0
     return s
+
+
+@pytest.fixture(scope="module")
+def session():
+    return simulated_session_with_drops()
 
 
 @pytest.mark.parametrize("rule", [BODY_V1, RAW_V1])
