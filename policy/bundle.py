@@ -102,6 +102,9 @@ class BundleManifest(BaseModel):
     recipe: dict | None = None
     # Format 2: `cnn` or `ensemble` (policy.ensemble); absent in format 1, which holds CNNs only.
     model_kind: str | None = None
+    # The recommended proposal floor per timing classifier and the rule that chose it on the bundle's own
+    # training sessions (policy.proposal_floor); absent: none (the console's floor is then 0).
+    proposal_floor: dict | None = None
 
 
 class PolicyBundle:
@@ -224,6 +227,7 @@ def save_bundle(
     command: str | None = None,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
     members: Mapping[str, Mapping[str, np.ndarray]] | None = None,
+    proposal_floor: dict | None = None,
 ) -> PolicyBundle:
     """Write a new bundle; `classifiers[name] = (weights, input_mean, input_std)`, trained on windows made
     by `recipe` (its feature rule is what the runtime will apply). `members[name]`: an ensemble's other
@@ -277,6 +281,7 @@ def save_bundle(
         "feature_rule": recipe.rule,
         "recipe": recipe.as_dict(),
         "model_kind": kind,
+        "proposal_floor": proposal_floor,
     }
     fields["version_id"] = _version_id(fields)
     manifest = BundleManifest.model_validate(fields)

@@ -160,9 +160,11 @@ def command_line() -> str:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    """`train DATA --out DIR`: a bundle from FACT files."""
+    """`train DATA --out DIR`: a bundle from FACT files, with its recommended proposal floor on the same
+    sessions (policy.proposal_floor)."""
     from policy.bundle import BundleError
     from policy.fit import train_bundle
+    from policy.proposal_floor_cli import train_with_floor
     from policy.train import preset_named
 
     if args.out.exists() and any(args.out.iterdir()):
@@ -174,17 +176,20 @@ def run_train(args: argparse.Namespace) -> int:
             raise _error("train", f"--cv-json {path}: folder {path.parent} does not exist")
     data = load_data("train", args.data, args.quiet, labels_from_args(args))
     try:
-        bundle = train_bundle(
-            data,
-            args.out,
-            preset_named(args.preset),
-            args.seed,
-            parent_version=args.parent,
-            cv_metrics=lambda: _read_cv_reports(args.cv_json),
-            command=command_line(),
-            progress=not args.quiet,
-            threads=args.threads,
-            recipe=recipe_from_args(args),
+        bundle = train_with_floor(
+            args,
+            lambda folder: train_bundle(
+                data,
+                folder,
+                preset_named(args.preset),
+                args.seed,
+                parent_version=args.parent,
+                cv_metrics=lambda: _read_cv_reports(args.cv_json),
+                command=command_line(),
+                progress=not args.quiet,
+                threads=args.threads,
+                recipe=recipe_from_args(args),
+            ),
         )
     except (BundleError, ValueError) as exc:
         raise _error("train", str(exc)) from None

@@ -4,7 +4,9 @@ The LiveSession keeps its window-free state (mode, lease, proposal); the
 runner keeps its pose window and restarts its votes with the new version's
 thresholds (`PolicyRunner.set_bundle`). Every prediction after the swap
 records the new version, and the swap itself is an `events` row
-(kind `model_swap`, details: robot, old and new version). Call it on the
+(kind `model_swap`, details: robot, old and new version, the proposal floor in force after it). The
+floor comes with the bundle: with `proposal_min_confidence` unset the console reads the running bundle's
+recommended floor (server.proposals.proposal_floor), so the new one applies from the next step. Call it on the
 server's event loop, where pose frames are handled, so no step sees half a swap.
 """
 
@@ -14,6 +16,7 @@ import time
 from pathlib import Path
 
 from policy.bundle import PolicyBundle, load_bundle
+from server.proposals import proposal_floors
 from server.store import as_json
 
 _EVENT_SQL = "INSERT INTO events (session_id, robot_id, created_at, time_s, kind, details) VALUES (?, ?, ?, ?, 'model_swap', ?)"
@@ -47,6 +50,7 @@ def hot_swap(live, bundle: PolicyBundle, by: str | None = None) -> str:
         "old_version": old,
         "new_version": bundle.version,
         "path": str(bundle.path),
+        "proposal_floor": proposal_floors(live.settings, bundle),
     }
     if by is not None:
         details["by"] = by

@@ -3,8 +3,9 @@
 Inputs arrive on the event loop (Zenoh callbacks are handed over by the
 runtime): `on_state`, `on_pose`, `on_ack`, `on_event`, `on_alive`, and `tick`
 every ~50 ms. Operator actions are the `async` methods of its mixin
-`server.live_actions.OperatorActions`; they raise `ActionError` (HTTP status + reason). Every command is written durably before
-it is published; nothing but ESTOP/RESET is published while the e-stop latch
+`server.live_actions.OperatorActions`; they raise `ActionError` (HTTP status + reason). Their decision rows
+and the record-then-send of their commands are its base `server.live_commands.CommandPath`. Every command
+is written durably before it is published; nothing but ESTOP/RESET is published while the e-stop latch
 is set, and nothing from a prediction older than `max_prediction_age_s`.
 """
 
@@ -15,7 +16,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -30,8 +31,6 @@ from policy.vocabulary import (
 from robot_bridge.protocol import Command, CommandAck, EventKind, PoseFrame, ProgressEvent, RobotState
 from server import live_record as rec
 from server.api_models import (
-    ActionResult,
-    DecisionMsg,
     Mode,
     PoseMsg,
     PredictionMsg,
@@ -44,18 +43,17 @@ from server.api_models import (
     RobotView,
 )
 from server.command_log import CommandLog
-from server.control import ActionError, EstopLatch, Lease
+from server.control import EstopLatch, Lease
 from server.live_actions import OperatorActions
 from server.live_episodes import decision_point
-from server.live_views import decision_view, prediction_view, proposal_otp_probability, state_view
+from server.live_views import prediction_view, proposal_otp_probability, state_view
 from server.people import PersonBook
-from server.proposals import go_probability, new_proposal
+from server.proposals import go_probability, new_proposal, proposal_floor
 from server.recorder import RecordClosed
 from server.session_log import SessionLog
 from server.store import as_json
 
 log = logging.getLogger(__name__)
-STOPPING = (Control.ESTOP, Control.HOLD)  # published before their record is fsynced: stopping is always safe
 RUNNING_GRACE_S = 1.0  # a primitive command counts as running at least this long
 
 
@@ -320,7 +318,7 @@ class LiveSession(OperatorActions):
         ):
             return  # auto mode unarmed: predictions are hints, as in teleop
         confidence = go_probability(step, point)
-        if confidence < self.settings.proposal_min_confidence:
+        if confidence < proposal_floor(self.settings, self.policy.bundle, point):
             return  # the confidence floor: a "go" this unsure is not worth the operator's attention
         self.proposal = p = new_proposal(
             robot_id=self.robot_id,
@@ -377,107 +375,6 @@ class LiveSession(OperatorActions):
         self._publish_robot()
         return decision_id
 
-    # ------------------------------------------------------------ commands
-
-    def _decision(
-        self,
-        actor: str,
-        action: DecisionAction,
-        p: ProposalView | None = None,
-        primitive: Primitive | Control | None = None,
-        otp: Otp | None = None,
-    ) -> rec.DecisionRow:
-        now = self.clock()
-        details: dict[str, Any] = {"mode": self.mode.value, "person": self.people.name(actor)}
-        if (
-            self.last_prediction is not None
-        ):  # what the policy thought at this moment: the correction's context
-            details["prediction"] = {c.name: c.probabilities for c in self.last_prediction.classifiers}
-            details["decision_point"] = (
-                self.last_prediction.decision_point.value if self.last_prediction.decision_point else None
-            )
-        return rec.DecisionRow(
-            session_id=self.session_id,
-            time_s=self.session_time(now),
-            actor=actor,
-            action=DecisionAction(action).value,
-            proposal_id=p.id if p else None,
-            proposed_primitive=p.primitive.value if p else None,
-            proposed_otp=p.otp.value if p and p.otp else None,
-            executed_primitive=primitive.value if primitive is not None else None,
-            executed_otp=otp.value if otp else None,
-            reaction_time_s=round(now - p.created_at, 4) if p else None,
-            details=details,
-        )
-
-    async def _issue(
-        self,
-        action: Primitive | Control,
-        otp: Otp | None,
-        decision: rec.DecisionRow,
-        proposal_status: ProposalStatus | None = None,
-        event: tuple[str, dict] | None = None,
-        guard: Callable[[], str | None] | None = None,
-    ) -> ActionResult:
-        """Record, then send - unless the e-stop latched or `guard` gives a reason while the record was written."""
-        safety = action in (Control.ESTOP, Control.RESET)
-        stops = self.commands.stops  # a HOLD or ESTOP sent while this one is recorded withholds it (order!)
-        if self.estop.latched and not safety:
-            raise ActionError(409, f"robot {self.robot_id} is e-stopped: reset the e-stop first")
-        if not self.alive and action != Control.ESTOP:
-            raise ActionError(409, f"robot {self.robot_id} is not alive (no liveliness token)")
-        if decision.executed_primitive is None:
-            decision.executed_primitive = action.value
-        proposal_id = decision.proposal_id if proposal_status is not None else None
-
-        def extra_items(command: Command, now: float) -> list[list]:
-            items = [[rec.UPDATE_PROPOSAL, [proposal_status.value, now, proposal_id]]] if proposal_id else []
-            if event:
-                items.append(
-                    rec.event_item(
-                        self.session_id,
-                        self.robot_id,
-                        decision.time_s,
-                        event[0],
-                        self.people.stamp({**event[1], "command_id": command.command_id}),
-                    )
-                )
-            return items
-
-        withheld: list[str] = []
-
-        def still_allowed(command: Command) -> bool:  # an e-stop, veto or mode switch may have come meanwhile
-            reason = "e-stop latched" if self.estop.latched and not safety else (guard() if guard else None)
-            if reason is None and self.commands.stops != stops:
-                reason = "a HOLD or e-stop was sent meanwhile"
-            if reason:
-                withheld.append(reason)
-                self.record_event("command_withheld", {"command_id": command.command_id, "reason": reason})
-                return False
-            return True
-
-        command, decision_id, now, sent = await self.commands.record_then_send(
-            action, otp, decision, self.session_id, extra_items, still_allowed, send_first=action in STOPPING
-        )
-        if not sent:
-            raise ActionError(409, f"robot {self.robot_id}: command withheld ({withheld[0]})")
-        if isinstance(action, Primitive):
-            self.turned_down_in_a_row = 0  # the robot acted: the next turn-down starts the cooldown afresh
-        if (
-            proposal_status is not None
-            and self.proposal is not None
-            and self.proposal.id == decision.proposal_id
-        ):
-            self.proposal = self.proposal.model_copy(update={"status": proposal_status, "resolved_at": now})
-            self.hub.publish(ProposalMsg(proposal=self.proposal))
-            if proposal_status != ProposalStatus.APPROVED:
-                self.proposal = None
-        self._publish_decision(decision, decision_id, now)
-        self._publish_robot()
-        return ActionResult(
-            decision_id=decision_id, command_id=command.command_id, detail=f"sent {action.value}"
-        )
-
     # ------------------------------------------------------------ record and views
 
     def _note(self, items: list[list]):
@@ -497,9 +394,6 @@ class LiveSession(OperatorActions):
                 )
             ]
         )
-
-    def _publish_decision(self, d: rec.DecisionRow, decision_id: int | None, now: float) -> None:
-        self.hub.publish(DecisionMsg(decision=decision_view(d, decision_id, now)))
 
     def _publish_robot(self) -> None:
         self.hub.publish(RobotMsg(robot=self.view()))

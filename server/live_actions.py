@@ -13,15 +13,16 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from policy.fact_schema import Otp
 from policy.vocabulary import NEEDS_OTP, Control, DecisionAction, Primitive
 from server.api_models import ActionResult, Mode, ProposalStatus, ProposalView
-from server.control import ActionError, EstopLatch, Lease
+from server.control import ActionError, Lease
+from server.live_commands import CommandPath
 from server.live_episodes import decision_point
 from server.policy_port import PolicyLike, apply_policy_settings
+from server.proposals import proposal_floors
 
 if TYPE_CHECKING:
     from robot_bridge.protocol import RobotState
@@ -32,21 +33,16 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 
-class OperatorActions:
-    """The operator-facing half of a LiveSession (mixed into `server.live.LiveSession`)."""
+class OperatorActions(CommandPath):
+    """The operator-facing half of a LiveSession (mixed into `server.live.LiveSession`); the decision rows and
+    the record-then-send of its commands are `CommandPath`'s (server/live_commands.py)."""
 
-    # The LiveSession state the actions read and change (set in `LiveSession.__init__`).
-    robot_id: str
+    # The LiveSession state the actions read and change (set in `LiveSession.__init__`; more in CommandPath).
     settings: Settings
     recorder: Recorder
     policy: PolicyLike
-    clock: Callable[[], float]
-    alive: bool
-    mode: Mode
     lease: Lease
-    estop: EstopLatch
     state: RobotState | None
-    proposal: ProposalView | None
     running_command: str | None
     last_prediction_at: float | None
     model_version: str | None
@@ -57,13 +53,11 @@ class OperatorActions:
     _claimed: set[str]
     _next_policy_t: float
 
-    if TYPE_CHECKING:  # the LiveSession methods the actions call (defined in server/live.py)
-
-        def record_event(self, kind: str, details: dict): ...
+    if (
+        TYPE_CHECKING
+    ):  # the LiveSession methods the actions call (defined in server/live.py; more in CommandPath)
 
         def turned_down(self, p: ProposalView, now: float | None = None) -> None: ...
-
-        def _publish_robot(self) -> None: ...
 
         def _resolve_proposal(
             self, status: ProposalStatus, decision: DecisionAction | None = None, actor: str = "server"
@@ -72,25 +66,6 @@ class OperatorActions:
         async def _resolve_durably(
             self, p: ProposalView, status: ProposalStatus, decision: DecisionRow
         ) -> int | None: ...
-
-        def _decision(
-            self,
-            actor: str,
-            action: DecisionAction,
-            p: ProposalView | None = None,
-            primitive: Primitive | Control | None = None,
-            otp: Otp | None = None,
-        ) -> DecisionRow: ...
-
-        async def _issue(
-            self,
-            action: Primitive | Control,
-            otp: Otp | None,
-            decision: DecisionRow,
-            proposal_status: ProposalStatus | None = None,
-            event: tuple[str, dict] | None = None,
-            guard: Callable[[], str | None] | None = None,
-        ) -> ActionResult: ...
 
     async def acquire_lease(self, client_id: str, take_over: bool = False) -> None:
         """Take the lease (bound to the client id and the caller's principal, `server.control.Caller`)."""
@@ -184,11 +159,21 @@ class OperatorActions:
         from server.api_models import PolicyView
 
         thresholds = {k: list(v) for k, v in self.policy.thresholds.items()}
+        bundle = self.policy.bundle
+        source = (
+            "setting"
+            if self.settings.proposal_min_confidence is not None
+            else "bundle"
+            if bundle is not None and bundle.manifest.proposal_floor
+            else "none"
+        )
         return PolicyView(
             robot_id=self.robot_id,
             model_version=self.model_version,
             thresholds=thresholds,
             vote_window_s=self.policy.vote_window_s,
+            proposal_floor=proposal_floors(self.settings, bundle),
+            proposal_floor_from=source,
         )
 
     async def set_policy(

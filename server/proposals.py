@@ -1,17 +1,34 @@
 """What one policy step proposes: the confidence of a "go" and the `ProposalView` it becomes (pure functions).
 
 `LiveSession._propose` decides *whether* a step may propose (mode, latch, cooldown, arming, the confidence
-floor); this module says *what* the proposal is, so the rule reads in one place and is testable alone.
+floor); this module says *what* the proposal is and which floor applies (the setting, or the running
+bundle's recommended one, so a hot swap brings its own), so the rules read in one place and are testable
+alone.
 """
 
 from __future__ import annotations
 
 import uuid
 
+from policy.bundle import PolicyBundle
 from policy.fact_schema import Otp
+from policy.proposal_floor import floor_at
 from policy.vocabulary import NEEDS_OTP, PRIMITIVE_FOR_DECISION, TIMING_CLASSIFIER, DecisionPoint
 from server.api_models import Mode, ProposalStatus, ProposalView
 from server.settings import Settings
+
+
+def proposal_floor(settings: Settings, bundle: PolicyBundle | None, point: DecisionPoint) -> float:
+    """The confidence a "go" at `point` needs to propose: the setting `proposal_min_confidence` when it is
+    a number, else the bundle's recommended floor for the point's timing classifier (0 without one)."""
+    if settings.proposal_min_confidence is not None:
+        return settings.proposal_min_confidence
+    return floor_at(bundle.manifest.proposal_floor if bundle is not None else None, point)
+
+
+def proposal_floors(settings: Settings, bundle: PolicyBundle | None) -> dict[str, float]:
+    """The effective floor per timing classifier (what the policy view shows the operator)."""
+    return {TIMING_CLASSIFIER[p]: proposal_floor(settings, bundle, p) for p in DecisionPoint}
 
 
 def go_probability(step, point: DecisionPoint) -> float:

@@ -64,7 +64,10 @@ class Settings(BaseSettings):
     # no new proposal at a decision point turned down (reject / veto / expiry) until the timing classifier's
     # "go" probability fell below this and rose again; 0: off (the cooldown alone)
     proposal_rearm_p: float = Field(0.0, ge=0, lt=1)
-    proposal_min_confidence: float = Field(0.0, ge=0, le=1)  # a "go" less sure than this proposes nothing
+    # a "go" less sure than this proposes nothing; None: the bundle's recommended floor per decision point
+    # (its manifest's `proposal_floor`, policy/proposal_floor.py; 0 for a bundle without one and the
+    # constant policy); a number overrides it for every decision point (0: off)
+    proposal_min_confidence: float | None = Field(None, ge=0, le=1)
     max_prediction_age_s: float = Field(0.5, gt=0, le=0.5)  # never command from an older prediction
     heartbeat_period_s: float = Field(0.1, gt=0, le=0.25)
 

@@ -136,6 +136,7 @@ SURFACE = {
         "--variant",
         "data",
     ],
+    "proposal-floor": ["--out", "--quiet", "bundle", "data"],
     "simstudy": [
         "--condition",
         "--cooldown-growth",

@@ -47,6 +47,10 @@ class PolicyView(_Model):
     model_version: str | None
     thresholds: dict[str, list[float]]
     vote_window_s: float
+    # timing classifier -> the confidence a "go" needs to propose (setting proposal_min_confidence, else the
+    # bundle's recommended floor); `proposal_floor_from`: "setting", "bundle" or "none" (no floor recorded)
+    proposal_floor: dict[str, float] = Field(default_factory=dict)
+    proposal_floor_from: Literal["setting", "bundle", "none"] = "none"
 
 
 class CommandView(_Model):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 
+import policy.proposal_floor_cli
 import robot_bridge.cli
 import robot_bridge.sim.cli
 import server.report.cli
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     robot_bridge.cli.register_bridge(subparsers)
     robot_bridge.sim.cli.register(subparsers)  # synth
     learning.register(subparsers)  # train, cv, cv-compare, shadow, personalise, personalise-eval
+    policy.proposal_floor_cli.register(subparsers)  # proposal-floor
     simstudy.register(subparsers)  # simstudy, simstudy-table
     server.report.cli.register(subparsers)  # report, export-questionnaires
     mcap.register(subparsers)  # export-mcap

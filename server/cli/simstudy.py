@@ -33,9 +33,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--min-confidence",
         type=float,
-        default=0.0,
+        default=None,
         metavar="P",
-        help="the proposal confidence floor (setting proposal_min_confidence; 0: off)",
+        help="the proposal confidence floor (setting proposal_min_confidence; default: the bundle's "
+        "recommended floor, 0 when it has none; 0: off)",
     )
     p.add_argument(
         "--rearm-p",

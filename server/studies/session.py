@@ -51,7 +51,7 @@ class StudyConfig:
     otp_error_prob: float = 0.05  # assist operator's slips
     # The console's proposal rules (settings proposal_min_confidence, proposal_rearm_p,
     # reject_cooldown_growth); the defaults are the console's.
-    min_confidence: float = 0.0
+    min_confidence: float | None = None  # None: the bundle's recommended floor
     rearm_p: float = 0.0
     cooldown_growth: float = 1.0
 

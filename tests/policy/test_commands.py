@@ -53,6 +53,17 @@ def test_train_writes_a_bundle_the_runner_can_use(data_dir, tmp_path, capsys):
     assert step.ready and step.otp in ("LEFT", "MIDDLE", "RIGHT")
     with pytest.raises(SystemExit, match="already exists"):
         main(args)
+    # train records the recommended proposal floor on the same sessions and leaves no scratch bundle
+    assert m.proposal_floor["rule"] == "go-onsets-v1" and m.parent_version is None
+    assert set(m.proposal_floor["classifiers"]) == {"episode_start", "transfer_start", "transfer_complete"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cv.json", "model"]
+    # proposal-floor: the same weights, a new version whose parent is the old one
+    again = tmp_path / "again"
+    assert main(["proposal-floor", str(out), str(data_dir), "--out", str(again), "--quiet"]) == 0
+    new = load_bundle(again)
+    assert new.version != bundle.version and new.manifest.parent_version == bundle.version
+    assert new.manifest.weights_digest == m.weights_digest
+    assert new.manifest.proposal_floor["classifiers"] == m.proposal_floor["classifiers"]
 
 
 def test_cv_writes_json_and_markdown_in_the_papers_shape(data_dir, tmp_path, capsys):

@@ -115,3 +115,66 @@ def test_the_cooldown_grows_with_each_turn_down_until_the_robot_acts(make_rig):
     rig.feed(6, **AT_STORAGE)
     _reject(rig)
     assert rig.live.cooldown_until - now[0] == 0.5
+
+
+@pytest.fixture(scope="module")
+def floored_bundle(tmp_path_factory):
+    """The default bundle's weights with a recorded floor of 0.95 at the episode start (a real bundle)."""
+    from policy.bundle import default_bundle_path, load_bundle
+    from policy.proposal_floor import with_proposal_floor
+
+    floor = {"rule": "test", "classifiers": {"episode_start": {"floor": 0.95}}}
+    return with_proposal_floor(load_bundle(default_bundle_path()), floor, tmp_path_factory.mktemp("b") / "b")
+
+
+def test_the_constant_policy_still_proposes_at_the_default_settings(make_rig):
+    rig = make_rig()  # proposal_min_confidence unset: the bundle's floor, and the constant policy has none
+    assert rig.settings.proposal_min_confidence is None
+    rig.feed(6, **AT_STORAGE)
+    assert rig.live.proposal is not None and rig.live.proposal.confidence == pytest.approx(0.9)
+    view = rig.live.policy_view()
+    assert view.proposal_floor_from == "none" and set(view.proposal_floor.values()) == {0.0}
+
+
+def test_a_bundles_recorded_floor_silences_a_go_under_it_and_a_setting_overrides_it(make_rig, floored_bundle):
+    rig = make_rig()
+    rig.live.policy.bundle = floored_bundle  # the constant policy's "go" at 0.9 under a bundle floor of 0.95
+    rig.feed(6, **AT_STORAGE)
+    assert rig.live.proposal is None and rig.live.last_prediction is not None
+    view = rig.live.policy_view()
+    assert view.proposal_floor_from == "bundle" and view.proposal_floor["episode_start"] == 0.95
+    assert view.proposal_floor["transfer_start"] == 0.0  # a classifier the bundle gives no floor
+    rig.feed(6, **AT_PARTICIPANT)  # START_TRANSFER: no floor recorded there, so it proposes
+    assert rig.live.proposal is not None and rig.live.proposal.decision_point == DecisionPoint.START_TRANSFER
+
+    explicit = make_rig(proposal_min_confidence=0.5)
+    explicit.live.policy.bundle = floored_bundle
+    explicit.feed(6, **AT_STORAGE)
+    assert explicit.live.proposal is not None  # the explicit 0.5 overrides the bundle's 0.95
+    assert explicit.live.policy_view().proposal_floor_from == "setting"
+
+
+def test_a_hot_swap_brings_the_new_bundles_floor(tmp_path, floored_bundle):
+    from policy.proposal_floor import with_proposal_floor
+    from policy.runner import PolicyRunner
+    from server.hot_swap import hot_swap
+
+    other = {"rule": "test", "classifiers": {"episode_start": {"floor": 0.5}}}
+    first = with_proposal_floor(floored_bundle, other, tmp_path / "first")
+    rig = Rig(make_settings(tmp_path / "db"))
+    try:
+        rig.live.policy = PolicyRunner(first, "r1")
+        assert rig.live.policy_view().proposal_floor["episode_start"] == 0.5
+        hot_swap(rig.live, floored_bundle, by="tab1")
+        after = rig.live.policy_view()
+        assert after.model_version == floored_bundle.version and after.proposal_floor["episode_start"] == 0.95
+    finally:
+        rig.close()
+
+
+@pytest.mark.parametrize("value", [-0.1, 1.5, "high"])
+def test_a_bad_floor_is_refused_with_the_setting_named(value):
+    from server.settings import SettingsError, load_settings
+
+    with pytest.raises(SettingsError, match="proposal_min_confidence"):
+        load_settings(env={}, proposal_min_confidence=value)
