@@ -67,6 +67,9 @@ class StackedCNN:
                 self.grads[name] = self.flat.grad[offset : offset + n].view(value.shape)
                 offset += n
         self.buffers, self.num_classes, self.window = buffers, num_classes, window
+        # Each kind of batch-norm running statistic of all layers in one flat tensor (the buffers are
+        # views of it, layer after layer), so a numpy step updates them in one op (policy.stacked_numpy).
+        self.running = {kind: _pack(buffers, kind) for kind in ("running_mean", "running_var")}
 
     @property
     def size(self) -> int:
@@ -310,6 +313,18 @@ class FlatAdam:
         new.exp_avg_sq = self.stack.relayout(self.exp_avg_sq, index)
         new.steps = self.steps.clone()
         return new
+
+
+def _pack(buffers: dict[str, torch.Tensor], kind: str) -> torch.Tensor:
+    """`bn{i}.<kind>` of every layer copied into one flat tensor; `buffers` then holds views of it."""
+    names = [f"bn{i}.{kind}" for i in range(len(CONV_FILTERS))]
+    packed = torch.cat([buffers[name].reshape(-1) for name in names])
+    offset = 0
+    for name in names:
+        shape, n = buffers[name].shape, buffers[name].numel()
+        buffers[name] = packed[offset : offset + n].view(shape)
+        offset += n
+    return packed
 
 
 def _stackable(model: HandoverCNN, width: int) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:

@@ -23,6 +23,32 @@ from policy.network_numpy import BN_EPS, CONV_FILTERS, KERNEL_SIZE
 from policy.stacked_model import BN_MOMENTUM, StackedCNN
 
 
+class _Layer:
+    """One conv layer's parameter and gradient views and its buffers (allocated once)."""
+
+    def __init__(self, step: NumpyStep, i: int, features: int, channels: int, stats: tuple):
+        k, rows = step.models, step.rows
+        p, g = step.p, step.g
+        self.weight, self.bias = p[f"conv{i}.weight"], p[f"conv{i}.bias"]  # (K, 3 C_in, C), (K, 1, C)
+        self.gamma, self.beta = p[f"bn{i}.weight"][:, None], p[f"bn{i}.bias"][:, None]  # (K, 1, C)
+        self.g_weight, self.g_bias = g[f"conv{i}.weight"], g[f"conv{i}.bias"]
+        self.g_gamma, self.g_beta = g[f"bn{i}.weight"][:, None], g[f"bn{i}.bias"][:, None]
+        self.weight_t = self.weight.transpose(0, 2, 1)
+        self.cols = np.zeros((k, step.batch, step.steps, KERNEL_SIZE, features), np.float32)  # zero borders
+        self.cols_rows = self.cols.reshape(k, rows, KERNEL_SIZE * features)
+        self.cols_t = self.cols_rows.transpose(0, 2, 1)
+        self.a = np.empty((k, rows, channels), np.float32)  # ReLU output = batch-norm input
+        self.centred = np.empty_like(self.a)  # a - mean
+        self.out = np.empty_like(self.a)
+        self.tmp = np.empty_like(self.a)
+        self.mean, self.var = stats  # (K, 1, C) views of the step's packed statistics
+        self.invstd = np.empty((k, 1, channels), np.float32)
+        self.scale = np.empty_like(self.invstd)
+        self.g_cols = np.empty((k, rows, KERNEL_SIZE * features), np.float32)
+        self.out4 = self.out.reshape(k, step.batch, step.steps, channels)
+        self.taps = self.g_cols.reshape(k, step.batch, step.steps, KERNEL_SIZE, features)
+
+
 class NumpyStep:
     """One training step's forward and backward of `stack` on (K, batch, window, 100) normalised windows."""
 
@@ -30,32 +56,25 @@ class NumpyStep:
         if stack.flat.device.type != "cpu":
             raise ValueError("NumpyStep runs on the CPU only")
         self.models, self.batch, self.steps = stack.size, batch, stack.window
-        self.p = {k: v.numpy() for k, v in stack.params.items()}  # views: Adam's updates show here
-        self.g = {k: v.numpy() for k, v in stack.grads.items()}
-        self.b = {k: v.numpy() for k, v in stack.buffers.items()}
-        self.width = self.p["out.bias"].shape[2]
-        k, rows = self.models, batch * self.steps
-        features = self.p["conv0.weight"].shape[1] // KERNEL_SIZE
-        self.layers = []
-        for channels in CONV_FILTERS:
-            f32 = np.float32
-            self.layers.append(
-                {
-                    "cols": np.zeros((k, batch, self.steps, KERNEL_SIZE, features), f32),  # zero borders
-                    "a": np.empty((k, rows, channels), f32),  # ReLU output = batch-norm input
-                    "xhat": np.empty((k, rows, channels), f32),
-                    "out": np.empty((k, rows, channels), f32),
-                    "tmp": np.empty((k, rows, channels), f32),
-                    "mean": np.empty((k, 1, channels), f32),
-                    "var": np.empty((k, 1, channels), f32),
-                    "invstd": np.empty((k, 1, channels), f32),
-                    "g_cols": np.empty((k, rows, KERNEL_SIZE * features), f32),
-                }
-            )
-            features = channels
-        self.rows = rows
+        self.rows = rows = batch * self.steps
+        k = self.models
+        self.p = {n: v.numpy() for n, v in stack.params.items()}  # views: Adam's updates show here
+        self.g = {n: v.numpy() for n, v in stack.grads.items()}
+        # Running statistics of all layers, packed as the stack packs them (StackedCNN.running).
+        self.running_mean = stack.running["running_mean"].numpy()
+        self.running_var = stack.running["running_var"].numpy()
+        self.means, self.vars = np.empty_like(self.running_mean), np.empty_like(self.running_var)
+        self.scratch = np.empty_like(self.running_mean)
+        self.layers: list[_Layer] = []
+        features, offset = self.p["conv0.weight"].shape[1] // KERNEL_SIZE, 0
+        for i, channels in enumerate(CONV_FILTERS):
+            n = k * channels
+            stats = tuple(a[offset : offset + n].reshape(k, 1, channels) for a in (self.means, self.vars))
+            self.layers.append(_Layer(self, i, features, channels, stats))
+            features, offset = channels, offset + n
+        self.logit_mask = stack.buffers["logit_mask"].numpy()
         self.hd = np.empty((k, batch, self.p["dense.bias"].shape[2]), np.float32)
-        self.logits = np.empty((k, batch, self.width), np.float32)
+        self.logits = np.empty((k, batch, self.p["out.bias"].shape[2]), np.float32)
         self.g_h = np.empty((k, batch, self.steps * CONV_FILTERS[-1]), np.float32)
         self.g_hd = np.empty_like(self.hd)
         # Sums and means over a model's rows as (K, 1, n) @ (K, n, C) products: a reduction over the
@@ -63,92 +82,95 @@ class NumpyStep:
         self.ones_rows = np.ones((k, 1, rows), np.float32)
         self.mean_rows = np.full((k, 1, rows), 1 / rows, np.float32)
         self.ones_batch = np.ones((k, 1, batch), np.float32)
-        self.unbias = rows / (rows - 1)  # batch norm's running variance is the unbiased one
-        self.picked = (np.arange(k)[:, None], np.arange(batch)[None, :])
+        self.var_weight = BN_MOMENTUM * rows / (rows - 1)  # the running variance is the unbiased one
+        self.flat_label = (np.arange(k * batch) * self.logits.shape[2]).reshape(k, batch)
 
     def __call__(self, x: np.ndarray, labels: np.ndarray) -> np.ndarray:
         """Gradients of the sum of the per-model mean cross-entropies into the stack's `flat.grad`;
         running statistics updated. Returns the (K,) losses."""
-        p, g, b = self.p, self.g, self.b
+        matmul, multiply = np.matmul, np.multiply
         h = x
-        for i, layer in enumerate(self.layers):
-            cols = layer["cols"]
+        for layer in self.layers:
+            cols = layer.cols
             cols[:, :, 1:, 0] = h[:, :, :-1]
             cols[:, :, :, 1] = h
             cols[:, :, :-1, 2] = h[:, :, 1:]
-            a = layer["a"]
-            np.matmul(cols.reshape(self.models, self.rows, -1), p[f"conv{i}.weight"], out=a)
-            a += p[f"conv{i}.bias"]
+            a, centred, invstd = layer.a, layer.centred, layer.invstd
+            matmul(layer.cols_rows, layer.weight, out=a)
+            a += layer.bias
             np.maximum(a, 0, out=a)
-            mean, var, invstd, xhat, tmp = (layer[n] for n in ("mean", "var", "invstd", "xhat", "tmp"))
-            np.matmul(self.mean_rows, a, out=mean)
-            np.subtract(a, mean, out=xhat)
-            np.multiply(xhat, xhat, out=tmp)
-            np.matmul(self.mean_rows, tmp, out=var)  # biased, as batch norm normalises with
-            np.add(var, BN_EPS, out=invstd)
+            # Batch norm (training): (a - mean) * invstd * gamma + beta, the biased variance.
+            matmul(self.mean_rows, a, out=layer.mean)
+            np.subtract(a, layer.mean, out=centred)
+            multiply(centred, centred, out=layer.tmp)
+            matmul(self.mean_rows, layer.tmp, out=layer.var)
+            np.add(layer.var, BN_EPS, out=invstd)
             np.sqrt(invstd, out=invstd)
             np.divide(1, invstd, out=invstd)
-            xhat *= invstd
-            out = layer["out"]
-            np.multiply(xhat, p[f"bn{i}.weight"][:, None], out=out)
-            out += p[f"bn{i}.bias"][:, None]
-            running_mean, running_var = b[f"bn{i}.running_mean"], b[f"bn{i}.running_var"]
-            running_mean *= 1 - BN_MOMENTUM
-            running_mean += BN_MOMENTUM * mean[:, 0]
-            running_var *= 1 - BN_MOMENTUM
-            running_var += (BN_MOMENTUM * self.unbias) * var[:, 0]
-            h = out.reshape(self.models, self.batch, self.steps, -1)
+            multiply(invstd, layer.gamma, out=layer.scale)
+            multiply(centred, layer.scale, out=layer.out)
+            layer.out += layer.beta
+            h = layer.out4
+        self.running_mean *= 1 - BN_MOMENTUM
+        multiply(self.means, BN_MOMENTUM, out=self.scratch)
+        self.running_mean += self.scratch
+        self.running_var *= 1 - BN_MOMENTUM
+        multiply(self.vars, self.var_weight, out=self.scratch)
+        self.running_var += self.scratch
+        p, g = self.p, self.g
         h = h.reshape(self.models, self.batch, -1)  # (time, channel) order, as the stacked dense weights
         hd, logits = self.hd, self.logits
-        np.matmul(h, p["dense.weight"], out=hd)
+        matmul(h, p["dense.weight"], out=hd)
         hd += p["dense.bias"]
         np.maximum(hd, 0, out=hd)
-        np.matmul(hd, p["out.weight"], out=logits)
+        matmul(hd, p["out.weight"], out=logits)
         logits += p["out.bias"]
-        logits += b["logit_mask"]
+        logits += self.logit_mask
         # Cross-entropy and its gradient (softmax - one-hot) / batch; a padded class (-inf) gets 0.
         logits -= logits.max(axis=2, keepdims=True)
-        picked = logits[self.picked[0], self.picked[1], labels]
+        flat = logits.reshape(-1)
+        at_label = self.flat_label + labels
+        picked = flat[at_label]
         np.exp(logits, out=logits)
         total = logits.sum(axis=2, keepdims=True)
         losses = (np.log(total[:, :, 0]) - picked).mean(axis=1)
         logits /= total * self.batch
+        flat[at_label] -= 1 / self.batch
         go = logits
-        go[self.picked[0], self.picked[1], labels] -= 1 / self.batch
-        np.matmul(hd.transpose(0, 2, 1), go, out=g["out.weight"])
-        np.matmul(self.ones_batch, go, out=g["out.bias"])
+        matmul(hd.transpose(0, 2, 1), go, out=g["out.weight"])
+        matmul(self.ones_batch, go, out=g["out.bias"])
         g_hd = self.g_hd
-        np.matmul(go, p["out.weight"].transpose(0, 2, 1), out=g_hd)
+        matmul(go, p["out.weight"].transpose(0, 2, 1), out=g_hd)
         g_hd *= hd > 0
-        np.matmul(h.transpose(0, 2, 1), g_hd, out=g["dense.weight"])
-        np.matmul(self.ones_batch, g_hd, out=g["dense.bias"])
-        np.matmul(g_hd, p["dense.weight"].transpose(0, 2, 1), out=self.g_h)
+        matmul(h.transpose(0, 2, 1), g_hd, out=g["dense.weight"])
+        matmul(self.ones_batch, g_hd, out=g["dense.bias"])
+        matmul(g_hd, p["dense.weight"].transpose(0, 2, 1), out=self.g_h)
         grad = self.g_h.reshape(self.models, self.rows, -1)
-        for i in reversed(range(len(self.layers))):
+        for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            a, xhat, invstd, tmp = layer["a"], layer["xhat"], layer["invstd"], layer["tmp"]
-            g_beta, g_gamma = g[f"bn{i}.bias"][:, None], g[f"bn{i}.weight"][:, None]  # (K, 1, C) views
-            np.matmul(self.ones_rows, grad, out=g_beta)
-            np.multiply(grad, xhat, out=tmp)
-            np.matmul(self.ones_rows, tmp, out=g_gamma)
-            # Batch norm's training backward: gamma * invstd * (g - mean(g) - xhat * mean(g * xhat)).
-            np.multiply(xhat, g_gamma / self.rows, out=tmp)
+            tmp, invstd = layer.tmp, layer.invstd
+            # Batch norm's training backward: gamma * invstd * (g - mean(g) - xhat * mean(g * xhat)),
+            # xhat = centred * invstd; d gamma = sum(g * xhat), d beta = sum(g).
+            matmul(self.ones_rows, grad, out=layer.g_beta)
+            multiply(grad, layer.centred, out=tmp)
+            matmul(self.ones_rows, tmp, out=layer.g_gamma)
+            layer.g_gamma *= invstd
+            multiply(layer.centred, invstd * layer.g_gamma / self.rows, out=tmp)
             np.subtract(grad, tmp, out=tmp)
-            tmp -= g_beta / self.rows
-            tmp *= invstd * p[f"bn{i}.weight"][:, None]
-            tmp *= a > 0  # ReLU's backward
-            cols = layer["cols"].reshape(self.models, self.rows, -1)
-            np.matmul(cols.transpose(0, 2, 1), tmp, out=g[f"conv{i}.weight"])
-            np.matmul(self.ones_rows, tmp, out=g[f"conv{i}.bias"])
+            tmp -= layer.g_beta / self.rows
+            tmp *= layer.scale
+            tmp *= layer.a > 0  # ReLU's backward
+            matmul(layer.cols_t, tmp, out=layer.g_weight)
+            matmul(self.ones_rows, tmp, out=layer.g_bias)
             if i == 0:
                 break  # no gradient for the input
-            g_cols = layer["g_cols"]
-            np.matmul(tmp, p[f"conv{i}.weight"].transpose(0, 2, 1), out=g_cols)
-            taps = g_cols.reshape(self.models, self.batch, self.steps, KERNEL_SIZE, -1)
-            below = self.layers[i - 1]["out"].reshape(self.models, self.batch, self.steps, -1)
-            grad4 = below  # the layer below's output is not needed any more: reuse it for its gradient
-            grad4[...] = taps[:, :, :, 1]
-            grad4[:, :, :-1] += taps[:, :, 1:, 0]
-            grad4[:, :, 1:] += taps[:, :, :-1, 2]
-            grad = grad4.reshape(self.models, self.rows, -1)
+            matmul(tmp, layer.weight_t, out=layer.g_cols)
+            taps = layer.taps
+            # The layer below's output is not needed any more: it takes its gradient (im2col's backward:
+            # window step t of tap k came from step t + k - 1 of the layer below).
+            below = self.layers[i - 1].out4
+            below[...] = taps[:, :, :, 1]
+            below[:, :, :-1] += taps[:, :, 1:, 0]
+            below[:, :, 1:] += taps[:, :, :-1, 2]
+            grad = self.layers[i - 1].out
         return losses
