@@ -15,7 +15,9 @@ Formats: 1 holds one `HandoverCNN` per classifier (float32 tensors `<classifier>
 `model: ensemble`, the CNN, the logistic baseline and gradient-boosted trees, probabilities
 averaged), whose extra arrays are
 `<classifier>/logistic.<name>` and `<classifier>/hgb.<name>` (float64 / int, kept as saved). Bundles
-of format 1 load as kind `cnn`, unchanged (same id).
+of format 1 load as kind `cnn`, unchanged (same id). An ensemble bundle may record `context_rule`
+(policy.temporal): its logistic and boosting members then read that rule's context vector after
+their window inputs, and the runner keeps the frames the rule needs.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ from policy.features import FEATURE_RULES, LEGACY_RULE, PUBLISHED_RECIPE, Featur
 from policy.keypoints import KEYPOINT_FIELDS, KEYPOINT_NAMES
 from policy.labels import CLASSIFIERS, WINDOW_STEPS, classes_of
 from policy.network_numpy import Architecture, NumpyHandoverCNN
+from policy.temporal import context_rule
 from policy.vocabulary import STEP_S
 
 if TYPE_CHECKING:  # torch is imported only when a torch model is asked for (fine-tuning)
@@ -105,6 +108,9 @@ class BundleManifest(BaseModel):
     # The recommended proposal floor per timing classifier and the rule that chose it on the bundle's own
     # training sessions (policy.proposal_floor); absent: none (the console's floor is then 0).
     proposal_floor: dict | None = None
+    # The temporal-context rule (policy.temporal) the ensemble members read beside the window; absent:
+    # none (every bundle made before it was recorded).
+    context_rule: str | None = None
 
 
 class PolicyBundle:
@@ -139,7 +145,7 @@ class PolicyBundle:
                 _, logistic, forest = split_member_arrays(self.members.get(name, {}))
                 try:
                     self.numpy_models[name] = NumpyEnsemble(
-                        cnn, NumpyLogistic(**logistic), NumpyForest.from_arrays(forest)
+                        cnn, NumpyLogistic(**logistic), NumpyForest.from_arrays(forest), self.context_width
                     )
                 except (KeyError, TypeError, ValueError) as exc:
                     raise BundleError(
@@ -157,6 +163,15 @@ class PolicyBundle:
         return self.manifest.version_id
 
     @property
+    def context_rule(self) -> str | None:
+        """The temporal-context rule its ensembles read (policy.temporal), or None."""
+        return self.manifest.context_rule
+
+    @property
+    def context_width(self) -> int:
+        return context_rule(self.context_rule).width if self.context_rule else 0
+
+    @property
     def feature_rule(self) -> str:
         """The rule that turns raw pose windows into this bundle's inputs (policy.features.apply_rule)."""
         return self.manifest.feature_rule or LEGACY_RULE
@@ -170,6 +185,7 @@ class PolicyBundle:
             augment=bool(recorded.get("augment", PUBLISHED_RECIPE.augment)),
             otp_oversampling=recorded.get("otp_oversampling", PUBLISHED_RECIPE.otp_oversampling),
             model=self.model_kind,
+            context=self.context_rule,
         )
 
     @property
@@ -248,7 +264,7 @@ def save_bundle(
         raise BundleError(f"ensemble members given for {unknown}, which are not among the classifiers")
     kinds = {name: "ensemble" if extra[name] else "cnn" for name in weights}
     kind = "ensemble" if "ensemble" in kinds.values() else "cnn"
-    recipe = replace(recipe, model=kind)
+    recipe = replace(recipe, model=kind, context=recipe.context if kind == "ensemble" else None)
     fields = {
         "format_version": BUNDLE_FORMAT,
         "version_id": "",
@@ -281,6 +297,7 @@ def save_bundle(
         "feature_rule": recipe.rule,
         "recipe": recipe.as_dict(),
         "model_kind": kind,
+        "context_rule": recipe.context,
         "proposal_floor": proposal_floor,
     }
     fields["version_id"] = _version_id(fields)
@@ -319,6 +336,11 @@ def _check_compatible(manifest: BundleManifest, where: Path) -> None:
             check_model_kind(manifest.model_kind)
         except ValueError as exc:
             problems.append(str(exc))
+    if manifest.context_rule is not None:
+        try:
+            context_rule(manifest.context_rule)
+        except ValueError as exc:
+            problems.append(f"{exc}; its context cannot be computed")
     if manifest.architecture != Architecture().as_dict():
         problems.append(
             f"architecture {manifest.architecture} differs from this code's {Architecture().as_dict()}"

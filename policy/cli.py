@@ -68,6 +68,7 @@ def recipe_from_args(args: argparse.Namespace):
         augment=default.augment if args.augment is None else args.augment,
         otp_oversampling=oversampling,
         model=getattr(args, "model_kind", None) or default.model,
+        context=getattr(args, "context", None) or default.context,  # `train` only
     )
 
 

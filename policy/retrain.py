@@ -324,6 +324,11 @@ def retrain_bundle(
     set_threads(threads)
     if recipe is None:
         recipe = parent.recipe if parent else PUBLISHED_RECIPE
+    if recipe.context is not None:
+        raise ValueError(
+            f"retraining from decision logs with temporal context ({recipe.context}) is not built; retrain "
+            "from a bundle without a context rule, or train on FACT files (`train DATA --context RULE`)"
+        )
     trained, samples, epochs, counts, members = {}, {}, {}, {}, {}
     for i, classifier in enumerate(
         tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)

@@ -21,6 +21,10 @@ see (confidence > 0), a confidence outside [0, 1], or a timestamp going
 backwards. A gap of more than `max_gap_s` between frames empties the window
 (a window must be 5 consecutive steps), so no prediction is made until it
 has refilled.
+
+A bundle with a temporal-context rule (policy.temporal) also gets, per step, the context vector of
+the last frames (up to 5 s, kept cleaned as above, restarted with the window after a gap or a
+reset, padded like a session start), built by the same function training used.
 """
 
 from __future__ import annotations
@@ -32,9 +36,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from policy.bundle import PolicyBundle
+from policy.ensemble import model_probabilities
 from policy.features import apply_rule
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
+from policy.temporal import FrameHistory, context_rule, context_vector
 from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER, DecisionPoint
 
 DEFAULT_MAX_GAP_S = 0.35  # > 3 missed steps of STEP_S (0.1 s)
@@ -142,6 +148,7 @@ class _Pending:
     classifiers: tuple[str, ...]
     window: np.ndarray | None  # (WINDOW_STEPS, 100) copy, or None when not ready
     missing: int
+    context: np.ndarray | None = None  # the bundle's context vector when ready and it has a rule
     note: str = ""
     probabilities: dict[str, np.ndarray] = field(default_factory=dict)
 
@@ -161,6 +168,7 @@ class PolicyRunner:
         self._window = np.zeros((WINDOW_STEPS, POSE_DIM), np.float32)
         self._last_coords = np.zeros((NUM_KEYPOINTS, 3), np.float64)
         self._filled = 0
+        self._history = FrameHistory()
         self._last_timestamp: float | None = None
         self._decision_point: str | None = None
         self._votes: dict[str, deque[tuple[float, int]]] = {}
@@ -190,6 +198,7 @@ class PolicyRunner:
     def reset(self) -> None:
         """Forget the window, the last seen keypoints and the votes (e.g. a new participant)."""
         self._filled = 0
+        self._history.clear()
         self._last_coords[:] = 0.0
         self._last_timestamp = None
         self._votes.clear()
@@ -199,10 +208,10 @@ class PolicyRunner:
         """Add one pose frame ((25, 4) or (100,)) and evaluate the classifiers of `decision_point`."""
         pending = self.prepare(frame, timestamp, decision_point)
         if pending.window is not None:
+            context = None if pending.context is None else pending.context[None]
             for name in pending.classifiers:
-                pending.probabilities[name] = self.bundle.numpy_models[name].probabilities(
-                    pending.window[None]
-                )[0]
+                model = self.bundle.numpy_models[name]
+                pending.probabilities[name] = model_probabilities(model, pending.window[None], context)[0]
         return self.complete(pending)
 
     def prepare(self, frame, timestamp: float, decision_point: object = None) -> _Pending:
@@ -219,10 +228,12 @@ class PolicyRunner:
         note = ""
         if gap > self.max_gap_s:
             self._filled, note = 0, f"gap of {gap:.2f} s: window restarted"
+            self._history.clear()
         self._last_timestamp = timestamp
         self._window[:-1] = self._window[1:]
         self._window[-1] = pose
         self._filled = min(self._filled + 1, WINDOW_STEPS)
+        self._history.push(pose)
         if point != self._decision_point:
             self._votes.clear()  # votes for one question never count for the next
             self._decision_point = point
@@ -232,7 +243,12 @@ class PolicyRunner:
         if not note and point and self._filled < WINDOW_STEPS:
             note = f"window filling ({self._filled}/{WINDOW_STEPS} steps)"
         window = apply_rule(self._window, self.bundle.feature_rule) if ready else None  # the training rule
-        return _Pending(timestamp, point, classifiers, window, missing, note)
+        context = None
+        if ready and self.bundle.context_rule:  # policy.temporal, the training function
+            rule = self.bundle.context_rule
+            history = self._history.history(context_rule(rule).steps)
+            context = context_vector(history, self.bundle.feature_rule, rule)
+        return _Pending(timestamp, point, classifiers, window, missing, context, note)
 
     def complete(self, pending: _Pending) -> PolicyStep:
         outputs: dict[str, ClassifierOutput] = {}
@@ -324,7 +340,10 @@ class BatchedPolicy:
                     groups.setdefault((runner.bundle.version, name), []).append(robot_id)
         for (_, name), robot_ids in groups.items():
             model = self.runners[robot_ids[0]].bundle.numpy_models[name]
-            probs = model.probabilities(np.stack([pending[r].window for r in robot_ids]))
+            windows = np.stack([pending[r].window for r in robot_ids])
+            contexts = [pending[r].context for r in robot_ids]
+            context = None if contexts[0] is None else np.stack(contexts)  # one bundle: all or none
+            probs = model_probabilities(model, windows, context)
             for r, row in zip(robot_ids, probs):
                 pending[r].probabilities[name] = row
         for robot_id, p in pending.items():

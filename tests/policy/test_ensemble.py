@@ -20,6 +20,7 @@ from policy.keypoints import KEYPOINT_INDEX
 from policy.labels import CLASSIFIERS, LEFT, MIDDLE, RIGHT, classes_of
 from policy.model import HandoverCNN
 from policy.runner import BatchedPolicy, PolicyRunner
+from policy.temporal import context_arrays
 from policy.train import preset_named
 from tests.policy.fake_sessions import Otp, make_session
 
@@ -147,16 +148,26 @@ def session():
 
 
 @pytest.mark.slow
-def test_a_trained_ensemble_serves_what_training_windows_give(tmp_path, session):
+@pytest.mark.parametrize("context", [None, "summary-cue-3s-v1"])
+def test_a_trained_ensemble_serves_what_training_windows_give(tmp_path, session, context):
     """One feature rule for training and serving: the runner's probabilities for each row equal the
-    bundle's models on the windows training builds for the same rows."""
+    bundle's models on the windows (and, with a context rule, the context vectors: `train --context`)
+    training builds for the same rows."""
+    recipe = replace(ENSEMBLE, augment=context is not None, context=context)
     data = PolicyData.from_sessions([session])
-    bundle = train_bundle(data, tmp_path / "b", preset_named("fast"), progress=False, recipe=ENSEMBLE)
+    bundle = train_bundle(data, tmp_path / "b", preset_named("fast"), progress=False, recipe=recipe)
     assert bundle.model_kind == "ensemble"
     bundle = load_bundle(tmp_path / "b")
+    assert bundle.recipe == recipe and bundle.context_rule == context
     samples = data.samples["otp"]
-    trained, _ = data.arrays("otp", samples, np.random.default_rng(0), training=False, recipe=ENSEMBLE)
-    expected = bundle.numpy_models["otp"].probabilities(trained)
+    rng = np.random.default_rng(0)
+    if context is None:
+        trained, _ = data.arrays("otp", samples, rng, training=False, recipe=recipe)
+        expected = bundle.numpy_models["otp"].probabilities(trained)
+    else:
+        trained, contexts, _ = context_arrays(data.poses, "otp", samples, rng, False, recipe)
+        expected = bundle.numpy_models["otp"].probabilities(trained, contexts)
+        assert len(bundle.members["otp"]["logistic.mean"]) == 500 + bundle.context_width
     runner, batched = PolicyRunner(bundle, "fetch1"), BatchedPolicy(bundle)
     served, served_batched = {}, {}
     for row, frame in enumerate(session.pose):
