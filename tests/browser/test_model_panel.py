@@ -38,11 +38,15 @@ def test_switching_the_version_in_the_select_changes_the_robots_model(
     default = server.robot(robot)["model_version"]
     page = open_console(pages, server, robot)
     page.wait_for_selector(f"#model-current:text('{default}')")
+    # the default bundle's recommended floor, shown beside the version (the setting is unset)
+    page.wait_for_selector("#model-floor:text('episode start 0.97')")
+    assert "the model's" in page.inner_text("#model-floor")
     page.wait_for_selector(f"#model-select option[value='{other_version}']", state="attached")
     assert page.is_disabled("#model-switch")  # the running version is selected: nothing to switch to
     page.select_option("#model-select", other_version)
     page.click("#model-switch")
     page.wait_for_selector(f"#model-current:text('{other_version}')")
+    page.wait_for_selector("#model-floor:text('none recorded')")  # the swapped-in bundle records none
     assert server.robot(robot)["model_version"] == other_version
     swaps = wait_rows(
         server, "SELECT details FROM events WHERE kind = 'model_swap' AND robot_id = ?", (robot,)

@@ -30,6 +30,23 @@ async function refreshModels(ctx, render) {
   render();
 }
 
+// The proposal floor in force (GET .../policy): per timing classifier, the setting's or the model's own.
+async function refreshFloor(ctx, render) {
+  try {
+    ctx.policyView = await api("GET", `/api/robots/${encodeURIComponent(ctx.robotId)}/policy`);
+  } catch (err) {
+    ctx.policyView = null;
+  }
+  render();
+}
+
+function floorText(view) {
+  if (!view) return "–";
+  const from = { setting: "setting", bundle: "the model's", none: "none recorded" }[view.proposal_floor_from];
+  const parts = Object.entries(view.proposal_floor).map(([name, p]) => `${name.replace("_", " ")} ${p.toFixed(2)}`);
+  return `${parts.join(" · ")} (${from})`;
+}
+
 function currentVersion(ctx) {
   const robot = ctx.state.robots.get(ctx.robotId);
   return (robot && robot.model_version) || (ctx.state.config && ctx.state.config.model_version) || null;
@@ -40,6 +57,11 @@ export function renderModel(ctx) {
   const current = currentVersion(ctx);
   setText($("#model-current"), shortVersion(current));
   setText($("#model-version"), shortVersion(current));
+  if (current && ctx.floorVersion !== current) {  // a swap brings the new model's floor
+    ctx.floorVersion = current;
+    refreshFloor(ctx, () => renderModel(ctx));
+  }
+  setText($("#model-floor"), floorText(ctx.policyView));
   const select = $("#model-select");
   const versions = ctx.models.map((m) => m.version);
   if (select.options.length !== versions.length || [...select.options].some((o, i) => o.value !== versions[i])) {
