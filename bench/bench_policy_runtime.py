@@ -1,9 +1,16 @@
 """Policy step latency: one robot on one thread, and 16 robots batched.
 
-    .venv/bin/python bench/bench_policy_runtime.py [--bundle DIR | --features RULE] [--steps N]
+    .venv/bin/python bench/bench_policy_runtime.py [--bundle DIR ...| --features RULE] [--steps N]
 
 An ensemble bundle (`train` with the `fast` preset's default recipe) is timed with `--bundle DIR`: its
-step also runs the logistic member and walks the gradient-boosted trees (policy.ensemble).
+step also runs the logistic member and walks the gradient-boosted trees (policy.ensemble); a bundle
+with a context rule (`train --context RULE`) also builds the context vector of the runner's last
+frames (policy.temporal). `--bundle` may be repeated: the bundles are timed one after another in the
+same run, each line prefixed by the bundle's place (`b1_`, `b2_`, ...) when there are several.
+`--context-proxy RULE` also times each ensemble bundle widened to read RULE's context: the same CNNs
+and trees, the logistic members given zero weights for the context values (`b1ctx_`, ...). Its step
+does all the context work (the frame history, the context vector, the wider member inputs) with trees
+of the bundle's size, so it times a context bundle of that size without training one.
 
 A step is `PolicyRunner.push` (frame checks, window update, the classifiers of
 the decision point, threshold rule and vote). START_EPISODE evaluates two
@@ -16,6 +23,7 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +34,7 @@ from policy.features import FEATURE_RULES, PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
 from policy.model import HandoverCNN
 from policy.runner import BatchedPolicy, PolicyRunner
+from policy.temporal import CONTEXT_RULES, context_rule
 
 
 def _bundle(path: Path | None, rule: str | None = None) -> PolicyBundle:
@@ -42,6 +51,33 @@ def _bundle(path: Path | None, rule: str | None = None) -> PolicyBundle:
     recipe = FeatureRecipe(rule) if rule else PUBLISHED_RECIPE
     return save_bundle(
         folder, classifiers, preset={"name": "untrained"}, seed=0, training_data={}, recipe=recipe
+    )
+
+
+def context_proxy(bundle: PolicyBundle, rule: str) -> PolicyBundle:
+    """`bundle` (an ensemble) with its logistic members widened by zero weights to read `rule`'s context."""
+    width = context_rule(rule).width
+    members = {}
+    for name in bundle.classifiers:
+        m = dict(bundle.members[name])
+        m["logistic.mean"] = np.concatenate([m["logistic.mean"], np.zeros(width)])
+        m["logistic.std"] = np.concatenate([m["logistic.std"], np.ones(width)])
+        m["logistic.weight"] = np.concatenate(
+            [m["logistic.weight"], np.zeros((width, m["logistic.weight"].shape[1]))]
+        )
+        members[name] = m
+    entries = bundle.manifest.classifiers
+    classifiers = {
+        n: (bundle.weights[n], entries[n].input_mean, entries[n].input_std) for n in bundle.classifiers
+    }
+    return save_bundle(
+        Path(tempfile.mkdtemp()) / "proxy",
+        classifiers,
+        preset={"name": "context proxy"},
+        seed=0,
+        training_data={"proxy_of": bundle.version},
+        recipe=replace(bundle.recipe, context=rule),
+        members=members,
     )
 
 
@@ -110,25 +146,35 @@ def bench_torch_forward(bundle: PolicyBundle, steps: int) -> Timer:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--bundle", type=Path)
+    parser.add_argument("--bundle", type=Path, action="append")
     parser.add_argument(
         "--features", choices=FEATURE_RULES, help="an untrained bundle with this feature rule"
     )
     parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument(
+        "--context-proxy", choices=tuple(CONTEXT_RULES), help="also time it widened to a context"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    bundle = _bundle(args.bundle, args.features)
-    print(
-        f"# bundle {bundle.version} (model kind {bundle.model_kind}, feature rule {bundle.feature_rule}), "
-        f"{args.steps} steps, 1 torch thread"
-    )
-    for point, label in (
-        ("START_EPISODE", "start_episode_2clf"),
-        ("TRANSFER_COMPLETE", "transfer_complete_1clf"),
-    ):
-        bench_single(bundle, args.steps, point).report(f"policy_step_1robot_{label}")
-    bench_batched(bundle, args.steps // 5, 16).report("policy_step_16robots_batched")
-    bench_torch_forward(bundle, args.steps // 5).report("torch_forward_1clf_inference_mode")
+    paths = args.bundle or [None]
+    runs = []
+    for i, path in enumerate(paths):
+        bundle = _bundle(path, args.features)
+        runs.append((f"b{i + 1}_" if len(paths) > 1 or args.context_proxy else "", bundle))
+        if args.context_proxy and bundle.model_kind == "ensemble":
+            runs.append((f"b{i + 1}ctx_", context_proxy(bundle, args.context_proxy)))
+    for tag, bundle in runs:
+        print(
+            f"# {tag}bundle {bundle.version} (model kind {bundle.model_kind}, feature rule "
+            f"{bundle.feature_rule}, context {bundle.context_rule}), {args.steps} steps, 1 torch thread"
+        )
+        for point, label in (
+            ("START_EPISODE", "start_episode_2clf"),
+            ("TRANSFER_COMPLETE", "transfer_complete_1clf"),
+        ):
+            bench_single(bundle, args.steps, point).report(f"{tag}policy_step_1robot_{label}")
+        bench_batched(bundle, args.steps // 5, 16).report(f"{tag}policy_step_16robots_batched")
+        bench_torch_forward(bundle, args.steps // 5).report(f"{tag}torch_forward_1clf_inference_mode")
 
 
 if __name__ == "__main__":
