@@ -382,13 +382,15 @@ class _LockstepTrainer:
         per_chunk = max(1, GATHER_WINDOWS // (len(self.fits) * self.preset.batch_size))
         for start in range(0, count, per_chunk):
             chunk = index[start : start + per_chunk].to(self.device)
-            xs, ys = self.x_all[chunk], self.y_all[chunk]  # (steps, K, batch, ...)
             if self.numpy_step is not None:  # the same step on numpy views of the same tensors
+                # numpy's gather of the chunk's windows: ~12 us a step against torch indexing's ~35 us
+                xs, ys = self.x_all.numpy()[chunk.numpy()], self.y_all.numpy()[chunk.numpy()]
                 sums, step = self.loss_sums.numpy(), self.numpy_step
-                for x, y in zip(xs.numpy(), ys.numpy()):
+                for x, y in zip(xs, ys):
                     sums += step(x, y) * size  # float32 losses, float64 sums
                     self.optimiser.step()
             else:
+                xs, ys = self.x_all[chunk], self.y_all[chunk]  # (steps, K, batch, ...)
                 for x, y in zip(xs, ys):
                     losses, _ = forward_backward(
                         params, buffers, x, y, grad, self.workspace, normalised=True

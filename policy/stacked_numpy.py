@@ -44,6 +44,7 @@ class _Layer:
         self.mean, self.var = stats  # (K, 1, C) views of the step's packed statistics
         self.invstd = np.empty((k, 1, channels), np.float32)
         self.scale = np.empty_like(self.invstd)
+        self.coef, self.g_mean = np.empty_like(self.invstd), np.empty_like(self.invstd)  # backward's
         self.g_cols = np.empty((k, rows, KERNEL_SIZE * features), np.float32)
         self.out4 = self.out.reshape(k, step.batch, step.steps, channels)
         self.taps = self.g_cols.reshape(k, step.batch, step.steps, KERNEL_SIZE, features)
@@ -82,6 +83,7 @@ class NumpyStep:
         self.ones_rows = np.ones((k, 1, rows), np.float32)
         self.mean_rows = np.full((k, 1, rows), 1 / rows, np.float32)
         self.ones_batch = np.ones((k, 1, batch), np.float32)
+        self.inv_rows = np.float32(1 / rows)
         self.var_weight = BN_MOMENTUM * rows / (rows - 1)  # the running variance is the unbiased one
         self.flat_label = (np.arange(k * batch) * self.logits.shape[2]).reshape(k, batch)
 
@@ -155,9 +157,12 @@ class NumpyStep:
             multiply(grad, layer.centred, out=tmp)
             matmul(self.ones_rows, tmp, out=layer.g_gamma)
             layer.g_gamma *= invstd
-            multiply(layer.centred, invstd * layer.g_gamma / self.rows, out=tmp)
+            multiply(invstd, layer.g_gamma, out=layer.coef)
+            layer.coef *= self.inv_rows
+            multiply(layer.g_beta, self.inv_rows, out=layer.g_mean)
+            multiply(layer.centred, layer.coef, out=tmp)
             np.subtract(grad, tmp, out=tmp)
-            tmp -= layer.g_beta / self.rows
+            tmp -= layer.g_mean
             tmp *= layer.scale
             tmp *= layer.a > 0  # ReLU's backward
             matmul(layer.cols_t, tmp, out=layer.g_weight)
