@@ -69,6 +69,7 @@ SURFACE = {
     "train": [
         "--augment,--no-augment",
         "--base",
+        "--context",
         "--cv-json",
         "--db",
         "--features",

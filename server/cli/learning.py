@@ -154,6 +154,14 @@ def _register_train(subparsers: argparse._SubParsersAction) -> None:
     )
     train.add_argument("--threads", type=int, metavar="N", help="torch threads per fit (default: 1)")
     policy.cli.add_recipe_options(train)
+    from policy.temporal import CONTEXT_RULES
+
+    train.add_argument(
+        "--context",
+        choices=tuple(CONTEXT_RULES),
+        help="temporal context for an ensemble's logistic and boosting members (policy.temporal; the runner "
+        "keeps the frames it needs); needs body-v1 and --otp-oversampling none (default: none)",
+    )
     train.add_argument("--quiet", action="store_true", help="no progress bars")
 
     group = train.add_argument_group("training from the study record")

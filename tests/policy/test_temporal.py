@@ -30,6 +30,7 @@ from policy.temporal import (
     history_windows,
 )
 from policy.train import preset_named
+from server.cli import main
 from tests.policy.test_features import simulated_session_with_drops
 
 LS, RS = KEYPOINT_INDEX["left_shoulder"], KEYPOINT_INDEX["right_shoulder"]
@@ -191,6 +192,15 @@ def test_bundles_record_their_context_rule_and_refuse_a_mismatch(tmp_path):
     (tmp_path / "ctx" / "manifest.json").write_text(json.dumps(manifest))
     with pytest.raises(BundleError, match="unknown context rule 'summary-9s-v9'"):
         load_bundle(tmp_path / "ctx")
+
+
+def test_train_refuses_context_with_the_raw_rule_in_one_line(tmp_path, session):
+    from policy.fact_csv import write_fact_csv
+
+    write_fact_csv(session, tmp_path / "p1.csv")
+    args = ["train", str(tmp_path), "--out", str(tmp_path / "m"), "--quiet", "--context", RULE]
+    with pytest.raises(SystemExit, match="train: error: temporal context .* needs the body-v1 feature rule"):
+        main(args + ["--features", RAW_V1])
 
 
 def test_retraining_a_context_bundle_from_decision_logs_is_refused_in_one_line(tmp_path):
