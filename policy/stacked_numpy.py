@@ -3,9 +3,9 @@
 At the paper preset's batch of 8 a stacked step is a few MFLOP spread over ~90 tensor ops,
 so its cost is per-op overhead: torch eager's dispatch is ~5-10 us an op, a numpy ufunc or
 small matmul on a preallocated `out=` buffer ~1-3 us. `NumpyStep` is the same training
-forward and written-out backward as `forward_backward` (same layout: (K, batch * steps,
-channels) activations, im2col rows k * C + c, dense weights in (time, channel) order), with
-batch norm's statistics taken per model over its own rows along axis 1.
+forward and written-out backward as `forward_backward` (same parameter layout: im2col rows
+k * C + c, dense weights in (time, channel) order; batch norm's statistics per model over its
+own rows), with the activations laid out as (batch * steps, K * channels) (see `_Layer`).
 
 It reads the stack's parameters and writes its gradients and running statistics through numpy
 views of the stack's own tensors (`StackedCNN.flat`, `flat.grad`, `buffers`), so `FlatAdam`
@@ -23,31 +23,55 @@ from policy.network_numpy import BN_EPS, CONV_FILTERS, KERNEL_SIZE
 from policy.stacked_model import BN_MOMENTUM, StackedCNN
 
 
+def _view(array: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """`array` in another shape, always a view (results written to it must reach the stack's tensors)."""
+    view = array.reshape(shape)
+    if not np.shares_memory(view, array):
+        raise ValueError("not a view")
+    return view
+
+
 class _Layer:
-    """One conv layer's parameter and gradient views and its buffers (allocated once)."""
+    """One conv layer's parameter and gradient views and its buffers (allocated once).
+
+    Activations are kept as (rows, K * channels): a per-channel operand is then one contiguous row
+    of K * channels, which numpy broadcasts and reduces over the rows several times faster than
+    (K, 1, channels) over (K, rows, channels), and a sum over every model's rows is one product.
+    The convolution products still run per model, on (K, rows, C) strided views of that layout."""
 
     def __init__(self, step: NumpyStep, i: int, features: int, channels: int, stats: tuple):
-        k, rows = step.models, step.rows
+        k, rows, batch, steps = step.models, step.rows, step.batch, step.steps
+        width = k * channels
         p, g = step.p, step.g
-        self.weight, self.bias = p[f"conv{i}.weight"], p[f"conv{i}.bias"]  # (K, 3 C_in, C), (K, 1, C)
-        self.gamma, self.beta = p[f"bn{i}.weight"][:, None], p[f"bn{i}.bias"][:, None]  # (K, 1, C)
-        self.g_weight, self.g_bias = g[f"conv{i}.weight"], g[f"conv{i}.bias"]
-        self.g_gamma, self.g_beta = g[f"bn{i}.weight"][:, None], g[f"bn{i}.bias"][:, None]
+        self.weight = p[f"conv{i}.weight"]  # (K, 3 C_in, C)
         self.weight_t = self.weight.transpose(0, 2, 1)
-        self.cols = np.zeros((k, step.batch, step.steps, KERNEL_SIZE, features), np.float32)  # zero borders
+        self.bias, self.g_bias = _view(p[f"conv{i}.bias"], (1, width)), _view(g[f"conv{i}.bias"], (1, width))
+        self.gamma, self.g_gamma = (
+            _view(p[f"bn{i}.weight"], (1, width)),
+            _view(g[f"bn{i}.weight"], (1, width)),
+        )
+        self.beta, self.g_beta = _view(p[f"bn{i}.bias"], (1, width)), _view(g[f"bn{i}.bias"], (1, width))
+        self.g_weight = g[f"conv{i}.weight"]
+        self.cols = np.zeros((k, batch, steps, KERNEL_SIZE, features), np.float32)  # zero borders
         self.cols_rows = self.cols.reshape(k, rows, KERNEL_SIZE * features)
         self.cols_t = self.cols_rows.transpose(0, 2, 1)
-        self.a = np.empty((k, rows, channels), np.float32)  # ReLU output = batch-norm input
+        self.a = np.empty((rows, width), np.float32)  # ReLU output = batch-norm input
         self.centred = np.empty_like(self.a)  # a - mean
-        self.out = np.empty_like(self.a)
+        self.out = np.empty_like(self.a)  # the output; in the backward, the gradient arriving at it
         self.tmp = np.empty_like(self.a)
-        self.mean, self.var = stats  # (K, 1, C) views of the step's packed statistics
-        self.invstd = np.empty((k, 1, channels), np.float32)
-        self.scale = np.empty_like(self.invstd)
+
+        def per_model(a: np.ndarray) -> np.ndarray:  # (K, rows, C) view of a (rows, K * C) buffer
+            return a.reshape(rows, k, channels).transpose(1, 0, 2)
+
+        self.a_k, self.tmp_k = per_model(self.a), per_model(self.tmp)
+        self.out_k4 = self.out.reshape(batch, steps, k, channels).transpose(
+            2, 0, 1, 3
+        )  # (K, batch, steps, C)
+        self.mean, self.var = stats  # (1, K * C) views of the step's packed statistics
+        self.invstd, self.scale = np.empty((1, width), np.float32), np.empty((1, width), np.float32)
         self.coef, self.g_mean = np.empty_like(self.invstd), np.empty_like(self.invstd)  # backward's
         self.g_cols = np.empty((k, rows, KERNEL_SIZE * features), np.float32)
-        self.out4 = self.out.reshape(k, step.batch, step.steps, channels)
-        self.taps = self.g_cols.reshape(k, step.batch, step.steps, KERNEL_SIZE, features)
+        self.taps = self.g_cols.reshape(k, batch, steps, KERNEL_SIZE, features)
 
 
 class NumpyStep:
@@ -70,18 +94,20 @@ class NumpyStep:
         features, offset = self.p["conv0.weight"].shape[1] // KERNEL_SIZE, 0
         for i, channels in enumerate(CONV_FILTERS):
             n = k * channels
-            stats = tuple(a[offset : offset + n].reshape(k, 1, channels) for a in (self.means, self.vars))
+            stats = tuple(a[offset : offset + n].reshape(1, n) for a in (self.means, self.vars))
             self.layers.append(_Layer(self, i, features, channels, stats))
             features, offset = channels, offset + n
         self.logit_mask = stack.buffers["logit_mask"].numpy()
+        self.dense_in = np.empty((k, batch, self.steps * CONV_FILTERS[-1]), np.float32)
+        self.dense_in4 = self.dense_in.reshape(k, batch, self.steps, CONV_FILTERS[-1])
         self.hd = np.empty((k, batch, self.p["dense.bias"].shape[2]), np.float32)
         self.logits = np.empty((k, batch, self.p["out.bias"].shape[2]), np.float32)
-        self.g_h = np.empty((k, batch, self.steps * CONV_FILTERS[-1]), np.float32)
+        self.g_h = np.empty_like(self.dense_in)
+        self.g_h4 = self.g_h.reshape(self.dense_in4.shape)
         self.g_hd = np.empty_like(self.hd)
-        # Sums and means over a model's rows as (K, 1, n) @ (K, n, C) products: a reduction over the
-        # middle axis costs numpy ~8 us at these sizes, the product ~2 us.
-        self.ones_rows = np.ones((k, 1, rows), np.float32)
-        self.mean_rows = np.full((k, 1, rows), 1 / rows, np.float32)
+        # Sums and means over the rows as (1, rows) @ (rows, K * C) products.
+        self.ones_rows = np.ones((1, rows), np.float32)
+        self.mean_rows = np.full((1, rows), 1 / rows, np.float32)
         self.ones_batch = np.ones((k, 1, batch), np.float32)
         self.inv_rows = np.float32(1 / rows)
         self.var_weight = BN_MOMENTUM * rows / (rows - 1)  # the running variance is the unbiased one
@@ -98,7 +124,7 @@ class NumpyStep:
             cols[:, :, :, 1] = h
             cols[:, :, :-1, 2] = h[:, :, 1:]
             a, centred, invstd = layer.a, layer.centred, layer.invstd
-            matmul(layer.cols_rows, layer.weight, out=a)
+            matmul(layer.cols_rows, layer.weight, out=layer.a_k)
             a += layer.bias
             np.maximum(a, 0, out=a)
             # Batch norm (training): (a - mean) * invstd * gamma + beta, the biased variance.
@@ -112,7 +138,7 @@ class NumpyStep:
             multiply(invstd, layer.gamma, out=layer.scale)
             multiply(centred, layer.scale, out=layer.out)
             layer.out += layer.beta
-            h = layer.out4
+            h = layer.out_k4
         self.running_mean *= 1 - BN_MOMENTUM
         multiply(self.means, BN_MOMENTUM, out=self.scratch)
         self.running_mean += self.scratch
@@ -120,7 +146,8 @@ class NumpyStep:
         multiply(self.vars, self.var_weight, out=self.scratch)
         self.running_var += self.scratch
         p, g = self.p, self.g
-        h = h.reshape(self.models, self.batch, -1)  # (time, channel) order, as the stacked dense weights
+        self.dense_in4[...] = h  # (time, channel) order, as the stacked dense weights
+        h = self.dense_in
         hd, logits = self.hd, self.logits
         matmul(h, p["dense.weight"], out=hd)
         hd += p["dense.bias"]
@@ -147,10 +174,10 @@ class NumpyStep:
         matmul(h.transpose(0, 2, 1), g_hd, out=g["dense.weight"])
         matmul(self.ones_batch, g_hd, out=g["dense.bias"])
         matmul(g_hd, p["dense.weight"].transpose(0, 2, 1), out=self.g_h)
-        grad = self.g_h.reshape(self.models, self.rows, -1)
+        self.layers[-1].out_k4[...] = self.g_h4  # the last layer's output is not needed any more
         for i in range(len(self.layers) - 1, -1, -1):
             layer = self.layers[i]
-            tmp, invstd = layer.tmp, layer.invstd
+            grad, tmp, invstd = layer.out, layer.tmp, layer.invstd
             # Batch norm's training backward: gamma * invstd * (g - mean(g) - xhat * mean(g * xhat)),
             # xhat = centred * invstd; d gamma = sum(g * xhat), d beta = sum(g).
             matmul(self.ones_rows, grad, out=layer.g_beta)
@@ -165,17 +192,16 @@ class NumpyStep:
             tmp -= layer.g_mean
             tmp *= layer.scale
             tmp *= layer.a > 0  # ReLU's backward
-            matmul(layer.cols_t, tmp, out=layer.g_weight)
+            matmul(layer.cols_t, layer.tmp_k, out=layer.g_weight)
             matmul(self.ones_rows, tmp, out=layer.g_bias)
             if i == 0:
                 break  # no gradient for the input
-            matmul(tmp, layer.weight_t, out=layer.g_cols)
+            matmul(layer.tmp_k, layer.weight_t, out=layer.g_cols)
             taps = layer.taps
             # The layer below's output is not needed any more: it takes its gradient (im2col's backward:
             # window step t of tap k came from step t + k - 1 of the layer below).
-            below = self.layers[i - 1].out4
+            below = self.layers[i - 1].out_k4
             below[...] = taps[:, :, :, 1]
             below[:, :, :-1] += taps[:, :, 1:, 0]
             below[:, :, 1:] += taps[:, :, :-1, 2]
-            grad = self.layers[i - 1].out
         return losses
