@@ -3,8 +3,9 @@
     .venv/bin/python bench/bench_bundle_accuracy.py DATA BUNDLE_DIR...
 
 Windows are built as a test fold's (`PolicyData.arrays(..., training=False)`: timing sets
-balanced, OTP as it is) with each bundle's own feature rule; prints one `BENCH` line per
-bundle and classifier.
+balanced, OTP as it is) with each bundle's own feature rule (and, for a bundle with a context
+rule, the context vectors as `train --context` builds them: policy.temporal.context_arrays); prints
+one `BENCH` line per bundle and classifier.
 """
 
 from __future__ import annotations
@@ -15,8 +16,10 @@ import numpy as np
 
 from policy.bundle import load_bundle
 from policy.dataset import PolicyData
+from policy.ensemble import model_probabilities
 from policy.features import FeatureRecipe
 from policy.labels import CLASSIFIERS
+from policy.temporal import context_arrays
 
 
 def main() -> None:
@@ -27,13 +30,21 @@ def main() -> None:
     data = PolicyData.load([args.data], progress=False)
     for path in args.bundles:
         bundle = load_bundle(path)
-        recipe = FeatureRecipe(bundle.feature_rule, augment=False, otp_oversampling="none")
+        recipe = FeatureRecipe(
+            bundle.feature_rule,
+            augment=False,
+            otp_oversampling="none",
+            model=bundle.model_kind,
+            context=bundle.context_rule,
+        )
         print(f"# bundle {bundle.version} (feature rule {bundle.feature_rule}) on {len(data.names)} sessions")
         for i, c in enumerate(CLASSIFIERS):
-            x, y = data.arrays(
-                c, data.samples[c], np.random.default_rng([0, i]), training=False, recipe=recipe
-            )
-            predicted = bundle.numpy_models[c].probabilities(x).argmax(axis=1)
+            rng, context = np.random.default_rng([0, i]), None
+            if recipe.context:
+                x, context, y = context_arrays(data.poses, c, data.samples[c], rng, False, recipe)
+            else:
+                x, y = data.arrays(c, data.samples[c], rng, training=False, recipe=recipe)
+            predicted = model_probabilities(bundle.numpy_models[c], x, context).argmax(axis=1)
             print(f"BENCH accuracy_{bundle.version}_{c} {100 * np.mean(predicted == y):.1f} %")
 
 
