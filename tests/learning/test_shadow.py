@@ -52,6 +52,7 @@ def _bundle() -> SimpleNamespace:
         classifiers=names,
         thresholds=lambda n: thresholds[n],
         feature_rule="raw-v1",
+        context_rule=None,
         numpy_models={n: _Oracle(len(classes[n])) for n in names},
     )
 
