@@ -47,6 +47,7 @@ from policy.labels import (
     session_samples,
     windows,
 )
+from policy.temporal import context_rule, context_vector, history_windows
 from policy.train import TrainPreset, set_torch_threads, train_classifier
 from policy.vocabulary import DECISION_FOR_PRIMITIVE, OTP_CLASSIFIER, TIMING_CLASSIFIER, DecisionAction
 
@@ -222,15 +223,16 @@ def repeat_by_weight(weight: np.ndarray, rng: np.random.Generator) -> np.ndarray
     return np.repeat(np.arange(len(weight)), whole)
 
 
-def training_arrays(
+def training_inputs(
     logs: Sequence[DecisionLog],
     labelled: LabelledSet,
     classifier: str,
     rng: np.random.Generator,
     recipe: FeatureRecipe = PUBLISHED_RECIPE,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Windows and labels ready to train on: executed timing samples balanced, corrections all kept;
-    augmented, feature rule applied and OTP over-sampled by `recipe`."""
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Windows, context vectors (None without a context rule) and labels ready to train on: executed
+    timing samples balanced, corrections all kept; augmented (a window with its whole history), feature
+    rule applied and OTP over-sampled by `recipe`; the context as policy.temporal builds it."""
     poses = [np.ascontiguousarray(log.session.pose, np.float32) for log in logs]
     executed = labelled.take(np.flatnonzero(labelled.source == Source.EXECUTED))
     corrections = labelled.take(np.flatnonzero(labelled.source != Source.EXECUTED))
@@ -241,12 +243,30 @@ def training_arrays(
         executed = executed.take(np.flatnonzero(keep))
     chosen = LabelledSet.concat([executed, corrections])
     chosen = chosen.take(repeat_by_weight(chosen.weight, rng))
-    x, y = windows(poses, chosen.samples), chosen.samples.label.astype(np.int64)
+    samples, y = chosen.samples, chosen.samples.label.astype(np.int64)
+    if recipe.context:
+        steps = context_rule(recipe.context).steps
+        history = history_windows(poses, samples.session, samples.row, steps)
+    else:
+        history = windows(poses, samples)
     if recipe.augment:
-        x = augment_windows(x, rng)
-    x = apply_rule(x, recipe.rule)
-    if classifier == OTP_CLASSIFIER and recipe.otp_oversampling != "none":
+        history = augment_windows(history, rng)
+    x = apply_rule(history[:, -WINDOW_STEPS:], recipe.rule)
+    context = context_vector(history, recipe.rule, recipe.context) if recipe.context else None
+    if classifier == OTP_CLASSIFIER and recipe.otp_oversampling != "none":  # never with a context rule
         x, y = oversample_otp(x, y, rng, mirror=recipe.otp_oversampling == "published")
+    return x, context, y
+
+
+def training_arrays(
+    logs: Sequence[DecisionLog],
+    labelled: LabelledSet,
+    classifier: str,
+    rng: np.random.Generator,
+    recipe: FeatureRecipe = PUBLISHED_RECIPE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Windows and labels of `training_inputs` (the window only)."""
+    x, _, y = training_inputs(logs, labelled, classifier, rng, recipe)
     return x, y
 
 
@@ -315,7 +335,8 @@ def retrain_bundle(
 
     `recipe` (default: the parent's, or the published recipe without a parent) makes the
     windows and says the model kind (`ensemble`: each classifier's logistic and boosting members
-    are fitted on the same windows); it is recorded in the new bundle.
+    are fitted on the same windows, and on their context vectors if the recipe has a context rule);
+    it is recorded in the new bundle.
 
     `on_progress`, if given, is called after every epoch (from the calling thread).
     """
@@ -324,18 +345,13 @@ def retrain_bundle(
     set_threads(threads)
     if recipe is None:
         recipe = parent.recipe if parent else PUBLISHED_RECIPE
-    if recipe.context is not None:
-        raise ValueError(
-            f"retraining from decision logs with temporal context ({recipe.context}) is not built; retrain "
-            "from a bundle without a context rule, or train on FACT files (`train DATA --context RULE`)"
-        )
     trained, samples, epochs, counts, members = {}, {}, {}, {}, {}
     for i, classifier in enumerate(
         tqdm(CLASSIFIERS, desc=f"retraining ({preset.name})", unit="classifier", disable=not progress)
     ):
         rng = np.random.default_rng([seed, 77, i])
         labelled = build_labels(logs, classifier, rules)
-        x, y = training_arrays(logs, labelled, classifier, rng, recipe)
+        x, context, y = training_inputs(logs, labelled, classifier, rng, recipe)
         if len(np.unique(y)) < 2:
             raise ValueError(
                 f"classifier {classifier!r}: the sessions give only class(es) {sorted(set(y.tolist()))} of "
@@ -350,7 +366,7 @@ def retrain_bundle(
         if recipe.model == "ensemble":  # the logistic and boosting members on the same windows
             from policy.comparison import fit_members
 
-            members[classifier] = fit_members(x, y, len(classes_of(classifier)), seed + i)
+            members[classifier] = fit_members(x, y, len(classes_of(classifier)), seed + i, context=context)
     parent_thresholds = {c: parent.thresholds(c) for c in parent.classifiers} if parent else None
     return save_bundle(
         out_dir,
@@ -400,4 +416,5 @@ __all__ = [
     "retrain_bundle",
     "session_labels",
     "training_arrays",
+    "training_inputs",
 ]

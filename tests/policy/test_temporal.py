@@ -29,7 +29,6 @@ from policy.temporal import (
     context_vector,
     history_windows,
 )
-from policy.train import preset_named
 from server.cli import main
 from tests.policy.test_features import simulated_session_with_drops
 
@@ -203,13 +202,24 @@ def test_train_refuses_context_with_the_raw_rule_in_one_line(tmp_path, session):
         main(args + ["--features", RAW_V1])
 
 
-def test_retraining_a_context_bundle_from_decision_logs_is_refused_in_one_line(tmp_path):
+@pytest.mark.slow
+def test_retraining_from_decision_logs_keeps_the_context_rule(tmp_path):
+    """`train --from-db` / the console's retraining jobs from a context bundle: the new bundle has the
+    parent's rule and members fitted on the context vectors (the same function as `train`)."""
     from policy.decision_log import logs_from_sessions
-    from policy.retrain import retrain_bundle
-    from tests.policy.fake_sessions import make_session
+    from policy.retrain import build_labels, retrain_bundle, training_inputs
+    from policy.train import TrainPreset
+    from tests.policy.fake_sessions import Otp, make_session
 
+    tiny = TrainPreset("tiny", learning_rate=3e-3, batch_size=256, max_epochs=1, patience=1)
     parent = _bundle(tmp_path / "parent")
-    logs = logs_from_sessions([make_session("p1", 2, seed=1)])
-    with pytest.raises(ValueError, match="with temporal context \\(summary-cue-3s-v1\\) is not built"):
-        retrain_bundle(logs, tmp_path / "new", preset_named("fast"), parent=parent, progress=False)
-    assert not (tmp_path / "new").exists()
+    logs = logs_from_sessions(
+        [make_session(f"p{i}_x", 3, seed=i, otps=[Otp.LEFT, Otp.MIDDLE] * 2) for i in range(2)]
+    )
+    bundle = load_bundle(retrain_bundle(logs, tmp_path / "new", tiny, parent=parent, progress=False).path)
+    assert bundle.context_rule == RULE and bundle.manifest.parent_version == parent.version
+    assert len(bundle.members["otp"]["logistic.mean"]) == 500 + context_rule(RULE).width
+    labelled = build_labels(logs, "otp")
+    x, context, y = training_inputs(logs, labelled, "otp", np.random.default_rng(1), _recipe())
+    assert context.shape == (len(x), context_rule(RULE).width) and len(y) == len(x)
+    bundle.numpy_models["otp"].probabilities(x, context)
