@@ -38,6 +38,7 @@ from policy.decision_log import DecisionLog
 from policy.features import LEGACY_RULE, FeatureRecipe, apply_rule
 from policy.labels import TIMING_CLASSIFIERS, SampleSet, classes_of, windows
 from policy.model import HandoverCNN
+from policy.proposal_floor import inherited_floor
 from policy.retrain import LabelRules, build_labels, log_fingerprints
 from policy.train import DEFAULT_THREADS
 
@@ -302,4 +303,5 @@ def personalise_bundle(
         command=command,
         recipe=FeatureRecipe(base.feature_rule, augment=False, otp_oversampling="none"),
         members=members,
+        proposal_floor=inherited_floor(base, details),  # the floors of the classifiers not adapted
     )

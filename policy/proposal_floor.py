@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -207,3 +207,14 @@ def with_proposal_floor(
     shutil.copyfile(bundle.path / WEIGHTS_FILE, out / WEIGHTS_FILE)
     (out / MANIFEST_FILE).write_text(json.dumps(fields, indent=1) + "\n")
     return load_bundle(out)
+
+
+def inherited_floor(base: PolicyBundle, adapted: Iterable[str]) -> dict | None:
+    """The floor a bundle derived from `base` keeps (personalisation): `base`'s entries for the timing
+    classifiers not adapted, whose weights are `base`'s, so the rule's result on its sessions still holds."""
+    floor = base.manifest.proposal_floor
+    if not floor:
+        return None
+    adapted = set(adapted)
+    kept = {name: entry for name, entry in floor.get("classifiers", {}).items() if name not in adapted}
+    return {**floor, "classifiers": kept, "inherited_from": base.version} if kept else None

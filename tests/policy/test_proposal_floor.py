@@ -82,3 +82,13 @@ def test_a_bundle_with_a_floor_is_a_new_version_with_the_same_weights(tmp_path):
         load_bundle(tmp_path / "b")
     with pytest.raises(BundleError, match="already exists"):
         pf.with_proposal_floor(bundle, floor, tmp_path / "b")
+
+
+def test_a_personalised_bundle_keeps_the_floors_of_the_classifiers_it_did_not_adapt():
+    bundle = load_bundle(default_bundle_path())
+    recorded = bundle.manifest.proposal_floor["classifiers"]
+    kept = pf.inherited_floor(bundle, ["otp"])  # personalisation adapts the OTP classifier only
+    assert kept["classifiers"] == recorded and kept["inherited_from"] == bundle.version
+    without = pf.inherited_floor(bundle, ["episode_start"])
+    assert "episode_start" not in without["classifiers"] and "transfer_start" in without["classifiers"]
+    assert pf.inherited_floor(bundle, list(recorded)) is None
