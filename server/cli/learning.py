@@ -107,7 +107,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=2,
         metavar="K",
         help="online: fine-tune every K episodes, the prior recalibration before every episode (default 2, "
-        "about the console's hot swap every 3-4 minutes)",
+        "about the console's hot swap every 3 minutes)",
     )
     p.add_argument(
         "--variant",
