@@ -119,7 +119,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("auto", "stacked", "separate"),
         default="auto",
         help="stacked: train all folds' fits (of all schemes asked for) together in one lockstep stack, each as it "
-        "would train alone; separate: fold by fold; auto (default): stacked for small-batch presets such as paper",
+        "would train alone; separate: fold by fold; auto (default): stacked on 2+ cores (two processes), "
+        "otherwise for small-batch presets such as paper",
     )
     cv.add_argument(
         "--json",
