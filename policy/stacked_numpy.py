@@ -35,8 +35,8 @@ class _Layer:
     """One conv layer's parameter and gradient views and its buffers (allocated once).
 
     Activations are kept as (rows, K * channels): a per-channel operand is then one contiguous row
-    of K * channels, which numpy broadcasts and reduces over the rows several times faster than
-    (K, 1, channels) over (K, rows, channels), and a sum over every model's rows is one product.
+    of K * channels, which numpy broadcasts over the rows faster than (K, 1, channels) over
+    (K, rows, channels), and a sum over every model's rows is one product instead of K.
     The convolution products still run per model, on (K, rows, C) strided views of that layout."""
 
     def __init__(self, step: NumpyStep, i: int, features: int, channels: int, stats: tuple):
