@@ -282,7 +282,16 @@ def _train_here(
     trainer = _LockstepTrainer(
         fits, StackedCNN.from_models(models, device), preset, x_all, y_all, started, on_done, poll
     )
-    trainer.run(progress, desc)
+    # Subnormal floats (below 1.2e-38: the Adam moments of parameters whose gradient has been 0 for
+    # thousands of steps) cost the CPU ~25x per op: a paper CV's step slowed from 0.62 to 0.89 ms
+    # as they appeared. Flushed to zero while the stack trains (this thread's FTZ/DAZ flags, which
+    # numpy's ops obey too); results change only where a value is below 1.2e-38.
+    flushing = torch.set_flush_denormal(True)
+    try:
+        trainer.run(progress, desc)
+    finally:
+        if flushing:
+            torch.set_flush_denormal(False)
     return [f.result for f in fits]  # type: ignore[misc]
 
 

@@ -223,3 +223,15 @@ def test_the_trainer_takes_its_full_small_batch_steps_in_numpy_and_large_ones_in
     large = TrainPreset("large-batch", learning_rate=3e-3, batch_size=64, max_epochs=1, patience=2)
     train_stacked(jobs, large, workers=1)
     assert calls["numpy"] == 0 and calls["torch"] > 0
+
+
+def test_the_trainer_flushes_subnormal_floats_while_it_trains_and_not_after():
+    # Subnormals cost ~25x per op (Adam's moments of long-dead parameters); the stack trains with
+    # them flushed to zero, numpy's ops included, and leaves the thread's flags as it found them.
+    subnormal = np.array([1e-39], np.float32)
+    seen: list[float] = []
+    job = _cue_job(60, 2, 1)
+    job.progress = lambda *args: seen.append(float((subnormal * np.float32(1.0))[0]))
+    train_stacked([job], PRESET, workers=1)
+    assert seen and all(value == 0.0 for value in seen)
+    assert float((subnormal * np.float32(1.0))[0]) == pytest.approx(1e-39, rel=1e-3)
