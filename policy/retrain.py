@@ -19,6 +19,7 @@ probability 0.5), so the published trainer (`policy.train`) is used unchanged.
 
 from __future__ import annotations
 
+import shutil
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from enum import IntEnum
@@ -47,6 +48,7 @@ from policy.labels import (
     session_samples,
     windows,
 )
+from policy.proposal_floor import recommended_floor, with_proposal_floor
 from policy.temporal import context_rule, context_vector, history_windows
 from policy.train import TrainPreset, set_torch_threads, train_classifier
 from policy.vocabulary import DECISION_FOR_PRIMITIVE, OTP_CLASSIFIER, TIMING_CLASSIFIER, DecisionAction
@@ -338,7 +340,9 @@ def retrain_bundle(
     are fitted on the same windows, and on their context vectors if the recipe has a context rule);
     it is recorded in the new bundle.
 
-    `on_progress`, if given, is called after every epoch (from the calling thread).
+    `on_progress`, if given, is called after every epoch (from the calling thread). The new bundle records its
+    recommended proposal floor (policy.proposal_floor's rule on `logs`' sessions), as `train` does, so a hot
+    swap to it in assist keeps a floor.
     """
     if not logs:
         raise ValueError("no sessions to learn from")
@@ -368,8 +372,13 @@ def retrain_bundle(
 
             members[classifier] = fit_members(x, y, len(classes_of(classifier)), seed + i, context=context)
     parent_thresholds = {c: parent.thresholds(c) for c in parent.classifiers} if parent else None
-    return save_bundle(
-        out_dir,
+    # The proposal floor is read off the trained bundle (policy.proposal_floor's rule on these sessions), so
+    # the bundle is written to a scratch folder first and the floored one is what lands in out_dir.
+    out_dir = Path(out_dir)
+    scratch = out_dir.with_name(f".{out_dir.name}.unfloored")
+    shutil.rmtree(scratch, ignore_errors=True)
+    unfloored = save_bundle(
+        scratch,
         trained,
         preset=preset.as_dict(),
         seed=seed,
@@ -389,6 +398,11 @@ def retrain_bundle(
         recipe=recipe,
         members=members or None,
     )
+    try:
+        floor = recommended_floor(unfloored, [log.session for log in logs], progress=progress)
+        return with_proposal_floor(unfloored, floor, out_dir, keep_parent=True)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 def label_summary(logs: Sequence[DecisionLog], rules: LabelRules = LabelRules()) -> dict[str, dict]:

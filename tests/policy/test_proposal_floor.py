@@ -92,3 +92,20 @@ def test_a_personalised_bundle_keeps_the_floors_of_the_classifiers_it_did_not_ad
     without = pf.inherited_floor(bundle, ["episode_start"])
     assert "episode_start" not in without["classifiers"] and "transfer_start" in without["classifiers"]
     assert pf.inherited_floor(bundle, list(recorded)) is None
+
+
+@pytest.mark.slow
+def test_retraining_from_decision_logs_records_the_floor_on_its_sessions(tmp_path):
+    from policy.decision_log import logs_from_sessions
+    from policy.retrain import retrain_bundle
+    from policy.train import TrainPreset
+
+    tiny = TrainPreset("tiny", learning_rate=3e-3, batch_size=256, max_epochs=1, patience=1)
+    logs = logs_from_sessions([make_session(f"p{i}_x", 3, seed=i) for i in range(2)])
+    parent = load_bundle(default_bundle_path())
+    bundle = retrain_bundle(logs, tmp_path / "r", tiny, parent=parent, progress=False)
+    floor = bundle.manifest.proposal_floor
+    assert floor["rule"] == pf.FLOOR_RULE and floor["sessions"] == [log.session.name for log in logs]
+    assert set(floor["classifiers"]) == {"episode_start", "transfer_start", "transfer_complete"}
+    assert bundle.manifest.parent_version == parent.version  # the scratch copy is not the parent
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]  # and it is gone
