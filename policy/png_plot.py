@@ -9,15 +9,17 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-WIDTH, HEIGHT = 720, 400
+WIDTH, HEIGHT = 720, 400  # the chart; the legend is a band below it, one line per series
 MARGIN = {"left": 60, "right": 20, "top": 40, "bottom": 60}
+LEGEND_LINE = 16
 COLOURS = ((90, 90, 90), (31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40))
 
 
-def _canvas(title: str):
+def _canvas(title: str, series: int):
     from PIL import Image, ImageDraw, ImageFont
 
-    image = Image.new("RGB", (WIDTH, HEIGHT), "white")
+    # the legend under the axis labels: long series names never cover a bar
+    image = Image.new("RGB", (WIDTH, HEIGHT + LEGEND_LINE * series), "white")
     draw = ImageDraw.Draw(image)
     font = ImageFont.load_default(size=13)
     draw.text((MARGIN["left"], 10), title, fill="black", font=ImageFont.load_default(size=16))
@@ -47,7 +49,7 @@ def grouped_bars(
     y_max: float = 100.0,
 ) -> Path:
     """One cluster per group, one bar per series (None = no bar)."""
-    image, draw, font = _canvas(title)
+    image, draw, font = _canvas(title, len(series))
     left, top, right, bottom = _frame(draw, font, 0.0, y_max, y_label)
     slot = (right - left) / max(len(groups), 1)
     bar = slot * 0.8 / max(len(series), 1)
@@ -79,7 +81,7 @@ def histograms(
         shares[name] = 100.0 * counts / max(counts.sum(), 1)
     y_max = max([10.0] + [float(s.max()) for s in shares.values() if len(s)])
     y_max = float(np.ceil(y_max / 10.0) * 10.0)
-    image, draw, font = _canvas(title)
+    image, draw, font = _canvas(title, len(shares))
     left, top, right, bottom = _frame(draw, font, 0.0, y_max, "% of decisions")
     width = (right - left) / (len(edges) - 1)
     bar = width * 0.85 / max(len(shares), 1)
@@ -98,9 +100,9 @@ def histograms(
 
 
 def _legend(draw, font, names: list[str], offset: int = 0) -> None:
-    x = WIDTH - MARGIN["right"] - 230
+    x = MARGIN["left"]
     for i, name in enumerate(names):
-        y = MARGIN["top"] + 4 + 16 * i
+        y = HEIGHT - 4 + LEGEND_LINE * i
         draw.rectangle([x, y, x + 10, y + 10], fill=COLOURS[(i + offset) % len(COLOURS)])
         draw.text((x + 16, y - 2), name, fill="black", font=font)
 

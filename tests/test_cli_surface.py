@@ -131,6 +131,7 @@ SURFACE = {
         "--plot",
         "--preset",
         "--quiet",
+        "--replot",
         "--schedule",
         "--seed",
         "--threads",

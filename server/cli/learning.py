@@ -83,11 +83,17 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "data",
-        nargs="+",
+        nargs="*",
         metavar="DATA",
         help="FACT files or folders, one per participant (file order = folds)",
     )
     p.add_argument("--preset", choices=("fast", "paper"), default="fast")
+    p.add_argument(
+        "--replot",
+        type=Path,
+        metavar="FILE.json",
+        help="draw --plot from an earlier run's --json instead of running (no DATA)",
+    )
     p.add_argument(
         "--method",
         action="append",
@@ -387,6 +393,12 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
     )
     from policy.train import preset_named
 
+    if args.replot:
+        return _replot_personalise_eval(args)
+    if not args.data:
+        raise _error(
+            "personalise-eval", "DATA: give the FACT files or folders to evaluate on (or --replot FILE)"
+        )
     logs = _fact_logs("personalise-eval", args.data)
     base = PersonaliseConfig(seed=args.seed, max_seconds=args.max_seconds, max_epochs=args.max_epochs)
     try:
@@ -413,12 +425,8 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(result.as_dict(), indent=1) + "\n")
     if args.plot:
-        from policy.png_plot import grouped_bars
-
-        grouped_bars(
+        _plot_by_fifth(
             args.plot,
-            "OTP accuracy per fifth of each participant's episodes",
-            [f"fifth {n + 1}" for n in range(5)],
             {
                 "paper, generic": list(PAPER_GENERIC_BY_FIFTH),
                 "generic": result.generic.percent,
@@ -426,4 +434,28 @@ def run_personalise_eval(args: argparse.Namespace) -> int:
             },
         )
     print(personalisation_markdown(result, policy.cli.command_line()))
+    return 0
+
+
+def _plot_by_fifth(path: Path, series: dict) -> None:
+    from policy.png_plot import grouped_bars
+
+    title = "OTP accuracy per fifth of each participant's episodes"
+    grouped_bars(path, title, [f"fifth {n + 1}" for n in range(5)], series)
+
+
+def _replot_personalise_eval(args: argparse.Namespace) -> int:
+    """The chart of an earlier run from its --json (the same series a run draws)."""
+    if args.data or not args.plot:
+        raise _error("personalise-eval", "--replot FILE.json draws --plot FILE.png from a saved run: no DATA")
+    try:
+        percent = json.loads(args.replot.read_text())["otp_accuracy_by_fifth_pct"]
+        series = {"paper, generic": percent["paper_generic"], "generic": percent["generic"]}
+        series |= {name: v for name, v in percent.items() if name.startswith("personalised")}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise _error(
+            "personalise-eval", f"--replot {args.replot}: not a personalise-eval --json file ({exc})"
+        ) from None
+    _plot_by_fifth(args.plot, series)
+    print(f"wrote {args.plot} from {args.replot}")
     return 0

@@ -136,3 +136,26 @@ def test_personalise_eval_cli_refuses_bad_online_settings_in_one_line(tmp_path):
         main(["personalise-eval", str(tmp_path), "--schedule", "online", "--every-episodes", "0", "--quiet"])
     with pytest.raises(SystemExit, match="^handover-console personalise-eval: error: variant 'colour=3'"):
         main(["personalise-eval", str(tmp_path), "--variant", "colour=3", "--quiet"])
+
+
+def test_replot_draws_a_saved_run_and_refuses_what_is_not_one(tmp_path, capsys):
+    import json
+
+    from PIL import Image
+
+    percent = {
+        "generic": [90.0, 80.0, 70.0, 75.0, 80.0],
+        "personalised (method=prior,every=1,prior_half_life=2)": [90.0, 82.0, 79.0, 83.0, 84.0],
+        "oracle_fifth_majority": [95.0] * 5,
+        "paper_generic": [92.2, 81.6, 71.6, 71.4, 76.5],
+    }
+    saved = tmp_path / "run.json"
+    saved.write_text(json.dumps({"otp_accuracy_by_fifth_pct": percent}))
+    main(["personalise-eval", "--replot", str(saved), "--plot", str(tmp_path / "p.png")])
+    with Image.open(tmp_path / "p.png") as image:  # chart + a legend line per series drawn (3)
+        assert image.size[0] == 720 and image.size[1] > 400
+    (tmp_path / "bad.json").write_text("{}")
+    with pytest.raises(SystemExit, match="^handover-console personalise-eval: error: --replot .*bad.json"):
+        main(["personalise-eval", "--replot", str(tmp_path / "bad.json"), "--plot", str(tmp_path / "q.png")])
+    with pytest.raises(SystemExit, match="^handover-console personalise-eval: error: DATA: give"):
+        main(["personalise-eval", "--quiet"])
