@@ -31,9 +31,11 @@ split into two stacks of about equal time, the second in a forked process
 
 from __future__ import annotations
 
+import builtins
+import io
+import json
 import multiprocessing as mp
 import os
-import pickle
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -43,6 +45,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from policy.model import HandoverCNN
 from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
 from policy.stacked_numpy import NumpyStep
 from policy.train import TrainedClassifier, TrainPreset, start_fit, training_device
@@ -176,18 +179,18 @@ def _train_in_two(
     context = mp.get_context("fork")  # the child reads the jobs' arrays from the parent's memory
     receive, send = context.Pipe(duplex=False)
 
-    def report(item) -> None:  # plain pickle: torch's own would pass tensors as shared-memory handles
-        send.send_bytes(pickle.dumps(item))
-
     def child() -> None:
         try:
-            _train_here([jobs[i] for i in there], preset, False, desc, lambda i, r: report((there[i], r)))
-            report(None)
+            _train_here(
+                [jobs[i] for i in there],
+                preset,
+                False,
+                desc,
+                lambda i, r: send.send_bytes(_encode(there[i], r)),
+            )
+            send.send_bytes(_DONE)
         except BaseException as exc:  # noqa: BLE001 - reported to the parent, which raises it
-            try:
-                report(("error", exc))
-            except Exception:  # noqa: BLE001 - an exception that does not pickle
-                report(("error", RuntimeError(f"{type(exc).__name__}: {exc}")))
+            send.send_bytes(_encode_error(exc))
 
     process = context.Process(target=child, name="stacked-training", daemon=True)
     process.start()
@@ -195,20 +198,19 @@ def _train_in_two(
     results: list[TrainedClassifier | None] = [None] * len(jobs)
     child_done = False
 
-    def take(item) -> None:
+    def take(message: bytes) -> None:
         nonlocal child_done
-        if item is None:
+        if message == _DONE:
             child_done = True
-        elif isinstance(item[0], str):
-            raise item[1]  # as training these fits here would have raised it
-        else:
-            results[item[0]] = item[1]
-            if on_done is not None:
-                on_done(*item)
+            return
+        index, trained = _decode(message)  # raises the child's error as training here would have
+        results[index] = trained
+        if on_done is not None:
+            on_done(index, trained)
 
     def poll() -> None:
         while not child_done and receive.poll():
-            take(pickle.loads(receive.recv_bytes()))
+            take(receive.recv_bytes())
 
     def done_here(i: int, trained: TrainedClassifier) -> None:
         results[here[i]] = trained
@@ -224,7 +226,7 @@ def _train_in_two(
         )
         while not child_done:
             try:
-                take(pickle.loads(receive.recv_bytes()))
+                take(receive.recv_bytes())
             except EOFError:
                 raise RuntimeError(
                     f"stacked training in the second process stopped (exit code {process.exitcode})"
@@ -234,6 +236,63 @@ def _train_in_two(
         if process.is_alive():
             process.terminate()
     return results  # type: ignore[return-value]
+
+
+# What the second process sends back: arrays and JSON only (np.load with allow_pickle=False), so the parent
+# never unpickles bytes from another process. A frame is a tag byte and its body.
+_DONE, _RESULT, _ERROR = b"D", b"R", b"E"
+
+
+def _encode(index: int, trained: TrainedClassifier) -> bytes:
+    """A finished fit: the model's whole state dict, its normalisation and the fit's figures."""
+    model = trained.model
+    meta = {
+        "index": index,
+        "shape": [model.num_classes, model.window, model.features],
+        "epochs": trained.epochs,
+        "best_validation_loss": trained.best_validation_loss,
+        "seconds": trained.seconds,
+    }
+    state = {f"state/{k}": v.detach().cpu().numpy() for k, v in model.state_dict().items()}
+    out = io.BytesIO()
+    np.savez(
+        out,
+        meta=np.frombuffer(json.dumps(meta).encode(), np.uint8),
+        mean=trained.mean,
+        std=trained.std,
+        **state,
+    )
+    return _RESULT + out.getvalue()
+
+
+def _encode_error(exc: BaseException) -> bytes:
+    return _ERROR + json.dumps({"type": type(exc).__name__, "message": str(exc)}).encode()
+
+
+def _decode(message: bytes) -> tuple[int, TrainedClassifier]:
+    tag, body = message[:1], message[1:]
+    if tag == _ERROR:
+        error = json.loads(body)
+        kind = getattr(builtins, error["type"], None)  # a built-in error keeps its type (ValueError, ...)
+        if isinstance(kind, type) and issubclass(kind, Exception):
+            raise kind(error["message"])
+        raise RuntimeError(f"{error['type']}: {error['message']}")
+    with np.load(io.BytesIO(body), allow_pickle=False) as arrays:
+        meta = json.loads(arrays["meta"].tobytes())
+        model = HandoverCNN(*meta["shape"])
+        prefix = "state/"
+        model.load_state_dict(
+            {k[len(prefix) :]: torch.from_numpy(arrays[k]) for k in arrays.files if k.startswith(prefix)}
+        )
+        trained = TrainedClassifier(
+            model.eval(),
+            arrays["mean"],
+            arrays["std"],
+            meta["epochs"],
+            meta["best_validation_loss"],
+            meta["seconds"],
+        )
+    return meta["index"], trained
 
 
 def _train_here(
