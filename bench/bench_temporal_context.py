@@ -29,17 +29,33 @@ from policy.dataset import PolicyData
 from policy.ensemble import NumpyEnsemble, NumpyForest, NumpyLogistic, split_member_arrays
 from policy.features import DEFAULT_RECIPE, apply_rule, augment_windows
 from policy.folds import NUM_FOLDS
-from policy.labels import CLASSIFIERS, EXCHANGE_LABELS, LABEL_RULES, WINDOW_STEPS, balance, classes_of
+from policy.labels import (
+    CLASSIFIERS,
+    EXCHANGE_LABELS,
+    LABEL_RULES,
+    WINDOW_STEPS,
+    SampleSet,
+    balance,
+    classes_of,
+)
 from policy.network_numpy import NumpyHandoverCNN
 from policy.temporal import CONTEXT_RULES, context_rule, context_vector, history_windows
 from policy.train import preset_named, set_torch_threads, train_classifier
 
 
 def make(data: PolicyData, classifier: str, samples, rng, training: bool, rules: list[str]):
+    """Windows, {rule: context vectors}, labels of the samples a run scores (`scored`)."""
+    return make_from(data, scored(classifier, samples, rng), rng, training, rules)
+
+
+def scored(classifier: str, samples: SampleSet, rng) -> SampleSet:
+    """The samples a run trains or tests on: a timing classifier's balanced (`balance`), OTP's all."""
+    return samples if classifier == "otp" else balance(samples, rng)
+
+
+def make_from(data: PolicyData, samples: SampleSet, rng, training: bool, rules: list[str]):
     """Windows, {rule: context vectors}, labels: the histories of the longest rule, augmented once."""
-    if classifier != "otp":
-        samples = balance(samples, rng)
-    steps = max(context_rule(r).steps for r in rules)
+    steps = max([WINDOW_STEPS] + [context_rule(r).steps for r in rules])
     history = history_windows(data.poses, samples.session, samples.row, steps)
     if training and DEFAULT_RECIPE.augment:
         history = augment_windows(history, rng)
@@ -70,6 +86,21 @@ def fit_all(train, test, num_classes: int, seed: int, rules: list[str]) -> dict[
     return probs
 
 
+def splits(train: PolicyData, held: PolicyData | None, classifier: str, index: int, seed: int) -> list:
+    """(rng, training samples, test samples, test data, fit seed) per fold: the 5 folds of participant
+    CV on `train`, or with `held` one split, all of `train` against all of `held` (`index`: the
+    classifier's place in the run, which seeds that fit)."""
+    if held is None:
+        out = []
+        for fold in range(NUM_FOLDS):
+            train_s, test_s = fold_split(train, classifier, "participant", fold)
+            rng = np.random.default_rng([seed, fold, CLASSIFIERS.index(classifier)])
+            out.append((rng, train_s, test_s, train, seed + fold))
+        return out
+    rng = np.random.default_rng([seed, 55, CLASSIFIERS.index(classifier)])
+    return [(rng, train.samples[classifier], held.samples[classifier], held, seed + index)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("train", help="folder of FACT files (participant CV, or the training population)")
@@ -89,16 +120,9 @@ def main() -> None:
     for index, classifier in enumerate(args.classifier or CLASSIFIERS):
         num_classes = len(classes_of(classifier))
         accuracy: dict[str, list[float]] = {}
-        if held is None:
-            splits = []
-            for fold in range(NUM_FOLDS):
-                train_s, test_s = fold_split(train, classifier, "participant", fold)
-                rng = np.random.default_rng([args.seed, fold, CLASSIFIERS.index(classifier)])
-                splits.append((rng, train_s, test_s, train, args.seed + fold))
-        else:
-            rng = np.random.default_rng([args.seed, 55, CLASSIFIERS.index(classifier)])
-            splits = [(rng, train.samples[classifier], held.samples[classifier], held, args.seed + index)]
-        for fold, (rng, train_s, test_s, test_data, seed) in enumerate(splits):
+        for fold, (rng, train_s, test_s, test_data, seed) in enumerate(
+            splits(train, held, classifier, index, args.seed)
+        ):
             fit = make(train, classifier, train_s, rng, True, rules)
             tw, tc, ty = make(test_data, classifier, test_s, rng, False, rules)
             for name, p in fit_all(fit, (tw, tc), num_classes, seed, rules).items():

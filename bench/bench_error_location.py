@@ -1,0 +1,209 @@
+"""Where a timing classifier's misclassified windows sit: at the label boundaries (within 0.5 s of the
+first "go" step or of the decision), inside the "go" span before or after the participant's cue
+onset, just after the decision, during a distractor, or elsewhere. Scores the same models on the same
+windows as bench/bench_temporal_context.py (its folds, seeds and serving code) and prints its `ACC` and
+`FOLD` lines, then one `LOC` line per model and location.
+
+    .venv/bin/python bench/bench_error_location.py DATA... [--heldout DIR] [--context RULE ...]
+        [--classifier NAME] [--labels published|exchange] [--seed 0] [--json FILE]
+
+Without `--heldout`: 5-fold participant CV on DATA (inside that population; DATA are folders or FACT
+files, concatenated in order); with it: trained on all of DATA, tested on every session of DIR. The
+cue onsets and distractors come from the synthesis' truth sidecars (`*.truth.json`) of the test
+sessions; a session without one counts its errors by label position only (no cue or distractor).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from bench_temporal_context import fit_all, make_from, scored, splits
+
+from policy.dataset import PolicyData, resolve_data_paths
+from policy.labels import CLASSIFIERS, EXCHANGE_LABELS, GO, LABEL_RULES, WINDOW_STEPS, classes_of
+from policy.temporal import CONTEXT_RULES
+from policy.train import set_torch_threads
+from policy.vocabulary import STEP_S
+
+BAND = 5  # rows: 0.5 s each side of a label boundary
+AFTER = 50  # rows after the decision still counted as "after the decision" (5 s: the robot is on its way)
+LOCATIONS: tuple[str, ...] = (
+    "go, first 0.5 s",  # the label boundary where "go" begins (5 s before the decision, published rule)
+    "go, before the cue onset",
+    "go, from the cue onset",
+    "go, last 0.5 s",  # the decision itself
+    "wait, 0.5 s before go",  # the other side of the first boundary
+    "wait, 0.5 s after the decision",  # the other side of the second
+    "wait, 0.5-5 s after the decision",
+    "wait, during a distractor",
+    "wait, elsewhere",
+)
+TRUTH_PHASE = {"episode_start": "start", "transfer_start": "transfer", "transfer_complete": "complete"}
+
+
+def go_runs(go_rows: np.ndarray) -> np.ndarray:
+    """(n, 2) [first go row, row after the last] of each run of consecutive "go" rows (sorted input)."""
+    if len(go_rows) == 0:
+        return np.zeros((0, 2), np.int64)
+    breaks = np.flatnonzero(np.diff(go_rows) > 1)
+    firsts = np.concatenate([go_rows[:1], go_rows[breaks + 1]])
+    lasts = np.concatenate([go_rows[breaks], go_rows[-1:]])
+    return np.stack([firsts, lasts + 1], axis=1).astype(np.int64)
+
+
+def locate(rows: np.ndarray, runs: np.ndarray, cue_rows: np.ndarray, distractors: np.ndarray) -> np.ndarray:
+    """Index into LOCATIONS of each window ending at `rows` of one session, from its "go" `runs`
+    (go_runs), the cue onset row of each run (-1: none known) and the distractors' [start, end) rows.
+
+    The boundary bands come first (a window within 0.5 s of either end of a run, on either side),
+    then a run's inside split at its cue onset, then the 5 s after the decision; a "wait" window
+    elsewhere is "during a distractor" when any of its 5 steps falls inside one."""
+    rows = np.asarray(rows, np.int64)
+    out = np.full(len(rows), LOCATIONS.index("wait, elsewhere"), np.int64)
+    if len(distractors):
+        starts, ends = np.asarray(distractors, np.int64).T
+        overlap = (rows[:, None] >= starts) & (rows[:, None] - (WINDOW_STEPS - 1) < ends)
+        out[overlap.any(axis=1)] = LOCATIONS.index("wait, during a distractor")
+    for (first, end), cue in zip(runs, cue_rows, strict=True):
+        conditions = [
+            (rows >= first) & (rows < first + BAND),
+            (rows >= end - BAND) & (rows < end),
+            (rows >= first) & (rows < end) & (rows < cue),
+            (rows >= first) & (rows < end),
+            (rows >= first - BAND) & (rows < first),
+            (rows >= end) & (rows < end + BAND),
+            (rows >= end) & (rows < end + AFTER),
+        ]
+        names = (
+            "go, first 0.5 s",
+            "go, last 0.5 s",
+            "go, before the cue onset",
+            "go, from the cue onset",
+            "wait, 0.5 s before go",
+            "wait, 0.5 s after the decision",
+            "wait, 0.5-5 s after the decision",
+        )
+        placed = np.zeros(len(rows), bool)
+        for condition, name in zip(conditions, names, strict=True):
+            hit = condition & ~placed
+            out[hit] = LOCATIONS.index(name)
+            placed |= hit
+    return out
+
+
+def truth_of(path: Path, classifier: str, runs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cue onset row per run (-1 where unknown) and the distractors' [start, end) rows of one session,
+    from its truth sidecar (none: no cues, no distractors)."""
+    sidecar = path.with_suffix(".truth.json")
+    cues = np.full(len(runs), -1, np.int64)
+    if not sidecar.is_file():
+        return cues, np.zeros((0, 2), np.int64)
+    truth = json.loads(sidecar.read_text())
+    onsets = [e.get(TRUTH_PHASE[classifier], {}).get("cue_onset") for e in truth["episodes"]]
+    onset_rows = np.array(sorted(int(np.ceil(t / STEP_S)) for t in onsets if t is not None), np.int64)
+    for j, (first, end) in enumerate(runs):
+        inside = onset_rows[(onset_rows >= first - AFTER) & (onset_rows < end)]
+        if len(inside):
+            cues[j] = inside[-1]
+    spans = [
+        (int(np.floor(d["start"] / STEP_S)), int(np.ceil((d["start"] + d["duration"]) / STEP_S)))
+        for d in truth["distractors"]
+    ]
+    return cues, np.array(spans, np.int64).reshape(-1, 2)
+
+
+def session_locations(data: PolicyData, paths: list[Path], classifier: str) -> list:
+    """Per session of `data` a function of window end rows -> LOCATIONS indices."""
+    every = data.samples[classifier]
+    out = []
+    for s, path in enumerate(paths):
+        runs = go_runs(np.sort(every.row[(every.session == s) & (every.label == GO)]).astype(np.int64))
+        cues, distractors = truth_of(path, classifier, runs)
+        out.append(lambda rows, r=runs, c=cues, d=distractors: locate(rows, r, c, d))
+    return out
+
+
+def location_table(where: np.ndarray, wrong: np.ndarray) -> list[dict]:
+    """Per location: windows, errors, share of all errors (%), error rate there (%)."""
+    total = max(int(wrong.sum()), 1)
+    rows = []
+    for i, name in enumerate(LOCATIONS):
+        at = where == i
+        errors = int((wrong & at).sum())
+        rows.append(
+            {
+                "location": name,
+                "windows": int(at.sum()),
+                "errors": errors,
+                "share_of_errors_pct": round(100.0 * errors / total, 1),
+                "error_rate_pct": round(100.0 * errors / max(int(at.sum()), 1), 1),
+            }
+        )
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data", nargs="+", help="folders or FACT files (participant CV, or the training set)")
+    parser.add_argument("--heldout", help="folder of FACT files of another population to test on")
+    parser.add_argument("--context", action="append", choices=tuple(CONTEXT_RULES), default=[])
+    parser.add_argument("--classifier", choices=CLASSIFIERS[:-1], default="episode_start")
+    parser.add_argument("--labels", choices=LABEL_RULES, default=EXCHANGE_LABELS)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", help="write the accuracies and location tables here")
+    args = parser.parse_args()
+    set_torch_threads(1)
+    started = time.perf_counter()
+    train = PolicyData.load(args.data, progress=False, labels=args.labels)
+    held = PolicyData.load([args.heldout], progress=False, labels=args.labels) if args.heldout else None
+    test_paths = resolve_data_paths([args.heldout] if held else args.data)
+    locators = session_locations(held or train, test_paths, args.classifier)
+    where = "held-out" if held else "participant CV"
+    classifier, rules = args.classifier, args.context
+    print(
+        f"# {where}, train {train.fingerprint} ({len(train.names)} sessions), {classifier}, context {rules}"
+    )
+    accuracy: dict[str, list[float]] = {}
+    wrong: dict[str, list[np.ndarray]] = {}
+    places: list[np.ndarray] = []
+    for fold, (rng, train_s, test_s, test_data, seed) in enumerate(
+        splits(train, held, classifier, 0, args.seed)
+    ):
+        fit = make_from(train, scored(classifier, train_s, rng), rng, True, rules)
+        test = scored(classifier, test_s, rng)
+        tw, tc, ty = make_from(test_data, test, rng, False, rules)
+        place = np.empty(len(test), np.int64)
+        for s in np.unique(test.session):
+            at = np.flatnonzero(test.session == s)
+            place[at] = locators[s](test.row[at])
+        places.append(place)
+        for name, p in fit_all(fit, (tw, tc), len(classes_of(classifier)), seed, rules).items():
+            accuracy.setdefault(name, []).append(float(np.mean(p.argmax(axis=1) == ty)))
+            wrong.setdefault(name, []).append(p.argmax(axis=1) != ty)
+        done = " ".join(f"{n}={100 * v[-1]:.1f}" for n, v in accuracy.items())
+        print(f"FOLD {classifier} {fold + 1} {time.perf_counter() - started:.0f}s {done}", flush=True)
+    report = {"where": where, "classifier": classifier, "train_sessions": len(train.names), "models": {}}
+    all_places = np.concatenate(places)
+    for name, values in accuracy.items():
+        folds = " ".join(f"{100 * v:.1f}" for v in values)
+        print(f"ACC {where} {classifier} {name} {100 * np.mean(values):.1f} [{folds}]", flush=True)
+        table = location_table(all_places, np.concatenate(wrong[name]))
+        report["models"][name] = {"accuracy_pct": [round(100 * v, 1) for v in values], "locations": table}
+    for name in accuracy:
+        for row in report["models"][name]["locations"]:
+            print(
+                f"LOC {name} {row['location']!r} windows={row['windows']} errors={row['errors']} "
+                f"share={row['share_of_errors_pct']} rate={row['error_rate_pct']}"
+            )
+    report["seconds"] = round(time.perf_counter() - started)
+    print(f"# {report['seconds']} s")
+    if args.json:
+        Path(args.json).write_text(json.dumps(report, indent=1))
+
+
+if __name__ == "__main__":
+    main()

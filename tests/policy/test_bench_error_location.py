@@ -1,0 +1,96 @@
+"""bench/bench_error_location.py: where a window sits relative to the "go" span, the cue and the
+distractors (the core of the error-location table in docs/POLICY.md)."""
+
+import importlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+BENCH = Path(__file__).resolve().parents[2] / "bench"
+
+
+@pytest.fixture
+def bench(monkeypatch):
+    monkeypatch.syspath_prepend(str(BENCH))
+    return importlib.import_module("bench_error_location")
+
+
+def names(bench, codes):
+    return [bench.LOCATIONS[c] for c in codes]
+
+
+def test_go_runs_are_the_consecutive_spans(bench):
+    assert bench.go_runs(np.array([3, 4, 5, 10, 11])).tolist() == [[3, 6], [10, 12]]
+    assert bench.go_runs(np.array([7])).tolist() == [[7, 8]]
+    assert bench.go_runs(np.array([], np.int64)).shape == (0, 2)
+
+
+def test_locate_bands_cue_split_after_the_decision_and_distractors(bench):
+    runs = np.array([[100, 150]])  # go rows 100..149, the decision at row 150
+    cues = np.array([130])
+    distractors = np.array([[300, 320]])
+    rows = [100, 104, 105, 129, 130, 144, 145, 149, 95, 99, 94, 150, 154, 155, 199, 200, 300, 323, 324, 296]
+    expected = (
+        ["go, first 0.5 s"] * 2
+        + ["go, before the cue onset"] * 2
+        + ["go, from the cue onset"] * 2
+        + ["go, last 0.5 s"] * 2
+        + ["wait, 0.5 s before go"] * 2
+        + ["wait, elsewhere"]
+        + ["wait, 0.5 s after the decision"] * 2
+        + ["wait, 0.5-5 s after the decision"] * 2
+        + ["wait, elsewhere"]
+        + ["wait, during a distractor"] * 2  # row 323's window (319-323) still holds row 319
+        + ["wait, elsewhere"] * 2  # row 296's window (292-296) ends before the distractor
+    )
+    assert names(bench, bench.locate(np.array(rows), runs, cues, distractors)) == expected
+
+
+def test_a_boundary_band_wins_over_a_distractor_and_an_unknown_cue_does_not_split(bench):
+    runs = np.array([[100, 150]])
+    distractors = np.array([[150, 160], [120, 125]])
+    got = names(bench, bench.locate(np.array([152, 158, 121]), runs, np.array([-1]), distractors))
+    assert got == [
+        "wait, 0.5 s after the decision",
+        "wait, 0.5-5 s after the decision",
+        "go, from the cue onset",
+    ]
+    assert names(bench, bench.locate(np.array([5]), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)))) == [
+        "wait, elsewhere"
+    ]
+
+
+def test_truth_of_reads_the_phase_cue_and_distractor_rows(bench, tmp_path):
+    csv = tmp_path / "p01_sim.csv"
+    episodes = [
+        {"start": {"cue_onset": 13.04}, "transfer": {"cue_onset": 20.0}},
+        {"start": {"cue_onset": None}},
+        {"start": {"cue_onset": 90.0}},
+    ]
+    distractors = [{"start": 30.05, "duration": 1.0}, {"start": 50.0, "duration": 0.34}]
+    csv.with_suffix(".truth.json").write_text(json.dumps({"episodes": episodes, "distractors": distractors}))
+    runs = np.array([[100, 150], [400, 450], [850, 900]])
+    cues, spans = bench.truth_of(csv, "episode_start", runs)
+    assert cues.tolist() == [131, -1, -1]  # 13.04 s -> row 131; 90 s is after the third run's decision
+    assert spans.tolist() == [[300, 311], [500, 504]]
+    cues, spans = bench.truth_of(tmp_path / "p02_sim.csv", "episode_start", runs)  # no sidecar
+    assert cues.tolist() == [-1, -1, -1] and spans.shape == (0, 2)
+
+
+def test_location_table_shares_and_rates(bench):
+    where = np.array([0, 0, 1, 8, 8, 8])
+    wrong = np.array([True, False, True, True, False, False])
+    table = {r["location"]: r for r in bench.location_table(where, wrong)}
+    assert [r["location"] for r in bench.location_table(where, wrong)] == list(bench.LOCATIONS)
+    assert table["go, first 0.5 s"] == {
+        "location": "go, first 0.5 s",
+        "windows": 2,
+        "errors": 1,
+        "share_of_errors_pct": pytest.approx(100 / 3, abs=0.05),
+        "error_rate_pct": 50.0,
+    }
+    assert table["wait, elsewhere"]["error_rate_pct"] == pytest.approx(100 / 3, abs=0.05)
+    assert sum(r["errors"] for r in table.values()) == 3
+    assert table["wait, during a distractor"]["windows"] == 0
