@@ -23,6 +23,7 @@ whose training data names the participant, the sessions and the episodes used.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -80,6 +81,39 @@ class PersonaliseConfig:
         out = asdict(self)
         out["classifiers"] = list(self.classifiers)
         return out
+
+
+def config_from_text(
+    text: str, base: PersonaliseConfig = PersonaliseConfig(), extra: tuple[str, ...] = ()
+) -> tuple[PersonaliseConfig, dict[str, str]]:
+    """`KEY=VALUE,...` of `PersonaliseConfig` fields on top of `base`, e.g. `method=prior,prior_half_life=2`
+    (`prior_half_life=none`: the fine-tune's). Keys in `extra` are the caller's: returned as text, unparsed.
+    A ValueError says what is wrong, starting `variant TEXT:`."""
+    fields = [f.name for f in dataclasses.fields(PersonaliseConfig) if f.name != "classifiers"]
+    changes: dict = {}
+    rest: dict[str, str] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, sep, value = part.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not value:
+            raise ValueError(f"variant {text!r}: {part!r} is not KEY=VALUE")
+        if key in extra:
+            rest[key] = value
+            continue
+        if key not in fields:
+            expected = "".join(f"{k} or " for k in extra) + "one of " + ", ".join(fields)
+            raise ValueError(f"variant {text!r}: unknown setting {key!r}; expected {expected}")
+        default = getattr(base, key)
+        try:
+            if key == "method":
+                changes[key] = value
+            elif value == "none" and key == "prior_half_life":
+                changes[key] = None
+            else:
+                changes[key] = int(value) if isinstance(default, int) else float(value)
+        except ValueError:
+            raise ValueError(f"variant {text!r}: {key} must be a number, got {value!r}") from None
+    return dataclasses.replace(base, **changes), rest
 
 
 def recency_weights(episode_rank: np.ndarray, half_life: float) -> np.ndarray:

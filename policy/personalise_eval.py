@@ -26,7 +26,6 @@ at each start.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ from policy.personalise import (
     PersonaliseConfig,
     adapt_model,
     adaptation_set,
+    config_from_text,
     finetune,
     prior_shift,
 )
@@ -77,37 +77,13 @@ class Schedule:
 def schedule_from_text(text: str, base: PersonaliseConfig = PersonaliseConfig()) -> Schedule:
     """`KEY=VALUE,...` of `PersonaliseConfig` fields (on top of `base`) and `every` (K episodes online, or
     `fifth`), e.g. `method=prior,prior_half_life=2,every=1`; a ValueError names what is wrong."""
-    fields = {f.name: f for f in dataclasses.fields(PersonaliseConfig) if f.name != "classifiers"}
-    changes: dict = {}
-    every: int | None = None
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        key, sep, value = part.partition("=")
-        key, value = key.strip(), value.strip()
-        if not sep or not value:
-            raise ValueError(f"variant {text!r}: {part!r} is not KEY=VALUE")
-        if key == "every":
-            if value == "fifth":
-                every = None
-                continue
-            if not value.isdigit() or int(value) < 1:
-                raise ValueError(f"variant {text!r}: every must be a number of episodes (1 or more) or fifth")
-            every = int(value)
-            continue
-        if key not in fields:
-            raise ValueError(
-                f"variant {text!r}: unknown setting {key!r}; expected every or one of {', '.join(fields)}"
-            )
-        default = getattr(base, key)
-        try:
-            if key == "method":
-                changes[key] = value
-            elif value == "none" and key == "prior_half_life":
-                changes[key] = None
-            else:
-                changes[key] = int(value) if isinstance(default, int) else float(value)
-        except ValueError:
-            raise ValueError(f"variant {text!r}: {key} must be a number, got {value!r}") from None
-    return Schedule(dataclasses.replace(base, **changes), every)
+    config, rest = config_from_text(text, base, extra=("every",))
+    value = rest.get("every", "fifth")
+    if value == "fifth":
+        return Schedule(config, None)
+    if not value.isdigit() or int(value) < 1:
+        raise ValueError(f"variant {text!r}: every must be a number of episodes (1 or more) or fifth")
+    return Schedule(config, int(value))
 
 
 def fifth_of_episodes(episodes: np.ndarray, fifths: int = NUM_FOLDS) -> dict[int, int]:

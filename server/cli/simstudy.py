@@ -31,6 +31,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="adapt the OTP classifier online every MIN minutes and hot-swap it into the session (0: off)",
     )
     p.add_argument(
+        "--personalise-after-episodes",
+        type=int,
+        default=0,
+        metavar="N",
+        help="adapt it after every N-th finished episode instead, on all earlier episodes (0: off)",
+    )
+    p.add_argument(
+        "--personalise-variant",
+        metavar="KEY=VALUE,...",
+        help="the adaptation's settings (PersonaliseConfig fields, as personalise-eval --variant without "
+        "every), e.g. method=prior,prior_half_life=2 (default: PersonaliseConfig's, fine-tune capped at 10 s)",
+    )
+    p.add_argument(
         "--min-confidence",
         type=float,
         default=None,
@@ -80,6 +93,30 @@ def _model_path(model: str | None, condition: str) -> Path | None:
     return path
 
 
+def _personalise_config(args: argparse.Namespace):
+    """The adaptation's settings from --personalise-variant (None: the studies' default); ValueError if bad."""
+    if args.personalise_variant is None:
+        return None
+    if not (args.personalise_every or args.personalise_after_episodes):
+        raise ValueError("--personalise-variant needs --personalise-every or --personalise-after-episodes")
+    from policy.personalise import config_from_text
+    from server.studies.online import default_config
+
+    return config_from_text(args.personalise_variant, default_config())[0]
+
+
+def _personalised_label(args: argparse.Namespace) -> str:
+    if args.personalise_every:
+        when = f"{args.personalise_every:g} min"
+    elif args.personalise_after_episodes:
+        when = (
+            f"{args.personalise_after_episodes} episode{'s' if args.personalise_after_episodes > 1 else ''}"
+        )
+    else:
+        return ""
+    return f" personalised/{when}" + (f" ({args.personalise_variant})" if args.personalise_variant else "")
+
+
 def run_simstudy(args: argparse.Namespace) -> int:
     import time
 
@@ -92,6 +129,8 @@ def run_simstudy(args: argparse.Namespace) -> int:
             condition=args.condition,
             minutes=args.minutes,
             personalise_every_min=args.personalise_every,
+            personalise_after_episodes=args.personalise_after_episodes,
+            personalise=_personalise_config(args),
             min_confidence=args.min_confidence,
             rearm_p=args.rearm_p,
             cooldown_growth=args.cooldown_growth,
@@ -104,8 +143,7 @@ def run_simstudy(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise SystemExit(f"handover-console simstudy: error: {exc}") from None
     wall_s = time.perf_counter() - started
-    personalised = f" personalised/{args.personalise_every:g} min" if args.personalise_every else ""
-    label = args.label or f"{args.condition}{personalised}"
+    label = args.label or f"{args.condition}{_personalised_label(args)}"
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(
@@ -127,13 +165,16 @@ def run_simstudy(args: argparse.Namespace) -> int:
 
 
 def run_simstudy_table(args: argparse.Namespace) -> int:
-    from server.studies.report import comparison_markdown
+    from server.studies.report import by_fifth, comparison_markdown
 
     rows = []
     for path in args.runs:
         try:
             run = json.loads(path.read_text())
-            rows.append((str(run["label"]), dict(run["summary"])))
+            summary = dict(run["summary"])
+            if "by_fifth" not in summary:  # a run written before the summary had it
+                summary["by_fifth"] = by_fifth([s.get("episode_log", []) for s in run.get("sessions", [])])
+            rows.append((str(run["label"]), summary))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise SystemExit(
                 f"handover-console simstudy-table: error: {path}: not a simstudy --json file ({exc})"

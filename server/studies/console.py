@@ -20,9 +20,10 @@ confidence floor, stale-prediction rule and arming are
   participant's withdrawal, not while they are still taking the object). Assist mode: `AssistOperator`
   answers each proposal after a reaction time (approve, change the OTP,
   reject) and commands a primitive by hand when a cue goes unanswered;
-- with `personalise_every_min`, the OTP classifier is adapted from the session
-  so far and hot-swapped into the session by the console's own `hot_swap`
-  (`server.studies.online`).
+- with `personalise_every_min` or `personalise_after_episodes`, the OTP
+  classifier is adapted from the session so far and hot-swapped into the
+  session by the console's own `hot_swap` (`server.studies.online`); each
+  episode records the model version in force when it began.
 """
 
 from __future__ import annotations
@@ -209,7 +210,7 @@ def run_console_session(
 ) -> SessionResult:
     """One simulated participant's session with the console's LiveSession in the loop (auto or assist);
     `settings` replaces `console_settings(config)` (e.g. another grace period); `personalise_config`
-    (`policy.personalise.PersonaliseConfig`) is used when `config.personalise_every_min` > 0."""
+    (`policy.personalise.PersonaliseConfig`, else `config.personalise`) is used when the study personalises."""
     if config.condition not in ("auto", "assist"):
         raise ValueError(f"the console loop runs auto or assist, not {config.condition!r}")
     settings = settings or console_settings(config)
@@ -260,11 +261,13 @@ async def _session(
         "hot_swaps": 0,
     }
     versions = [bundle.version]
+    episode_versions: dict[int, str] = {}  # episode -> the model version when it began
     answering: str | None = None  # the proposal the assist operator is looking at
     waiting: tuple[DecisionPoint | None, float] = (None, 0.0)
     for _ in range(config.rows):
         frame = world.pose()
         recorder.add(world, frame)
+        episode_versions.setdefault(world.episode, live.model_version)
         for state, pose in runtime.outgoing():
             live.on_state(state)
             live.on_pose(pose)
@@ -305,7 +308,7 @@ async def _session(
                 waiting = (None, world.t)
         else:
             waiting = (None, world.t)
-        if online is not None and online.due(clock.session_s):
+        if online is not None and online.due(clock.session_s, len(world.outcomes)):
             adapted = online.adapt(recorder.so_far(), world, hub.decisions, hub.starts, auto=operator is None)
             if adapted is not None:
                 hot_swap(live, adapted, by=OPERATOR)  # the console's own swap, on its loop
@@ -314,7 +317,8 @@ async def _session(
         runtime.tick(STEP_S)
         clock.t += STEP_S
     actions.update(hub.counts())
-    return session_result(config, world, recorder, actions, versions, time.perf_counter() - started)
+    seconds = time.perf_counter() - started
+    return session_result(config, world, recorder, actions, versions, seconds, episode_versions)
 
 
 def _left_waiting(world, point: DecisionPoint) -> bool:

@@ -1,14 +1,22 @@
 """Online personalisation in a simulated study: the console's retrain and hot-swap path on the simulated clock.
 
-Every `personalise_every_min` minutes of session time (e.g. the questionnaire
-pauses between stages) the base bundle's OTP classifier is adapted to the
+On one of two schedules the base bundle's OTP classifier is adapted to the
 participant from the session so far (`policy.personalise.personalise_bundle`,
 what `handover-console personalise` and the console's retraining jobs run) and
 hot-swapped into the live session (`server.hot_swap.hot_swap`, what
-`PUT /api/robots/{id}/model` runs). OTP labels come from the operator's
-corrections (assist: every decision but a plain approval, as the console
-recorded it) or, in auto, from the simulated observer, who sees which side the
-participant reached for and labels a wrong side as an OTP correction.
+`PUT /api/robots/{id}/model` runs):
+
+- every `personalise_every_min` minutes of session time (e.g. the
+  questionnaire pauses between stages), once `MIN_EPISODES` episodes have finished;
+- after every `personalise_after_episodes`-th finished episode, on all earlier
+  episodes (what `personalise-eval --schedule online` scores offline: the
+  next episode is always run by a model adapted on every episode before it).
+
+The adaptation's settings are `StudyConfig.personalise` (default
+`default_config()`). OTP labels come from the operator's corrections (assist:
+every decision but a plain approval, as the console recorded it) or, in auto,
+from the simulated observer, who sees which side the participant reached for
+and labels a wrong side as an OTP correction.
 """
 
 from __future__ import annotations
@@ -23,7 +31,15 @@ from policy.vocabulary import DecisionAction, DecisionPoint
 from robot_bridge.sim.world import SimWorld
 from server.studies.session import StudyConfig
 
-MIN_EPISODES = 3  # finished episodes before the first adaptation
+MIN_EPISODES = 3  # finished episodes before the first adaptation on the time schedule
+
+
+def default_config():
+    """The adaptation `simstudy` runs unless told otherwise: `PersonaliseConfig`'s defaults on one torch
+    thread, the fine-tune capped at 10 s."""
+    from policy.personalise import PersonaliseConfig
+
+    return PersonaliseConfig(threads=1, max_seconds=10.0)
 
 
 def observer_corrections(
@@ -51,33 +67,58 @@ def observer_corrections(
 
 
 class OnlinePersonalisation:
-    """When to adapt, and the adapted bundle (always from the same base, on everything seen so far)."""
+    """When to adapt, and the adapted bundle (always from the same base, on everything seen so far).
 
-    def __init__(self, base: PolicyBundle, every_s: float, personalise_config, participant: str):
+    `every_s` > 0: every so many seconds of session time; else `after_episodes`: after every N-th finished
+    episode."""
+
+    def __init__(
+        self,
+        base: PolicyBundle,
+        every_s: float,
+        personalise_config,
+        participant: str,
+        after_episodes: int = 0,
+    ):
+        if (every_s > 0) == (after_episodes > 0):
+            raise ValueError("online personalisation needs one schedule: every_s or after_episodes")
         self.base, self.every_s, self.config, self.participant = (
             base,
             every_s,
             personalise_config,
             participant,
         )
+        self.after_episodes = after_episodes
         self.next_s = every_s
+        self.next_episodes = after_episodes
+        self.min_episodes = MIN_EPISODES if every_s > 0 else 1
 
     @classmethod
     def for_study(cls, base: PolicyBundle, config: StudyConfig, personalise_config, participant: str):
-        """None when the study does not personalise."""
-        if config.personalise_every_min <= 0:
+        """None when the study does not personalise; `personalise_config` (else `config.personalise`, else
+        `default_config()`) are the adaptation's settings."""
+        if not config.personalises:
             return None
-        if personalise_config is None:
-            from policy.personalise import PersonaliseConfig
+        personalise_config = personalise_config or config.personalise or default_config()
+        return cls(
+            base,
+            config.personalise_every_min * 60,
+            personalise_config,
+            participant,
+            config.personalise_after_episodes,
+        )
 
-            personalise_config = PersonaliseConfig(threads=1, max_seconds=10.0)
-        return cls(base, config.personalise_every_min * 60, personalise_config, participant)
-
-    def due(self, session_s: float) -> bool:
-        """True once per period (the next one is scheduled at once)."""
-        if session_s + 1e-9 < self.next_s:
+    def due(self, session_s: float, finished: int = 0) -> bool:
+        """True once per period, or once `finished` episodes reach the next multiple of N (the next one is
+        scheduled at once)."""
+        if self.every_s > 0:
+            if session_s + 1e-9 < self.next_s:
+                return False
+            self.next_s += self.every_s
+            return True
+        if finished < self.next_episodes:
             return False
-        self.next_s += self.every_s
+        self.next_episodes = (finished // self.after_episodes + 1) * self.after_episodes
         return True
 
     def adapt(
@@ -88,11 +129,11 @@ class OnlinePersonalisation:
         starts: list[tuple[float, DecisionPoint, int]],
         auto: bool,
     ) -> PolicyBundle | None:
-        """The personalised bundle, or None before `MIN_EPISODES` episodes have finished."""
+        """The personalised bundle, or None before `min_episodes` episodes have finished."""
         from policy.personalise import personalise_bundle
 
         finished = {o.episode for o in world.outcomes}
-        if len(finished) < MIN_EPISODES:
+        if len(finished) < self.min_episodes:
             return None
         corrections = (
             observer_corrections(world, starts)

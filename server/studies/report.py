@@ -61,6 +61,30 @@ def summary_row(results: list[SessionResult]) -> dict:
         "actions": actions,
         "workload": workload(actions, episodes),
         "sim_seconds": float(sum(r.seconds for r in results)),
+        "by_fifth": by_fifth([r.episode_log for r in results]),
+    }
+
+
+def by_fifth(episode_logs: list[list[dict]]) -> dict | None:
+    """Episodes, BAD % and wrong side % by fifth of each participant's episodes (`personalise-eval`'s fifths),
+    and over the last three fifths (what online personalisation is for), from the sessions'
+    `SessionResult.episode_log`; None without any."""
+    from policy.personalise_eval import fifth_of_episodes
+
+    counts = np.zeros((3, 5), np.int64)  # episodes, bad, wrong side
+    for log in episode_logs:
+        fifth = fifth_of_episodes(np.array([e["episode"] for e in log]))
+        for e in log:
+            counts[:, fifth[e["episode"]]] += (1, e["bad"], e["wrong_side"])
+    if not counts[0].sum():
+        return None
+    last = counts[:, 2:].sum(axis=1)
+    return {
+        "episodes": counts[0].tolist(),
+        "bad_pct": [_pct(int(b), int(n)) for b, n in zip(counts[1], counts[0], strict=True)],
+        "wrong_side_pct": [_pct(int(w), int(n)) for w, n in zip(counts[2], counts[0], strict=True)],
+        "bad_pct_last_three": _pct(int(last[1]), int(last[0])),
+        "wrong_side_pct_last_three": _pct(int(last[2]), int(last[0])),
     }
 
 
@@ -137,11 +161,30 @@ def workload_row(label: str, row: dict) -> str:
     )
 
 
+FIFTHS_HEAD = (
+    "| run | wrong side %, fifths 1-5 | wrong side %, last three | bad %, fifths 1-5 | bad %, last three "
+    "| episodes per fifth |"
+)
+
+
+def fifths_row(label: str, fifths: dict) -> str:
+    """Wrong side and BAD by fifth of each participant's episodes (`by_fifth`)."""
+    return (
+        f"| {label} | {' / '.join(_cell(v) for v in fifths['wrong_side_pct'])} "
+        f"| {_cell(fifths['wrong_side_pct_last_three'])} | {' / '.join(_cell(v) for v in fifths['bad_pct'])} "
+        f"| {_cell(fifths['bad_pct_last_three'])} | {' / '.join(str(n) for n in fifths['episodes'])} |"
+    )
+
+
 def comparison_markdown(rows: list[tuple[str, dict]]) -> str:
-    """The study table, the timing/actions table and the operator's workload for several runs side by side."""
+    """The study table, the timing/actions table and the operator's workload for several runs side by side;
+    then, for the runs whose JSON has episode logs, wrong side and BAD by fifth of the participants' episodes."""
     lines = [TABLE_HEAD, "|---" * 12 + "|", paper_row()] + [table_row(label, row) for label, row in rows]
     lines += ["", ACTIONS_HEAD, "|---" * 11 + "|"] + [actions_row(label, row) for label, row in rows]
     lines += ["", WORKLOAD_HEAD, "|---" * 6 + "|"] + [workload_row(label, row) for label, row in rows]
+    fifths = [(label, row["by_fifth"]) for label, row in rows if row.get("by_fifth")]
+    if fifths:
+        lines += ["", FIFTHS_HEAD, "|---" * 6 + "|"] + [fifths_row(label, f) for label, f in fifths]
     return "\n".join(lines) + "\n"
 
 

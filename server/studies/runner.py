@@ -54,7 +54,7 @@ def run_study(
         raise ValueError(f"participants must be at least 1, got {participants}")
     if config.condition != "teleop" and model is None:
         raise ValueError(f"condition {config.condition!r} needs a model")
-    if config.condition == "teleop" and config.personalise_every_min > 0:
+    if config.condition == "teleop" and config.personalises:
         raise ValueError("online personalisation needs a policy in the loop (condition auto or assist)")
     jobs = [StudyJob(i, str(model) if model else None, config, seed) for i in range(participants)]
     from tqdm import tqdm

@@ -14,6 +14,7 @@ rules (policy.episodes).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +24,9 @@ from policy.vocabulary import STEP_S
 from robot_bridge.sim.outcomes import DECISIONS
 from robot_bridge.sim.participant import ParticipantProfile
 from robot_bridge.sim.world import SimWorld
+
+if TYPE_CHECKING:
+    from policy.personalise import PersonaliseConfig
 
 CONDITIONS = ("auto", "assist", "teleop")
 _STUDY_STREAM = 7  # keeps study participants apart from synthesised (training) ones
@@ -44,6 +48,9 @@ class StudyConfig:
     condition: str = "auto"
     minutes: float = 60.0
     personalise_every_min: float = 0.0  # 0: no online personalisation (server.studies.online)
+    personalise_after_episodes: int = 0  # adapt after every N-th finished episode instead (0: off)
+    # the adaptation's settings (policy.personalise.PersonaliseConfig); None: server.studies.online's default
+    personalise: PersonaliseConfig | None = None
     patience_s: float = 30.0  # at the participant with nothing happening this long, the operator acts by hand
     reaction_median_s: float = 0.9  # assist operator: answering a proposal
     cue_perception_s: float = 0.5  # assist operator: a cue counts once it has been visible this long
@@ -64,6 +71,23 @@ class StudyConfig:
             raise ValueError(
                 f"personalise every must be 0 (off) or positive, got {self.personalise_every_min}"
             )
+        if isinstance(self.personalise_after_episodes, bool) or not isinstance(
+            self.personalise_after_episodes, int
+        ):
+            raise ValueError(
+                f"personalise after episodes must be a whole number, got {self.personalise_after_episodes!r}"
+            )
+        if self.personalise_after_episodes < 0:
+            raise ValueError(
+                f"personalise after episodes must be 0 (off) or positive, got {self.personalise_after_episodes}"
+            )
+        if self.personalise_every_min > 0 and self.personalise_after_episodes > 0:
+            raise ValueError("personalise every MIN minutes or after every N episodes, not both")
+
+    @property
+    def personalises(self) -> bool:
+        """Whether the OTP classifier is adapted online during the session (either schedule)."""
+        return self.personalise_every_min > 0 or self.personalise_after_episodes > 0
 
     @property
     def rows(self) -> int:
@@ -97,6 +121,9 @@ class SessionResult:
     started_while_crafting: int = 0
     interruptions: dict[str, int] = field(default_factory=dict)  # episodes interrupted at each decision point
     seconds: float = 0.0
+    # Each scored episode in order: number, BAD, wrong side, the OTPs used and preferred, and the model version
+    # in force when it began (what online personalisation changes; by fifth in server.studies.report)
+    episode_log: list[dict] = field(default_factory=list)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -133,8 +160,10 @@ def session_result(
     actions: dict,
     versions: list[str],
     seconds: float,
+    episode_versions: dict[int, str] | None = None,
 ) -> SessionResult:
-    """Score a finished session from the simulated participant's outcomes and the recorded rows."""
+    """Score a finished session from the simulated participant's outcomes and the recorded rows;
+    `episode_versions`: episode number -> the model version in force when it began (default: `versions[0]`)."""
     outcomes = world.outcomes
     scored = {o.episode for o in outcomes}
     summaries = [e for e in summarise_episodes(recorder.so_far()) if e.number in scored]
@@ -163,4 +192,15 @@ def session_result(
         started_while_crafting=sum(1 for d in starts if d.action < d.prep_onset),
         interruptions={name: sum(name in o.interruptions for o in outcomes) for name in DECISIONS},
         seconds=seconds,
+        episode_log=[
+            {
+                "episode": o.episode,
+                "bad": o.quality.value == "BAD",
+                "wrong_side": o.wrong_side,
+                "otp_used": o.otp_used.value if o.otp_used is not None else None,
+                "otp_preferred": o.otp_preferred.value,
+                "version": (episode_versions or {}).get(o.episode, versions[0]),
+            }
+            for o in outcomes
+        ],
     )

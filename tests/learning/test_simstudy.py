@@ -53,6 +53,40 @@ def test_online_personalisation_hot_swaps_the_console_session(untrained_bundle, 
     assert result.versions[0] == bundle.version and len(set(result.versions)) == len(result.versions)
 
 
+@pytest.mark.slow
+def test_simstudy_adapts_after_every_episode_and_the_next_episode_runs_the_swapped_model(
+    untrained_bundle, tmp_path, capsys
+):
+    """`--personalise-after-episodes 1` with the recommended prior: after each finished episode the OTP
+    classifier is adapted on all earlier ones and hot-swapped; the episode after it began with that version."""
+    import json
+
+    out = tmp_path / "online.json"
+    args = ["simstudy", "--participants", "2", "--condition", "auto", "--minutes", "5", "--workers", "2"]
+    args += [
+        "--model",
+        str(untrained_bundle),
+        "--quiet",
+        "--json",
+        str(out),
+        "--personalise-after-episodes",
+        "1",
+    ]
+    assert main([*args, "--personalise-variant", "method=prior,prior_half_life=2"]) == 0
+    assert "| auto personalised/1 episode (method=prior,prior_half_life=2) | 2 |" in capsys.readouterr().out
+    run = json.loads(out.read_text())
+    base = load_bundle(untrained_bundle).version
+    for session in run["sessions"]:
+        log, versions = session["episode_log"], session["versions"]
+        assert len(log) == session["episodes"] >= 3
+        assert session["actions"]["hot_swaps"] == len(log)  # one adaptation after each finished episode
+        assert versions[0] == base and len(set(versions)) == len(versions) == len(log) + 1
+        assert [e["version"] for e in log] == versions[: len(log)]  # episode k ran the k-th swapped model
+    assert sum(run["summary"]["by_fifth"]["episodes"]) == run["summary"]["episodes"]
+    assert main(["simstudy-table", str(out)]) == 0
+    assert "| wrong side %, fifths 1-5 |" in capsys.readouterr().out
+
+
 def test_simstudy_command_prints_the_table(untrained_bundle, capsys):
     code = main(
         [

@@ -197,3 +197,85 @@ def test_online_personalisation_is_due_once_per_period():
     )
     due = [t for t in range(0, 601, 10) if online.due(float(t))]
     assert due == [180, 360, 540]
+
+
+def test_online_personalisation_after_every_n_episodes():
+    """`personalise_after_episodes` N: due when the finished episodes reach N, 2N, ... (once each, even when
+    the count jumps), from the first episode on; the time schedule keeps its 3-episode minimum."""
+    from policy.personalise import PersonaliseConfig
+    from server.studies.online import MIN_EPISODES, OnlinePersonalisation, default_config
+
+    online = OnlinePersonalisation.for_study(
+        None, StudyConfig(condition="auto", personalise_after_episodes=2), None, "p01"
+    )
+    assert online.min_episodes == 1 and online.config == default_config()
+    finished = [0, 1, 2, 2, 3, 4, 4, 7, 7, 8]
+    expected = [False, False, True, False, False, True, False, True, False, True]
+    assert [online.due(60.0 * i, n) for i, n in enumerate(finished)] == expected
+    every = OnlinePersonalisation.for_study(
+        None, StudyConfig(condition="auto", personalise_after_episodes=1), None, "p01"
+    )
+    assert [every.due(0.0, n) for n in (0, 1, 1, 2, 3)] == [False, True, False, True, True]
+    timed = OnlinePersonalisation.for_study(None, StudyConfig(personalise_every_min=3), None, "p01")
+    assert timed.min_episodes == MIN_EPISODES and not timed.due(10.0, 5)  # episodes do not drive it
+    prior = PersonaliseConfig(method="prior", prior_half_life=2)
+    chosen = StudyConfig(personalise_after_episodes=1, personalise=prior)
+    assert OnlinePersonalisation.for_study(None, chosen, None, "p01").config == prior
+    with pytest.raises(ValueError, match="needs one schedule"):
+        OnlinePersonalisation(None, 60.0, prior, "p01", after_episodes=1)
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        (
+            {"personalise_after_episodes": -1},
+            "personalise after episodes must be 0 \\(off\\) or positive, got -1",
+        ),
+        ({"personalise_after_episodes": 1.5}, "personalise after episodes must be a whole number, got 1.5"),
+        ({"personalise_after_episodes": 2, "personalise_every_min": 5}, "not both"),
+    ],
+)
+def test_study_config_refuses_bad_personalisation_schedules(fields, message):
+    with pytest.raises(ValueError, match=message):
+        StudyConfig(**fields)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (
+            ["--personalise-variant", "method=prior"],
+            "needs --personalise-every or --personalise-after-episodes",
+        ),
+        (
+            ["--personalise-after-episodes", "1", "--personalise-variant", "colour=3"],
+            "unknown setting 'colour'",
+        ),
+        (
+            ["--personalise-after-episodes", "1", "--personalise-variant", "method=magic"],
+            "unknown personalisation",
+        ),
+        (
+            ["--personalise-after-episodes", "1", "--personalise-variant", "every=1"],
+            "unknown setting 'every'",
+        ),
+        (["--personalise-after-episodes", "-2"], "must be 0 \\(off\\) or positive, got -2"),
+        (["--personalise-after-episodes", "1", "--personalise-every", "3"], "not both"),
+    ],
+)
+def test_simstudy_refuses_bad_personalisation_options_in_one_line(bundle_dir, extra, message):
+    with pytest.raises(SystemExit, match=f"^handover-console simstudy: error: [^\\n]*{message}[^\\n]*$"):
+        main(
+            [
+                "simstudy",
+                "--participants",
+                "1",
+                "--minutes",
+                "1",
+                "--model",
+                str(bundle_dir),
+                "--quiet",
+                *extra,
+            ]
+        )

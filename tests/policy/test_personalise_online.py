@@ -128,6 +128,21 @@ def test_schedule_from_text_and_its_errors():
             schedule_from_text(text)
 
 
+def test_config_from_text_is_the_variant_parser_without_the_schedule():
+    """`simstudy --personalise-variant` and `personalise-eval --variant` read settings with one parser."""
+    from policy.personalise import PersonaliseConfig, config_from_text
+
+    base = PersonaliseConfig(threads=1, max_seconds=10.0)
+    config, rest = config_from_text("method=prior, prior_half_life=2", base)
+    assert config == PersonaliseConfig(method="prior", prior_half_life=2.0, threads=1, max_seconds=10.0)
+    assert rest == {}
+    config, rest = config_from_text("prior_half_life=none,every=3,max_seconds=inf", base, extra=("every",))
+    assert config.prior_half_life is None and config.max_seconds == float("inf") and rest == {"every": "3"}
+    with pytest.raises(ValueError, match="unknown setting 'every'; expected one of method, "):
+        config_from_text("every=3", base)
+    assert schedule_from_text("every=3,method=prior").config == config_from_text("method=prior")[0]
+
+
 def test_personalise_eval_cli_refuses_bad_online_settings_in_one_line(tmp_path):
     write_fact_csv(_alternating("p1_x", 0), tmp_path / "p1_x.csv")
     with pytest.raises(
