@@ -8,19 +8,23 @@ with a context rule (`train --context RULE`) also builds the context vector of t
 frames (policy.temporal). `--bundle` may be repeated: the bundles are timed one after another in the
 same run, each line prefixed by the bundle's place (`b1_`, `b2_`, ...) when there are several.
 `--context-proxy RULE` also times each ensemble bundle widened to read RULE's context: the same CNNs
-and trees, the logistic members given zero weights for the context values (`b1ctx_`, ...). Its step
+and trees, the logistic members given zero weights for the context values (`b1ctx_`, ...; repeated,
+one bundle per rule: `b1ctx1_`, `b1ctx2_`, ...). Its step
 does all the context work (the frame history, the context vector, the wider member inputs) with trees
 of the bundle's size, so it times a context bundle of that size without training one.
 
 A step is `PolicyRunner.push` (frame checks, window update, the classifiers of
 the decision point, threshold rule and vote). START_EPISODE evaluates two
 classifiers (timing + OTP), the worst case. Also prints the torch forward of
-one classifier for comparison with the numpy runtime. Prints `BENCH` lines.
+one classifier for comparison with the numpy runtime. Prints `BENCH` lines, and first the folder of
+the `policy` package timed (run from another folder with `PYTHONPATH=CHECKOUT` to time another
+checkout's code, e.g. a `git worktree` of an earlier commit) and the load average.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from dataclasses import replace
@@ -29,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+import policy
 from policy.bundle import PolicyBundle, default_bundle_path, load_bundle, save_bundle
 from policy.features import FEATURE_RULES, PUBLISHED_RECIPE, FeatureRecipe
 from policy.labels import CLASSIFIERS, classes_of
@@ -152,17 +157,24 @@ def main() -> None:
     )
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument(
-        "--context-proxy", choices=tuple(CONTEXT_RULES), help="also time it widened to a context"
+        "--context-proxy",
+        choices=tuple(CONTEXT_RULES),
+        action="append",
+        default=[],
+        help="also time it widened to a context (repeatable)",
     )
     args = parser.parse_args()
     torch.set_num_threads(1)
+    print(f"# code: {Path(policy.__file__).parent.parent}, load average {os.getloadavg()[0]:.1f}")
     paths = args.bundle or [None]
     runs = []
     for i, path in enumerate(paths):
         bundle = _bundle(path, args.features)
         runs.append((f"b{i + 1}_" if len(paths) > 1 or args.context_proxy else "", bundle))
-        if args.context_proxy and bundle.model_kind == "ensemble":
-            runs.append((f"b{i + 1}ctx_", context_proxy(bundle, args.context_proxy)))
+        for j, rule in enumerate(args.context_proxy if bundle.model_kind == "ensemble" else ()):
+            runs.append(
+                (f"b{i + 1}ctx{j + 1 if len(args.context_proxy) > 1 else ''}_", context_proxy(bundle, rule))
+            )
     for tag, bundle in runs:
         print(
             f"# {tag}bundle {bundle.version} (model kind {bundle.model_kind}, feature rule "
@@ -175,6 +187,7 @@ def main() -> None:
             bench_single(bundle, args.steps, point).report(f"{tag}policy_step_1robot_{label}")
         bench_batched(bundle, args.steps // 5, 16).report(f"{tag}policy_step_16robots_batched")
         bench_torch_forward(bundle, args.steps // 5).report(f"{tag}torch_forward_1clf_inference_mode")
+    print(f"# load average at the end {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

@@ -88,6 +88,7 @@ class NumpyForest:
         self._child = np.stack([self.right, self.left], axis=1).reshape(-1).astype(np.intp)
         self._feature = self.feature.astype(np.intp)
         self._roots = self.roots.astype(np.intp)
+        self._left, self._right = self.left.astype(np.intp), self.right.astype(np.intp)
 
     @classmethod
     def from_sklearn(cls, model, num_classes: int) -> NumpyForest:
@@ -171,17 +172,34 @@ class NumpyForest:
         """(n, features) -> (n, outputs) raw scores: every tree of every input walked at once, one
         level per pass (a leaf points to itself, so paths that end early stay put)."""
         x = np.asarray(x, np.float64)
+        n = len(x)
+        node = self._leaf_of_one(x[0]) if n == 1 else self._leaves(x)
+        # Trees come iteration by iteration, one per raw score: tree t adds to score t % outputs.
+        outputs = len(self.baseline)
+        return self.value[node].reshape(n, -1, outputs).sum(axis=1) + self.baseline
+
+    def _leaves(self, x: np.ndarray) -> np.ndarray:
+        """Each input's leaf in every tree, (n * trees,): one gather per level for all of them."""
         n, width = x.shape
         flat = x.ravel()
         trees = len(self._roots)
         node = np.tile(self._roots, n)
-        offset = np.repeat(np.arange(n, dtype=np.intp) * width, trees) if n > 1 else 0
+        offset = np.repeat(np.arange(n, dtype=np.intp) * width, trees)
         for _ in range(self.depth):
             go_left = flat[offset + self._feature[node]] <= self.threshold[node]
             node = self._child[2 * node + go_left]
-        # Trees come iteration by iteration, one per raw score: tree t adds to score t % outputs.
-        outputs = len(self.baseline)
-        return self.value[node].reshape(n, -1, outputs).sum(axis=1) + self.baseline
+        return node
+
+    def _leaf_of_one(self, x: np.ndarray) -> np.ndarray:
+        """One input's leaf in every tree (a runner's step): every node's branch decided at once (one
+        comparison over all the nodes), then one lookup per level; the same comparisons as `_leaves`,
+        so the same leaves, 3-4x faster for one input (slower for many: the work grows with the
+        nodes, not the paths)."""
+        following = np.where(x.take(self._feature) <= self.threshold, self._left, self._right)
+        node = self._roots
+        for _ in range(self.depth):
+            node = following.take(node)
+        return node
 
     def probabilities(self, x: np.ndarray) -> np.ndarray:
         out = np.zeros((len(x), self.num_classes))

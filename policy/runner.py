@@ -36,11 +36,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from policy.bundle import PolicyBundle
+from policy.context_builder import ContextBuilder
 from policy.ensemble import model_probabilities
 from policy.features import apply_rule
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
-from policy.temporal import FrameHistory, context_rule, context_vector
+from policy.temporal import FrameHistory
 from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER, DecisionPoint
 
 DEFAULT_MAX_GAP_S = 0.35  # > 3 missed steps of STEP_S (0.1 s)
@@ -184,6 +185,9 @@ class PolicyRunner:
     def set_bundle(self, bundle: PolicyBundle) -> None:
         """Switch model version (hot swap); thresholds revert to the bundle's, votes restart."""
         self.bundle = bundle
+        self._context = (
+            ContextBuilder(bundle.context_rule, bundle.feature_rule) if bundle.context_rule else None
+        )
         self.thresholds = {name: bundle.thresholds(name) for name in bundle.classifiers}
         self._votes.clear()
 
@@ -244,10 +248,8 @@ class PolicyRunner:
             note = f"window filling ({self._filled}/{WINDOW_STEPS} steps)"
         window = apply_rule(self._window, self.bundle.feature_rule) if ready else None  # the training rule
         context = None
-        if ready and self.bundle.context_rule:  # policy.temporal, the training function
-            rule = self.bundle.context_rule
-            history = self._history.history(context_rule(rule).steps)
-            context = context_vector(history, self.bundle.feature_rule, rule)
+        if ready and self._context is not None:  # policy.temporal's vector, bit for bit (context_builder)
+            context = self._context.vector(self._history.history(self._context.steps))
         return _Pending(timestamp, point, classifiers, window, missing, context, note)
 
     def complete(self, pending: _Pending) -> PolicyStep:

@@ -1,0 +1,131 @@
+"""The serving fast paths of issue 14's context bundles give the reference's numbers bit for bit: a
+`ContextBuilder` (policy.context_builder) equals `policy.temporal.context_vector` on random histories,
+dropped and NaN keypoints, histories with no body and padded session starts, for every rule, in the
+runner too; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
+walk the batched path uses."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from policy.comparison import Boosting
+from policy.context_builder import ContextBuilder
+from policy.features import BODY_V1, RAW_V1
+from policy.keypoints import KEYPOINT_INDEX
+from policy.runner import PolicyRunner
+from policy.temporal import CONTEXT_RULES, context_rule, context_vector, pad_history
+from tests.policy.test_temporal import _bundle
+
+LS, RS = KEYPOINT_INDEX["left_shoulder"], KEYPOINT_INDEX["right_shoulder"]
+RULES = sorted(CONTEXT_RULES)
+
+
+def _same_bits(got: np.ndarray, expected: np.ndarray) -> None:
+    """Equal to the last bit (NaN payloads and the sign of zero included), float32 both."""
+    assert got.dtype == expected.dtype == np.float32 and got.shape == expected.shape
+    np.testing.assert_array_equal(got.view(np.uint32), expected.view(np.uint32))
+
+
+def _histories(rng: np.random.Generator, steps: int, n: int) -> list[np.ndarray]:
+    """Random bodies of random size and place with keypoints dropped (zeros, or the last seen values
+    as a runner keeps them), some with NaN coordinates where unseen, some with no body at all."""
+    out = []
+    for i in range(n):
+        k = np.zeros((steps, 25, 4))
+        k[..., :3] = rng.uniform(-1, 1, 3) + rng.uniform(0.05, 2) * rng.normal(size=(steps, 25, 3))
+        k[..., :3] += np.cumsum(rng.normal(0, 0.02, (steps, 25, 3)), axis=0)  # motion
+        k[..., 3] = rng.uniform(0.01, 1, (steps, 25))
+        unseen = rng.random((steps, 25)) < rng.choice([0.0, 0.05, 0.3])
+        k[..., 3][unseen] = 0.0
+        kind = i % 6
+        if kind == 1:
+            k[..., :3][unseen] = 0.0  # as synth writes a dropped keypoint
+        elif kind == 2:
+            k[..., :3][unseen] = np.nan  # unseen and unknown
+        elif kind == 3:
+            k[:, [LS, RS], 3] = 0.0  # no frame shows both shoulders: no body
+        elif kind == 4:
+            k[:, RS, :2] = k[:, LS, :2] + 1e-8  # shoulders on top of each other: no body either
+        elif kind == 5:
+            k = pad_history(k[: rng.integers(1, steps)].reshape(-1, 100), steps)  # a session start
+        out.append(np.ascontiguousarray(k.reshape(steps, 100), np.float32))
+    return out
+
+
+@pytest.mark.parametrize("rule", RULES)
+def test_the_builder_gives_the_reference_context_vector_bit_for_bit(rule):
+    steps = context_rule(rule).steps
+    builder = ContextBuilder(rule)
+    histories = _histories(np.random.default_rng(steps + len(rule)), steps, 120)
+    reference = context_vector(np.stack(histories), BODY_V1, rule)  # as training calls it: all at once
+    for history, expected in zip(histories, reference):
+        _same_bits(builder.vector(history), expected)
+        _same_bits(builder.vector(history), context_vector(history, BODY_V1, rule))  # one at a time
+    assert np.isnan(np.stack(histories)).any()  # NaN where unseen (the reference then finds no body)
+
+
+def test_the_builder_returns_a_new_vector_each_step():
+    builder = ContextBuilder("summary-3s-v1")
+    a, b = _histories(np.random.default_rng(0), 30, 2)
+    first = builder.vector(a)
+    kept = first.copy()
+    builder.vector(b)
+    _same_bits(first, kept)
+
+
+def test_the_builder_refuses_what_it_cannot_serve_in_one_line():
+    with pytest.raises(ValueError, match="is served under body-v1 only, not 'raw-v1'"):
+        ContextBuilder("summary-3s-v1", RAW_V1)
+    with pytest.raises(
+        ValueError, match=r"needs a float32 history of shape \(30, 100\), got float64 \(30, 100\)"
+    ):
+        ContextBuilder("summary-3s-v1").vector(np.zeros((30, 100)))
+    with pytest.raises(ValueError, match=r"got float32 \(50, 100\)"):
+        ContextBuilder("summary-3s-v1").vector(np.zeros((50, 100), np.float32))
+    with pytest.raises(ValueError, match="unknown context rule 'summary'"):
+        ContextBuilder("summary")
+
+
+@pytest.mark.parametrize("rule", ["summary-cue-5s-v1", "summary-3s-v1"])
+def test_the_runner_serves_the_reference_vector_of_its_history(tmp_path, rule):
+    """Frames with NaN coordinates on unseen keypoints, NaN confidences, dropped shoulders, a gap
+    (the history restarts as a session start) and a hot swap: each step's context is the reference
+    vector of the frames the runner kept."""
+    rng = np.random.default_rng(7)
+    runner = PolicyRunner(_bundle(tmp_path / "b", rule), "fetch1")
+    steps, compared, t = context_rule(rule).steps, 0, 0.0
+    for i in range(160):
+        frame = rng.uniform(-1, 1, (25, 4))
+        frame[:, 3] = rng.uniform(0, 1, 25)
+        unseen = rng.random(25) < 0.2
+        frame[unseen, :3] = np.nan
+        frame[unseen, 3] = rng.choice([0.0, np.nan], unseen.sum())
+        if i % 37 < 3:
+            frame[[LS, RS], 3] = 0.0
+        t += 1.0 if i == 90 else 0.1  # a gap: window and history restart
+        if i == 120:
+            runner.set_bundle(_bundle(tmp_path / "b2", rule))
+        pending = runner.prepare(frame, t, "START_EPISODE")
+        if pending.context is not None:
+            expected = context_vector(runner._history.history(steps), BODY_V1, rule)
+            _same_bits(pending.context, expected)
+            compared += 1
+    assert compared > 140
+
+
+@pytest.mark.parametrize("num_classes", [2, 3])
+def test_one_inputs_walk_reaches_the_leaves_of_the_level_walk(num_classes):
+    rng = np.random.default_rng(num_classes)
+    x = rng.normal(size=(300, 5, 100))
+    y = np.digitize(x[:, -1, 0] + 0.5 * x[:, 2, 7], [-0.4, 0.6][: num_classes - 1])
+    forest = Boosting.fit(x, y, seed=0, max_iter=8).forest(num_classes)
+    assert forest.depth > 2
+    test = rng.normal(size=(60, 575))
+    test[::7, rng.integers(0, 575, 10)] = np.nan  # NaN goes right, as in scikit-learn
+    test[1::9] = forest.threshold[forest.threshold < np.inf][0]  # exactly on a threshold
+    batched = forest.probabilities(test)
+    for row, expected in zip(test, batched):
+        np.testing.assert_array_equal(forest._leaf_of_one(row), forest._leaves(row[None]))
+        got = forest.probabilities(row[None])[0]
+        np.testing.assert_array_equal(got.view(np.uint64), expected.view(np.uint64))
