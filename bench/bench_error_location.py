@@ -127,6 +127,18 @@ def session_locations(data: PolicyData, paths: list[Path], classifier: str) -> l
     return out
 
 
+PROFILE_FIELDS = ("idiosyncratic_cue", "cue_strength", "cue_lead_s", "distractor_rate_per_min", "body_scale")
+
+
+def profile_of(path: Path) -> dict:
+    """The few profile fields of a simulated participant that bear on a start cue (empty: no sidecar)."""
+    sidecar = path.with_suffix(".truth.json")
+    if not sidecar.is_file():
+        return {}
+    profile = json.loads(sidecar.read_text())["profile"]
+    return {k: profile.get(k) for k in PROFILE_FIELDS}
+
+
 def location_table(where: np.ndarray, wrong: np.ndarray) -> list[dict]:
     """Per location: windows, errors, share of all errors (%), error rate there (%)."""
     total = max(int(wrong.sum()), 1)
@@ -170,6 +182,7 @@ def main() -> None:
     accuracy: dict[str, list[float]] = {}
     wrong: dict[str, list[np.ndarray]] = {}
     places: list[np.ndarray] = []
+    sessions: list[np.ndarray] = []
     for fold, (rng, train_s, test_s, test_data, seed) in enumerate(
         splits(train, held, classifier, 0, args.seed)
     ):
@@ -181,6 +194,7 @@ def main() -> None:
             at = np.flatnonzero(test.session == s)
             place[at] = locators[s](test.row[at])
         places.append(place)
+        sessions.append(test.session)
         for name, p in fit_all(fit, (tw, tc), len(classes_of(classifier)), seed, rules).items():
             accuracy.setdefault(name, []).append(float(np.mean(p.argmax(axis=1) == ty)))
             wrong.setdefault(name, []).append(p.argmax(axis=1) != ty)
@@ -199,6 +213,16 @@ def main() -> None:
                 f"LOC {name} {row['location']!r} windows={row['windows']} errors={row['errors']} "
                 f"share={row['share_of_errors_pct']} rate={row['error_rate_pct']}"
             )
+    all_sessions = np.concatenate(sessions)
+    report["sessions"] = []
+    for s in np.unique(all_sessions):
+        at = all_sessions == s
+        errors = {
+            name: [int(((all_places == i) & at & np.concatenate(w)).sum()) for i in range(len(LOCATIONS))]
+            for name, w in wrong.items()
+        }
+        entry = {"name": test_paths[s].name, "windows": int(at.sum()), "errors_by_location": errors}
+        report["sessions"].append(entry | profile_of(test_paths[s]))
     report["seconds"] = round(time.perf_counter() - started)
     print(f"# {report['seconds']} s")
     if args.json:

@@ -70,11 +70,17 @@ def test_truth_of_reads_the_phase_cue_and_distractor_rows(bench, tmp_path):
         {"start": {"cue_onset": 90.0}},
     ]
     distractors = [{"start": 30.05, "duration": 1.0}, {"start": 50.0, "duration": 0.34}]
-    csv.with_suffix(".truth.json").write_text(json.dumps({"episodes": episodes, "distractors": distractors}))
+    profile = {"idiosyncratic_cue": "drink", "cue_strength": 0.6, "jitter": 0.01}
+    truth = {"episodes": episodes, "distractors": distractors, "profile": profile}
+    csv.with_suffix(".truth.json").write_text(json.dumps(truth))
     runs = np.array([[100, 150], [400, 450], [850, 900]])
     cues, spans = bench.truth_of(csv, "episode_start", runs)
     assert cues.tolist() == [131, -1, -1]  # 13.04 s -> row 131; 90 s is after the third run's decision
     assert spans.tolist() == [[300, 311], [500, 504]]
+    assert bench.profile_of(csv) == {"idiosyncratic_cue": "drink", "cue_strength": 0.6} | {
+        k: None for k in ("cue_lead_s", "distractor_rate_per_min", "body_scale")
+    }
+    assert bench.profile_of(tmp_path / "p02_sim.csv") == {}
     cues, spans = bench.truth_of(tmp_path / "p02_sim.csv", "episode_start", runs)  # no sidecar
     assert cues.tolist() == [-1, -1, -1] and spans.shape == (0, 2)
 
