@@ -20,12 +20,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from policy.body_window import BodyWindow
 from policy.features import BODY_V1
-from policy.keypoints import KEYPOINT_INDEX, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
+from policy.keypoints import KEYPOINT_INDEX, NUM_KEYPOINTS
 from policy.temporal import RECENT_STEPS, SUMMARY_FEATURES, context_rule
 
-_MIN_SCALE = 1e-6  # policy.features: a window whose mean shoulder width is below this has no body
-_LS, _RS = KEYPOINT_INDEX["left_shoulder"], KEYPOINT_INDEX["right_shoulder"]
 _NOSE = KEYPOINT_INDEX["nose"]
 _COORDS = NUM_KEYPOINTS * 3
 
@@ -52,7 +51,7 @@ class ContextBuilder:
             )
         self.rule, self.steps, self.cue, self.width = rule, spec.steps, spec.cue, spec.width
         self._recent = min(RECENT_STEPS, spec.steps)
-        self._k = np.empty((spec.steps, NUM_KEYPOINTS, VALUES_PER_KEYPOINT))
+        self._body = BodyWindow(spec.steps)
         self._out = np.empty(spec.width)
         o = self._out[:SUMMARY_FEATURES]
         # the summary's five blocks: mean, std, change over the history, over its last second, seen
@@ -65,34 +64,12 @@ class ContextBuilder:
             self._hands = self._out[SUMMARY_FEATURES : SUMMARY_FEATURES + 14].reshape(2, 7).T
 
     def vector(self, history: np.ndarray) -> np.ndarray:
-        if history.shape != (self.steps, POSE_DIM) or history.dtype != np.float32:
-            raise ValueError(
-                f"context rule {self.rule!r} needs a float32 history of shape ({self.steps}, {POSE_DIM}), "
-                f"got {history.dtype} {history.shape}"
-            )
-        coords, seen = self._body_frame(history)
+        self._body.check(history, f"context rule {self.rule!r}")
+        coords, seen = self._body.coords(history)
         self._summary(coords, seen)
         if self.cue:
             self._cues(coords, seen)
         return self._out.astype(np.float32)
-
-    def _body_frame(self, history: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """policy.features.apply_rule(history, "body-v1") as float64 (steps, 25, 3) coordinates, and
-        which keypoints each step saw."""
-        k = self._k
-        np.copyto(k, history.reshape(k.shape))
-        seen = k[:, :, 3] > 0
-        both = seen[:, _LS] & seen[:, _RS]
-        n = int(np.count_nonzero(both))
-        safe_n = max(n, 1)
-        ls, rs = k[:, _LS], k[:, _RS]
-        centre = np.add.reduce(0.5 * (ls[:, :3] + rs[:, :3]) * both[:, None], axis=0) / safe_n
-        width = np.sqrt(np.add.reduce(np.square(ls[:, :2] - rs[:, :2]), axis=-1))
-        scale = np.add.reduce(width * both) / safe_n
-        if n == 0 or not scale > _MIN_SCALE:  # no body: every coordinate 0, as the rule writes it
-            return np.zeros((self.steps, NUM_KEYPOINTS, 3)), seen
-        coords = np.where(seen[..., None], (k[:, :, :3] - centre) / scale, 0.0)
-        return coords.astype(np.float32).astype(np.float64), seen  # the rule returns float32
 
     def _summary(self, c: np.ndarray, seen: np.ndarray) -> None:
         steps = self.steps

@@ -35,10 +35,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from policy.body_window import BodyWindow
 from policy.bundle import PolicyBundle
 from policy.context_builder import ContextBuilder
 from policy.ensemble import model_probabilities
-from policy.features import apply_rule
+from policy.features import BODY_V1, apply_rule
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
 from policy.temporal import FrameHistory
@@ -188,6 +189,7 @@ class PolicyRunner:
         self._context = (
             ContextBuilder(bundle.context_rule, bundle.feature_rule) if bundle.context_rule else None
         )
+        self._body = BodyWindow(WINDOW_STEPS) if bundle.feature_rule == BODY_V1 else None
         self.thresholds = {name: bundle.thresholds(name) for name in bundle.classifiers}
         self._votes.clear()
 
@@ -246,11 +248,18 @@ class PolicyRunner:
         ready = self._filled == WINDOW_STEPS and bool(classifiers)
         if not note and point and self._filled < WINDOW_STEPS:
             note = f"window filling ({self._filled}/{WINDOW_STEPS} steps)"
-        window = apply_rule(self._window, self.bundle.feature_rule) if ready else None  # the training rule
+        window = self._rule_window() if ready else None
         context = None
         if ready and self._context is not None:  # policy.temporal's vector, bit for bit (context_builder)
             context = self._context.vector(self._history.history(self._context.steps))
         return _Pending(timestamp, point, classifiers, window, missing, context, note)
+
+    def _rule_window(self) -> np.ndarray:
+        """The window under the bundle's feature rule, as training computes it (body-v1 by
+        policy.body_window: policy.features.apply_rule's numbers, bit for bit)."""
+        if self._body is not None:
+            return self._body.window(self._window)
+        return apply_rule(self._window, self.bundle.feature_rule)
 
     def complete(self, pending: _Pending) -> PolicyStep:
         outputs: dict[str, ClassifierOutput] = {}
@@ -265,7 +274,7 @@ class PolicyRunner:
             outputs[name] = ClassifierOutput(
                 classifier=name,
                 classes=classes,
-                probabilities=tuple(float(p) for p in probs),
+                probabilities=tuple(probs.tolist()),  # Python floats of the same values
                 step_class=classes[step_class],
                 decision=classes[majority(votes)],
                 votes=len(votes),

@@ -1,7 +1,7 @@
 """The serving fast paths of issue 14's context bundles give the reference's numbers bit for bit: a
 `ContextBuilder` (policy.context_builder) equals `policy.temporal.context_vector` on random histories,
 dropped and NaN keypoints, histories with no body and padded session starts, for every rule, in the
-runner too; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
+runner too; a `BodyWindow` (policy.body_window) equals `policy.features.apply_rule`; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
 walk the batched path uses."""
 
 from __future__ import annotations
@@ -9,9 +9,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from policy.body_window import BodyWindow
 from policy.comparison import Boosting
 from policy.context_builder import ContextBuilder
-from policy.features import BODY_V1, RAW_V1
+from policy.features import BODY_V1, RAW_V1, apply_rule
 from policy.keypoints import KEYPOINT_INDEX
 from policy.runner import PolicyRunner
 from policy.temporal import CONTEXT_RULES, context_rule, context_vector, pad_history
@@ -63,6 +64,22 @@ def test_the_builder_gives_the_reference_context_vector_bit_for_bit(rule):
         _same_bits(builder.vector(history), expected)
         _same_bits(builder.vector(history), context_vector(history, BODY_V1, rule))  # one at a time
     assert np.isnan(np.stack(histories)).any()  # NaN where unseen (the reference then finds no body)
+
+
+@pytest.mark.parametrize("steps", [5, 50])
+def test_the_body_window_gives_the_feature_rules_window_bit_for_bit(steps):
+    """policy.body_window (the runner's body-v1 window) against policy.features.apply_rule."""
+    body = BodyWindow(steps)
+    windows = _histories(np.random.default_rng(steps), steps, 120)
+    reference = apply_rule(np.stack(windows), BODY_V1)
+    for window, expected in zip(windows, reference):
+        got = body.window(window)
+        _same_bits(got, expected)
+        _same_bits(got, apply_rule(window, BODY_V1))
+        got[:] = 0  # a new array each call
+        coords, seen = body.coords(window)
+        np.testing.assert_array_equal(coords, expected.reshape(steps, 25, 4)[..., :3].astype(np.float64))
+        np.testing.assert_array_equal(seen, expected.reshape(steps, 25, 4)[..., 3] > 0)
 
 
 def test_the_builder_returns_a_new_vector_each_step():
