@@ -247,8 +247,10 @@ class NumpyEnsemble:
             raise ValueError(f"the boosting member reads input {int(forest.feature.max())} of {forest_width}")
 
     def member_probabilities(
-        self, windows: np.ndarray, context: np.ndarray | None = None
+        self, windows: np.ndarray, context: np.ndarray | None = None, cnn: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
+        """Each member's probabilities; `cnn`: the CNN member's on these windows if already computed
+        (policy.joint_cnn)."""
         if (context is None) != (self.context_width == 0):
             raise ValueError(
                 f"this ensemble reads a context of {self.context_width} values per window"
@@ -260,22 +262,33 @@ class NumpyEnsemble:
                 f"context of shape {context.shape}, expected ({len(windows)}, {self.context_width})"
             )
         return {
-            "cnn": self.cnn.probabilities(windows),
+            "cnn": self.cnn.probabilities(windows) if cnn is None else cnn,
             "logistic": self.logistic.probabilities(logistic_inputs(windows, context)),
             "hgb": self.forest.probabilities(forest_inputs(windows, context)),
         }
 
-    def probabilities(self, windows: np.ndarray, context: np.ndarray | None = None) -> np.ndarray:
-        return sum(self.member_probabilities(windows, context).values()) / len(ENSEMBLE_MEMBERS)
+    def probabilities(
+        self, windows: np.ndarray, context: np.ndarray | None = None, cnn: np.ndarray | None = None
+    ) -> np.ndarray:
+        return sum(self.member_probabilities(windows, context, cnn).values()) / len(ENSEMBLE_MEMBERS)
 
 
 def model_probabilities(
-    model: NumpyHandoverCNN | NumpyEnsemble, windows: np.ndarray, context: np.ndarray | None
+    model: NumpyHandoverCNN | NumpyEnsemble,
+    windows: np.ndarray,
+    context: np.ndarray | None,
+    cnn: np.ndarray | None = None,
 ) -> np.ndarray:
-    """A bundle model's probabilities: the context goes to an ensemble that reads one, never to a CNN."""
-    if isinstance(model, NumpyEnsemble) and model.context_width:
-        return model.probabilities(windows, context)
-    return model.probabilities(windows)
+    """A bundle model's probabilities: the context goes to an ensemble that reads one, never to a CNN;
+    `cnn`: the probabilities of the model's CNN (`cnn_of`) on these windows if already computed."""
+    if isinstance(model, NumpyEnsemble):
+        return model.probabilities(windows, context if model.context_width else None, cnn)
+    return model.probabilities(windows) if cnn is None else cnn
+
+
+def cnn_of(model: NumpyHandoverCNN | NumpyEnsemble) -> NumpyHandoverCNN:
+    """A bundle model's CNN: the model itself, or an ensemble's CNN member."""
+    return model.cnn if isinstance(model, NumpyEnsemble) else model
 
 
 def member_arrays(logistic: NumpyLogistic, forest: NumpyForest) -> dict[str, np.ndarray]:

@@ -1,7 +1,8 @@
 """The serving fast paths of issue 14's context bundles give the reference's numbers bit for bit: a
 `ContextBuilder` (policy.context_builder) equals `policy.temporal.context_vector` on random histories,
 dropped and NaN keypoints, histories with no body and padded session starts, for every rule, in the
-runner too; a `BodyWindow` (policy.body_window) equals `policy.features.apply_rule`; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
+runner too; a `BodyWindow` (policy.body_window) equals `policy.features.apply_rule`, a `JointCNN`
+(policy.joint_cnn) each CNN alone, and a runner's step the reference forward of its models; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
 walk the batched path uses."""
 
 from __future__ import annotations
@@ -10,16 +11,26 @@ import numpy as np
 import pytest
 
 from policy.body_window import BodyWindow
+from policy.bundle import default_bundle_path, load_bundle
 from policy.comparison import Boosting
 from policy.context_builder import ContextBuilder
+from policy.ensemble import cnn_of
 from policy.features import BODY_V1, RAW_V1, apply_rule
+from policy.joint_cnn import JointCNN
 from policy.keypoints import KEYPOINT_INDEX
 from policy.runner import PolicyRunner
 from policy.temporal import CONTEXT_RULES, context_rule, context_vector, pad_history
+from tests.policy.test_features import simulated_session_with_drops
 from tests.policy.test_temporal import _bundle
 
 LS, RS = KEYPOINT_INDEX["left_shoulder"], KEYPOINT_INDEX["right_shoulder"]
 RULES = sorted(CONTEXT_RULES)
+CUE_5S = pytest.param("summary-cue-5s-v1", marks=pytest.mark.slow)  # its test bundle's trees take ~2.5 s
+
+
+@pytest.fixture(scope="module")
+def session():
+    return simulated_session_with_drops()
 
 
 def _same_bits(got: np.ndarray, expected: np.ndarray) -> None:
@@ -104,7 +115,7 @@ def test_the_builder_refuses_what_it_cannot_serve_in_one_line():
         ContextBuilder("summary")
 
 
-@pytest.mark.parametrize("rule", ["summary-cue-5s-v1", "summary-3s-v1"])
+@pytest.mark.parametrize("rule", ["summary-3s-v1", CUE_5S])
 def test_the_runner_serves_the_reference_vector_of_its_history(tmp_path, rule):
     """Frames with NaN coordinates on unseen keypoints, NaN confidences, dropped shoulders, a gap
     (the history restarts as a session start) and a hot swap: each step's context is the reference
@@ -122,7 +133,7 @@ def test_the_runner_serves_the_reference_vector_of_its_history(tmp_path, rule):
             frame[[LS, RS], 3] = 0.0
         t += 1.0 if i == 90 else 0.1  # a gap: window and history restart
         if i == 120:
-            runner.set_bundle(_bundle(tmp_path / "b2", rule))
+            runner.set_bundle(runner.bundle)  # a hot swap: the builder made again
         pending = runner.prepare(frame, t, "START_EPISODE")
         if pending.context is not None:
             expected = context_vector(runner._history.history(steps), BODY_V1, rule)
@@ -146,3 +157,44 @@ def test_one_inputs_walk_reaches_the_leaves_of_the_level_walk(num_classes):
         np.testing.assert_array_equal(forest._leaf_of_one(row), forest._leaves(row[None]))
         got = forest.probabilities(row[None])[0]
         np.testing.assert_array_equal(got.view(np.uint64), expected.view(np.uint64))
+
+
+def test_the_joint_cnn_gives_each_cnns_probabilities_bit_for_bit():
+    bundle = load_bundle(default_bundle_path())
+    rng = np.random.default_rng(3)
+    for names in (("episode_start", "otp"), ("transfer_start", "otp"), tuple(bundle.classifiers)):
+        cnns = [cnn_of(bundle.numpy_models[n]) for n in names]
+        joint = JointCNN(cnns)
+        for batch in (1, 1, 3):
+            x = (rng.normal(size=(batch, 5, 100)) * rng.uniform(0.1, 3)).astype(np.float32)
+            for cnn, got in zip(cnns, joint.probabilities(x)):
+                _same_bits(got, cnn.probabilities(x))
+
+
+@pytest.mark.parametrize("context", [None, "summary-3s-v1", CUE_5S])
+def test_a_runners_step_is_the_reference_computation_bit_for_bit(tmp_path, session, context):
+    """Every output of `PolicyRunner.push` (the fast paths: body window, context builder, joint CNN,
+    one-input tree walk) against the models' reference forward on `apply_rule` windows and
+    `context_vector` histories, on a simulated session with dropped keypoints: the default bundle, and
+    a context bundle."""
+    bundle = load_bundle(default_bundle_path()) if context is None else _bundle(tmp_path / "b", context)
+    runner = PolicyRunner(bundle, "fetch1")
+    points = ["START_EPISODE", "START_TRANSFER", "TRANSFER_COMPLETE", None]
+    checked = 0
+    for row, frame in enumerate(session.pose[:400]):
+        point = points[(row // 40) % 4]
+        step = runner.push(frame, 0.1 * row, point)
+        if not step.ready:
+            continue
+        window = apply_rule(runner._window, BODY_V1)[None]
+        vector = None
+        if context:
+            vector = context_vector(runner._history.history(context_rule(context).steps), BODY_V1, context)[
+                None
+            ]
+        for name, out in step.outputs.items():
+            model = bundle.numpy_models[name]
+            expected = model.probabilities(window, vector) if context else model.probabilities(window)
+            assert out.probabilities == tuple(expected[0].tolist()), (row, name)
+            checked += 1
+    assert checked > 400
