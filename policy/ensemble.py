@@ -250,7 +250,7 @@ class NumpyEnsemble:
         self, windows: np.ndarray, context: np.ndarray | None = None, cnn: np.ndarray | None = None
     ) -> dict[str, np.ndarray]:
         """Each member's probabilities; `cnn`: the CNN member's on these windows if already computed
-        (policy.joint_cnn)."""
+        (policy.joint_models)."""
         if (context is None) != (self.context_width == 0):
             raise ValueError(
                 f"this ensemble reads a context of {self.context_width} values per window"

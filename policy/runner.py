@@ -28,8 +28,8 @@ reset, padded like a session start), built by the same function training used.
 
 The step's fast paths give the reference computation's numbers bit for bit (tests/policy/
 test_context_builder.py): the body-v1 window by policy.body_window, the context vector by
-policy.context_builder, a decision point's CNNs in one pass by policy.joint_cnn, and one input's
-boosted trees walked by NumpyForest's one-input walk.
+policy.context_builder, a decision point's models together by policy.joint_models (CNNs in one
+pass, boosted trees in one walk of all nodes' branches).
 """
 
 from __future__ import annotations
@@ -43,12 +43,11 @@ import numpy as np
 from policy.body_window import BodyWindow
 from policy.bundle import PolicyBundle
 from policy.context_builder import ContextBuilder
-from policy.ensemble import cnn_of, model_probabilities
+from policy.ensemble import model_probabilities
 from policy.features import BODY_V1, apply_rule
-from policy.joint_cnn import JointCNN
+from policy.joint_models import DecisionModels
 from policy.keypoints import KEYPOINT_NAMES, NUM_KEYPOINTS, POSE_DIM, VALUES_PER_KEYPOINT
 from policy.labels import WINDOW_STEPS
-from policy.network_numpy import NumpyHandoverCNN
 from policy.temporal import FrameHistory
 from policy.vocabulary import CLASSIFIERS_AT, OTP_CLASSIFIER, DecisionPoint
 
@@ -197,7 +196,7 @@ class PolicyRunner:
             ContextBuilder(bundle.context_rule, bundle.feature_rule) if bundle.context_rule else None
         )
         self._body = BodyWindow(WINDOW_STEPS) if bundle.feature_rule == BODY_V1 else None
-        self._joint: dict[tuple[NumpyHandoverCNN, ...], JointCNN] = {}
+        self._joint: dict[tuple, DecisionModels] = {}  # per decision point's models (policy.joint_models)
         self.thresholds = {name: bundle.thresholds(name) for name in bundle.classifiers}
         self._votes.clear()
 
@@ -224,22 +223,13 @@ class PolicyRunner:
         if pending.window is not None:
             windows = pending.window[None]
             context = None if pending.context is None else pending.context[None]
-            models = [self.bundle.numpy_models[name] for name in pending.classifiers]
-            joint = self._joint_cnn(models)
-            cnns = [None] * len(models) if joint is None else joint.probabilities(windows)
-            for name, model, cnn in zip(pending.classifiers, models, cnns):
-                pending.probabilities[name] = model_probabilities(model, windows, context, cnn)[0]
+            models = tuple(self.bundle.numpy_models[name] for name in pending.classifiers)
+            if models not in self._joint:  # keyed by the model objects themselves
+                self._joint[models] = DecisionModels(models)
+            probabilities = self._joint[models].probabilities(windows, context)
+            for name, probs in zip(pending.classifiers, probabilities):
+                pending.probabilities[name] = probs[0]
         return self.complete(pending)
-
-    def _joint_cnn(self, models: list) -> JointCNN | None:
-        """The CNNs of a decision point's models in one pass (policy.joint_cnn, bit for bit), when
-        there are several."""
-        cnns = tuple(cnn_of(m) for m in models)
-        if len(cnns) < 2 or not all(isinstance(c, NumpyHandoverCNN) for c in cnns):
-            return None
-        if cnns not in self._joint:  # keyed by the CNN objects themselves
-            self._joint[cnns] = JointCNN(cnns)
-        return self._joint[cnns]
 
     def prepare(self, frame, timestamp: float, decision_point: object = None) -> _Pending:
         point = decision_point_name(decision_point)

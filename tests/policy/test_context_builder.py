@@ -2,7 +2,7 @@
 `ContextBuilder` (policy.context_builder) equals `policy.temporal.context_vector` on random histories,
 dropped and NaN keypoints, histories with no body and padded session starts, for every rule, in the
 runner too; a `BodyWindow` (policy.body_window) equals `policy.features.apply_rule`, a `JointCNN`
-(policy.joint_cnn) each CNN alone, and a runner's step the reference forward of its models; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
+(policy.joint_models) each CNN alone, and a runner's step the reference forward of its models; a forest's one-input walk (`NumpyForest._leaf_of_one`) reaches the leaves of the level
 walk the batched path uses."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from policy.comparison import Boosting
 from policy.context_builder import ContextBuilder
 from policy.ensemble import cnn_of
 from policy.features import BODY_V1, RAW_V1, apply_rule
-from policy.joint_cnn import JointCNN
+from policy.joint_models import JointCNN
 from policy.keypoints import KEYPOINT_INDEX
 from policy.runner import PolicyRunner
 from policy.temporal import CONTEXT_RULES, context_rule, context_vector, pad_history
