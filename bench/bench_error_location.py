@@ -1,6 +1,7 @@
 """Where a timing classifier's misclassified windows sit: at the label boundaries (within 0.5 s of the
-first "go" step or of the decision), inside the "go" span before or after the participant's cue
-onset, just after the decision, during a distractor, or elsewhere. Scores the same models on the same
+first "go" step or of the decision), inside the "go" span before the participant's crafting winds
+down (prep onset), between that and the cue onset, or from the cue onset, just after the decision,
+during a distractor, or elsewhere. Scores the same models on the same
 windows as bench/bench_temporal_context.py (its folds, seeds and serving code) and prints its `ACC` and
 `FOLD` lines, then one `LOC` line per model and location.
 
@@ -9,8 +10,9 @@ windows as bench/bench_temporal_context.py (its folds, seeds and serving code) a
 
 Without `--heldout`: 5-fold participant CV on DATA (inside that population; DATA are folders or FACT
 files, concatenated in order); with it: trained on all of DATA, tested on every session of DIR. The
-cue onsets and distractors come from the synthesis' truth sidecars (`*.truth.json`) of the test
-sessions; a session without one counts its errors by label position only (no cue or distractor).
+prep and cue onsets and the distractors come from the synthesis' truth sidecars (`*.truth.json`) of
+the test sessions; a session without one counts its errors by label position only (its "go" inside
+as "from the cue onset", no distractors).
 """
 
 from __future__ import annotations
@@ -33,7 +35,8 @@ BAND = 5  # rows: 0.5 s each side of a label boundary
 AFTER = 50  # rows after the decision still counted as "after the decision" (5 s: the robot is on its way)
 LOCATIONS: tuple[str, ...] = (
     "go, first 0.5 s",  # the label boundary where "go" begins (5 s before the decision, published rule)
-    "go, before the cue onset",
+    "go, before the prep onset",  # nothing to see yet: the crafting has not begun to wind down
+    "go, prep to cue onset",
     "go, from the cue onset",
     "go, last 0.5 s",  # the decision itself
     "wait, 0.5 s before go",  # the other side of the first boundary
@@ -43,6 +46,7 @@ LOCATIONS: tuple[str, ...] = (
     "wait, elsewhere",
 )
 TRUTH_PHASE = {"episode_start": "start", "transfer_start": "transfer", "transfer_complete": "complete"}
+UNKNOWN = -(2**62)  # an onset row that is not known: every row counts as after it
 
 
 def go_runs(go_rows: np.ndarray) -> np.ndarray:
@@ -55,65 +59,64 @@ def go_runs(go_rows: np.ndarray) -> np.ndarray:
     return np.stack([firsts, lasts + 1], axis=1).astype(np.int64)
 
 
-def locate(rows: np.ndarray, runs: np.ndarray, cue_rows: np.ndarray, distractors: np.ndarray) -> np.ndarray:
+def locate(rows: np.ndarray, runs: np.ndarray, onsets: np.ndarray, distractors: np.ndarray) -> np.ndarray:
     """Index into LOCATIONS of each window ending at `rows` of one session, from its "go" `runs`
-    (go_runs), the cue onset row of each run (-1: none known) and the distractors' [start, end) rows.
+    (go_runs), the (prep onset, cue onset) rows of each run's episode (UNKNOWN where not known; an
+    onset may lie outside the run) and the distractors' [start, end) rows.
 
     The boundary bands come first (a window within 0.5 s of either end of a run, on either side),
-    then a run's inside split at its cue onset, then the 5 s after the decision; a "wait" window
-    elsewhere is "during a distractor" when any of its 5 steps falls inside one."""
+    then a run's inside split at the prep and cue onsets, then the 5 s after the decision; a "wait"
+    window elsewhere is "during a distractor" when any of its 5 steps falls inside one."""
     rows = np.asarray(rows, np.int64)
     out = np.full(len(rows), LOCATIONS.index("wait, elsewhere"), np.int64)
     if len(distractors):
         starts, ends = np.asarray(distractors, np.int64).T
         overlap = (rows[:, None] >= starts) & (rows[:, None] - (WINDOW_STEPS - 1) < ends)
         out[overlap.any(axis=1)] = LOCATIONS.index("wait, during a distractor")
-    for (first, end), cue in zip(runs, cue_rows, strict=True):
-        conditions = [
-            (rows >= first) & (rows < first + BAND),
-            (rows >= end - BAND) & (rows < end),
-            (rows >= first) & (rows < end) & (rows < cue),
-            (rows >= first) & (rows < end),
-            (rows >= first - BAND) & (rows < first),
-            (rows >= end) & (rows < end + BAND),
-            (rows >= end) & (rows < end + AFTER),
-        ]
-        names = (
-            "go, first 0.5 s",
-            "go, last 0.5 s",
-            "go, before the cue onset",
-            "go, from the cue onset",
-            "wait, 0.5 s before go",
-            "wait, 0.5 s after the decision",
-            "wait, 0.5-5 s after the decision",
-        )
+    for (first, end), (prep, cue) in zip(runs, np.asarray(onsets, np.int64).reshape(-1, 2), strict=True):
+        inside = (rows >= first) & (rows < end)
         placed = np.zeros(len(rows), bool)
-        for condition, name in zip(conditions, names, strict=True):
+        for condition, name in (
+            (inside & (rows < first + BAND), "go, first 0.5 s"),
+            (inside & (rows >= end - BAND), "go, last 0.5 s"),
+            (inside & (rows < prep), "go, before the prep onset"),
+            (inside & (rows < cue), "go, prep to cue onset"),
+            (inside, "go, from the cue onset"),
+            ((rows >= first - BAND) & (rows < first), "wait, 0.5 s before go"),
+            ((rows >= end) & (rows < end + BAND), "wait, 0.5 s after the decision"),
+            ((rows >= end) & (rows < end + AFTER), "wait, 0.5-5 s after the decision"),
+        ):
             hit = condition & ~placed
             out[hit] = LOCATIONS.index(name)
             placed |= hit
     return out
 
 
+def _row(t: float | None) -> int:
+    return UNKNOWN if t is None else int(np.ceil(t / STEP_S - 1e-9))
+
+
 def truth_of(path: Path, classifier: str, runs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cue onset row per run (-1 where unknown) and the distractors' [start, end) rows of one session,
-    from its truth sidecar (none: no cues, no distractors)."""
+    """(prep onset, cue onset) rows per run (UNKNOWN where not known) and the distractors' [start, end)
+    rows of one session, from its truth sidecar (none: nothing known). A run belongs to the episode
+    whose decision (`action`) is the run's end row, to within 0.2 s."""
     sidecar = path.with_suffix(".truth.json")
-    cues = np.full(len(runs), -1, np.int64)
+    onsets = np.full((len(runs), 2), UNKNOWN, np.int64)
     if not sidecar.is_file():
-        return cues, np.zeros((0, 2), np.int64)
+        return onsets, np.zeros((0, 2), np.int64)
     truth = json.loads(sidecar.read_text())
-    onsets = [e.get(TRUTH_PHASE[classifier], {}).get("cue_onset") for e in truth["episodes"]]
-    onset_rows = np.array(sorted(int(np.ceil(t / STEP_S)) for t in onsets if t is not None), np.int64)
-    for j, (first, end) in enumerate(runs):
-        inside = onset_rows[(onset_rows >= first - AFTER) & (onset_rows < end)]
-        if len(inside):
-            cues[j] = inside[-1]
+    phases = [e.get(TRUTH_PHASE[classifier]) or {} for e in truth["episodes"]]
+    phases = [p for p in phases if p.get("action") is not None]
+    actions = np.array([p["action"] / STEP_S for p in phases])
+    for j, (_, end) in enumerate(runs):
+        if len(actions) and np.abs(actions - end).min() <= 2:
+            phase = phases[int(np.abs(actions - end).argmin())]
+            onsets[j] = _row(phase.get("prep_onset")), _row(phase.get("cue_onset"))
     spans = [
         (int(np.floor(d["start"] / STEP_S)), int(np.ceil((d["start"] + d["duration"]) / STEP_S)))
         for d in truth["distractors"]
     ]
-    return cues, np.array(spans, np.int64).reshape(-1, 2)
+    return onsets, np.array(spans, np.int64).reshape(-1, 2)
 
 
 def session_locations(data: PolicyData, paths: list[Path], classifier: str) -> list:
@@ -122,8 +125,8 @@ def session_locations(data: PolicyData, paths: list[Path], classifier: str) -> l
     out = []
     for s, path in enumerate(paths):
         runs = go_runs(np.sort(every.row[(every.session == s) & (every.label == GO)]).astype(np.int64))
-        cues, distractors = truth_of(path, classifier, runs)
-        out.append(lambda rows, r=runs, c=cues, d=distractors: locate(rows, r, c, d))
+        onsets, distractors = truth_of(path, classifier, runs)
+        out.append(lambda rows, r=runs, o=onsets, d=distractors: locate(rows, r, o, d))
     return out
 
 
@@ -200,7 +203,8 @@ def main() -> None:
             wrong.setdefault(name, []).append(p.argmax(axis=1) != ty)
         done = " ".join(f"{n}={100 * v[-1]:.1f}" for n, v in accuracy.items())
         print(f"FOLD {classifier} {fold + 1} {time.perf_counter() - started:.0f}s {done}", flush=True)
-    report = {"where": where, "classifier": classifier, "train_sessions": len(train.names), "models": {}}
+    report = {"where": where, "classifier": classifier, "train_sessions": len(train.names)}
+    report |= {"seed": args.seed, "context": rules, "locations": list(LOCATIONS), "models": {}}
     all_places = np.concatenate(places)
     for name, values in accuracy.items():
         folds = " ".join(f"{100 * v:.1f}" for v in values)

@@ -27,14 +27,16 @@ def test_go_runs_are_the_consecutive_spans(bench):
     assert bench.go_runs(np.array([], np.int64)).shape == (0, 2)
 
 
-def test_locate_bands_cue_split_after_the_decision_and_distractors(bench):
+def test_locate_bands_onsets_after_the_decision_and_distractors(bench):
     runs = np.array([[100, 150]])  # go rows 100..149, the decision at row 150
-    cues = np.array([130])
+    onsets = np.array([[110, 130]])  # prep onset, cue onset
     distractors = np.array([[300, 320]])
-    rows = [100, 104, 105, 129, 130, 144, 145, 149, 95, 99, 94, 150, 154, 155, 199, 200, 300, 323, 324, 296]
+    rows = [100, 104, 105, 109, 110, 129, 130, 144, 145, 149, 95, 99, 94, 150, 154, 155, 199, 200, 300, 323]
+    rows += [324, 296]
     expected = (
         ["go, first 0.5 s"] * 2
-        + ["go, before the cue onset"] * 2
+        + ["go, before the prep onset"] * 2
+        + ["go, prep to cue onset"] * 2
         + ["go, from the cue onset"] * 2
         + ["go, last 0.5 s"] * 2
         + ["wait, 0.5 s before go"] * 2
@@ -45,48 +47,55 @@ def test_locate_bands_cue_split_after_the_decision_and_distractors(bench):
         + ["wait, during a distractor"] * 2  # row 323's window (319-323) still holds row 319
         + ["wait, elsewhere"] * 2  # row 296's window (292-296) ends before the distractor
     )
-    assert names(bench, bench.locate(np.array(rows), runs, cues, distractors)) == expected
+    assert names(bench, bench.locate(np.array(rows), runs, onsets, distractors)) == expected
 
 
-def test_a_boundary_band_wins_over_a_distractor_and_an_unknown_cue_does_not_split(bench):
+def test_onsets_outside_the_run_unknown_onsets_and_bands_over_distractors(bench):
     runs = np.array([[100, 150]])
+    late_cue = np.array([[90, 170]])  # the robot went before the participant cued
+    assert (
+        names(bench, bench.locate(np.array([120, 140]), runs, late_cue, np.zeros((0, 2))))
+        == ["go, prep to cue onset"] * 2
+    )
+    unknown = np.array([[bench.UNKNOWN, bench.UNKNOWN]])
     distractors = np.array([[150, 160], [120, 125]])
-    got = names(bench, bench.locate(np.array([152, 158, 121]), runs, np.array([-1]), distractors))
+    got = names(bench, bench.locate(np.array([152, 158, 121]), runs, unknown, distractors))
     assert got == [
         "wait, 0.5 s after the decision",
         "wait, 0.5-5 s after the decision",
         "go, from the cue onset",
     ]
-    assert names(bench, bench.locate(np.array([5]), np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2)))) == [
-        "wait, elsewhere"
-    ]
+    assert names(
+        bench, bench.locate(np.array([5]), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2)))
+    ) == ["wait, elsewhere"]
 
 
-def test_truth_of_reads_the_phase_cue_and_distractor_rows(bench, tmp_path):
+def test_truth_of_matches_runs_to_episodes_by_the_decision(bench, tmp_path):
     csv = tmp_path / "p01_sim.csv"
     episodes = [
-        {"start": {"cue_onset": 13.04}, "transfer": {"cue_onset": 20.0}},
-        {"start": {"cue_onset": None}},
-        {"start": {"cue_onset": 90.0}},
+        {"start": {"action": 15.0, "prep_onset": 8.0, "cue_onset": 13.04}, "transfer": {"cue_onset": 20.0}},
+        {"start": {"action": 45.1, "prep_onset": None, "cue_onset": 47.0}},  # cue after the decision
+        {"start": {"action": None, "cue_onset": 80.0}},  # aborted: no decision
     ]
     distractors = [{"start": 30.05, "duration": 1.0}, {"start": 50.0, "duration": 0.34}]
     profile = {"idiosyncratic_cue": "drink", "cue_strength": 0.6, "jitter": 0.01}
     truth = {"episodes": episodes, "distractors": distractors, "profile": profile}
     csv.with_suffix(".truth.json").write_text(json.dumps(truth))
-    runs = np.array([[100, 150], [400, 450], [850, 900]])
-    cues, spans = bench.truth_of(csv, "episode_start", runs)
-    assert cues.tolist() == [131, -1, -1]  # 13.04 s -> row 131; 90 s is after the third run's decision
+    runs = np.array([[100, 150], [401, 451], [850, 900]])
+    onsets, spans = bench.truth_of(csv, "episode_start", runs)
+    u = bench.UNKNOWN
+    assert onsets.tolist() == [[80, 131], [u, 470], [u, u]]  # 13.04 s -> row 131; run 3 has no episode
     assert spans.tolist() == [[300, 311], [500, 504]]
     assert bench.profile_of(csv) == {"idiosyncratic_cue": "drink", "cue_strength": 0.6} | {
         k: None for k in ("cue_lead_s", "distractor_rate_per_min", "body_scale")
     }
     assert bench.profile_of(tmp_path / "p02_sim.csv") == {}
-    cues, spans = bench.truth_of(tmp_path / "p02_sim.csv", "episode_start", runs)  # no sidecar
-    assert cues.tolist() == [-1, -1, -1] and spans.shape == (0, 2)
+    onsets, spans = bench.truth_of(tmp_path / "p02_sim.csv", "episode_start", runs)  # no sidecar
+    assert (onsets == u).all() and spans.shape == (0, 2)
 
 
 def test_location_table_shares_and_rates(bench):
-    where = np.array([0, 0, 1, 8, 8, 8])
+    where = np.array([0, 0, 1, 9, 9, 9])
     wrong = np.array([True, False, True, True, False, False])
     table = {r["location"]: r for r in bench.location_table(where, wrong)}
     assert [r["location"] for r in bench.location_table(where, wrong)] == list(bench.LOCATIONS)
