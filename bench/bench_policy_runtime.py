@@ -7,11 +7,11 @@ step also runs the logistic member and walks the gradient-boosted trees (policy.
 with a context rule (`train --context RULE`) also builds the context vector of the runner's last
 frames (policy.temporal). `--bundle` may be repeated: the bundles are timed one after another in the
 same run, each line prefixed by the bundle's place (`b1_`, `b2_`, ...) when there are several.
-`--context-proxy RULE` also times each ensemble bundle widened to read RULE's context: the same CNNs
-and trees, the logistic members given zero weights for the context values (`b1ctx_`, ...; repeated,
-one bundle per rule: `b1ctx1_`, `b1ctx2_`, ...). Its step
-does all the context work (the frame history, the context vector, the wider member inputs) with trees
-of the bundle's size, so it times a context bundle of that size without training one.
+`--context-proxy RULE` also times each ensemble bundle without a context rule widened to read RULE's
+context: the same CNNs and trees, the logistic members given zero weights for the context values
+(`b1ctx_`, ...; repeated, one bundle per rule: `b1ctx1_`, `b1ctx2_`, ...). Its step does all the
+context work (the frame history, the context vector, the wider member inputs) with trees of the
+bundle's size, so it times a context bundle of that size without training one.
 
 A step is `PolicyRunner.push` (frame checks, window update, the classifiers of
 the decision point, threshold rule and vote). START_EPISODE evaluates two
@@ -171,7 +171,10 @@ def main() -> None:
     for i, path in enumerate(paths):
         bundle = _bundle(path, args.features)
         runs.append((f"b{i + 1}_" if len(paths) > 1 or args.context_proxy else "", bundle))
-        for j, rule in enumerate(args.context_proxy if bundle.model_kind == "ensemble" else ()):
+        widen = (
+            bundle.model_kind == "ensemble" and not bundle.context_rule
+        )  # a context bundle is timed as it is
+        for j, rule in enumerate(args.context_proxy if widen else ()):
             runs.append(
                 (f"b{i + 1}ctx{j + 1 if len(args.context_proxy) > 1 else ''}_", context_proxy(bundle, rule))
             )
