@@ -88,7 +88,9 @@ class NumpyForest:
         self._child = np.stack([self.right, self.left], axis=1).reshape(-1).astype(np.intp)
         self._feature = self.feature.astype(np.intp)
         self._roots = self.roots.astype(np.intp)
-        self._left, self._right = self.left.astype(np.intp), self.right.astype(np.intp)
+        # the next node of every node when its input is <= threshold (left) or not: right + go * step
+        self._right = self.right.astype(np.intp)
+        self._step_left = self.left.astype(np.intp) - self._right
 
     @classmethod
     def from_sklearn(cls, model, num_classes: int) -> NumpyForest:
@@ -195,7 +197,8 @@ class NumpyForest:
         comparison over all the nodes), then one lookup per level; the same comparisons as `_leaves`,
         so the same leaves, 3-4x faster for one input (slower for many: the work grows with the
         nodes, not the paths)."""
-        following = np.where(x.take(self._feature) <= self.threshold, self._left, self._right)
+        following = self._right + (x.take(self._feature) <= self.threshold) * self._step_left  # no np.where:
+        # on int64 arrays of ~35,000 nodes it costs 3x this
         node = self._roots
         for _ in range(self.depth):
             node = following.take(node)
