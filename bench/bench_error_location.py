@@ -6,13 +6,15 @@ windows as bench/bench_temporal_context.py (its folds, seeds and serving code) a
 `FOLD` lines, then one `LOC` line per model and location.
 
     .venv/bin/python bench/bench_error_location.py DATA... [--heldout DIR] [--context RULE ...]
-        [--classifier NAME] [--labels published|exchange] [--seed 0] [--json FILE]
+        [--classifier NAME] [--labels published|exchange] [--seed 0] [--drop-before-prep] [--json FILE]
 
 Without `--heldout`: 5-fold participant CV on DATA (inside that population; DATA are folders or FACT
 files, concatenated in order); with it: trained on all of DATA, tested on every session of DIR. The
 prep and cue onsets and the distractors come from the synthesis' truth sidecars (`*.truth.json`) of
 the test sessions; a session without one counts its errors by label position only (its "go" inside
-as "from the cue onset", no distractors).
+as "from the cue onset", no distractors). `--drop-before-prep` leaves out of training and test the
+"go" windows that end before their episode's prep onset (a label read from the participant, measured
+without changing policy.labels).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 from bench_temporal_context import fit_all, make_from, scored, splits
 
 from policy.dataset import PolicyData, resolve_data_paths
-from policy.labels import CLASSIFIERS, EXCHANGE_LABELS, GO, LABEL_RULES, WINDOW_STEPS, classes_of
+from policy.labels import CLASSIFIERS, EXCHANGE_LABELS, GO, LABEL_RULES, WINDOW_STEPS, SampleSet, classes_of
 from policy.temporal import CONTEXT_RULES
 from policy.train import set_torch_threads
 from policy.vocabulary import STEP_S
@@ -119,14 +121,35 @@ def truth_of(path: Path, classifier: str, runs: np.ndarray) -> tuple[np.ndarray,
     return onsets, np.array(spans, np.int64).reshape(-1, 2)
 
 
-def session_locations(data: PolicyData, paths: list[Path], classifier: str) -> list:
-    """Per session of `data` a function of window end rows -> LOCATIONS indices."""
+def session_truth(data: PolicyData, paths: list[Path], classifier: str) -> list[tuple]:
+    """Per session of `data` its "go" runs, their (prep, cue) onset rows and its distractor rows."""
     every = data.samples[classifier]
     out = []
     for s, path in enumerate(paths):
         runs = go_runs(np.sort(every.row[(every.session == s) & (every.label == GO)]).astype(np.int64))
-        onsets, distractors = truth_of(path, classifier, runs)
-        out.append(lambda rows, r=runs, o=onsets, d=distractors: locate(rows, r, o, d))
+        out.append((runs, *truth_of(path, classifier, runs)))
+    return out
+
+
+def locations_of(samples: SampleSet, truth: list[tuple]) -> np.ndarray:
+    """LOCATIONS index of every sample (its session's `session_truth`)."""
+    out = np.empty(len(samples), np.int64)
+    for s in np.unique(samples.session):
+        at = np.flatnonzero(samples.session == s)
+        out[at] = locate(samples.row[at], *truth[s])
+    return out
+
+
+def before_prep(samples: SampleSet, truth: list[tuple]) -> np.ndarray:
+    """True for the "go" samples whose window ends before their episode's prep onset (whatever band they
+    are in): nothing in the participant shows the coming start yet."""
+    out = np.zeros(len(samples), bool)
+    for s in np.unique(samples.session):
+        at = np.flatnonzero(samples.session == s)
+        rows = samples.row[at].astype(np.int64)
+        runs, onsets, _ = truth[s]
+        for (first, end), (prep, _) in zip(runs, onsets, strict=True):
+            out[at] |= (rows >= first) & (rows < end) & (rows < prep)
     return out
 
 
@@ -169,6 +192,11 @@ def main() -> None:
     parser.add_argument("--classifier", choices=CLASSIFIERS[:-1], default="episode_start")
     parser.add_argument("--labels", choices=LABEL_RULES, default=EXCHANGE_LABELS)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--drop-before-prep",
+        action="store_true",
+        help="leave out of training and test the go windows that end before the prep onset (truth sidecars)",
+    )
     parser.add_argument("--json", help="write the accuracies and location tables here")
     args = parser.parse_args()
     set_torch_threads(1)
@@ -176,7 +204,8 @@ def main() -> None:
     train = PolicyData.load(args.data, progress=False, labels=args.labels)
     held = PolicyData.load([args.heldout], progress=False, labels=args.labels) if args.heldout else None
     test_paths = resolve_data_paths([args.heldout] if held else args.data)
-    locators = session_locations(held or train, test_paths, args.classifier)
+    truth = session_truth(held or train, test_paths, args.classifier)
+    train_truth = session_truth(train, resolve_data_paths(args.data), args.classifier) if held else truth
     where = "held-out" if held else "participant CV"
     classifier, rules = args.classifier, args.context
     print(
@@ -189,14 +218,13 @@ def main() -> None:
     for fold, (rng, train_s, test_s, test_data, seed) in enumerate(
         splits(train, held, classifier, 0, args.seed)
     ):
+        if args.drop_before_prep:  # a label read from the participant: no "go" before the wind-down
+            train_s = train_s.take(np.flatnonzero(~before_prep(train_s, train_truth)))
+            test_s = test_s.take(np.flatnonzero(~before_prep(test_s, truth)))
         fit = make_from(train, scored(classifier, train_s, rng), rng, True, rules)
         test = scored(classifier, test_s, rng)
         tw, tc, ty = make_from(test_data, test, rng, False, rules)
-        place = np.empty(len(test), np.int64)
-        for s in np.unique(test.session):
-            at = np.flatnonzero(test.session == s)
-            place[at] = locators[s](test.row[at])
-        places.append(place)
+        places.append(locations_of(test, truth))
         sessions.append(test.session)
         for name, p in fit_all(fit, (tw, tc), len(classes_of(classifier)), seed, rules).items():
             accuracy.setdefault(name, []).append(float(np.mean(p.argmax(axis=1) == ty)))
@@ -204,7 +232,8 @@ def main() -> None:
         done = " ".join(f"{n}={100 * v[-1]:.1f}" for n, v in accuracy.items())
         print(f"FOLD {classifier} {fold + 1} {time.perf_counter() - started:.0f}s {done}", flush=True)
     report = {"where": where, "classifier": classifier, "train_sessions": len(train.names)}
-    report |= {"seed": args.seed, "context": rules, "locations": list(LOCATIONS), "models": {}}
+    report |= {"seed": args.seed, "context": rules, "drop_before_prep": args.drop_before_prep}
+    report |= {"locations": list(LOCATIONS), "models": {}}
     all_places = np.concatenate(places)
     for name, values in accuracy.items():
         folds = " ".join(f"{100 * v:.1f}" for v in values)

@@ -94,6 +94,29 @@ def test_truth_of_matches_runs_to_episodes_by_the_decision(bench, tmp_path):
     assert (onsets == u).all() and spans.shape == (0, 2)
 
 
+def test_locations_and_before_prep_per_sample(bench):
+    from policy.labels import SampleSet
+
+    truth = [
+        (np.array([[100, 150]]), np.array([[120, 140]]), np.zeros((0, 2))),
+        (np.array([[10, 60]]), np.array([[70, 70]]), np.zeros((0, 2))),  # prep after the decision
+    ]
+    rows = np.array([104, 110, 125, 30, 70, 8])
+    samples = SampleSet(
+        np.array([0, 0, 0, 1, 1, 1], np.int32), rows.astype(np.int32), np.zeros(6, np.int8), np.zeros(6)
+    )
+    assert names(bench, bench.locations_of(samples, truth)) == [
+        "go, first 0.5 s",
+        "go, before the prep onset",
+        "go, prep to cue onset",
+        "go, before the prep onset",
+        "wait, 0.5-5 s after the decision",
+        "wait, 0.5 s before go",
+    ]
+    # row 104 is in the first 0.5 s band and before the prep onset too: left out with the others
+    assert bench.before_prep(samples, truth).tolist() == [True, True, False, True, False, False]
+
+
 def test_location_table_shares_and_rates(bench):
     where = np.array([0, 0, 1, 9, 9, 9])
     wrong = np.array([True, False, True, True, False, False])
