@@ -91,7 +91,11 @@ def main() -> None:
     for name, model in zip(PAIRS, models):
         if hasattr(model, "forest"):
             forest = model.forest
-            rows = [boosting_features(w.astype(np.float64))[0] for w in windows]
+            context = rng.normal(size=(len(windows), bundle.context_width))  # what a context bundle adds
+            rows = [
+                np.concatenate([boosting_features(w.astype(np.float64))[0], c])
+                for w, c in zip(windows, context)
+            ]
             compare(
                 f"trees_{name}",
                 forest._leaf_of_one,
