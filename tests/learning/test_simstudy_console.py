@@ -279,3 +279,26 @@ def test_simstudy_refuses_bad_personalisation_options_in_one_line(bundle_dir, ex
                 *extra,
             ]
         )
+
+
+def test_wrong_side_and_bad_by_fifth_from_hand_counted_episode_logs(tmp_path, capsys):
+    """Each participant's episodes split into fifths by rank (personalise-eval's rule), then pooled."""
+    from server.studies.report import by_fifth
+
+    def log(wrong: list[int], bad: list[int], n: int) -> list[dict]:
+        return [{"episode": 10 + e, "wrong_side": e in wrong, "bad": e in bad} for e in range(n)]
+
+    # participant A: 10 episodes, 2 per fifth; B: 5 episodes, 1 per fifth
+    fifths = by_fifth([log(wrong=[0, 9], bad=[0, 4, 9], n=10), log(wrong=[4], bad=[2, 4], n=5)])
+    assert fifths["episodes"] == [3, 3, 3, 3, 3]
+    assert fifths["wrong_side_pct"] == pytest.approx([100 / 3, 0, 0, 0, 200 / 3])
+    assert fifths["bad_pct"] == pytest.approx([100 / 3, 0, 200 / 3, 0, 200 / 3])
+    assert fifths["wrong_side_pct_last_three"] == pytest.approx(200 / 9)
+    assert fifths["bad_pct_last_three"] == pytest.approx(400 / 9)
+    assert by_fifth([[], []]) is None
+    # a run written before the summary had the fifths: simstudy-table takes them from the sessions
+    run = {"label": "old", "summary": summary_row([]), "sessions": [{"episode_log": log([0], [0], 5)}]}
+    del run["summary"]["by_fifth"]
+    (tmp_path / "old.json").write_text(json.dumps(run))
+    assert main(["simstudy-table", str(tmp_path / "old.json")]) == 0
+    assert "| old | 100.0 / 0.0 / 0.0 / 0.0 / 0.0 | 0.0 |" in capsys.readouterr().out
