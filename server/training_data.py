@@ -160,3 +160,48 @@ def register_model(store: Store, bundle, participant_code: str | None = None) ->
             time.time(),
         ],
     )
+
+
+def participant_logs(
+    store: Store, code: str, selectors: Iterable[str] | None = None
+) -> tuple[list[DecisionLog], list[int | None]]:
+    """A participant's sessions with frames (or the `selectors` among them), in order, and for each the first
+    episode not to learn from (`policy.personalise.adaptation_set`'s `before_episode`): None for an ended
+    session, the first episode not yet ended in a session still being recorded. Raises `StoreError` for an
+    unknown participant, a selected session of someone else, or no finished episode at all."""
+    found = list(store.db.query("SELECT id FROM participants WHERE code = ?", [code]))
+    if not found:
+        raise StoreError(f"no participant {code!r} in {store.path}")
+    own = {
+        r["id"]: r["ended_at"]
+        for r in store.db.query(
+            "SELECT id, ended_at FROM sessions WHERE participant_id = ? AND EXISTS"
+            " (SELECT 1 FROM frames f WHERE f.session_id = sessions.id) ORDER BY id",
+            [found[0]["id"]],
+        )
+    }
+    chosen = resolve_sessions(store, selectors) if selectors else list(own)
+    others = [i for i in chosen if i not in own]
+    if others:
+        raise StoreError(f"session(s) {', '.join(map(str, others))} are not sessions of participant {code!r}")
+    logs, limits, finished = [], [], 0
+    for session_id in chosen:
+        log = decision_log(store, session_id)
+        episodes = sorted(set(log.session.episode.tolist()))
+        limit = None
+        if own[session_id] is None:  # still being recorded: only the episodes that have ended
+            ended = dict(
+                store.db.execute(
+                    "SELECT number, end_time_s IS NOT NULL FROM episodes WHERE session_id = ?", [session_id]
+                ).fetchall()
+            )
+            limit = next((e for e in episodes if not ended.get(e)), None)
+        finished += len([e for e in episodes if limit is None or e < limit])
+        logs.append(log)
+        limits.append(limit)
+    if not finished:
+        raise StoreError(
+            f"participant {code!r} has no finished episode with recorded frames in {store.path} "
+            "(personalise once an episode of theirs has ended)"
+        )
+    return logs, limits

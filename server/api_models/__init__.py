@@ -33,6 +33,7 @@ from server.api_models.model_versions import (  # noqa: F401
     ModelSwapIn,
     ModelVersionIn,
     ModelView,
+    PersonaliseIn,
     RetrainIn,
     RetrainJobView,
     RetrainState,

@@ -55,6 +55,17 @@ class RetrainIn(_Model):
     seed: int = Field(0, ge=0, le=2**31)
 
 
+class PersonaliseIn(_Model):
+    """Personalise a model for one participant (`policy.personalise`, its default `PersonaliseConfig`)."""
+
+    participant: str = Field(min_length=1, max_length=64)  # participant code
+    # ids or ranges ("3-7") of that participant's sessions; None: all of them with recorded frames
+    sessions: list[Annotated[str, Field(min_length=1, max_length=64)]] | None = Field(None, max_length=500)
+    base: str | None = Field(
+        None, min_length=1, max_length=64
+    )  # the version adapted (the parent); None: what the first robot runs
+
+
 class RetrainState(str, Enum):
     QUEUED = "queued"
     RUNNING = "running"
@@ -67,7 +78,9 @@ class RetrainJobView(_Model):
     state: RetrainState
     stage: str  # what it is doing, e.g. "training transfer_start (2/4), epoch 3/10"
     progress: float  # 0..1
-    request: RetrainIn
+    kind: Literal["retrain", "personalise"] = "retrain"
+    request: RetrainIn | PersonaliseIn
+    participant: str | None = None  # a personalisation job's participant code
     base_version: str | None
     sessions: list[str]  # what it learned from ("db:<id>"), once read
     created_at: float

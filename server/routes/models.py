@@ -1,11 +1,13 @@
-"""Model versions: the registered ones, switching a robot's model live (hot swap), retraining jobs."""
+"""Model versions: the registered ones, switching a robot's model live (hot swap), retraining and
+personalisation jobs (polled through the same `/models/retrain/{job_id}` routes)."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
 from server.actions import SetModelAction, act
-from server.api_models import ModelSwapIn, ModelView, PolicyView, RetrainIn, RetrainJobView
+from server.api_models import ModelSwapIn, ModelView, PersonaliseIn, PolicyView, RetrainIn, RetrainJobView
+from server.control import ActionError
 from server.deps import AnyRole, JobId, Operator, RobotId, RuntimeDep, may
 from server.model_store import model_views, registered_path
 
@@ -34,6 +36,20 @@ async def set_model(
 async def start_retrain(body: RetrainIn, runtime: RuntimeDep, principal: Operator) -> RetrainJobView:
     base_version = body.base or runtime.deployed_model_version()
     base_path = runtime.read(lambda s: registered_path(s, base_version)) if base_version else None
+    return runtime.retrain_jobs.start(body, base_version, base_path).view()
+
+
+@router.post("/models/personalise", response_model=RetrainJobView, status_code=202)
+async def start_personalise(body: PersonaliseIn, runtime: RuntimeDep, principal: Operator) -> RetrainJobView:
+    known = runtime.read(
+        lambda s: s.db.execute("SELECT 1 FROM participants WHERE code = ?", [body.participant]).fetchone()
+    )
+    if known is None:
+        raise ActionError(404, f"no participant {body.participant!r} in the study record")
+    base_version = body.base or runtime.deployed_model_version()
+    if base_version is None:
+        raise ActionError(409, "personalisation adapts a model bundle: the robots run the scripted policy")
+    base_path = runtime.read(lambda s: registered_path(s, base_version))
     return runtime.retrain_jobs.start(body, base_version, base_path).view()
 
 

@@ -14,7 +14,7 @@ from policy.train import PRESETS, TrainPreset
 from server.cli import main
 from server.fact_io import ensure_participant, insert_frames
 from server.store import StoreError, open_store
-from server.training_data import decision_logs, resolve_sessions
+from server.training_data import decision_logs, participant_logs, resolve_sessions
 from tests.policy.fake_sessions import make_session
 
 OTPS = [Otp.MIDDLE, Otp.LEFT, Otp.MIDDLE, Otp.LEFT, Otp.MIDDLE, Otp.LEFT]
@@ -94,6 +94,27 @@ def db(tmp_path):
     _live_session(store, "p2", 2)
     store.close()
     return path
+
+
+def test_participant_logs_learn_only_from_the_episodes_that_ended(db):
+    store = open_store(db)  # both sessions are still open (no ended_at): nothing has ended yet
+    with pytest.raises(StoreError, match="participant 'p1' has no finished episode"):
+        participant_logs(store, "p1")
+    for number, end in ((0, 5.0), (1, 10.0), (2, None)):  # episode 2 is under way
+        store.db.execute(
+            "INSERT INTO episodes (session_id, number, start_time_s, end_time_s) VALUES (1, ?, ?, ?)",
+            [number, number * 5.0, end],
+        )
+    logs, limits = participant_logs(store, "p1")
+    assert [log.name for log in logs] == ["db:1"] and limits == [2]
+    store.db.execute("UPDATE sessions SET ended_at = ? WHERE id = 1", [time.time()])
+    assert participant_logs(store, "p1")[1] == [None]  # an ended session: every episode
+    assert participant_logs(store, "p1", ["1"])[1] == [None]
+    with pytest.raises(StoreError, match=r"session\(s\) 2 are not sessions of participant 'p1'"):
+        participant_logs(store, "p1", ["1-2"])
+    with pytest.raises(StoreError, match="no participant 'p9'"):
+        participant_logs(store, "p9")
+    store.close()
 
 
 def test_decision_logs_join_proposals_and_the_newest_annotation(db):

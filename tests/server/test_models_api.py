@@ -1,4 +1,5 @@
-"""Model versions over the API: listing, hot swap by path and by version, the errors a user can hit, retraining jobs.
+"""Model versions over the API: listing, hot swap by path and by version, the errors a user can hit, retraining
+and personalisation jobs.
 
 An in-process server (real HTTP, real SQLite file) whose robot `r1` runs the
 shipped default bundle through a real `PolicyRunner`; a second one with the
@@ -15,6 +16,7 @@ import httpx
 import pytest
 
 from policy.bundle import MANIFEST_FILE, load_bundle
+from server.fact_io import ensure_participant
 from server.store import open_store
 from tests.learning.bundles import eager_bundle
 from tests.learning.test_training_data import _live_session
@@ -27,6 +29,7 @@ def server(tmp_path_factory):
     store = open_store(tmp / "api.db")  # a small study record: two recorded assist sessions with decisions
     _live_session(store, "p1", 1)
     _live_session(store, "p2", 2)
+    ensure_participant(store, "p3")  # signed up, nothing recorded yet
     store.close()
     server = InProcessServer(tmp, policy="bundle")  # the left-open sessions are ended at start-up
     yield server
@@ -150,6 +153,52 @@ def test_retrain_job_learns_from_the_finished_sessions_and_registers_a_child(ser
     assert http.get("/api/models/retrain/nope").status_code == 404
 
 
+def test_personalise_job_adapts_to_one_participant_and_registers_a_child(server, http):
+    running = http.get("/api/robots/r1").json()["model_version"]  # the retrained version, swapped in above
+    r = http.post("/api/models/personalise", json={"participant": "p1"})
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["kind"] == "personalise" and job["participant"] == "p1" and job["base_version"] == running
+    again = http.post("/api/models/retrain", json={})  # one worker for both kinds
+    assert again.status_code == 409 and f"personalisation job {job['job_id']}" in again.json()["detail"]
+    observer = server.headers("observer")
+    assert (
+        http.post("/api/models/personalise", json={"participant": "p1"}, headers=observer).status_code == 403
+    )
+
+    job, _ = _wait_job(http, job["job_id"])
+    assert job["state"] == "done", job
+    assert job["sessions"] == ["db:1"] and job["progress"] == 1.0  # p1's session only
+    new = _models(http)[job["new_version"]]
+    assert new["parent"] == running and new["participant"] == "p1" and new["sessions"] == ["db:1"]
+    assert str(server.settings.database.parent / "models" / "personalise-") in job["path"]
+    manifest = load_bundle(job["path"]).manifest
+    data = manifest.training_data
+    assert manifest.parent_version == running
+    assert (data["kind"], data["participant"], data["base_version"]) == ("personalised", "p1", running)
+    assert data["adaptation"]["otp"]["samples"] > 0 and "epochs" in data["adaptation"]["otp"]  # adapted on p1
+    assert "POST /api/models/personalise" in manifest.command
+    assert http.get("/api/robots/r1").json()["model_version"] == running  # the job never swaps
+    assert job["job_id"] in [j["job_id"] for j in http.get("/api/models/retrain").json()]
+
+
+def test_personalise_errors_name_the_problem(server, http):
+    r = http.post("/api/models/personalise", json={"participant": "p9"})
+    assert r.status_code == 404 and "no participant 'p9'" in r.json()["detail"]
+    r = http.post("/api/models/personalise", json={"participant": "p1", "base": "hc-never"})
+    assert r.status_code == 404 and "hc-never" in r.json()["detail"]
+    assert http.post("/api/models/personalise", json={}).status_code == 422  # the participant is required
+
+    r = http.post("/api/models/personalise", json={"participant": "p3"})
+    assert r.status_code == 202, r.text
+    job, _ = _wait_job(http, r.json()["job_id"])
+    assert job["state"] == "failed" and "participant 'p3' has no finished episode" in job["error"]
+    r = http.post("/api/models/personalise", json={"participant": "p1", "sessions": ["2"]})
+    job, _ = _wait_job(http, r.json()["job_id"])
+    assert job["state"] == "failed" and job["error"] == "session(s) 2 are not sessions of participant 'p1'"
+    assert job["new_version"] is None
+
+
 def test_retrain_with_an_unknown_base_is_refused(server, http):
     r = http.post("/api/models/retrain", json={"base": "hc-never"})
     assert r.status_code == 404 and "hc-never" in r.json()["detail"]
@@ -178,4 +227,6 @@ def test_scripted_policy_cannot_swap_and_an_empty_record_fails_the_job(scripted,
             "/api/models/retrain", json={"sessions": ["p9"]}
         )  # a failed job does not block the next
         job, _ = _wait_job(http, r.json()["job_id"], timeout=20)
-        assert job["state"] == "failed" and "no session or participant 'p9'" in job["error"]
+        assert job["state"] == "failed" and job["error"].startswith("no session or participant 'p9'")
+        r = http.post("/api/models/personalise", json={"participant": "p9"})
+        assert r.status_code == 404 and "no participant 'p9'" in r.json()["detail"]
