@@ -1,4 +1,5 @@
-"""The console's Model panel: switch the robot's model version from the select, start a retraining job."""
+"""The console's Model panel: switch the robot's model version from the select, start a retraining job,
+personalise for the active session's participant."""
 
 from __future__ import annotations
 
@@ -58,8 +59,24 @@ def test_switching_the_version_in_the_select_changes_the_robots_model(
 
 def test_retrain_button_shows_the_jobs_result(pages, server, robot):
     page = open_console(pages, server, robot)
+    assert page.is_hidden("#personalise-start")  # an automatic session has no participant to personalise for
     page.click("#retrain-start")
     # Only the open (still recording) session exists: the job ends failed, with the reason on the panel.
     page.wait_for_selector("#retrain-status:text('no finished session')", timeout=20_000)
     assert "failed" in page.inner_text("#retrain-status")
     page.wait_for_selector("#retrain-start:enabled")
+
+
+def test_personalise_button_adapts_for_the_sessions_participant(pages, server, robot):
+    page = open_console(pages, server, robot)
+    page.fill("#participant-code", "P-K1")  # the session started from the console, as a researcher does
+    page.click("#session-form button[type=submit]")
+    page.wait_for_selector("#personalise-start:text('Personalise for P-K1'):enabled")
+    page.click("#personalise-start")
+    # Their first episode has not ended yet: the job fails with that reason, shown where retraining shows its own.
+    page.wait_for_selector("#retrain-status:text('has no finished episode')", timeout=20_000)
+    assert "failed: participant 'P-K1'" in page.inner_text("#retrain-status")
+    page.wait_for_selector("#personalise-start:enabled")
+    job = server.get("/api/models/retrain").json()[0]
+    assert (job["kind"], job["participant"]) == ("personalise", "P-K1")
+    assert job["base_version"] == server.robot(robot)["model_version"]  # the version this robot runs

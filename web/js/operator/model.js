@@ -1,8 +1,10 @@
 // The Model panel: the version the robot runs, switching to another registered one (hot swap),
-// and retraining from the study record (a job on the server; its progress is polled here).
+// retraining from the study record and personalising for the active session's participant (jobs on the
+// server, one at a time; their progress is polled here). A job never switches the model by itself.
 
 import { api } from "../api.js";
 import { $, h, pct, setText } from "../dom.js";
+import { sessionOfRobot } from "../state.js";
 import { holdsLease } from "./panels.js";
 
 const POLL_MS = 500;
@@ -79,35 +81,47 @@ export function renderModel(ctx) {
   const job = ctx.retrainJob;
   const running = Boolean(job) && (job.state === "queued" || job.state === "running");
   $("#retrain-start").disabled = !operator || running;
+  // Personalise for the participant in front of the robot (the active session's; none in an automatic one).
+  const session = sessionOfRobot(ctx.state, ctx.robotId);
+  const participant = session ? session.participant_code : null;
+  const personalise = $("#personalise-start");
+  personalise.hidden = !participant;
+  personalise.dataset.participant = participant || "";
+  setText(personalise, `Personalise for ${participant || "–"}`);
+  personalise.disabled = !operator || running || !participant || !(current && ctx.models.some((m) => m.version === current && m.path));
+  personalise.title = !operator ? "needs the operator role" : "";
   $("#retrain-line").hidden = !job;
   if (!job) return;
   $("#retrain-progress").style.width = `${Math.round(job.progress * 100)}%`;
   $("#retrain-bar").classList.toggle("failed", job.state === "failed");
   let status = `${job.state}: ${job.stage} (${pct(job.progress)})`;
-  if (job.state === "done") status = `done: new version ${job.new_version} from ${job.sessions.length} session(s)`;
+  const forWhom = job.participant ? ` for ${job.participant}` : "";
+  if (job.state === "done") status = `done: new version ${job.new_version}${forWhom} from ${job.sessions.length} session(s)`;
   if (job.state === "failed") status = `failed: ${job.error}`;
   setText($("#retrain-status"), status);
 }
 
 async function pollJob(ctx, render, notify, jobId) {
+  const what = () => (ctx.retrainJob && ctx.retrainJob.kind === "personalise" ? "Personalisation" : "Retraining");
   while (true) {
     let job;
     try {
       job = await api("GET", `/api/models/retrain/${encodeURIComponent(jobId)}`);
     } catch (err) {
-      notify(`Retraining status unavailable: ${err.detail || err.message}`, "error");
+      notify(`${what()} status unavailable: ${err.detail || err.message}`, "error");
       return;
     }
     ctx.retrainJob = job;
     render();
     if (job.state === "done") {
       ctx.modelChoice = job.new_version; // offered in the select, not switched to by itself
-      notify(`Retrained: ${job.new_version} (choose it and press Switch to use it)`, "info");
+      const done = job.kind === "personalise" ? `Personalised for ${job.participant}` : "Retrained";
+      notify(`${done}: ${job.new_version} (choose it and press Switch to use it)`, "info");
       await refreshModels(ctx, render);
       return;
     }
     if (job.state === "failed") {
-      notify(`Retraining failed: ${job.error}`, "error");
+      notify(`${what()} failed: ${job.error}`, "error");
       return;
     }
     await new Promise((resolve) => setTimeout(resolve, POLL_MS));
@@ -147,18 +161,21 @@ export function wireModel(ctx, notify) {
       render();
     }
   });
-  $("#retrain-start").addEventListener("click", async () => {
+  // Both jobs adapt the version this robot runs (when it is a bundle: the scripted policy has none).
+  const startJob = async (what, path, body) => {
     try {
-      // The parent is the version this robot runs (when it is a bundle: the scripted policy has none).
       const running = ctx.models.find((m) => m.version === currentVersion(ctx));
-      const job = await api("POST", "/api/models/retrain", running && running.path ? { base: running.version } : {});
+      const job = await api("POST", path, running && running.path ? { ...body, base: running.version } : body);
       ctx.retrainJob = job;
       render();
       pollJob(ctx, render, notify, job.job_id);
     } catch (err) {
-      notify(`Retraining refused: ${err.detail || err.message}`, "error");
+      notify(`${what} refused: ${err.detail || err.message}`, "error");
     }
-  });
+  };
+  $("#retrain-start").addEventListener("click", () => startJob("Retraining", "/api/models/retrain", {}));
+  $("#personalise-start").addEventListener("click", (event) =>
+    startJob("Personalisation", "/api/models/personalise", { participant: event.currentTarget.dataset.participant }));
   // After a reload: show (and follow) a job that is still running.
   api("GET", "/api/models/retrain").then((jobs) => {
     const active = jobs.find((j) => j.state === "queued" || j.state === "running");
