@@ -15,9 +15,10 @@ import torch
 from torch import nn
 
 from policy.model import HandoverCNN
-from policy.stacked import StackJob, split_for_workers, train_stacked
+from policy.stacked import StackJob, train_stacked
 from policy.stacked_model import FlatAdam, StackedCNN, forward, forward_backward, per_model_loss
 from policy.stacked_numpy import NumpyStep
+from policy.stacked_processes import split_for_workers
 from policy.train import TrainPreset, train_classifier
 
 BATCH = 8
