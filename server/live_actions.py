@@ -256,10 +256,12 @@ class OperatorActions(CommandPath):
     async def reject(self, client_id: str, proposal_id: str) -> ActionResult:
         await self._command_rights(client_id)
         p = self._pending(proposal_id)
+        # The cooldown starts before the decision is written: frames keep coming during the write, and
+        # with no proposal current and no cooldown yet, the policy would propose again at once.
+        self.turned_down(p)
         decision_id = await self._resolve_durably(
             p, ProposalStatus.REJECTED, self._decision(client_id, DecisionAction.REJECT, p)
         )
-        self.turned_down(p)
         return ActionResult(decision_id=decision_id, detail="rejected")
 
     async def veto(self, client_id: str) -> ActionResult:
@@ -267,10 +269,10 @@ class OperatorActions(CommandPath):
         await self._command_rights(client_id)
         p = self.proposal
         if p is not None and p.status == ProposalStatus.PENDING and p.id not in self._claimed:
+            self.turned_down(p)  # before the write, as in `reject`
             decision_id = await self._resolve_durably(
                 p, ProposalStatus.VETOED, self._decision(client_id, DecisionAction.VETO, p)
             )
-            self.turned_down(p)
             return ActionResult(decision_id=decision_id, detail="vetoed before execution")
         moving = self.state is not None and self.state.primitive is not None and not self.state.held
         if p is None and not moving and self.running_command is None:

@@ -92,6 +92,38 @@ def test_an_expired_proposal_starts_the_hysteresis_too(make_rig):
     assert rig.live.proposal is None and rig.live.rearm_point == DecisionPoint.START_EPISODE
 
 
+@pytest.mark.parametrize("turn_down", ["reject", "veto"])
+def test_frames_during_the_decisions_write_bring_no_new_proposal(make_rig, turn_down):
+    # The page shows how a proposal ended until the cooldown is over; a proposal made while the
+    # rejection or veto is being fsynced would replace it at once and skip the cooldown.
+    rig = make_rig(reject_cooldown_s=5.0)
+    if turn_down == "veto":
+        rig.arm_auto()
+    rig.feed(6, **AT_STORAGE)
+    turned_down = rig.live.proposal
+    assert turned_down is not None
+    write = rig.live.recorder.synced
+
+    async def synced_while_frames_arrive(entry):
+        rig.feed(6, **AT_STORAGE)  # the policy still says "go" while the decision is written
+        await write(entry)
+
+    rig.live.recorder.synced = synced_while_frames_arrive
+
+    async def scenario():
+        if turn_down == "veto":
+            await rig.live.veto("tab1")
+        else:
+            await rig.live.reject("tab1", turned_down.id)
+
+    asyncio.run(scenario())
+    assert rig.live.proposal is None
+    assert [(p.id, p.status.value) for p in rig.proposals()] == [
+        (turned_down.id, "pending"),
+        (turned_down.id, {"veto": "vetoed", "reject": "rejected"}[turn_down]),
+    ]
+
+
 def test_the_cooldown_grows_with_each_turn_down_until_the_robot_acts(make_rig):
     rig = make_rig(reject_cooldown_s=0.5, reject_cooldown_growth=2.0)
     now = [1000.0]
