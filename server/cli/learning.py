@@ -343,21 +343,23 @@ def run_personalise(args: argparse.Namespace) -> int:
     store = None
     if args.files:
         logs = _fact_logs("personalise", args.files)
+        limits = [None] * len(logs)
     else:
         from server.store import StoreError
-        from server.training_data import decision_logs
+        from server.training_data import participant_logs
 
         if not Path(args.db).is_file():
             raise _error("personalise", f"no database at {args.db} (or give --files FACT.csv)")
         store = _open_study("personalise", args.db)
         try:
-            logs = decision_logs(store, [args.participant])
+            # The console's selection (POST /api/models/personalise): in a session still being recorded,
+            # only the episodes that have ended.
+            logs, limits = participant_logs(store, args.participant)
         except StoreError as exc:
             store.close()
             raise _error("personalise", str(exc)) from None
-    limits = [None] * len(logs)
     if args.before_episode is not None and logs:
-        limits[-1] = args.before_episode
+        limits[-1] = min(x for x in (limits[-1], args.before_episode) if x is not None)
     try:
         config = PersonaliseConfig(method=args.method, max_seconds=args.max_seconds)
         bundle = personalise_bundle(

@@ -202,26 +202,27 @@ def test_train_from_db_records_parent_sessions_and_label_sources(db, tmp_path, c
     assert report["decision_points"]["START_EPISODE"]["rejected_replayed"] == 1
 
     personal = tmp_path / "p1-personal"
-    assert (
-        main(
-            [
-                "personalise",
-                "--base",
-                str(out),
-                "--out",
-                str(personal),
-                "--participant",
-                "p1",
-                "--db",
-                str(db),
-                "--before-episode",
-                "4",
-                "--max-seconds",
-                "2",
-            ]
-        )
-        == 0
-    )
+    personalise = [
+        "personalise",
+        "--base",
+        str(out),
+        "--out",
+        str(personal),
+        "--participant",
+        "p1",
+        "--db",
+        str(db),
+        "--before-episode",
+        "4",
+        "--max-seconds",
+        "2",
+    ]
+    # The console's selection (server.training_data.participant_logs): p1's session is still open and no
+    # episode of it has ended, so there is nothing to learn from yet.
+    with pytest.raises(SystemExit, match="participant 'p1' has no finished episode"):
+        main(personalise)
+    store.db.execute("UPDATE sessions SET ended_at = ? WHERE id = 1", [time.time()])
+    assert main(personalise) == 0
     manifest = load_bundle(personal).manifest
     assert manifest.parent_version == bundle.version
     assert manifest.training_data["participant"] == "p1" and manifest.training_data["before_episode"] == [4]
