@@ -19,7 +19,7 @@ from tests.browser.lab import (
 def server(tmp_path_factory):
     # A long grace period and reject cooldown: on a slow machine the auto proposal must
     # not execute before the veto lands, nor be replaced before the page shows "vetoed".
-    server = start_server(tmp_path_factory.mktemp("controls"), grace_period_s=10.0, reject_cooldown_s=5.0)
+    server = start_server(tmp_path_factory.mktemp("controls"), grace_period_s=10.0, reject_cooldown_s=10.0)
     yield server
     server.stop()
 
@@ -73,6 +73,13 @@ def test_auto_mode_counts_down_and_escape_vetoes(pages, server, robot):
     page.wait_for_selector("#proposal-card[data-status='vetoed']")
     assert server.robot(robot)["state"]["primitive"] is None  # vetoed before it ran
     assert server.robot(robot)["mode"] == "auto"
+    # A reconnect's snapshot no longer carries the proposal (the server cleared it): the card keeps its outcome.
+    vetoed_id = page.get_attribute("#proposal-card", "data-proposal-id")
+    page.evaluate("window.__console.socket.drop()")
+    page.wait_for_function("() => window.__console.state.snapshots >= 2 && window.__console.socket.connected")
+    card = page.locator("#proposal-card")
+    assert card.get_attribute("data-proposal-id") == vetoed_id
+    assert card.get_attribute("data-status") == "vetoed"
 
 
 def test_take_over_moves_the_lease_between_consoles(pages, server, robot):

@@ -52,8 +52,7 @@ function putAnnotation(state, annotation) {
   if (!known || known.revision <= annotation.revision) state.annotations.set(key, annotation);
 }
 
-function putRobot(state, robot) {
-  const previous = state.robots.get(robot.robot_id);
+function putRobot(state, robot, previous = state.robots.get(robot.robot_id)) {
   if (!robot.proposal && previous && previous.proposal) {
     // The server clears a resolved proposal; the card keeps showing how it ended.
     const last = state.proposals.get(previous.proposal.id) || previous.proposal;
@@ -99,12 +98,13 @@ function applySnapshot(state, msg) {
   state.role = msg.role;
   state.clientId = msg.client_id;
   state.config = msg.config;
+  const before = new Map(state.robots); // a reconnect keeps the card's last outcome (the server has cleared it)
   state.robots.clear();
   state.sessions.clear();
   state.episodes.clear();
   state.annotations.clear();
   state.proposals.clear();
-  for (const robot of msg.robots) putRobot(state, robot);
+  for (const robot of msg.robots) putRobot(state, robot, before.get(robot.robot_id));
   for (const session of msg.sessions) state.sessions.set(session.id, session);
   for (const episode of msg.episodes) putEpisode(state, episode);
   for (const annotation of msg.annotations) putAnnotation(state, annotation);
