@@ -107,10 +107,16 @@ def test_heartbeats_from_the_callers_loop_keep_the_robot_moving_and_stopping_the
         ack = client.send_and_wait(Primitive.APPROACH, timeout=2.0)
         assert ack is not None and ack.accepted
         until = time.monotonic() + 1.0
-        while time.monotonic() < until:  # the "decision loop", beating every 0.1 s
-            client.beat()
-            time.sleep(0.1)
-        assert not observer.states.snapshot()[-1].held
+        beaten_at, longest_gap = time.monotonic(), 0.0
+        while time.monotonic() < until:  # the "decision loop", beating every 0.05 s
+            client.beat()  # (6x inside the robot's 0.3 s timeout: a loaded CI machine stalls a sleep for 0.1 s)
+            now = time.monotonic()
+            longest_gap, beaten_at = max(longest_gap, now - beaten_at), now
+            time.sleep(0.05)
+        last = observer.states.snapshot()[-1]
+        assert not last.held, (
+            f"held ({last.hold_reason}); the longest gap between beats was {longest_gap:.3f} s"
+        )
         hung_at = time.time()  # the loop hangs: no more beats, the token stays
         event = _held_event(observer, HoldReason.HEARTBEAT_STALE, after=hung_at)
         assert event.stamp - hung_at < HOLD_BUDGET_S
