@@ -37,6 +37,7 @@ class CommandLog:
         self.stops = (
             0  # HOLD/ESTOP commands sent: a command recorded meanwhile is withheld (never after a stop)
         )
+        self.being_recorded = 0  # commands journaled, not yet sent or withheld: the policy waits for them
 
     async def record_then_send(
         self,
@@ -73,7 +74,11 @@ class CommandLog:
             self.stops += 1
             await self.recorder.synced(entry)
             return command, decision_id, now, True
-        await self.recorder.synced(self.recorder.journal(items))
+        self.being_recorded += 1
+        try:
+            await self.recorder.synced(self.recorder.journal(items))
+        finally:
+            self.being_recorded -= 1
         if not still_allowed(command):
             return command, decision_id, now, False
         self._send(command, otp)

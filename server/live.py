@@ -313,6 +313,7 @@ class LiveSession(OperatorActions):
             or self.proposal is not None
             or now < self.cooldown_until
             or self.running_command is not None
+            or self.commands.being_recorded  # an operator's command is on its way: it decides this step
             or (self.mode == Mode.AUTO and self.armed_at is None)
             or point == self.rearm_point
         ):

@@ -124,6 +124,29 @@ def test_frames_during_the_decisions_write_bring_no_new_proposal(make_rig, turn_
     ]
 
 
+def test_frames_while_a_manual_command_is_recorded_bring_no_proposal(make_rig):
+    # The operator commanded the step by hand; a proposal for it made during the command's fsync would
+    # ask them about something already decided.
+    rig = make_rig()
+    rig.live.policy.go_p = 0.45  # no "go" yet
+    rig.feed(6, **AT_STORAGE)
+    write = rig.live.recorder.synced
+
+    async def synced_while_frames_arrive(entry):
+        rig.live.policy.go_p = 0.9
+        rig.feed(6, **AT_STORAGE)
+        await write(entry)
+
+    rig.live.recorder.synced = synced_while_frames_arrive
+
+    async def manual():
+        await rig.live.manual("tab1", Primitive.APPROACH, None)
+
+    asyncio.run(manual())
+    assert rig.live.running_command is not None and rig.live.commands.being_recorded == 0
+    assert rig.live.proposal is None and rig.proposals() == []
+
+
 def test_the_cooldown_grows_with_each_turn_down_until_the_robot_acts(make_rig):
     rig = make_rig(reject_cooldown_s=0.5, reject_cooldown_growth=2.0)
     now = [1000.0]
