@@ -21,6 +21,7 @@ def data_dir(tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 def test_train_writes_a_bundle_the_runner_can_use(data_dir, tmp_path, capsys):
     cv_json = tmp_path / "cv.json"
     cv_json.write_text(json.dumps({"otp": {"participant": {"mean_accuracy": 0.9}}}))

@@ -124,6 +124,7 @@ def test_swap_errors_name_the_problem(server, http, tmp_path):
     assert server.live.model_version == server.runtime.policies.model_version  # nothing changed
 
 
+@pytest.mark.slow
 def test_retrain_job_learns_from_the_finished_sessions_and_registers_a_child(server, http):
     default = server.runtime.policies.model_version
     r = http.post("/api/models/retrain", json={"max_epochs": 1})
