@@ -32,7 +32,9 @@ def watched(page):
 def test_console_with_its_3d_view_runs_without_csp_violations(pages, server):
     console = watched(open_console(pages, server, ROBOT))
     console.wait_for_selector("#classifier-bars .bar-row .fill[style*='width']")  # styles set by script
-    console.wait_for_function("new URL(document.querySelector('#scene').src).searchParams.has('websocket')")
+    console.wait_for_function(
+        "() => new URL(document.querySelector('#scene').src).searchParams.has('websocket')"
+    )
     src = console.evaluate("document.querySelector('#scene').src")
     socket = console.evaluate("new URL(document.querySelector('#scene').src).searchParams.get('websocket')")
     assert socket.startswith("ws://localhost:") and "key=" in socket, src
@@ -45,7 +47,7 @@ def test_console_with_its_3d_view_runs_without_csp_violations(pages, server):
 
 def test_observer_page_runs_without_csp_violations(pages, server):
     observer = watched(pages.open(observer_url(server)))
-    observer.wait_for_function("document.querySelector('#obs-ws').textContent !== 'connecting'")
+    observer.wait_for_function("() => document.querySelector('#obs-ws').textContent !== 'connecting'")
     observer.wait_for_timeout(500)
     assert observer.evaluate("window.__csp") == []
 
