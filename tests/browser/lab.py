@@ -14,6 +14,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import httpx
+
 from tests.integration.bridge_rig import wait_until
 from tests.integration.server_rig import TOKENS, ServerProcess, SimBridge
 
@@ -73,8 +75,29 @@ def wait_robot_state(
     return wait_until(check, timeout, what, poll=0.05)
 
 
+def record_caught_up(server: ServerProcess, timeout: float = 10.0) -> None:
+    """Wait until every journal entry the server has made so far is committed to SQLite.
+
+    The server sends a command once its journal entry is fsynced and commits it to SQLite
+    after that (server/recorder.py), so what the page already shows can still be missing
+    from a read of the database on a loaded machine."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            pending = server.http.get("/api/health").json()["recording"]["pending_journal_entries"]
+        except (httpx.HTTPError, RuntimeError):  # RuntimeError: the rig closed its client
+            return  # the server has stopped: it flushed its record on the way out
+        if pending == 0:
+            return
+        if time.monotonic() > deadline:
+            raise AssertionError(f"the study record still has {pending} journal entries to commit")
+        time.sleep(0.05)
+
+
 def query(server: ServerProcess, sql: str, params: tuple = ()) -> list[sqlite3.Row]:
-    """Read the study record the server writes (WAL: a reader sees every committed write)."""
+    """Read the study record the server writes, with everything it journaled before this call
+    (WAL: a reader sees every committed write)."""
+    record_caught_up(server)
     con = sqlite3.connect(f"file:{server.db}?mode=ro", uri=True, timeout=5)
     con.row_factory = sqlite3.Row
     try:

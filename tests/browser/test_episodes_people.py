@@ -100,6 +100,8 @@ def test_hold_resume_keep_one_episode_and_the_timeline_matches_the_list(pages, s
     other.wait_for_selector("#lease-text:text('Watching · control: Ada Lovelace')")
     other.keyboard.press("s")
     console.wait_for_selector("#estop-text:has-text('by Alan Turing')")
+    # The e-stop goes out before its record is fsynced, and the journal reaches SQLite after that: wait for it.
+    wait_rows(server, "SELECT id FROM decisions WHERE session_id = ? AND action = 'estop'", (session_id,))
 
     people = {
         r["action"]: (r["person"], r["mode"])
