@@ -359,9 +359,13 @@ class LiveSession(OperatorActions):
     async def _resolve_durably(
         self, p: ProposalView, status: ProposalStatus, decision: rec.DecisionRow
     ) -> int | None:
+        """The operator turned `p` down (reject, veto): it stops being current and the cooldown starts at
+        once, then the decision is written. Frames keep coming during the write; with no proposal and no
+        cooldown yet, the policy would propose again at once."""
         now = self.clock()
         if self.proposal is not None and self.proposal.id == p.id:
             self.proposal = None  # at once: nothing may execute it while the decision is written
+        self.turned_down(p, now)
 
         decision_id = None
         if self.session_id is not None:

@@ -256,9 +256,6 @@ class OperatorActions(CommandPath):
     async def reject(self, client_id: str, proposal_id: str) -> ActionResult:
         await self._command_rights(client_id)
         p = self._pending(proposal_id)
-        # The cooldown starts before the decision is written: frames keep coming during the write, and
-        # with no proposal current and no cooldown yet, the policy would propose again at once.
-        self.turned_down(p)
         decision_id = await self._resolve_durably(
             p, ProposalStatus.REJECTED, self._decision(client_id, DecisionAction.REJECT, p)
         )
@@ -269,7 +266,6 @@ class OperatorActions(CommandPath):
         await self._command_rights(client_id)
         p = self.proposal
         if p is not None and p.status == ProposalStatus.PENDING and p.id not in self._claimed:
-            self.turned_down(p)  # before the write, as in `reject`
             decision_id = await self._resolve_durably(
                 p, ProposalStatus.VETOED, self._decision(client_id, DecisionAction.VETO, p)
             )
