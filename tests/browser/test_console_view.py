@@ -14,6 +14,7 @@ import numpy as np
 import PIL.Image as PIL
 import pytest
 import zstandard
+from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
 from tests.browser.lab import log_in, operator_url, start_robot, start_server, wait_robot_state
 from tests.integration.bridge_rig import wait_until
@@ -48,6 +49,26 @@ def viser_notice_shown(frame) -> bool:
     # viser's client warns about software WebGL (SwiftShader) in a notification over the view's top left;
     # LabScene hides it (server/scene.py, _hide_software_webgl_notice).
     return frame.locator("#webgl-software-rendering").is_visible()
+
+
+def approve_by_key(page, timeout: float = 30.0) -> None:
+    """Press Enter until the console sends the approval and the server accepts it. With a software-WebGL
+    view rendering, a loaded machine can leave the page NOT LIVE for a moment, and the console then
+    rightly refuses to send (docs/UI.md "Not live"); an operator would press again."""
+    deadline = time.monotonic() + timeout
+    while True:
+        page.wait_for_selector("#stale", state="hidden", timeout=timeout * 1000)
+        try:
+            with page.expect_response("**/approve", timeout=5_000) as approved:
+                page.keyboard.press("Enter")
+        except PlaywrightTimeout:
+            if time.monotonic() > deadline:
+                raise AssertionError(
+                    f"Enter sent no approval; the page says {page.inner_text('#refusal-text')!r}"
+                ) from None
+            continue
+        assert approved.value.ok, f"approval refused: {approved.value.status} {approved.value.text()}"
+        return
 
 
 def shot(page, selector: str) -> np.ndarray:
@@ -147,7 +168,7 @@ def test_3d_view_shows_the_fetch_moving_with_the_robot(pages, server, screenshot
     console.mouse.move(box["x"] - 20, box["y"] + 50, steps=4)
     console.wait_for_function("() => document.activeElement !== document.querySelector('#scene')")
     console.keyboard.press("1")
-    console.keyboard.press("Enter")
+    approve_by_key(console)
     wait_robot_state(
         server,
         ROBOT,
